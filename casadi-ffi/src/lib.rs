@@ -1,0 +1,51 @@
+//! CasADi's C++ core from Rust.
+//!
+//! Layers: a C++ shim (`shim/casadi_ffi.cpp`, compiled by `cc`) exposes a flat C ABI with opaque
+//! handles and status codes; `bindgen` generates the raw bindings (private module `sys`); this
+//! crate wraps them in a safe API:
+//!
+//! - [`Sx`] and [`Mx`] symbolic matrices ([`Expr`]): arithmetic, elementary functions,
+//!   concatenation, slicing, sparsity, Jacobian/gradient/Hessian;
+//! - [`Function`]: build, evaluate on f64, Jacobian, `map`, symbolic call, save/load;
+//! - [`NlpSolver`]: `nlpsol("ipopt")` with options, parameters, bounds, warm start, and a
+//!   [`NlpSolution`] carrying IPOPT's status, iteration count and timings.
+//!
+//! No C++ exception crosses the boundary: every shim call returns a status and CasADi's message
+//! becomes [`Error::Casadi`]. Handles are reference-counted by CasADi non-atomically, so they are
+//! deliberately not `Send`.
+//!
+//! ```
+//! use casadi_ffi::{Expr, Function, Sx};
+//! let x = Sx::sym("x", 1, 1).unwrap();
+//! let f = Function::new("f", &[("x", &x)], &[("y", &(x.sq() + 1.0))]).unwrap();
+//! assert_eq!(f.eval(&[&[3.0]]).unwrap()[0][0], 10.0);
+//! ```
+mod error;
+mod expr;
+mod function;
+mod nlpsol;
+mod options;
+mod sparsity;
+mod sys;
+
+pub use error::{Error, Result};
+pub use expr::{call, Binary, Expr, Mx, Sx, Unary};
+pub use function::Function;
+pub use nlpsol::{ipopt_quiet_options, Nlp, NlpInput, NlpSolution, NlpSolver, SolveStatus};
+pub use options::{OptValue, Options};
+pub use sparsity::Sparsity;
+
+/// The CasADi version this crate was compiled against (from the wheel's config.h).
+pub fn casadi_version() -> &'static str {
+    // Safety: returns a pointer to a static NUL-terminated string literal inside the shim.
+    let c = unsafe { std::ffi::CStr::from_ptr(sys::cffi_casadi_version()) };
+    c.to_str().unwrap_or("unknown")
+}
+
+/// The directory of libcasadi this crate was linked against (build time).
+pub fn casadi_lib_dir() -> &'static str {
+    env!("CASADI_FFI_LIB_DIR")
+}
+
+/// The IPOPT version bundled with the supported wheel (casadi 3.8.2 ships Ipopt 3.14.19).
+pub const BUNDLED_IPOPT_VERSION: &str = "3.14.19";

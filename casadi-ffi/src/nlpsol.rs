@@ -1,0 +1,370 @@
+//! NLP solvers through CasADi's `nlpsol` (IPOPT by default, exact Hessian):
+//!
+//! ```text
+//! min_x f(x, p)   s.t.   lbx <= x <= ubx,   lbg <= g(x, p) <= ubg
+//! ```
+//!
+//! IPOPT's verdict is data ([`SolveStatus`] in the [`NlpSolution`]), never an `Err`: `Err` is
+//! reserved for misuse (wrong lengths) and for CasADi exceptions.
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{invalid, Result};
+use crate::expr::{cstring, Expr};
+use crate::function::Function;
+use crate::options::Options;
+
+/// The symbolic problem: decision variables `x`, objective `f` (1x1), constraints `g`, parameters `p`.
+pub struct Nlp<'a, E: Expr> {
+    pub x: &'a E,
+    pub f: &'a E,
+    pub g: Option<&'a E>,
+    pub p: Option<&'a E>,
+}
+
+/// IPOPT's return status (`stats["return_status"]`), with unknown strings kept verbatim.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "String", into = "String")]
+pub enum SolveStatus {
+    SolveSucceeded,
+    SolvedToAcceptableLevel,
+    InfeasibleProblemDetected,
+    SearchDirectionBecomesTooSmall,
+    DivergingIterates,
+    UserRequestedStop,
+    FeasiblePointFound,
+    MaximumIterationsExceeded,
+    RestorationFailed,
+    ErrorInStepComputation,
+    MaximumCpuTimeExceeded,
+    MaximumWallTimeExceeded,
+    NotEnoughDegreesOfFreedom,
+    InvalidProblemDefinition,
+    InvalidOption,
+    InvalidNumberDetected,
+    Other(String),
+}
+
+/// (IPOPT spelling, variant) for every known status.
+fn known_statuses() -> [(&'static str, SolveStatus); 16] {
+    use SolveStatus::*;
+    [
+        ("Solve_Succeeded", SolveSucceeded),
+        ("Solved_To_Acceptable_Level", SolvedToAcceptableLevel),
+        ("Infeasible_Problem_Detected", InfeasibleProblemDetected),
+        (
+            "Search_Direction_Becomes_Too_Small",
+            SearchDirectionBecomesTooSmall,
+        ),
+        ("Diverging_Iterates", DivergingIterates),
+        ("User_Requested_Stop", UserRequestedStop),
+        ("Feasible_Point_Found", FeasiblePointFound),
+        ("Maximum_Iterations_Exceeded", MaximumIterationsExceeded),
+        ("Restoration_Failed", RestorationFailed),
+        ("Error_In_Step_Computation", ErrorInStepComputation),
+        ("Maximum_CpuTime_Exceeded", MaximumCpuTimeExceeded),
+        ("Maximum_WallTime_Exceeded", MaximumWallTimeExceeded),
+        ("Not_Enough_Degrees_Of_Freedom", NotEnoughDegreesOfFreedom),
+        ("Invalid_Problem_Definition", InvalidProblemDefinition),
+        ("Invalid_Option", InvalidOption),
+        ("Invalid_Number_Detected", InvalidNumberDetected),
+    ]
+}
+
+impl SolveStatus {
+    /// IPOPT's own spelling, e.g. "Solve_Succeeded".
+    pub fn as_str(&self) -> String {
+        if let SolveStatus::Other(s) = self {
+            return s.clone();
+        }
+        known_statuses()
+            .into_iter()
+            .find(|(_, v)| v == self)
+            .map(|(n, _)| n.to_string())
+            .unwrap_or_else(|| "Unknown".to_string())
+    }
+    /// Optimal, or acceptable by IPOPT's acceptable-level criteria.
+    pub fn is_success(&self) -> bool {
+        matches!(
+            self,
+            SolveStatus::SolveSucceeded | SolveStatus::SolvedToAcceptableLevel
+        )
+    }
+}
+
+impl From<String> for SolveStatus {
+    fn from(s: String) -> Self {
+        known_statuses()
+            .into_iter()
+            .find(|(n, _)| *n == s)
+            .map(|(_, v)| v)
+            .unwrap_or(SolveStatus::Other(s))
+    }
+}
+
+impl From<SolveStatus> for String {
+    fn from(s: SolveStatus) -> String {
+        s.as_str()
+    }
+}
+
+impl std::fmt::Display for SolveStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.as_str())
+    }
+}
+
+/// Numerical data of one solve. Empty bound vectors mean "unbounded"; empty `p` is allowed only
+/// for problems without parameters; multipliers are optional (warm start).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NlpInput {
+    pub x0: Vec<f64>,
+    pub p: Vec<f64>,
+    pub lbx: Vec<f64>,
+    pub ubx: Vec<f64>,
+    pub lbg: Vec<f64>,
+    pub ubg: Vec<f64>,
+    pub lam_x0: Option<Vec<f64>>,
+    pub lam_g0: Option<Vec<f64>>,
+}
+
+/// The solution and IPOPT's statistics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NlpSolution {
+    pub x: Vec<f64>,
+    pub f: f64,
+    pub g: Vec<f64>,
+    pub lam_x: Vec<f64>,
+    pub lam_g: Vec<f64>,
+    pub lam_p: Vec<f64>,
+    pub status: SolveStatus,
+    /// IPOPT iterations (`iter_count`).
+    pub iterations: i64,
+    /// Wall-clock seconds of the whole solve as measured by CasADi (`t_wall_total`).
+    pub t_wall_total: f64,
+    /// Wall-clock seconds of the call as measured on the Rust side (includes data marshalling).
+    pub t_wall_call: f64,
+    /// CPU seconds of the whole solve (`t_proc_total`).
+    pub t_proc_total: f64,
+    /// Wall-clock seconds per function class (`t_wall_nlp_f`, `t_wall_nlp_hess_l`, ...).
+    pub t_wall: BTreeMap<String, f64>,
+    /// Call counts per function class (`n_call_nlp_f`, ...).
+    pub n_call: BTreeMap<String, i64>,
+}
+
+impl NlpSolution {
+    /// Wall time spent in function evaluations (all `t_wall_nlp_*` entries).
+    pub fn t_wall_functions(&self) -> f64 {
+        self.t_wall
+            .iter()
+            .filter(|(k, _)| k.starts_with("nlp_"))
+            .map(|(_, v)| *v)
+            .sum()
+    }
+}
+
+/// A built solver (build once, solve many times with new data).
+#[derive(Debug)]
+pub struct NlpSolver {
+    func: Function,
+    nx: usize,
+    ng: usize,
+    np: usize,
+    idx_in: [usize; 8],
+    idx_out: [usize; 6],
+    options: Options,
+}
+
+const IN_NAMES: [&str; 8] = ["x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0"];
+const OUT_NAMES: [&str; 6] = ["x", "f", "g", "lam_x", "lam_g", "lam_p"];
+
+impl NlpSolver {
+    /// Build `nlpsol(name, solver, nlp, options)`. `error_on_fail` is forced to false so that
+    /// IPOPT failures come back as a status.
+    pub fn new<E: Expr>(
+        name: &str,
+        solver: &str,
+        nlp: &Nlp<'_, E>,
+        options: &Options,
+    ) -> Result<Self> {
+        let options = options.clone().set("error_on_fail", false);
+        let cname = cstring(name)?;
+        let csolver = cstring(solver)?;
+        let raw = options.to_raw()?;
+        let mut out = std::ptr::null_mut();
+        let g = nlp.g.map(|g| g.handle()).unwrap_or(std::ptr::null());
+        let p = nlp.p.map(|p| p.handle()).unwrap_or(std::ptr::null());
+        // Safety: x and f are live handles, g/p live or null, strings and dict outlive the call.
+        let s = unsafe {
+            E::ffi_nlpsol(
+                cname.as_ptr(),
+                csolver.as_ptr(),
+                nlp.x.handle(),
+                nlp.f.handle(),
+                g,
+                p,
+                raw.as_ptr(),
+                &mut out,
+            )
+        };
+        let func = Function::from_status(s, out)?;
+        Self::from_function(func, options)
+    }
+
+    /// Wrap an existing solver Function (e.g. one loaded from a file).
+    pub fn from_function(func: Function, options: Options) -> Result<Self> {
+        let mut idx_in = [0usize; 8];
+        for (k, n) in IN_NAMES.iter().enumerate() {
+            idx_in[k] = func.index_in(n)?;
+        }
+        let mut idx_out = [0usize; 6];
+        for (k, n) in OUT_NAMES.iter().enumerate() {
+            idx_out[k] = func.index_out(n)?;
+        }
+        let nx = func.nnz_in(idx_in[0]);
+        let np = func.nnz_in(idx_in[1]);
+        let ng = func.nnz_in(idx_in[4]);
+        Ok(NlpSolver {
+            func,
+            nx,
+            ng,
+            np,
+            idx_in,
+            idx_out,
+            options,
+        })
+    }
+
+    /// Load a solver saved with [`NlpSolver::save`].
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::from_function(Function::load(path)?, Options::new())
+    }
+
+    /// Save the solver (CasADi serialization) for other processes (cross-checks).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        self.func.save(path)
+    }
+
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+    pub fn ng(&self) -> usize {
+        self.ng
+    }
+    pub fn np(&self) -> usize {
+        self.np
+    }
+    /// The options the solver was built with.
+    pub fn options(&self) -> &Options {
+        &self.options
+    }
+    /// The underlying CasADi Function.
+    pub fn function(&self) -> &Function {
+        &self.func
+    }
+
+    /// Solve once. Lengths are checked; empty bound vectors mean -inf/+inf.
+    pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
+        let fill = |v: &[f64], n: usize, default: f64, what: &str| -> Result<Vec<f64>> {
+            if v.is_empty() {
+                Ok(vec![default; n])
+            } else if v.len() == n {
+                Ok(v.to_vec())
+            } else {
+                invalid(format!(
+                    "NLP {what}: {} values given, {n} expected",
+                    v.len()
+                ))
+            }
+        };
+        let x0 = fill(&input.x0, self.nx, 0.0, "x0")?;
+        if input.p.len() != self.np {
+            return invalid(format!(
+                "NLP p: {} values given, {} expected",
+                input.p.len(),
+                self.np
+            ));
+        }
+        let lbx = fill(&input.lbx, self.nx, f64::NEG_INFINITY, "lbx")?;
+        let ubx = fill(&input.ubx, self.nx, f64::INFINITY, "ubx")?;
+        let lbg = fill(&input.lbg, self.ng, f64::NEG_INFINITY, "lbg")?;
+        let ubg = fill(&input.ubg, self.ng, f64::INFINITY, "ubg")?;
+        let lam_x0 = fill(
+            input.lam_x0.as_deref().unwrap_or(&[]),
+            self.nx,
+            0.0,
+            "lam_x0",
+        )?;
+        let lam_g0 = fill(
+            input.lam_g0.as_deref().unwrap_or(&[]),
+            self.ng,
+            0.0,
+            "lam_g0",
+        )?;
+
+        let mut args: Vec<&[f64]> = vec![&[]; 8];
+        let data: [&[f64]; 8] = [&x0, &input.p, &lbx, &ubx, &lbg, &ubg, &lam_x0, &lam_g0];
+        for (k, d) in data.iter().enumerate() {
+            args[self.idx_in[k]] = d;
+        }
+        let started = std::time::Instant::now();
+        let res = self.func.eval(&args)?;
+        let t_wall_call = started.elapsed().as_secs_f64();
+        let out = |k: usize| res[self.idx_out[k]].clone();
+        let stats = self.func.stats()?;
+        let status = stats
+            .get("return_status")
+            .and_then(|v| v.as_str())
+            .map(|s| SolveStatus::from(s.to_string()))
+            .unwrap_or_else(|| SolveStatus::Other("no return_status in stats".into()));
+        let num = |k: &str| stats.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+        let mut t_wall = BTreeMap::new();
+        let mut n_call = BTreeMap::new();
+        if let Some(obj) = stats.as_object() {
+            for (k, v) in obj {
+                if let Some(name) = k.strip_prefix("t_wall_") {
+                    if name != "total" {
+                        if let Some(x) = v.as_f64() {
+                            t_wall.insert(name.to_string(), x);
+                        }
+                    }
+                } else if let Some(name) = k.strip_prefix("n_call_") {
+                    if let Some(x) = v.as_i64() {
+                        n_call.insert(name.to_string(), x);
+                    }
+                }
+            }
+        }
+        Ok(NlpSolution {
+            x: out(0),
+            f: res[self.idx_out[1]].first().copied().unwrap_or(f64::NAN),
+            g: out(2),
+            lam_x: out(3),
+            lam_g: out(4),
+            lam_p: out(5),
+            status,
+            iterations: stats
+                .get("iter_count")
+                .and_then(|v| v.as_i64())
+                .unwrap_or(-1),
+            t_wall_total: num("t_wall_total"),
+            t_wall_call,
+            t_proc_total: num("t_proc_total"),
+            t_wall,
+            n_call,
+        })
+    }
+}
+
+/// Quiet IPOPT defaults used across the project: exact Hessian, no console output, timings
+/// recorded in the stats (`record_time`).
+pub fn ipopt_quiet_options() -> Options {
+    Options::new()
+        .set("ipopt.print_level", 0)
+        .set("ipopt.sb", "yes")
+        .set("print_time", false)
+        .set("record_time", true)
+        .set("ipopt.hessian_approximation", "exact")
+}

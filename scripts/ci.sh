@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# What CI runs on a clean clone (and what a developer can run locally): setup, format and lint
+# checks, the README's test command, then the README's quick-start command in its short form.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export OMP_NUM_THREADS=1
+export CARGO_TERM_COLOR=never
+
+bash scripts/setup.sh
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets --release -- -D warnings
+# The README's test command:
+cargo test --workspace --release
