@@ -11,3 +11,5 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 # The README's test command:
 cargo test --workspace --release
+# The README's main command, on the same defaults (writes into target/ so the tree stays clean):
+cargo run --release -- simulate --plant bsm1 --days 200 --out target/ci-bsm1.json

@@ -42,8 +42,8 @@ pub struct OdeOptions {
 impl Default for OdeOptions {
     fn default() -> Self {
         OdeOptions {
-            rtol: 1e-8,
-            atol: 1e-8,
+            rtol: 1e-6,
+            atol: 1e-6,
             h0: None,
             h_max: f64::INFINITY,
             max_steps: 1_000_000,
@@ -371,7 +371,7 @@ impl TrBdf2 {
         y: &mut [f64],
     ) -> Result<(), OdeError> {
         let n = sys.dim();
-        if y.len() != n || !(t1 > t0) || !t0.is_finite() || !t1.is_finite() {
+        if y.len() != n || t1 <= t0 || !t0.is_finite() || !t1.is_finite() {
             return Err(OdeError::Invalid {
                 t0,
                 t1,
@@ -400,18 +400,22 @@ impl TrBdf2 {
             let mut h = match self.h {
                 Some(h) => h,
                 None => {
-                    let fnorm = self.wrms(&f1, y, y);
-                    if fnorm > 0.0 {
-                        (0.01 / fnorm).min(span)
+                    // Hairer-Norsett-Wanner's starting step: 0.01 ||y|| / ||f|| in the weighted norm.
+                    let d0 = self.wrms(y, y, y);
+                    let d1 = self.wrms(&f1, y, y);
+                    if d0 < 1e-5 || d1 < 1e-5 {
+                        (1e-6 * span).max(1e-10 * span)
                     } else {
-                        span
+                        (0.01 * d0 / d1).min(span)
                     }
                 }
             }
             .min(self.options.h_max);
-            let h_min = 1e-14 * t1.abs().max(span);
+            let h_min = 1e-15 * t1.abs().max(span);
             let mut steps = 0usize;
-            while t < t1 {
+            // Rounding can leave a remainder of a few ulps at the end of the interval; snap it.
+            let snap = 64.0 * f64::EPSILON * t1.abs().max(span);
+            while t1 - t > snap {
                 if steps >= self.options.max_steps {
                     return Err(OdeError::TooManySteps {
                         max: self.options.max_steps,
@@ -421,15 +425,25 @@ impl TrBdf2 {
                     });
                 }
                 steps += 1;
-                let last = t + h >= t1 - 1e-12 * span;
-                let hs = if last { t1 - t } else { h };
+                let remaining = t1 - t;
+                let last = h >= remaining - snap;
+                // Split the last two steps evenly rather than ending on a sliver.
+                let hs = if last {
+                    remaining
+                } else if h > 0.5 * remaining {
+                    0.5 * remaining
+                } else {
+                    h
+                };
                 if hs < h_min {
                     return Err(OdeError::StepTooSmall { t, h: hs });
                 }
                 if !self.jac_valid {
                     self.refresh_jacobian(sys, t, y)?;
                 }
-                if !self.lu_valid || self.lu_h != hs {
+                // The iteration matrix only steers the simplified Newton iteration: keep the
+                // factorisation while the step differs from the factored one by <= 10 %.
+                if !self.lu_valid || (hs - self.lu_h).abs() > 0.1 * self.lu_h {
                     self.factor(t, hs)?;
                 }
                 // Stage 2 (trapezoid): guess by explicit Euler.
@@ -497,6 +511,13 @@ impl TrBdf2 {
                     if !self.jac_fresh {
                         self.jac_valid = false;
                     }
+                }
+            }
+            if t != t1 {
+                // Advance the state over the snapped remainder with one explicit Euler step.
+                let dt = t1 - t;
+                for i in 0..n {
+                    y[i] += dt * f1[i];
                 }
             }
             self.h = Some(h);

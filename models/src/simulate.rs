@@ -71,6 +71,7 @@ pub struct Simulator<'a> {
     functions: PlantFunctions,
     jac_sp: Vec<(usize, usize)>,
     integrator: TrBdf2,
+    last_u: Vec<f64>,
 }
 
 impl<'a> Simulator<'a> {
@@ -83,6 +84,7 @@ impl<'a> Simulator<'a> {
             functions,
             jac_sp,
             integrator: TrBdf2::new(options),
+            last_u: vec![],
         })
     }
 
@@ -142,7 +144,10 @@ impl<'a> Simulator<'a> {
             u,
             dist,
         };
-        self.integrator.invalidate_jacobian();
+        if self.last_u != u {
+            self.integrator.invalidate_jacobian();
+            self.last_u = u.to_vec();
+        }
         self.integrator.integrate(&mut sys, t0, t1, x).map_err(|e| {
             ModelError::Input(format!(
                 "{} simulation from t = {t0} to {t1} {}: {e}",

@@ -1,0 +1,190 @@
+//! Golden tests for BSM1 against the IWA reference (shared/models/bsm1.json, copied to
+//! tests/data): 200 days open loop from the generic start of bsm1.md §11, then the effluent, the
+//! settler TSS profile, every reactor state and the 2008 performance indices.
+mod common;
+use common::*;
+use models::bsm1::indices::{Performance, Sample};
+use models::bsm1::influent::Influent;
+use models::bsm1::{asm1, Bsm1, CONSTANT_INFLUENT, QW};
+use models::integrator::OdeOptions;
+use models::simulate::Simulator;
+use models::{DynPlant, PlantFunctions, PlantInfo};
+
+/// 200 days at the simulator's default tolerances (rtol = atol = 1e-6): an L-stable implicit
+/// method's fixed point is the exact steady state, so the tolerance sets the transient's
+/// accuracy, not the final state's.
+fn simulate_200_days() -> Vec<f64> {
+    let plant = Bsm1::exact();
+    let mut sim = Simulator::new(&plant, OdeOptions::default()).unwrap();
+    let mut x = Bsm1::generic_initial_state();
+    let u = plant.nominal().u;
+    sim.advance(&mut x, &u, 0.0, 200.0, &Influent::default())
+        .unwrap();
+    x
+}
+
+#[test]
+fn open_loop_200_days_matches_iwa_reference() {
+    let d = data("bsm1.json");
+    let r = &d["reference_steady_state_open_loop"];
+    let plant = Bsm1::exact();
+    let x = simulate_200_days();
+    let u = plant.nominal().u;
+    let y = plant.output_f64(&x, &u, &CONSTANT_INFLUENT).unwrap();
+
+    // Effluent (15-digit MATLAB values at 200 d): within 1e-4 relative (spec §12.8 allows 1e-6).
+    let eff = Bsm1::effluent(&x);
+    for (c, name) in asm1::NAMES.iter().enumerate() {
+        let want = r["effluent"][*name].as_f64().unwrap();
+        let e = rel(eff[c], want);
+        assert!(
+            e < 1e-4,
+            "effluent {name}: {} vs {want} (rel {e:e})",
+            eff[c]
+        );
+    }
+    assert!(rel(y[18], r["effluent"]["TSS"].as_f64().unwrap()) < 1e-4);
+    // Settler TSS profile.
+    let tss = vec_f64(&r["settler_TSS_top_to_bottom"]);
+    for i in 0..10 {
+        let e = rel(y[18 + i], tss[i]);
+        assert!(
+            e < 1e-4,
+            "settler layer {}: {} vs {} (rel {e:e})",
+            i + 1,
+            y[18 + i],
+            tss[i]
+        );
+    }
+    // Every reactor state (5-digit reference; rounding alone gives up to 3.6e-5).
+    for k in 1..=5 {
+        let rk = &r["reactors"][format!("R{k}")];
+        for (c, name) in asm1::NAMES.iter().enumerate() {
+            let want = rk[*name].as_f64().unwrap();
+            let got = x[Bsm1::reactor_index(k, c)];
+            let e = rel(got, want);
+            assert!(e < 1e-4, "reactor {k} {name}: {got} vs {want} (rel {e:e})");
+        }
+        let e = rel(y[13 + k - 1], rk["TSS"].as_f64().unwrap());
+        assert!(e < 1e-4, "reactor {k} TSS rel {e:e}");
+    }
+
+    // Performance indices at the steady state (BSM1 2008 formulas; bsm1.md §9, SIM values).
+    let p = Performance::evaluate(&[Sample {
+        t: 0.0,
+        y: &y,
+        u: &u,
+        qe: CONSTANT_INFLUENT[13] - QW,
+    }]);
+    for (name, got, want) in [
+        ("EQ", p.eq, 5254.3),
+        ("AE", p.ae, 3341.39),
+        ("PE", p.pe, 388.17),
+        ("ME", p.me, 240.0),
+        ("SP", p.sp, 2461.7),
+        ("OCI", p.oci, 16278.0),
+    ] {
+        assert!(rel(got, want) < 1e-3, "{name} = {got}, reference {want}");
+    }
+    // Tighter against the independent simulation's values.
+    let ind = &d["steady_state_performance_indices_independent_check"];
+    assert!(
+        rel(
+            p.eq,
+            ind["EQ_kgPU_per_d (B: SS2 COD1 NKj30 NO10 BOD5_2)"]
+                .as_f64()
+                .unwrap()
+        ) < 1e-5
+    );
+    assert!(rel(p.oci, ind["OCI (AE+PE+5SP+3EC+ME, EC=0)"].as_f64().unwrap()) < 1e-5);
+}
+
+#[test]
+fn reference_state_is_nearly_steady() {
+    // The nominal state (independent simulation + Newton polish, max |f| = 5.8e-8) is a root of
+    // our right-hand side to the same level: a cross-check of the equations themselves.
+    let plant = Bsm1::exact();
+    let op = plant.nominal();
+    let f = plant.rhs_f64(&op.x, &op.u, &op.d).unwrap();
+    let worst = f
+        .iter()
+        .zip(&op.x)
+        .map(|(fi, xi)| (fi / xi.abs().max(1e-3)).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-6,
+        "max |f_i|/|x_i| at the reference state: {worst:e}"
+    );
+}
+
+#[test]
+fn f64_and_symbolic_agree_at_random_points() {
+    let plant = Bsm1::exact();
+    let fun = PlantFunctions::new(&plant).unwrap();
+    let op = plant.nominal();
+    let mut rng = Rng(11);
+    for _ in 0..10 {
+        let x: Vec<f64> = op.x.iter().map(|v| v * (0.7 + 0.6 * rng.next())).collect();
+        let u = [240.0 * rng.next(), 92230.0 * rng.next()];
+        let num = plant.rhs_f64(&x, &u, &op.d).unwrap();
+        let sym = fun.f.eval(&[&x, &u, &op.d]).unwrap().remove(0);
+        for i in 0..num.len() {
+            let scale = num[i].abs().max(1e-8 * x[i].abs()).max(1e-12);
+            assert!(
+                (num[i] - sym[i]).abs() <= 1e-10 * scale,
+                "state {i}: {} vs {}",
+                num[i],
+                sym[i]
+            );
+        }
+        let yn = plant.output_f64(&x, &u, &op.d).unwrap();
+        let ys = fun.g.eval(&[&x, &u, &op.d]).unwrap().remove(0);
+        for i in 0..yn.len() {
+            assert!(
+                rel(yn[i], ys[i]) < 1e-13 || (yn[i] - ys[i]).abs() < 1e-12,
+                "output {i}"
+            );
+        }
+    }
+}
+
+#[test]
+fn smooth_variant_is_close_to_exact_at_steady_state() {
+    let exact = Bsm1::exact();
+    let smooth = Bsm1::smooth();
+    let op = exact.nominal();
+    let fe = exact.rhs_f64(&op.x, &op.u, &op.d).unwrap();
+    let fs = smooth.rhs_f64(&op.x, &op.u, &op.d).unwrap();
+    // The smoothing changes settler fluxes by at most a few g/(m^2 d): compare the TSS rates
+    // against the size of the gross fluxes (v_in X_f / h ~ 2e4 g/(m^3 d)).
+    let worst = fe
+        .iter()
+        .zip(&fs)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 20.0, "max |f_exact - f_smooth| = {worst}");
+    assert_eq!(smooth.output_names().len(), 41);
+}
+
+#[test]
+fn influent_file_parsing_and_errors() {
+    let text = "# t SI SS XI XS XBH XBA XP SO SNO SNH SND XND SALK Q\n\
+                0 30 69.5 51.2 202.32 28.17 0 0 0 0 31.56 6.95 10.59 7 18000\n\
+                1 30 69.5 51.2 202.32 28.17 0 0 0 0 31.56 6.95 10.59 7 20000\n";
+    let inf = Influent::parse(text, "test").unwrap();
+    assert_eq!(inf.at(0.5)[13], 19000.0);
+    assert_eq!(inf.at(7.0)[13], 20000.0);
+    let bad = Influent::parse("0 1 2\n", "f.txt").unwrap_err().to_string();
+    assert_eq!(
+        bad,
+        "f.txt:1: 3 columns, expected 15 (t, 13 concentrations, Q0)"
+    );
+    let bad = Influent::parse("0 1 2 3 4 5 6 7 8 9 10 11 12 x 14\n", "f.txt")
+        .unwrap_err()
+        .to_string();
+    assert!(bad.starts_with("f.txt:1: not a number"), "{bad}");
+    let bad = Influent::parse("0 1 2 3 4 5 6 7 8 9 10 11 12 NaN 14\n", "f.txt")
+        .unwrap_err()
+        .to_string();
+    assert!(bad.contains("non-finite"), "{bad}");
+}

@@ -1,0 +1,3 @@
+//! Simulation runs: the open-loop simulation of a plant (the `simulate` command). Closed loops
+//! build on the same [`models::simulate::Simulator`].
+pub mod open_loop;

@@ -1,0 +1,180 @@
+//! The command line: bad input is one clear line and a non-zero exit; good input produces the
+//! documented summary and files.
+use std::process::Command;
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+        .args(args)
+        .env("OMP_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn one_line_error(stderr: &str) -> &str {
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    lines[0]
+}
+
+#[test]
+fn unknown_plant_lists_valid_names() {
+    let (code, _, err) = run(&["simulate", "--plant", "reactor9", "--days", "1"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: unknown plant 'reactor9'; valid plants: alkylation, bsm1"
+    );
+}
+
+#[test]
+fn bad_durations_and_starts_are_rejected() {
+    let (code, _, err) = run(&["simulate", "--plant", "bsm1", "--days=-3"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: --days must be a positive number, got -3"
+    );
+    let (code, _, err) = run(&["simulate", "--plant", "bsm1"]);
+    assert_eq!(code, 1);
+    assert!(one_line_error(&err).contains("--days, --hours or --minutes"));
+    let (code, _, err) = run(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "2",
+        "--start",
+        "hot",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: unknown start 'hot'; valid starts: nominal, generic"
+    );
+    let (code, _, err) = run(&["simulate", "--plant", "alkylation", "--minutes", "0"]);
+    assert_eq!(code, 1);
+    assert!(one_line_error(&err).contains("positive"));
+}
+
+#[test]
+fn unwritable_or_missing_output_directory_is_an_error() {
+    let (code, _, err) = run(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "2",
+        "--out",
+        "/nonexistent-dir/x.json",
+    ]);
+    assert_eq!(code, 1);
+    assert!(one_line_error(&err).contains("does not exist"), "{err}");
+    let (code, _, err) = run(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "2",
+        "--out",
+        "x.txt",
+    ]);
+    assert_eq!(code, 1);
+    assert!(one_line_error(&err).contains(".json or .csv"), "{err}");
+}
+
+#[test]
+fn malformed_input_file_names_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("u.txt");
+    std::fs::write(
+        &p,
+        "t uQ1 uQ2 uQ3 uQ4 uQ5 uF4 uF6\n0 0 0 0 0 0 0 0\n60 0 0 0 0 2 0 0\n",
+    )
+    .unwrap();
+    let (code, _, err) = run(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "2",
+        "--input-file",
+        p.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(
+        line.contains("u.txt:3: input 5 = 2 outside its bounds [-1, 1]"),
+        "{line}"
+    );
+}
+
+#[test]
+fn alkylation_hour_from_steady_state_reports_cc4() {
+    // C_C4 = 5473.14 at the published steady state (shared/models/alkylation.md §4).
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("alk.json");
+    let (code, stdout, err) = run(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "60",
+        "--start",
+        "nominal",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("final CC4 = 5473.14"), "{stdout}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(doc["schema"], "mpc-compare/simulation/v1");
+    assert_eq!(doc["provenance"]["casadi_version"], "3.8.2");
+    let t = doc["trajectory"]["t"].as_array().unwrap();
+    assert_eq!(t.len(), 31, "60 min at 2-min samples plus the start");
+    assert_eq!(t[30].as_f64().unwrap(), 3600.0);
+    let cc4 = doc["trajectory"]["y"][30][0].as_f64().unwrap();
+    assert!((cc4 - 5473.14303).abs() < 1e-3, "{cc4}");
+}
+
+#[test]
+fn bsm1_csv_with_input_steps() {
+    // A KLa5 step from 84 to 120 1/d at day 0.5 raises reactor-5 oxygen S_O,5 (output SO_5).
+    let dir = tempfile::tempdir().unwrap();
+    let u = dir.path().join("u.txt");
+    std::fs::write(&u, "0 84 55338\n0.5 120 55338\n").unwrap();
+    let out = dir.path().join("b.csv");
+    let (code, _, err) = run(&[
+        "simulate",
+        "--plant",
+        "bsm1",
+        "--days",
+        "1",
+        "--start",
+        "nominal",
+        "--input-file",
+        u.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 1 + 2 + 41 + 145);
+    let col = header.iter().position(|h| *h == "SO_5").unwrap();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 97, "1 day at 15-min samples plus the start");
+    let before = rows[48][col];
+    let after = rows[96][col];
+    assert!((before - 0.49094).abs() < 1e-3, "steady S_O,5 = {before}");
+    assert!(after > before + 0.3, "S_O,5 after the KLa5 step: {after}");
+}
