@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <mutex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -41,8 +42,18 @@ namespace {
 
 thread_local std::string last_error;
 
+// CasADi's symbolic core is not safe for concurrent use: building SX Functions or Jacobians in
+// two threads at once crashed in SXFunction::ad_forward (shared expression nodes carry mutable
+// scratch fields). Every entry point therefore holds this process-wide lock; handles are
+// additionally !Send on the Rust side.
+std::recursive_mutex &casadi_lock() {
+  static std::recursive_mutex m;
+  return m;
+}
+
 template <class F>
 int guard(F &&body) {
+  std::lock_guard<std::recursive_mutex> lock(casadi_lock());
   try {
     body();
     return CFFI_OK;
@@ -322,13 +333,17 @@ void cffi_string_free(char *s) { std::free(s); }
 const char *cffi_casadi_version(void) { return CASADI_VERSION_STRING; }
 
 cffi_dict *cffi_dict_new(void) {
+  std::lock_guard<std::recursive_mutex> lock(casadi_lock());
   try {
     return new cffi_dict{};
   } catch (...) {
     return nullptr;
   }
 }
-void cffi_dict_free(cffi_dict *d) { delete d; }
+void cffi_dict_free(cffi_dict *d) {
+  std::lock_guard<std::recursive_mutex> lock(casadi_lock());
+  delete d;
+}
 int cffi_dict_set_bool(cffi_dict *d, const char *key, int value) {
   return guard([&] { d->v[key] = static_cast<bool>(value); });
 }
@@ -366,7 +381,10 @@ int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *val
     });                                                                                           \
   }                                                                                               \
   int P##_clone(const T *a, T **out) { return guard([&] { *out = wrap<M>(a->v); }); }             \
-  void P##_free(T *a) { delete a; }                                                               \
+  void P##_free(T *a) {                                                                           \
+    std::lock_guard<std::recursive_mutex> lock(casadi_lock());                                    \
+    delete a;                                                                                     \
+  }                                                                                               \
   int P##_size(const T *a, int64_t *rows, int64_t *cols, int64_t *nnz) {                          \
     return guard([&] {                                                                            \
       *rows = a->v.size1();                                                                       \
@@ -455,7 +473,10 @@ int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *val
 CFFI_DEFINE_EXPR(cffi_sx, cffi_sx, SX)
 CFFI_DEFINE_EXPR(cffi_mx, cffi_mx, MX)
 
-void cffi_function_free(cffi_function *f) { delete f; }
+void cffi_function_free(cffi_function *f) {
+  std::lock_guard<std::recursive_mutex> lock(casadi_lock());
+  delete f;
+}
 int cffi_function_clone(const cffi_function *f, cffi_function **out) {
   return guard([&] { *out = new cffi_function{f->v}; });
 }

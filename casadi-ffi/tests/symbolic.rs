@@ -177,3 +177,40 @@ fn function_save_load_and_map() {
     assert_eq!(out[4], 9.0);
     assert_eq!(casadi_ffi::casadi_version(), "3.8.2");
 }
+
+/// Regression: building SX Jacobians in several threads at once crashed inside CasADi
+/// (SXFunction::ad_forward) before the shim serialised its entry points. Each thread builds its
+/// own expressions (handles are !Send) and checks a derivative value.
+#[test]
+fn concurrent_symbolic_work_is_safe() {
+    let workers: Vec<_> = (0..4)
+        .map(|w| {
+            std::thread::spawn(move || {
+                for rep in 0..15 {
+                    let n = 40;
+                    let x = Sx::sym("x", n, 1).unwrap();
+                    let e = x.elements().unwrap();
+                    let mut parts = Vec::new();
+                    for i in 0..n {
+                        let j = (i + 1) % n;
+                        parts.push(
+                            e[i].sq() * e[j].exp() + (e[i].clone() * 0.5).tanh() * (w + rep) as f64,
+                        );
+                    }
+                    let f = Sx::vertcat(&parts).unwrap();
+                    let jac = f.jacobian(&x).unwrap();
+                    let fun = Function::new("j", &[("x", &x)], &[("J", &jac)]).unwrap();
+                    let v = vec![0.0; n];
+                    let nz = fun.eval(&[&v]).unwrap().remove(0);
+                    // At x = 0: dF_i/dx_i = 0.5 (w + rep) * sech^2(0) = 0.5 (w + rep).
+                    let sp = jac.sparsity().unwrap();
+                    let dense = sp.to_dense(&nz);
+                    assert_eq!(dense[3][3], 0.5 * (w + rep) as f64);
+                }
+            })
+        })
+        .collect();
+    for h in workers {
+        h.join().expect("worker thread");
+    }
+}
