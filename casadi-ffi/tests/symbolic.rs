@@ -180,14 +180,16 @@ fn function_save_load_and_map() {
 
 /// Regression: building SX Jacobians in several threads at once crashed inside CasADi
 /// (SXFunction::ad_forward) before the shim serialised its entry points. Each thread builds its
-/// own expressions (handles are !Send) and checks a derivative value.
+/// own expressions (handles are !Send) and checks a derivative value. Without the lock this test
+/// crashed in about 1 of 10 runs on the 2-core development machine (the BSM1 tests, which build
+/// larger graphs in parallel, in about 1 of 8): a race detector, not a proof.
 #[test]
 fn concurrent_symbolic_work_is_safe() {
     let workers: Vec<_> = (0..4)
         .map(|w| {
             std::thread::spawn(move || {
-                for rep in 0..15 {
-                    let n = 40;
+                for rep in 0..30 {
+                    let n = 150;
                     let x = Sx::sym("x", n, 1).unwrap();
                     let e = x.elements().unwrap();
                     let mut parts = Vec::new();
@@ -202,7 +204,8 @@ fn concurrent_symbolic_work_is_safe() {
                     let fun = Function::new("j", &[("x", &x)], &[("J", &jac)]).unwrap();
                     let v = vec![0.0; n];
                     let nz = fun.eval(&[&v]).unwrap().remove(0);
-                    // At x = 0: dF_i/dx_i = 0.5 (w + rep) * sech^2(0) = 0.5 (w + rep).
+                    // At x = 0: dF_i/dx_i = 0.5 (w + rep) * sech^2(0) = 0.5 (w + rep); the
+                    // k^2 term contributes only to column i + 2.
                     let sp = jac.sparsity().unwrap();
                     let dense = sp.to_dense(&nz);
                     assert_eq!(dense[3][3], 0.5 * (w + rep) as f64);
