@@ -50,6 +50,14 @@ impl Provenance {
     }
 }
 
+impl Provenance {
+    /// Provenance without the creation time and command line, for files that must be
+    /// byte-identical across re-runs (data sets, surrogates).
+    pub fn collect_without_time() -> Self {
+        Provenance { created_unix: 0, command: vec![], ..Self::collect() }
+    }
+}
+
 /// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename.
 /// An interrupted run leaves either the old file or the new one, never a half-written file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -1,0 +1,187 @@
+//! Data sets: excitation signals applied to the original plant (stiff simulator), sampled at the
+//! study's sampling time. One training set per plant is shared by every surrogate; a validation
+//! set (another seed) is used for the open-loop tables.
+//!
+//! Convention: row k holds the state x_k and output y_k at t_k = k ts and the input u_k applied
+//! on [t_k, t_{k+1}). y_k = g(x_k, u_k).
+pub mod rng;
+pub mod signals;
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use models::integrator::{OdeOptions, OdeStats};
+use models::simulate::{Disturbance, Simulator};
+use models::DynPlant;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::io::{write_atomic, write_json, Provenance};
+use signals::{MultiLevel, PrbsWithSteps, Signal};
+
+/// How a data set was made.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DataSpec {
+    pub plant: String,
+    /// Sampling time in model time units.
+    pub ts: f64,
+    pub samples: usize,
+    pub seed: u64,
+    pub signal: Signal,
+    /// "nominal": the published steady state.
+    pub start: String,
+    pub integrator: OdeOptions,
+}
+
+impl DataSpec {
+    /// The study's training data for `plant` (seed 1) or its validation data (seed 2).
+    pub fn study(plant: &dyn DynPlant, validation: bool) -> Result<Self> {
+        let seed = if validation { 2 } else { 1 };
+        let (lo, hi) = plant.input_bounds();
+        let (ts, samples, signal) = match plant.name() {
+            // 2-min sampling, 5000 samples, 5 levels, holds 10..16 samples (STUDY.md).
+            "alkylation" => (120.0, 5000, Signal::MultiLevel(MultiLevel { lo, hi, levels: 5, hold_min: 10, hold_max: 16 })),
+            // 30-min sampling, 5376 samples = 112 d. PRBS between 20 % and 80 % of each input's
+            // range, holds 8..48 samples (4..24 h), plus steps of up to 10 % of the PRBS range
+            // held 2..8 samples (1..4 h). The levels and holds are our choice (STUDY.md is silent).
+            "bsm1" => {
+                let at = |f: f64| lo.iter().zip(&hi).map(|(l, h)| l + f * (h - l)).collect::<Vec<_>>();
+                (
+                    1.0 / 48.0,
+                    5376,
+                    Signal::PrbsWithSteps(PrbsWithSteps {
+                        lo: at(0.2),
+                        hi: at(0.8),
+                        hold_min: 8,
+                        hold_max: 48,
+                        step_fraction: 0.1,
+                        step_hold_min: 2,
+                        step_hold_max: 8,
+                        bounds_lo: lo.clone(),
+                        bounds_hi: hi.clone(),
+                    }),
+                )
+            }
+            other => bail!("no study data settings for plant '{other}'"),
+        };
+        Ok(DataSpec { plant: plant.name().to_string(), ts, samples, seed, signal, start: "nominal".into(), integrator: OdeOptions::default() })
+    }
+
+    /// A content hash of the spec (for caching): SHA-256 of its canonical JSON.
+    pub fn hash(&self) -> String {
+        let text = serde_json::to_string(self).expect("spec serialises");
+        let digest = Sha256::digest(text.as_bytes());
+        digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// A sampled input/state/output data set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DataSet {
+    pub spec: DataSpec,
+    pub u: Vec<Vec<f64>>,
+    pub x: Vec<Vec<f64>>,
+    pub y: Vec<Vec<f64>>,
+    /// The state after the last input (x_N).
+    pub x_final: Vec<f64>,
+    pub integrator: OdeStats,
+}
+
+impl DataSet {
+    pub fn len(&self) -> usize {
+        self.u.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.u.is_empty()
+    }
+
+    /// Simulate the plant under the spec's signal. `progress(k, n)` after every sample.
+    pub fn generate(plant: &dyn DynPlant, dist: &dyn Disturbance, spec: &DataSpec, mut progress: impl FnMut(usize, usize)) -> Result<Self> {
+        if spec.plant != plant.name() {
+            bail!("data spec is for plant '{}', not '{}'", spec.plant, plant.name());
+        }
+        if spec.samples == 0 || spec.ts <= 0.0 || !spec.ts.is_finite() {
+            bail!("data spec needs samples > 0 and ts > 0 (got {} and {})", spec.samples, spec.ts);
+        }
+        let u = spec.signal.generate(spec.samples, spec.seed);
+        let mut x = match spec.start.as_str() {
+            "nominal" => plant.nominal().x,
+            other => bail!("unknown data start '{other}' (valid: nominal)"),
+        };
+        let mut sim = Simulator::new(plant, spec.integrator)?;
+        let mut xs = Vec::with_capacity(spec.samples);
+        let mut ys = Vec::with_capacity(spec.samples);
+        for k in 0..spec.samples {
+            let t0 = k as f64 * spec.ts;
+            ys.push(plant.output_f64(&x, &u[k], &dist.at(t0))?);
+            xs.push(x.clone());
+            sim.advance(&mut x, &u[k], t0, t0 + spec.ts, dist).with_context(|| format!("data sample {k}"))?;
+            progress(k + 1, spec.samples);
+        }
+        Ok(DataSet { spec: spec.clone(), u, x: xs, y: ys, x_final: x, integrator: sim.stats() })
+    }
+
+    /// Write `<stem>.csv` (t, inputs, outputs, states) and `<stem>.json` (spec, names, provenance,
+    /// statistics, and the data itself for exact reloading).
+    pub fn save(&self, dir: &Path, stem: &str, plant: &dyn DynPlant) -> Result<()> {
+        let mut text = String::new();
+        let mut header = vec!["t".to_string()];
+        header.extend(plant.input_names());
+        header.extend(plant.output_names());
+        header.extend(plant.state_names());
+        text += &header.join(",");
+        text.push('\n');
+        for k in 0..self.len() {
+            let mut row = vec![format!("{:.17e}", k as f64 * self.spec.ts)];
+            row.extend(self.u[k].iter().chain(&self.y[k]).chain(&self.x[k]).map(|v| format!("{v:.17e}")));
+            text += &row.join(",");
+            text.push('\n');
+        }
+        write_atomic(&dir.join(format!("{stem}.csv")), text.as_bytes())?;
+        let doc = serde_json::json!({
+            "schema": "mpc-compare/dataset/v1",
+            "provenance": Provenance::collect_without_time(),
+            "spec_hash": self.spec.hash(),
+            "input_names": plant.input_names(),
+            "output_names": plant.output_names(),
+            "state_names": plant.state_names(),
+            "data": self,
+        });
+        write_json(&dir.join(format!("{stem}.json")), &doc)
+    }
+
+    /// Load a data set written by [`DataSet::save`]; checks the plant and for non-finite values.
+    pub fn load(path: &Path, plant: &dyn DynPlant) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read data set {}", path.display()))?;
+        let doc: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: line {} column {}: {e}", path.display(), e.line(), e.column()))?;
+        if doc["schema"] != "mpc-compare/dataset/v1" {
+            bail!("{}: not an mpc-compare data set (schema {})", path.display(), doc["schema"]);
+        }
+        let ds: DataSet = serde_json::from_value(doc["data"].clone()).map_err(|e| anyhow::anyhow!("{}: malformed data set: {e}", path.display()))?;
+        ds.validate(plant).with_context(|| path.display().to_string())?;
+        Ok(ds)
+    }
+
+    /// Dimensions match the plant and every value is finite.
+    pub fn validate(&self, plant: &dyn DynPlant) -> Result<()> {
+        if self.spec.plant != plant.name() {
+            bail!("data set is for plant '{}', not '{}'", self.spec.plant, plant.name());
+        }
+        let n = self.u.len();
+        if self.x.len() != n || self.y.len() != n || n == 0 {
+            bail!("data set has {} inputs, {} states and {} outputs rows", n, self.x.len(), self.y.len());
+        }
+        for (what, rows, width) in [("u", &self.u, plant.nu()), ("y", &self.y, plant.ny()), ("x", &self.x, plant.nx())] {
+            for (k, r) in rows.iter().enumerate() {
+                if r.len() != width {
+                    bail!("data set row {k}: {what} has {} values, expected {width}", r.len());
+                }
+                if let Some(v) = r.iter().find(|v| !v.is_finite()) {
+                    bail!("data set row {k}: {what} contains {v}");
+                }
+            }
+        }
+        Ok(())
+    }
+}
