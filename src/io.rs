@@ -54,7 +54,11 @@ impl Provenance {
     /// Provenance without the creation time and command line, for files that must be
     /// byte-identical across re-runs (data sets, surrogates).
     pub fn collect_without_time() -> Self {
-        Provenance { created_unix: 0, command: vec![], ..Self::collect() }
+        Provenance {
+            created_unix: 0,
+            command: vec![],
+            ..Self::collect()
+        }
     }
 }
 

@@ -9,4 +9,5 @@
 pub mod data;
 pub mod io;
 pub mod sim;
+pub mod surrogate;
 pub mod units;

@@ -49,3 +49,21 @@ pub fn casadi_lib_dir() -> &'static str {
 
 /// The IPOPT version bundled with the supported wheel (casadi 3.8.2 ships Ipopt 3.14.19).
 pub const BUNDLED_IPOPT_VERSION: &str = "3.14.19";
+
+/// A valid CasADi Function name from any label: letters, digits and single underscores,
+/// starting with a letter ("pod-tpwl-5 f" -> "pod_tpwl_5_f").
+pub fn sanitize_name(label: &str) -> String {
+    let mut out = String::with_capacity(label.len() + 1);
+    for c in label.chars() {
+        if c.is_ascii_alphanumeric() {
+            out.push(c);
+        } else if !out.ends_with('_') && !out.is_empty() {
+            out.push('_');
+        }
+    }
+    let out = out.trim_end_matches('_').to_string();
+    match out.chars().next() {
+        Some(c) if c.is_ascii_alphabetic() => out,
+        _ => format!("f_{out}"),
+    }
+}

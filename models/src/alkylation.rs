@@ -216,7 +216,7 @@ const INIT_POINT: [f64; 25] = [
 ];
 
 impl PlantInfo for Alkylation {
-    fn name(&self) -> &'static str {
+    fn name(&self) -> &str {
         "alkylation"
     }
     fn nx(&self) -> usize {

@@ -34,7 +34,8 @@ pub struct OdeOptions {
     pub atol: f64,
     /// Initial step (model time units); `None` picks one from the derivative norm.
     pub h0: Option<f64>,
-    pub h_max: f64,
+    /// Largest step (model time units); `None` = unbounded.
+    pub h_max: Option<f64>,
     /// Maximum steps per `integrate` call.
     pub max_steps: usize,
 }
@@ -45,7 +46,7 @@ impl Default for OdeOptions {
             rtol: 1e-6,
             atol: 1e-6,
             h0: None,
-            h_max: f64::INFINITY,
+            h_max: None,
             max_steps: 1_000_000,
         }
     }
@@ -410,7 +411,7 @@ impl TrBdf2 {
                     }
                 }
             }
-            .min(self.options.h_max);
+            .min(self.options.h_max.unwrap_or(f64::INFINITY));
             let h_min = 1e-15 * t1.abs().max(span);
             let mut steps = 0usize;
             // Rounding can leave a remainder of a few ulps at the end of the interval; snap it.
@@ -503,7 +504,7 @@ impl TrBdf2 {
                             proposal
                         };
                     }
-                    h = h.min(self.options.h_max);
+                    h = h.min(self.options.h_max.unwrap_or(f64::INFINITY));
                 } else {
                     self.stats.rejected += 1;
                     h = hs * fac.min(0.9);

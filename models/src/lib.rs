@@ -51,3 +51,16 @@ pub fn plant_by_name(name: &str) -> Result<Box<dyn DynPlant>, ModelError> {
         ))),
     }
 }
+
+/// The economic stage cost l_e(y, u) of the original plant `plant` (default settings), for
+/// surrogates that predict the same outputs: they inherit the plant's cost instead of a copy.
+pub fn economic_cost<S: Scalar>(plant: &str, y: &[S], u: &[S]) -> Result<S, ModelError> {
+    match plant {
+        "alkylation" => Ok(Alkylation.stage_cost(y, u)),
+        "bsm1" => Ok(Bsm1::exact().stage_cost(y, u)),
+        other => Err(ModelError::Input(format!(
+            "unknown plant '{other}'; valid plants: {}",
+            PLANT_NAMES.join(", ")
+        ))),
+    }
+}

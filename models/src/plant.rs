@@ -16,7 +16,7 @@ pub struct OperatingPoint {
 /// Dimensions, names, operating point and bounds of a plant (object-safe).
 pub trait PlantInfo {
     /// Short identifier ("alkylation", "bsm1").
-    fn name(&self) -> &'static str;
+    fn name(&self) -> &str;
     fn nx(&self) -> usize;
     fn nu(&self) -> usize;
     fn ny(&self) -> usize;
@@ -146,7 +146,7 @@ impl PlantFunctions {
         let ju = xdot.jacobian(&u)?;
         let l = plant.stage_cost_sx(&y, &u)?;
         let ins = [("x", &x), ("u", &u), ("d", &d)];
-        let name = plant.name();
+        let name = casadi_ffi::sanitize_name(plant.name());
         Ok(PlantFunctions {
             f: Function::new(&format!("{name}_f"), &ins, &[("xdot", &xdot)])?,
             g: Function::new(&format!("{name}_g"), &ins, &[("y", &out)])?,

@@ -40,12 +40,27 @@ impl DataSpec {
         let (lo, hi) = plant.input_bounds();
         let (ts, samples, signal) = match plant.name() {
             // 2-min sampling, 5000 samples, 5 levels, holds 10..16 samples (STUDY.md).
-            "alkylation" => (120.0, 5000, Signal::MultiLevel(MultiLevel { lo, hi, levels: 5, hold_min: 10, hold_max: 16 })),
+            "alkylation" => (
+                120.0,
+                5000,
+                Signal::MultiLevel(MultiLevel {
+                    lo,
+                    hi,
+                    levels: 5,
+                    hold_min: 10,
+                    hold_max: 16,
+                }),
+            ),
             // 30-min sampling, 5376 samples = 112 d. PRBS between 20 % and 80 % of each input's
             // range, holds 8..48 samples (4..24 h), plus steps of up to 10 % of the PRBS range
             // held 2..8 samples (1..4 h). The levels and holds are our choice (STUDY.md is silent).
             "bsm1" => {
-                let at = |f: f64| lo.iter().zip(&hi).map(|(l, h)| l + f * (h - l)).collect::<Vec<_>>();
+                let at = |f: f64| {
+                    lo.iter()
+                        .zip(&hi)
+                        .map(|(l, h)| l + f * (h - l))
+                        .collect::<Vec<_>>()
+                };
                 (
                     1.0 / 48.0,
                     5376,
@@ -64,7 +79,15 @@ impl DataSpec {
             }
             other => bail!("no study data settings for plant '{other}'"),
         };
-        Ok(DataSpec { plant: plant.name().to_string(), ts, samples, seed, signal, start: "nominal".into(), integrator: OdeOptions::default() })
+        Ok(DataSpec {
+            plant: plant.name().to_string(),
+            ts,
+            samples,
+            seed,
+            signal,
+            start: "nominal".into(),
+            integrator: OdeOptions::default(),
+        })
     }
 
     /// A content hash of the spec (for caching): SHA-256 of its canonical JSON.
@@ -96,12 +119,25 @@ impl DataSet {
     }
 
     /// Simulate the plant under the spec's signal. `progress(k, n)` after every sample.
-    pub fn generate(plant: &dyn DynPlant, dist: &dyn Disturbance, spec: &DataSpec, mut progress: impl FnMut(usize, usize)) -> Result<Self> {
+    pub fn generate(
+        plant: &dyn DynPlant,
+        dist: &dyn Disturbance,
+        spec: &DataSpec,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<Self> {
         if spec.plant != plant.name() {
-            bail!("data spec is for plant '{}', not '{}'", spec.plant, plant.name());
+            bail!(
+                "data spec is for plant '{}', not '{}'",
+                spec.plant,
+                plant.name()
+            );
         }
         if spec.samples == 0 || spec.ts <= 0.0 || !spec.ts.is_finite() {
-            bail!("data spec needs samples > 0 and ts > 0 (got {} and {})", spec.samples, spec.ts);
+            bail!(
+                "data spec needs samples > 0 and ts > 0 (got {} and {})",
+                spec.samples,
+                spec.ts
+            );
         }
         let u = spec.signal.generate(spec.samples, spec.seed);
         let mut x = match spec.start.as_str() {
@@ -115,10 +151,18 @@ impl DataSet {
             let t0 = k as f64 * spec.ts;
             ys.push(plant.output_f64(&x, &u[k], &dist.at(t0))?);
             xs.push(x.clone());
-            sim.advance(&mut x, &u[k], t0, t0 + spec.ts, dist).with_context(|| format!("data sample {k}"))?;
+            sim.advance(&mut x, &u[k], t0, t0 + spec.ts, dist)
+                .with_context(|| format!("data sample {k}"))?;
             progress(k + 1, spec.samples);
         }
-        Ok(DataSet { spec: spec.clone(), u, x: xs, y: ys, x_final: x, integrator: sim.stats() })
+        Ok(DataSet {
+            spec: spec.clone(),
+            u,
+            x: xs,
+            y: ys,
+            x_final: x,
+            integrator: sim.stats(),
+        })
     }
 
     /// Write `<stem>.csv` (t, inputs, outputs, states) and `<stem>.json` (spec, names, provenance,
@@ -133,7 +177,13 @@ impl DataSet {
         text.push('\n');
         for k in 0..self.len() {
             let mut row = vec![format!("{:.17e}", k as f64 * self.spec.ts)];
-            row.extend(self.u[k].iter().chain(&self.y[k]).chain(&self.x[k]).map(|v| format!("{v:.17e}")));
+            row.extend(
+                self.u[k]
+                    .iter()
+                    .chain(&self.y[k])
+                    .chain(&self.x[k])
+                    .map(|v| format!("{v:.17e}")),
+            );
             text += &row.join(",");
             text.push('\n');
         }
@@ -152,30 +202,59 @@ impl DataSet {
 
     /// Load a data set written by [`DataSet::save`]; checks the plant and for non-finite values.
     pub fn load(path: &Path, plant: &dyn DynPlant) -> Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read data set {}", path.display()))?;
-        let doc: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: line {} column {}: {e}", path.display(), e.line(), e.column()))?;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read data set {}", path.display()))?;
+        let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: line {} column {}: {e}",
+                path.display(),
+                e.line(),
+                e.column()
+            )
+        })?;
         if doc["schema"] != "mpc-compare/dataset/v1" {
-            bail!("{}: not an mpc-compare data set (schema {})", path.display(), doc["schema"]);
+            bail!(
+                "{}: not an mpc-compare data set (schema {})",
+                path.display(),
+                doc["schema"]
+            );
         }
-        let ds: DataSet = serde_json::from_value(doc["data"].clone()).map_err(|e| anyhow::anyhow!("{}: malformed data set: {e}", path.display()))?;
-        ds.validate(plant).with_context(|| path.display().to_string())?;
+        let ds: DataSet = serde_json::from_value(doc["data"].clone())
+            .map_err(|e| anyhow::anyhow!("{}: malformed data set: {e}", path.display()))?;
+        ds.validate(plant)
+            .with_context(|| path.display().to_string())?;
         Ok(ds)
     }
 
     /// Dimensions match the plant and every value is finite.
     pub fn validate(&self, plant: &dyn DynPlant) -> Result<()> {
         if self.spec.plant != plant.name() {
-            bail!("data set is for plant '{}', not '{}'", self.spec.plant, plant.name());
+            bail!(
+                "data set is for plant '{}', not '{}'",
+                self.spec.plant,
+                plant.name()
+            );
         }
         let n = self.u.len();
         if self.x.len() != n || self.y.len() != n || n == 0 {
-            bail!("data set has {} inputs, {} states and {} outputs rows", n, self.x.len(), self.y.len());
+            bail!(
+                "data set has {} inputs, {} states and {} outputs rows",
+                n,
+                self.x.len(),
+                self.y.len()
+            );
         }
-        for (what, rows, width) in [("u", &self.u, plant.nu()), ("y", &self.y, plant.ny()), ("x", &self.x, plant.nx())] {
+        for (what, rows, width) in [
+            ("u", &self.u, plant.nu()),
+            ("y", &self.y, plant.ny()),
+            ("x", &self.x, plant.nx()),
+        ] {
             for (k, r) in rows.iter().enumerate() {
                 if r.len() != width {
-                    bail!("data set row {k}: {what} has {} values, expected {width}", r.len());
+                    bail!(
+                        "data set row {k}: {what} has {} values, expected {width}",
+                        r.len()
+                    );
                 }
                 if let Some(v) = r.iter().find(|v| !v.is_finite()) {
                     bail!("data set row {k}: {what} contains {v}");

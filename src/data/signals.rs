@@ -51,13 +51,16 @@ impl Signal {
                     let mut col = Vec::with_capacity(n);
                     while col.len() < n {
                         let level = rng.int(0, s.levels - 1);
-                        let v = s.lo[j] + (s.hi[j] - s.lo[j]) * level as f64 / (s.levels - 1) as f64;
+                        let v =
+                            s.lo[j] + (s.hi[j] - s.lo[j]) * level as f64 / (s.levels - 1) as f64;
                         let hold = rng.int(s.hold_min, s.hold_max);
                         col.extend(std::iter::repeat_n(v, hold.min(n - col.len())));
                     }
                     cols.push(col);
                 }
-                (0..n).map(|k| (0..nu).map(|j| cols[j][k]).collect()).collect()
+                (0..n)
+                    .map(|k| (0..nu).map(|j| cols[j][k]).collect())
+                    .collect()
             }
             Signal::PrbsWithSteps(s) => {
                 let nu = s.lo.len();
@@ -84,7 +87,9 @@ impl Signal {
                     }
                     cols.push(col);
                 }
-                (0..n).map(|k| (0..nu).map(|j| cols[j][k]).collect()).collect()
+                (0..n)
+                    .map(|k| (0..nu).map(|j| cols[j][k]).collect())
+                    .collect()
             }
         }
     }
@@ -96,7 +101,13 @@ mod tests {
 
     #[test]
     fn multilevel_uses_levels_and_holds() {
-        let s = Signal::MultiLevel(MultiLevel { lo: vec![-1.0; 2], hi: vec![1.0; 2], levels: 5, hold_min: 10, hold_max: 16 });
+        let s = Signal::MultiLevel(MultiLevel {
+            lo: vec![-1.0; 2],
+            hi: vec![1.0; 2],
+            levels: 5,
+            hold_min: 10,
+            hold_max: 16,
+        });
         let u = s.generate(500, 3);
         assert_eq!(u.len(), 500);
         for row in &u {

@@ -221,7 +221,7 @@ impl Bsm1 {
 }
 
 impl PlantInfo for Bsm1 {
-    fn name(&self) -> &'static str {
+    fn name(&self) -> &str {
         "bsm1"
     }
     fn nx(&self) -> usize {

@@ -1,0 +1,284 @@
+//! Proper orthogonal decomposition and the POD-projected TPWL model.
+//!
+//! Snapshots are scaled deviations from the nominal state, X = [S^-1 (x_k - x_ref)]_k with
+//! S = diag(s) the TPWL state scale; X = U Sigma V^T (thin SVD, faer), x ~ x_ref + S U_k z.
+//! The reduced model precomputes, for every TPWL point i (a_i = S^-1 (x_ref - x_i)):
+//!
+//! ```text
+//! dz/dt = sum_i w_i [ Ahat_i z + Bhat_i (u - u_i) + chat_i ],   Ahat_i = U^T S^-1 A_i S U,
+//!         Bhat_i = U^T S^-1 B_i,  chat_i = U^T S^-1 (f_i + A_i S a_i)
+//! y     = sum_i w_i [ Chat_i z + D_i (u - u_i) + ghat_i ],      Chat_i = C_i S U,
+//!         ghat_i = g_i + C_i S a_i
+//! delta_i(z) = (|z + p_i|^2 + r_i) / n,  p_i = U^T a_i,  r_i = |a_i|^2 - |p_i|^2
+//! ```
+//!
+//! so the reduced model never forms n-dimensional vectors: delta_i equals the TPWL distance of
+//! x(z) exactly, because U has orthonormal columns.
+use anyhow::{bail, Result};
+use models::{OperatingPoint, Plant, PlantInfo, Scalar};
+use serde::{Deserialize, Serialize};
+
+use super::linalg::{thin_svd, Matrix};
+use super::tpwl::{mat_vec, softmax_weights, Signature, Tpwl, BETA};
+use crate::data::DataSet;
+
+/// A POD basis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PodBasis {
+    /// n x k, orthonormal columns.
+    pub u: Matrix,
+    pub singular_values: Vec<f64>,
+    pub x_ref: Vec<f64>,
+    pub scale: Vec<f64>,
+}
+
+/// How to choose the POD order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PodOrder {
+    Fixed(usize),
+    /// Smallest k whose singular values hold this fraction of the energy (sum sigma^2).
+    Energy(f64),
+}
+
+impl PodBasis {
+    pub fn fit(data: &DataSet, x_ref: &[f64], scale: &[f64], order: PodOrder) -> Result<Self> {
+        let n = x_ref.len();
+        let snaps = Matrix::from_fn(n, data.len(), |i, k| (data.x[k][i] - x_ref[i]) / scale[i]);
+        let (u, s, _) = thin_svd(&snaps)?;
+        let k = match order {
+            PodOrder::Fixed(k) => k,
+            PodOrder::Energy(frac) => {
+                let total: f64 = s.iter().map(|v| v * v).sum();
+                let mut acc = 0.0;
+                let mut k = s.len();
+                for (i, v) in s.iter().enumerate() {
+                    acc += v * v;
+                    if acc >= frac * total {
+                        k = i + 1;
+                        break;
+                    }
+                }
+                k
+            }
+        };
+        if k == 0 || k > n {
+            bail!("POD order must be in 1..={n}, got {k}");
+        }
+        Ok(PodBasis {
+            u: u.cols_range(0, k),
+            singular_values: s,
+            x_ref: x_ref.to_vec(),
+            scale: scale.to_vec(),
+        })
+    }
+
+    pub fn order(&self) -> usize {
+        self.u.cols
+    }
+
+    /// z = U^T S^-1 (x - x_ref).
+    pub fn project(&self, x: &[f64]) -> Vec<f64> {
+        let e: Vec<f64> = (0..x.len())
+            .map(|i| (x[i] - self.x_ref[i]) / self.scale[i])
+            .collect();
+        self.u.transpose().mul_vec(&e)
+    }
+
+    /// x = x_ref + S U z.
+    pub fn lift(&self, z: &[f64]) -> Vec<f64> {
+        let v = self.u.mul_vec(z);
+        (0..v.len())
+            .map(|i| self.x_ref[i] + self.scale[i] * v[i])
+            .collect()
+    }
+}
+
+/// The reduced matrices of one TPWL point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReducedPoint {
+    pub a: Matrix,
+    pub b: Matrix,
+    pub c_vec: Vec<f64>,
+    pub c: Matrix,
+    pub dm: Matrix,
+    pub g: Vec<f64>,
+    pub u: Vec<f64>,
+    pub p: Vec<f64>,
+    pub r: f64,
+}
+
+/// POD-TPWL: the TPWL model projected on a POD basis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PodTpwl {
+    pub name: String,
+    pub signature: Signature,
+    pub nx_full: usize,
+    pub basis: PodBasis,
+    pub points: Vec<ReducedPoint>,
+    pub spacing: f64,
+    pub point_samples: Vec<usize>,
+}
+
+impl PodTpwl {
+    /// Project `tpwl` on a basis fitted to the same training data.
+    pub fn fit(tpwl: &Tpwl, data: &DataSet, order: PodOrder) -> Result<Self> {
+        let basis = PodBasis::fit(data, &tpwl.x_nominal, &tpwl.scale, order)?;
+        let n = tpwl.nx;
+        let k = basis.order();
+        let s = &tpwl.scale;
+        let su = Matrix::from_fn(n, k, |i, j| s[i] * basis.u.get(i, j));
+        let ut = basis.u.transpose();
+        let ut_sinv = Matrix::from_fn(k, n, |i, j| ut.get(i, j) / s[j]);
+        let points = tpwl
+            .points
+            .iter()
+            .map(|p| {
+                let a_i: Vec<f64> = (0..n)
+                    .map(|j| (tpwl.x_nominal[j] - p.x[j]) / s[j])
+                    .collect();
+                let s_a: Vec<f64> = (0..n).map(|j| s[j] * a_i[j]).collect();
+                let a_sa = p.a.mul_vec(&s_a);
+                let fc: Vec<f64> = (0..n).map(|j| p.f[j] + a_sa[j]).collect();
+                let pp = ut.mul_vec(&a_i);
+                let r =
+                    a_i.iter().map(|v| v * v).sum::<f64>() - pp.iter().map(|v| v * v).sum::<f64>();
+                let c_sa = p.c.mul_vec(&s_a);
+                ReducedPoint {
+                    a: ut_sinv.matmul(&p.a).matmul(&su),
+                    b: ut_sinv.matmul(&p.b),
+                    c_vec: ut_sinv.mul_vec(&fc),
+                    c: p.c.matmul(&su),
+                    dm: p.dm.clone(),
+                    g: (0..p.g.len()).map(|j| p.g[j] + c_sa[j]).collect(),
+                    u: p.u.clone(),
+                    p: pp,
+                    r: r.max(0.0),
+                }
+            })
+            .collect();
+        Ok(PodTpwl {
+            name: format!("pod-{}", tpwl.name),
+            signature: tpwl.signature.clone(),
+            nx_full: n,
+            basis,
+            points,
+            spacing: tpwl.spacing,
+            point_samples: tpwl.point_samples.clone(),
+        })
+    }
+
+    fn weights<S: Scalar>(&self, z: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            return vec![S::c(1.0)];
+        }
+        let n = self.nx_full as f64;
+        let deltas: Vec<S> = self
+            .points
+            .iter()
+            .map(|p| {
+                let mut acc = S::c(p.r);
+                for j in 0..z.len() {
+                    acc = acc + (z[j].clone() + p.p[j]).sq();
+                }
+                acc / n
+            })
+            .collect();
+        softmax_weights(&deltas, BETA / self.spacing)
+    }
+
+    fn combine<S: Scalar>(
+        &self,
+        z: &[S],
+        u: &[S],
+        out_dim: usize,
+        term: impl Fn(&ReducedPoint, &[S], &[S]) -> Vec<S>,
+    ) -> Vec<S> {
+        let w = self.weights(z);
+        let mut out: Option<Vec<S>> = None;
+        for (p, wi) in self.points.iter().zip(w) {
+            let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
+            let v: Vec<S> = term(p, z, &du)
+                .into_iter()
+                .map(|t| t * wi.clone())
+                .collect();
+            debug_assert_eq!(v.len(), out_dim);
+            out = Some(match out {
+                None => v,
+                Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
+            });
+        }
+        out.expect("at least one point")
+    }
+}
+
+impl PlantInfo for PodTpwl {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn nx(&self) -> usize {
+        self.basis.order()
+    }
+    fn nu(&self) -> usize {
+        self.signature.u_lo.len()
+    }
+    fn ny(&self) -> usize {
+        self.signature.output_names.len()
+    }
+    fn nd(&self) -> usize {
+        0
+    }
+    fn time_unit(&self) -> &'static str {
+        if self.signature.time_unit == "d" {
+            "d"
+        } else {
+            "s"
+        }
+    }
+    fn state_names(&self) -> Vec<String> {
+        (1..=self.nx()).map(|i| format!("z{i}")).collect()
+    }
+    fn input_names(&self) -> Vec<String> {
+        self.signature.input_names.clone()
+    }
+    fn output_names(&self) -> Vec<String> {
+        self.signature.output_names.clone()
+    }
+    fn nominal(&self) -> OperatingPoint {
+        OperatingPoint {
+            x: vec![0.0; self.nx()],
+            u: self.signature.u_nominal.clone(),
+            d: vec![],
+        }
+    }
+    fn input_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.signature.u_lo.clone(), self.signature.u_hi.clone())
+    }
+}
+
+impl Plant for PodTpwl {
+    fn rhs<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+        let k = self.nx();
+        self.combine(z, u, k, |p, z, du| {
+            let az = mat_vec(&p.a, z);
+            let bu = mat_vec(&p.b, du);
+            (0..k)
+                .map(|j| az[j].clone() + bu[j].clone() + p.c_vec[j])
+                .collect()
+        })
+    }
+    fn output<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+        let ny = self.ny();
+        self.combine(z, u, ny, |p, z, du| {
+            let cz = mat_vec(&p.c, z);
+            let dy = mat_vec(&p.dm, du);
+            (0..ny)
+                .map(|j| cz[j].clone() + dy[j].clone() + p.g[j])
+                .collect()
+        })
+    }
+    /// The original plant's l_e(y, u) on the surrogate's outputs.
+    fn stage_cost<S: Scalar>(&self, y: &[S], u: &[S]) -> S {
+        models::economic_cost(&self.signature.plant, y, u)
+            .expect("a surrogate is fitted on a known plant")
+    }
+}

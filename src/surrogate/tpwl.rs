@@ -1,0 +1,324 @@
+//! Trajectory piecewise-linear models (Rewienski & White 2003) with smooth weights:
+//!
+//! ```text
+//! dx/dt = sum_i w_i(x) [ f_i + A_i (x - x_i) + B_i (u - u_i) ]
+//! y     = sum_i w_i(x) [ g_i + C_i (x - x_i) + D_i (u - u_i) ]
+//! ```
+//!
+//! Weights (C-infinity, normalised, 1 at a point when the others are far):
+//!
+//! ```text
+//! delta_i(x) = (1/n) sum_k ((x_k - x_i,k) / s_k)^2        (scaled squared distance)
+//! w_i(x)     = exp(-beta (delta_i - m) / D) / sum_j exp(-beta (delta_j - m) / D)
+//! ```
+//!
+//! with s the state scale (training-data standard deviation, floored), D the smallest scaled
+//! squared distance between two linearisation points, beta = 25 (Rewienski & White's value) and
+//! m = min_j delta_j, a shift that leaves w unchanged and only prevents underflow.
+//!
+//! Points are chosen along the training trajectory by the distance rule: the first state is a
+//! point, and a state becomes a new point when its scaled distance to every existing point
+//! exceeds a threshold; the threshold is bisected until exactly `s` points are chosen.
+use anyhow::{bail, Result};
+use models::{OperatingPoint, Plant, PlantInfo, Scalar};
+use serde::{Deserialize, Serialize};
+
+use super::linalg::Matrix;
+use super::linearize::{LinPoint, Linearizer};
+use crate::data::DataSet;
+
+/// Weight sharpness (Rewienski & White use 25).
+pub const BETA: f64 = 25.0;
+
+/// Names and dimensions shared by the TPWL family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Signature {
+    pub plant: String,
+    pub time_unit: String,
+    pub input_names: Vec<String>,
+    pub output_names: Vec<String>,
+    pub u_lo: Vec<f64>,
+    pub u_hi: Vec<f64>,
+    pub u_nominal: Vec<f64>,
+}
+
+impl Signature {
+    pub fn of(plant: &dyn models::DynPlant) -> Self {
+        let (u_lo, u_hi) = plant.input_bounds();
+        Signature {
+            plant: plant.name().to_string(),
+            time_unit: plant.time_unit().to_string(),
+            input_names: plant.input_names(),
+            output_names: plant.output_names(),
+            u_lo,
+            u_hi,
+            u_nominal: plant.nominal().u,
+        }
+    }
+}
+
+/// A fitted TPWL model (full state).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tpwl {
+    pub name: String,
+    pub signature: Signature,
+    pub nx: usize,
+    pub points: Vec<LinPoint>,
+    /// State scale s (distances and POD).
+    pub scale: Vec<f64>,
+    /// Smallest scaled squared distance between two points (1 for a single point).
+    pub spacing: f64,
+    pub x_nominal: Vec<f64>,
+    /// Indices of the chosen points in the training data.
+    pub point_samples: Vec<usize>,
+}
+
+/// State scale: per-state standard deviation over the data, floored at 1e-3 of the mean
+/// magnitude (and 1e-9), so constant states do not divide by zero.
+pub fn state_scale(data: &DataSet) -> Vec<f64> {
+    let n = data.x[0].len();
+    let len = data.len() as f64;
+    (0..n)
+        .map(|k| {
+            let mean = data.x.iter().map(|x| x[k]).sum::<f64>() / len;
+            let var = data.x.iter().map(|x| (x[k] - mean).powi(2)).sum::<f64>() / len;
+            let mag = data.x.iter().map(|x| x[k].abs()).sum::<f64>() / len;
+            var.sqrt().max(1e-3 * mag).max(1e-9)
+        })
+        .collect()
+}
+
+fn scaled_dist2(a: &[f64], b: &[f64], s: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .zip(s)
+        .map(|((x, y), s)| ((x - y) / s).powi(2))
+        .sum::<f64>()
+        / a.len() as f64
+}
+
+/// Indices of the points the distance rule picks with threshold `delta` (scaled squared distance).
+fn pick(data: &DataSet, scale: &[f64], delta: f64) -> Vec<usize> {
+    let mut pts = vec![0usize];
+    for k in 1..data.len() {
+        let near = pts
+            .iter()
+            .map(|&p| scaled_dist2(&data.x[k], &data.x[p], scale))
+            .fold(f64::INFINITY, f64::min);
+        if near > delta {
+            pts.push(k);
+        }
+    }
+    pts
+}
+
+/// Choose exactly `s` points by bisection on the threshold.
+pub fn choose_points(data: &DataSet, scale: &[f64], s: usize) -> Result<Vec<usize>> {
+    if s == 0 {
+        bail!("TPWL needs at least one linearisation point");
+    }
+    if s == 1 {
+        return Ok(vec![0]);
+    }
+    let max_d = data
+        .x
+        .iter()
+        .map(|x| scaled_dist2(x, &data.x[0], scale))
+        .fold(0.0, f64::max);
+    let (mut lo, mut hi) = (0.0, max_d * 4.0 + 1e-12);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        let n = pick(data, scale, mid).len();
+        if n == s {
+            return Ok(pick(data, scale, mid));
+        }
+        if n > s {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    bail!("the distance rule cannot select exactly {s} points on this trajectory")
+}
+
+impl Tpwl {
+    /// Fit on the training data with `s` points; each point is linearised at (x_k, u_k).
+    pub fn fit(plant: &dyn models::DynPlant, data: &DataSet, s: usize) -> Result<Self> {
+        data.validate(plant)?;
+        let scale = state_scale(data);
+        let idx = choose_points(data, &scale, s)?;
+        let lin = Linearizer::new(plant)?;
+        let d = plant.nominal().d;
+        let points: Vec<LinPoint> = idx
+            .iter()
+            .map(|&k| lin.at(&data.x[k], &data.u[k], &d))
+            .collect::<Result<_>>()?;
+        let mut spacing = f64::INFINITY;
+        for i in 0..points.len() {
+            for j in i + 1..points.len() {
+                spacing = spacing.min(scaled_dist2(&points[i].x, &points[j].x, &scale));
+            }
+        }
+        if !spacing.is_finite() {
+            spacing = 1.0;
+        }
+        if spacing <= 0.0 {
+            bail!("two TPWL points coincide; the training data do not excite the plant enough");
+        }
+        Ok(Tpwl {
+            name: format!("tpwl-{s}"),
+            signature: Signature::of(plant),
+            nx: plant.nx(),
+            points,
+            scale,
+            spacing,
+            x_nominal: plant.nominal().x,
+            point_samples: idx,
+        })
+    }
+
+    /// Normalised weights at x (generic scalar).
+    pub fn weights<S: Scalar>(&self, x: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            return vec![S::c(1.0)];
+        }
+        let n = self.nx as f64;
+        let deltas: Vec<S> = self
+            .points
+            .iter()
+            .map(|p| {
+                let mut acc = S::c(0.0);
+                for k in 0..self.nx {
+                    let e = (x[k].clone() - p.x[k]) / self.scale[k];
+                    acc = acc + e.sq();
+                }
+                acc / n
+            })
+            .collect();
+        softmax_weights(&deltas, BETA / self.spacing)
+    }
+}
+
+/// w_i = exp(-c (delta_i - m)) / sum_j exp(-c (delta_j - m)), m = min_j delta_j.
+pub fn softmax_weights<S: Scalar>(deltas: &[S], c: f64) -> Vec<S> {
+    let m = deltas
+        .iter()
+        .skip(1)
+        .fold(deltas[0].clone(), |a, b| a.min(b));
+    let e: Vec<S> = deltas
+        .iter()
+        .map(|d| ((d.clone() - m.clone()) * -c).exp())
+        .collect();
+    let total = e.iter().skip(1).fold(e[0].clone(), |a, b| a + b.clone());
+    e.into_iter().map(|v| v / total.clone()).collect()
+}
+
+/// sum_j M_ij v_j skipping structural zeros (M row-major).
+pub fn mat_vec<S: Scalar>(m: &Matrix, v: &[S]) -> Vec<S> {
+    (0..m.rows)
+        .map(|i| {
+            let mut acc: Option<S> = None;
+            for (j, &a) in m.row(i).iter().enumerate() {
+                if a != 0.0 {
+                    let t = v[j].clone() * a;
+                    acc = Some(match acc {
+                        None => t,
+                        Some(s) => s + t,
+                    });
+                }
+            }
+            acc.unwrap_or_else(|| S::c(0.0))
+        })
+        .collect()
+}
+
+impl PlantInfo for Tpwl {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn nx(&self) -> usize {
+        self.nx
+    }
+    fn nu(&self) -> usize {
+        self.signature.u_lo.len()
+    }
+    fn ny(&self) -> usize {
+        self.signature.output_names.len()
+    }
+    fn nd(&self) -> usize {
+        0
+    }
+    fn time_unit(&self) -> &'static str {
+        if self.signature.time_unit == "d" {
+            "d"
+        } else {
+            "s"
+        }
+    }
+    fn state_names(&self) -> Vec<String> {
+        (1..=self.nx).map(|i| format!("x{i}")).collect()
+    }
+    fn input_names(&self) -> Vec<String> {
+        self.signature.input_names.clone()
+    }
+    fn output_names(&self) -> Vec<String> {
+        self.signature.output_names.clone()
+    }
+    fn nominal(&self) -> OperatingPoint {
+        OperatingPoint {
+            x: self.x_nominal.clone(),
+            u: self.signature.u_nominal.clone(),
+            d: vec![],
+        }
+    }
+    fn input_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.signature.u_lo.clone(), self.signature.u_hi.clone())
+    }
+}
+
+impl Plant for Tpwl {
+    fn rhs<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+        let w = self.weights(x);
+        let mut out: Option<Vec<S>> = None;
+        for (p, wi) in self.points.iter().zip(w) {
+            let dx: Vec<S> = (0..self.nx).map(|k| x[k].clone() - p.x[k]).collect();
+            let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
+            let ax = mat_vec(&p.a, &dx);
+            let bu = mat_vec(&p.b, &du);
+            let v: Vec<S> = (0..self.nx)
+                .map(|k| (ax[k].clone() + bu[k].clone() + p.f[k]) * wi.clone())
+                .collect();
+            out = Some(match out {
+                None => v,
+                Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
+            });
+        }
+        out.expect("at least one point")
+    }
+
+    fn output<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+        let w = self.weights(x);
+        let ny = self.ny();
+        let mut out: Option<Vec<S>> = None;
+        for (p, wi) in self.points.iter().zip(w) {
+            let dx: Vec<S> = (0..self.nx).map(|k| x[k].clone() - p.x[k]).collect();
+            let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
+            let cx = mat_vec(&p.c, &dx);
+            let du_y = mat_vec(&p.dm, &du);
+            let v: Vec<S> = (0..ny)
+                .map(|k| (cx[k].clone() + du_y[k].clone() + p.g[k]) * wi.clone())
+                .collect();
+            out = Some(match out {
+                None => v,
+                Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
+            });
+        }
+        out.expect("at least one point")
+    }
+
+    /// The original plant's l_e(y, u) on the surrogate's outputs.
+    fn stage_cost<S: Scalar>(&self, y: &[S], u: &[S]) -> S {
+        models::economic_cost(&self.signature.plant, y, u)
+            .expect("a surrogate is fitted on a known plant")
+    }
+}

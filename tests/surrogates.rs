@@ -1,0 +1,138 @@
+//! Cross-checks of the TPWL/POD family: two routes that must agree.
+use casadi_ffi::{Expr, Sx};
+use models::{Alkylation, DynPlant, PlantFunctions};
+use mpc_compare::data::{DataSet, DataSpec};
+use mpc_compare::surrogate::linearize::Linearizer;
+use mpc_compare::surrogate::pod::{PodOrder, PodTpwl};
+use mpc_compare::surrogate::tpwl::Tpwl;
+
+/// A short alkylation training set (the study's signal, 400 samples).
+fn short_data() -> DataSet {
+    let plant = Alkylation;
+    let mut spec = DataSpec::study(&plant, false).unwrap();
+    spec.samples = 400;
+    DataSet::generate(
+        &plant,
+        &models::simulate::ConstantDisturbance(vec![]),
+        &spec,
+        |_, _| {},
+    )
+    .unwrap()
+}
+
+#[test]
+fn tpwl_with_one_point_is_the_linearisation_there() {
+    let plant = Alkylation;
+    let data = short_data();
+    let tpwl = Tpwl::fit(&plant, &data, 1).unwrap();
+    let p = &tpwl.points[0];
+    // At the point itself: f(x_1, u_1) exactly, and the Jacobian equals A_1 (the TPWL model's own
+    // symbolic Jacobian, computed by CasADi, against the plant's linearisation).
+    let f = tpwl.rhs_f64(&p.x, &p.u, &[]).unwrap();
+    let f_plant = plant.rhs_f64(&p.x, &p.u, &[]).unwrap();
+    for i in 0..25 {
+        assert!(
+            (f[i] - f_plant[i]).abs() <= 1e-12 * f_plant[i].abs().max(1e-9),
+            "f[{i}]"
+        );
+    }
+    let fun = PlantFunctions::new(&tpwl).unwrap();
+    let jac = fun.jac_x.eval(&[&p.x, &p.u, &[]]).unwrap().remove(0);
+    let sp = fun.jac_x.sparsity_out(0).unwrap();
+    let dense = sp.to_dense(&jac);
+    let lin = Linearizer::new(&plant)
+        .unwrap()
+        .at(&p.x, &p.u, &[])
+        .unwrap();
+    for i in 0..25 {
+        for j in 0..25 {
+            assert!(
+                (dense[i][j] - lin.a.get(i, j)).abs() <= 1e-12 * lin.a.get(i, j).abs().max(1e-12),
+                "A[{i}][{j}]"
+            );
+        }
+    }
+    // Away from the point it is affine: f_1 + A_1 dx + B_1 du.
+    let x: Vec<f64> = p.x.iter().map(|v| v * 1.01).collect();
+    let u = vec![0.3; 7];
+    let f = tpwl.rhs_f64(&x, &u, &[]).unwrap();
+    let dx: Vec<f64> = (0..25).map(|k| x[k] - p.x[k]).collect();
+    let du: Vec<f64> = (0..7).map(|k| u[k] - p.u[k]).collect();
+    let ax = lin.a.mul_vec(&dx);
+    let bu = lin.b.mul_vec(&du);
+    for i in 0..25 {
+        let want = lin.f[i] + ax[i] + bu[i];
+        assert!(
+            (f[i] - want).abs() <= 1e-9 * want.abs().max(1.0),
+            "affine f[{i}] {} vs {want}",
+            f[i]
+        );
+    }
+}
+
+#[test]
+fn pod_with_full_order_reproduces_tpwl() {
+    let plant = Alkylation;
+    let data = short_data();
+    let tpwl = Tpwl::fit(&plant, &data, 3).unwrap();
+    assert_eq!(tpwl.points.len(), 3);
+    let pod = PodTpwl::fit(&tpwl, &data, PodOrder::Fixed(25)).unwrap();
+    for &k in &[0usize, 57, 199, 333] {
+        let x = &data.x[k];
+        let u = &data.u[k];
+        let z = pod.basis.project(x);
+        let lifted = pod.basis.lift(&z);
+        for i in 0..25 {
+            assert!(
+                (lifted[i] - x[i]).abs() <= 1e-9 * x[i].abs(),
+                "lift(project(x)) = x"
+            );
+        }
+        let fz = pod.rhs_f64(&z, u, &[]).unwrap();
+        let fx = tpwl.rhs_f64(x, u, &[]).unwrap();
+        // dx/dt = S U dz/dt
+        let back: Vec<f64> = {
+            let v = pod.basis.u.mul_vec(&fz);
+            (0..25).map(|i| pod.basis.scale[i] * v[i]).collect()
+        };
+        for i in 0..25 {
+            assert!(
+                (back[i] - fx[i]).abs() <= 1e-8 * fx[i].abs().max(1e-6),
+                "sample {k} state {i}: {} vs {}",
+                back[i],
+                fx[i]
+            );
+        }
+        let yz = pod.output_f64(&z, u, &[]).unwrap();
+        let yx = tpwl.output_f64(x, u, &[]).unwrap();
+        assert!((yz[0] - yx[0]).abs() <= 1e-9 * yx[0].abs());
+    }
+    // Weights are symbolic-smooth: the Hessian of the weighted model exists (CasADi builds it).
+    let z = Sx::sym("z", 25, 1).unwrap();
+    let u = Sx::sym("u", 7, 1).unwrap();
+    let f = pod.rhs_sx(&z, &u, &Sx::zeros(0, 1).unwrap()).unwrap();
+    let h = f.at(0).unwrap().hessian(&z).unwrap();
+    assert_eq!(h.dims().0, 25);
+}
+
+#[test]
+fn same_seed_gives_identical_data() {
+    let a = short_data();
+    let b = short_data();
+    assert!(a == b, "same seed must give identical data");
+    let dir = tempfile::tempdir().unwrap();
+    a.save(dir.path(), "a", &Alkylation).unwrap();
+    b.save(dir.path(), "b", &Alkylation).unwrap();
+    for ext in ["csv", "json"] {
+        let fa = std::fs::read(dir.path().join(format!("a.{ext}"))).unwrap();
+        let fb = std::fs::read(dir.path().join(format!("b.{ext}"))).unwrap();
+        assert!(fa == fb, "{ext} files differ");
+    }
+    let back = DataSet::load(&dir.path().join("a.json"), &Alkylation).unwrap();
+    assert!(back == a, "a saved data set reloads bit-exactly");
+    let err = DataSet::load(&dir.path().join("a.json"), &models::Bsm1::exact()).unwrap_err();
+    assert!(
+        format!("{err:#}").contains("is for plant 'alkylation', not 'bsm1'"),
+        "{err:#}"
+    );
+}
