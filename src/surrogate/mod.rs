@@ -4,4 +4,5 @@
 pub mod linalg;
 pub mod linearize;
 pub mod pod;
+pub mod subspace;
 pub mod tpwl;
