@@ -3,6 +3,7 @@
 //! linearisation, POD, dense linear algebra).
 pub mod linalg;
 pub mod linearize;
+pub mod nn;
 pub mod pod;
 pub mod subspace;
 pub mod tpwl;

@@ -84,11 +84,21 @@ fn hankel(w: &[Vec<f64>], start: usize, rows: usize, cols: usize) -> Matrix {
 
 /// Identify an LTI model of order `order` (or chosen at the largest gap of the singular values
 /// when `None`, up to `max_order`) with `i` block rows.
-pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, max_order: usize) -> Result<Lti> {
+pub fn identify(
+    u: &[Vec<f64>],
+    y: &[Vec<f64>],
+    i: usize,
+    order: Option<usize>,
+    max_order: usize,
+) -> Result<Lti> {
     sequential();
     let n_samples = u.len();
     if y.len() != n_samples || n_samples == 0 {
-        bail!("subspace ID needs equally long, non-empty u and y ({} vs {})", n_samples, y.len());
+        bail!(
+            "subspace ID needs equally long, non-empty u and y ({} vs {})",
+            n_samples,
+            y.len()
+        );
     }
     let m = u[0].len();
     let l = y[0].len();
@@ -97,7 +107,10 @@ pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, 
     }
     let rows = 2 * i * (m + l);
     if n_samples < 2 * i + rows {
-        bail!("subspace ID with {i} block rows needs more than {} samples, got {n_samples}", 2 * i + rows);
+        bail!(
+            "subspace ID with {i} block rows needs more than {} samples, got {n_samples}",
+            2 * i + rows
+        );
     }
     let j = n_samples - 2 * i + 1;
     let up = hankel(u, 0, i, j);
@@ -120,7 +133,13 @@ pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, 
     });
     let qr = ht.qr();
     let r_upper = qr.thin_R();
-    let lmat = Matrix::from_fn(rows, rows, |a, b| if b < r_upper.nrows() && a < r_upper.ncols() { r_upper[(b, a)] } else { 0.0 });
+    let lmat = Matrix::from_fn(rows, rows, |a, b| {
+        if b < r_upper.nrows() && a < r_upper.ncols() {
+            r_upper[(b, a)]
+        } else {
+            0.0
+        }
+    });
     let l11 = Matrix::from_fn(rm, rm, |a, b| lmat.get(a, b));
     let l31 = Matrix::from_fn(ry, rm, |a, b| lmat.get(rm + rw + a, b));
     let l32 = Matrix::from_fn(ry, rw, |a, b| lmat.get(rm + rw + a, rm + b));
@@ -128,7 +147,11 @@ pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, 
     // Full left singular basis of L32 (ry x ry) for Gamma and Gamma^perp.
     let (u32_thin, s32, _) = thin_svd(&l32)?;
     if u32_thin.cols < ry {
-        bail!("subspace ID: L32 has rank-deficient shape {}x{}", l32.rows, l32.cols);
+        bail!(
+            "subspace ID: L32 has rank-deficient shape {}x{}",
+            l32.rows,
+            l32.cols
+        );
     }
     let n = match order {
         Some(n) => n,
@@ -136,16 +159,20 @@ pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, 
             let top = max_order.min(s32.len() - 1).max(1);
             // Values below 1e-12 of the largest are numerical zeros.
             let floor = 1e-12 * s32[0];
-            (1..=top).max_by(|&a, &b| {
-                let ga = s32[a - 1].max(floor) / s32[a].max(floor);
-                let gb = s32[b - 1].max(floor) / s32[b].max(floor);
-                ga.partial_cmp(&gb).unwrap_or(std::cmp::Ordering::Equal)
-            })
-            .unwrap_or(1)
+            (1..=top)
+                .max_by(|&a, &b| {
+                    let ga = s32[a - 1].max(floor) / s32[a].max(floor);
+                    let gb = s32[b - 1].max(floor) / s32[b].max(floor);
+                    ga.partial_cmp(&gb).unwrap_or(std::cmp::Ordering::Equal)
+                })
+                .unwrap_or(1)
         }
     };
     if n == 0 || n >= ry {
-        bail!("subspace ID order must be in 1..{} for {i} block rows and {l} outputs, got {n}", ry);
+        bail!(
+            "subspace ID order must be in 1..{} for {i} block rows and {l} outputs, got {n}",
+            ry
+        );
     }
     let gamma = Matrix::from_fn(ry, n, |a, b| u32_thin.get(a, b) * s32[b].sqrt());
     let c = gamma.rows_range(0, l);
@@ -158,13 +185,19 @@ pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, 
     let mt = {
         let l11t = l11.transpose().to_faer();
         let mut rhs = gl31.transpose().to_faer();
-        faer::linalg::triangular_solve::solve_upper_triangular_in_place(l11t.as_ref(), rhs.as_mut(), faer::Par::Seq);
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            l11t.as_ref(),
+            rhs.as_mut(),
+            faer::Par::Seq,
+        );
         Matrix::from_faer(rhs.as_ref())
     };
     let mmat = mt.transpose(); // p x (i m)
-    // Unknown X = [D; B] ((l + n) x m). Column block c of Gamma^perp H_i: G_c D + K_c B = M_c,
-    // K_c = sum_{r > c} G_r C A^{r-c-1}.
-    let g_blocks: Vec<Matrix> = (0..i).map(|r| Matrix::from_fn(p, l, |a_, b_| gperp.get(a_, r * l + b_))).collect();
+                               // Unknown X = [D; B] ((l + n) x m). Column block c of Gamma^perp H_i: G_c D + K_c B = M_c,
+                               // K_c = sum_{r > c} G_r C A^{r-c-1}.
+    let g_blocks: Vec<Matrix> = (0..i)
+        .map(|r| Matrix::from_fn(p, l, |a_, b_| gperp.get(a_, r * l + b_)))
+        .collect();
     let mut ca_pows = vec![c.clone()];
     for k in 1..i {
         let next = ca_pows[k - 1].matmul(&a);
@@ -195,7 +228,13 @@ pub fn identify(u: &[Vec<f64>], y: &[Vec<f64>], i: usize, order: Option<usize>, 
     let x = lstsq(&coef, &rhs);
     let d = x.rows_range(0, l);
     let b = x.rows_range(l, l + n);
-    Ok(Lti { a, b, c, d, singular_values: s32 })
+    Ok(Lti {
+        a,
+        b,
+        c,
+        d,
+        singular_values: s32,
+    })
 }
 
 #[cfg(test)]
@@ -206,16 +245,33 @@ mod tests {
     #[test]
     fn recovers_markov_parameters_of_a_known_system() {
         // A random stable 3-state, 2-input, 2-output system (eigenvalues inside 0.4..0.9).
-        let a = Matrix::from(vec![vec![0.7, 0.2, 0.0], vec![-0.1, 0.6, 0.15], vec![0.05, 0.0, 0.5]]);
+        let a = Matrix::from(vec![
+            vec![0.7, 0.2, 0.0],
+            vec![-0.1, 0.6, 0.15],
+            vec![0.05, 0.0, 0.5],
+        ]);
         let b = Matrix::from(vec![vec![1.0, 0.0], vec![0.3, -0.7], vec![0.0, 0.5]]);
         let c = Matrix::from(vec![vec![1.0, 0.5, -0.2], vec![0.0, 1.0, 0.8]]);
         let d = Matrix::from(vec![vec![0.1, 0.0], vec![0.0, -0.2]]);
-        let truth = Lti { a, b, c, d, singular_values: vec![] };
+        let truth = Lti {
+            a,
+            b,
+            c,
+            d,
+            singular_values: vec![],
+        };
         let mut rng = Stream::new(42);
-        let u: Vec<Vec<f64>> = (0..3000).map(|_| vec![rng.normal(), rng.normal()]).collect();
+        let u: Vec<Vec<f64>> = (0..3000)
+            .map(|_| vec![rng.normal(), rng.normal()])
+            .collect();
         let y = truth.simulate(&[0.0; 3], &u);
         let est = identify(&u, &y, 8, None, 10).unwrap();
-        assert_eq!(est.order(), 3, "order chosen at the singular-value gap: {:?}", &est.singular_values[..6]);
+        assert_eq!(
+            est.order(),
+            3,
+            "order chosen at the singular-value gap: {:?}",
+            &est.singular_values[..6]
+        );
         let mt = truth.markov(12);
         let me = est.markov(12);
         for (k, (t, e)) in mt.iter().zip(&me).enumerate() {
@@ -252,7 +308,14 @@ fn channel_scale(rows: &[Vec<f64>], reference: &[f64]) -> Vec<f64> {
 
 impl SubspaceModel {
     /// Identify from training data. `order`: fixed order, or `None` for the singular-value gap.
-    pub fn fit(u: &[Vec<f64>], y: &[Vec<f64>], u_ref: &[f64], y_ref: &[f64], order: Option<usize>, block_rows: Option<usize>) -> Result<Self> {
+    pub fn fit(
+        u: &[Vec<f64>],
+        y: &[Vec<f64>],
+        u_ref: &[f64],
+        y_ref: &[f64],
+        order: Option<usize>,
+        block_rows: Option<usize>,
+    ) -> Result<Self> {
         let l = y_ref.len();
         let i = block_rows.unwrap_or_else(|| {
             let n = order.unwrap_or(10);
@@ -260,19 +323,47 @@ impl SubspaceModel {
         });
         let u_scale = channel_scale(u, u_ref);
         let y_scale = channel_scale(y, y_ref);
-        let us: Vec<Vec<f64>> = u.iter().map(|r| (0..r.len()).map(|j| (r[j] - u_ref[j]) / u_scale[j]).collect()).collect();
-        let ys: Vec<Vec<f64>> = y.iter().map(|r| (0..l).map(|j| (r[j] - y_ref[j]) / y_scale[j]).collect()).collect();
+        let us: Vec<Vec<f64>> = u
+            .iter()
+            .map(|r| {
+                (0..r.len())
+                    .map(|j| (r[j] - u_ref[j]) / u_scale[j])
+                    .collect()
+            })
+            .collect();
+        let ys: Vec<Vec<f64>> = y
+            .iter()
+            .map(|r| (0..l).map(|j| (r[j] - y_ref[j]) / y_scale[j]).collect())
+            .collect();
         let lti = identify(&us, &ys, i, order, 30)?;
-        Ok(SubspaceModel { lti, block_rows: i, u_ref: u_ref.to_vec(), u_scale, y_ref: y_ref.to_vec(), y_scale })
+        Ok(SubspaceModel {
+            lti,
+            block_rows: i,
+            u_ref: u_ref.to_vec(),
+            u_scale,
+            y_ref: y_ref.to_vec(),
+            y_scale,
+        })
     }
 
     /// Outputs for physical inputs from the (scaled) state x0.
     pub fn simulate(&self, x0: &[f64], u: &[Vec<f64>]) -> Vec<Vec<f64>> {
-        let us: Vec<Vec<f64>> = u.iter().map(|r| (0..r.len()).map(|j| (r[j] - self.u_ref[j]) / self.u_scale[j]).collect()).collect();
+        let us: Vec<Vec<f64>> = u
+            .iter()
+            .map(|r| {
+                (0..r.len())
+                    .map(|j| (r[j] - self.u_ref[j]) / self.u_scale[j])
+                    .collect()
+            })
+            .collect();
         self.lti
             .simulate(x0, &us)
             .into_iter()
-            .map(|r| (0..r.len()).map(|j| self.y_ref[j] + self.y_scale[j] * r[j]).collect())
+            .map(|r| {
+                (0..r.len())
+                    .map(|j| self.y_ref[j] + self.y_scale[j] * r[j])
+                    .collect()
+            })
             .collect()
     }
 }
