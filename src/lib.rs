@@ -8,6 +8,8 @@
 
 pub mod data;
 pub mod io;
+pub mod pipeline;
+pub mod report;
 pub mod sim;
 pub mod surrogate;
 pub mod units;

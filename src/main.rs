@@ -25,8 +25,45 @@ struct Cli {
 enum Command {
     /// Simulate a plant open loop with the stiff integrator (piecewise-constant inputs).
     Simulate(SimulateArgs),
+    /// Fit one surrogate on the plant's training data (generated and cached on first use).
+    Identify(IdentifyArgs),
+    /// Fit the study's surrogates and compare their open-loop predictions on a validation
+    /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG).
+    OpenLoop(OpenLoopArgs),
     /// Print versions of the toolchain (crate, CasADi, IPOPT) and the plants available.
     Info,
+}
+
+#[derive(clap::Args)]
+struct IdentifyArgs {
+    /// Plant: alkylation or bsm1.
+    #[arg(long)]
+    plant: String,
+    /// Model: tpwl-<S>, pod-tpwl-<S>, subspace, nn, nn-sigmoid, nn-swish.
+    #[arg(long)]
+    model: String,
+    /// Output directory (data sets and surrogates are cached under it).
+    #[arg(long, default_value = "results")]
+    out_dir: PathBuf,
+    /// Regenerate the data and refit even if cached.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(clap::Args)]
+struct OpenLoopArgs {
+    /// Plant: alkylation or bsm1.
+    #[arg(long)]
+    plant: String,
+    /// Comma-separated models (default: the study's models for the plant).
+    #[arg(long, value_delimiter = ',')]
+    models: Option<Vec<String>>,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out_dir: PathBuf,
+    /// Regenerate the data and refit even if cached.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(clap::Args)]
@@ -90,6 +127,8 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Simulate(a) => simulate(a),
+        Command::Identify(a) => identify(a),
+        Command::OpenLoop(a) => open_loop_cmd(a),
         Command::Info => {
             let p = Provenance::collect();
             println!("mpc-compare {}", p.tool_version);
@@ -285,4 +324,121 @@ fn write_trajectory(
         "trajectory": { "time_unit": traj.time_unit, "t": traj.t, "u": traj.u, "y": traj.y, "x": traj.x },
     });
     write_json(out, &doc)
+}
+
+fn prepare_out_dir(dir: &std::path::Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output directory {}", dir.display()))?;
+    tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("output directory {} is not writable", dir.display()))?;
+    Ok(())
+}
+
+/// Training (or validation) data for the plant, from the cache or freshly simulated.
+fn study_data(
+    plant: &dyn models::DynPlant,
+    dir: &std::path::Path,
+    validation: bool,
+    force: bool,
+) -> Result<mpc_compare::data::DataSet> {
+    let spec = mpc_compare::data::DataSpec::study(plant, validation)?;
+    let dist = open_loop::disturbance(plant, None)?;
+    let bar = indicatif::ProgressBar::new(spec.samples as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len}, eta {eta}")
+            .expect("valid template"),
+    );
+    bar.set_message(format!(
+        "{} {} data",
+        plant.name(),
+        if validation { "validation" } else { "training" }
+    ));
+    let started = std::time::Instant::now();
+    let (ds, cached) =
+        mpc_compare::pipeline::ensure_data(plant, dist.as_ref(), &spec, dir, force, |k, _| {
+            bar.set_position(k as u64)
+        })?;
+    bar.finish_and_clear();
+    eprintln!(
+        "{} {} data: {} samples, seed {}, {} ({:.1} s)",
+        plant.name(),
+        if validation { "validation" } else { "training" },
+        ds.len(),
+        ds.spec.seed,
+        if cached { "cached" } else { "simulated" },
+        started.elapsed().as_secs_f64()
+    );
+    Ok(ds)
+}
+
+fn identify(a: IdentifyArgs) -> Result<()> {
+    let plant = models::plant_by_name(&a.plant)?;
+    let spec = mpc_compare::surrogate::ModelSpec::parse(&a.model)?;
+    if spec == mpc_compare::surrogate::ModelSpec::Original {
+        bail!(
+            "'original' is the plant itself; choose a surrogate ({})",
+            mpc_compare::surrogate::MODEL_NAMES
+        );
+    }
+    prepare_out_dir(&a.out_dir)?;
+    let train = study_data(plant.as_ref(), &a.out_dir, false, a.force)?;
+    let (s, secs, cached) = mpc_compare::pipeline::ensure_surrogate(
+        plant.as_ref(),
+        &train,
+        &a.model,
+        &a.out_dir,
+        a.force,
+        |m| eprintln!("  {m}"),
+    )?;
+    let path = mpc_compare::pipeline::surrogate_path(&a.out_dir, plant.as_ref(), &a.model, &train)?;
+    println!(
+        "{} {}: order {}, {} in {secs:.2} s; {}",
+        plant.name(),
+        s.name(),
+        s.order()
+            .map(|o| o.to_string())
+            .unwrap_or_else(|| "-".into()),
+        if cached { "cached, fitted" } else { "fitted" },
+        path.display()
+    );
+    Ok(())
+}
+
+fn open_loop_cmd(a: OpenLoopArgs) -> Result<()> {
+    let plant = models::plant_by_name(&a.plant)?;
+    let list: Vec<String> = match a.models {
+        Some(v) => v,
+        None => mpc_compare::pipeline::study_models(plant.name())
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+    };
+    for m in &list {
+        if mpc_compare::surrogate::ModelSpec::parse(m)?
+            == mpc_compare::surrogate::ModelSpec::Original
+        {
+            bail!(
+                "'original' has no open-loop error (it is the reference); remove it from --models"
+            );
+        }
+    }
+    prepare_out_dir(&a.out_dir)?;
+    let train = study_data(plant.as_ref(), &a.out_dir, false, a.force)?;
+    let val = study_data(plant.as_ref(), &a.out_dir, true, a.force)?;
+    let (table, _) = mpc_compare::pipeline::open_loop_study(
+        plant.as_ref(),
+        &train,
+        &val,
+        &list,
+        &a.out_dir,
+        a.force,
+        |m| eprintln!("{m}"),
+    )?;
+    println!("{}", table.markdown());
+    println!(
+        "wrote {}/open-loop-{}.{{md,csv,json,svg}}",
+        a.out_dir.display(),
+        plant.name()
+    );
+    Ok(())
 }

@@ -1,9 +1,342 @@
-//! Surrogate models of the study: TPWL and POD-TPWL (continuous time, implementing the same
-//! [`models::Plant`] trait as the original plants), with their building blocks (exact
-//! linearisation, POD, dense linear algebra).
+//! Surrogate models of the study behind one interface ([`Surrogate`]): TPWL and POD-TPWL
+//! (continuous time, implementing the same [`models::Plant`] trait as the original plants),
+//! the subspace-identified LTI model and the multi-step NN predictor (discrete time).
+//!
+//! Model names: `tpwl-S`, `pod-tpwl-S` (S linearisation points), `subspace`, `nn` (= `nn-swish`),
+//! `nn-sigmoid`, `nn-swish`. Orders follow the study: POD 15 (alkylation) / 47 (BSM1), subspace
+//! 2 / 48.
 pub mod linalg;
 pub mod linearize;
 pub mod nn;
 pub mod pod;
 pub mod subspace;
 pub mod tpwl;
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use models::integrator::OdeOptions;
+use models::simulate::{ConstantDisturbance, Simulator};
+use models::DynPlant;
+use serde::{Deserialize, Serialize};
+
+use crate::data::DataSet;
+use crate::io::{write_json, Provenance};
+use nn::{Activation, NnPredictor, TrainOptions, Window};
+use pod::{PodOrder, PodTpwl};
+use subspace::SubspaceModel;
+use tpwl::Tpwl;
+
+/// A parsed model name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ModelSpec {
+    Original,
+    Tpwl(usize),
+    PodTpwl(usize),
+    Subspace,
+    Nn(Activation),
+}
+
+/// The names `parse` accepts, for error messages.
+pub const MODEL_NAMES: &str = "original, tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish";
+
+impl ModelSpec {
+    pub fn parse(name: &str) -> Result<Self> {
+        let points = |s: &str| -> Result<usize> {
+            match s.parse::<usize>() {
+                Ok(v) if (1..=50).contains(&v) => Ok(v),
+                _ => {
+                    bail!("model '{name}': the number of TPWL points must be an integer in 1..=50")
+                }
+            }
+        };
+        if name == "original" {
+            Ok(ModelSpec::Original)
+        } else if let Some(s) = name.strip_prefix("pod-tpwl-") {
+            Ok(ModelSpec::PodTpwl(points(s)?))
+        } else if let Some(s) = name.strip_prefix("tpwl-") {
+            Ok(ModelSpec::Tpwl(points(s)?))
+        } else if name == "subspace" {
+            Ok(ModelSpec::Subspace)
+        } else if name == "nn" || name == "nn-swish" {
+            Ok(ModelSpec::Nn(Activation::Swish))
+        } else if name == "nn-sigmoid" {
+            Ok(ModelSpec::Nn(Activation::Sigmoid))
+        } else if let Some(a) = name.strip_prefix("nn-") {
+            bail!(
+                "unknown activation '{a}' in model '{name}'; valid activations: {}",
+                Activation::NAMES.join(", ")
+            )
+        } else {
+            bail!("unknown model '{name}'; valid models: {MODEL_NAMES}")
+        }
+    }
+}
+
+/// The study's per-plant surrogate settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StudySettings {
+    pub pod_order: usize,
+    pub subspace_order: usize,
+    pub nn_window: Window,
+    pub nn_hidden: Vec<usize>,
+    pub nn_max_epochs: usize,
+}
+
+impl StudySettings {
+    pub fn for_plant(plant: &dyn DynPlant) -> Result<Self> {
+        let (nu, ny) = (plant.nu(), plant.ny());
+        match plant.name() {
+            "alkylation" => Ok(StudySettings {
+                pod_order: 15,
+                subspace_order: 2,
+                nn_window: Window {
+                    n_past: 30,
+                    n_future: 15,
+                    nu,
+                    ny,
+                },
+                nn_hidden: vec![10, 3],
+                nn_max_epochs: 300,
+            }),
+            "bsm1" => Ok(StudySettings {
+                pod_order: 47,
+                subspace_order: 48,
+                nn_window: Window {
+                    n_past: 20,
+                    n_future: 10,
+                    nu,
+                    ny,
+                },
+                nn_hidden: vec![40, 40],
+                nn_max_epochs: 150,
+            }),
+            other => bail!("no study settings for plant '{other}'"),
+        }
+    }
+}
+
+/// A discrete LTI surrogate with its name and sampling time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SubspaceSurrogate {
+    pub name: String,
+    pub ts: f64,
+    pub model: SubspaceModel,
+}
+
+/// A multi-step NN surrogate with its name and sampling time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NnSurrogate {
+    pub name: String,
+    pub ts: f64,
+    pub model: NnPredictor,
+}
+
+/// Every fitted surrogate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "family", rename_all = "snake_case")]
+pub enum Surrogate {
+    Tpwl(Tpwl),
+    PodTpwl(PodTpwl),
+    Subspace(SubspaceSurrogate),
+    Nn(NnSurrogate),
+}
+
+/// What a surrogate file holds besides the model: where it came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SurrogateFile {
+    pub schema: String,
+    pub plant: String,
+    pub model: String,
+    pub training_data_hash: String,
+    pub provenance: Provenance,
+    pub fit_seconds: f64,
+    pub surrogate: Surrogate,
+}
+
+pub const SURROGATE_SCHEMA: &str = "mpc-compare/surrogate/v1";
+
+impl Surrogate {
+    pub fn name(&self) -> &str {
+        match self {
+            Surrogate::Tpwl(m) => &m.name,
+            Surrogate::PodTpwl(m) => &m.name,
+            Surrogate::Subspace(m) => &m.name,
+            Surrogate::Nn(m) => &m.name,
+        }
+    }
+
+    /// State dimension (None for the NN, which has no state).
+    pub fn order(&self) -> Option<usize> {
+        match self {
+            Surrogate::Tpwl(m) => Some(m.nx),
+            Surrogate::PodTpwl(m) => Some(m.basis.order()),
+            Surrogate::Subspace(m) => Some(m.model.lti.order()),
+            Surrogate::Nn(_) => None,
+        }
+    }
+
+    /// Fit the named model on the training data with the study's settings.
+    pub fn fit(
+        plant: &dyn DynPlant,
+        data: &DataSet,
+        spec: &ModelSpec,
+        settings: &StudySettings,
+        mut progress: impl FnMut(&str),
+    ) -> Result<Self> {
+        data.validate(plant)?;
+        match spec {
+            ModelSpec::Original => {
+                bail!("'original' is the plant itself; there is nothing to identify")
+            }
+            ModelSpec::Tpwl(s) => Ok(Surrogate::Tpwl(Tpwl::fit(plant, data, *s)?)),
+            ModelSpec::PodTpwl(s) => {
+                let t = Tpwl::fit(plant, data, *s)?;
+                Ok(Surrogate::PodTpwl(PodTpwl::fit(
+                    &t,
+                    data,
+                    PodOrder::Fixed(settings.pod_order.min(plant.nx())),
+                )?))
+            }
+            ModelSpec::Subspace => {
+                let op = plant.nominal();
+                let y_ref = plant.output_f64(&op.x, &op.u, &op.d)?;
+                let model = SubspaceModel::fit(
+                    &data.u,
+                    &data.y,
+                    &op.u,
+                    &y_ref,
+                    Some(settings.subspace_order),
+                    None,
+                )?;
+                Ok(Surrogate::Subspace(SubspaceSurrogate {
+                    name: "subspace".into(),
+                    ts: data.spec.ts,
+                    model,
+                }))
+            }
+            ModelSpec::Nn(act) => {
+                let opts = TrainOptions {
+                    hidden: settings.nn_hidden.clone(),
+                    activation: *act,
+                    seed: data.spec.seed.wrapping_mul(1000) + 7,
+                    max_epochs: settings.nn_max_epochs,
+                    batch: 64,
+                    learning_rate: 1e-3,
+                    patience: 25,
+                    holdout: 0.2,
+                };
+                let model = NnPredictor::train(
+                    &data.u,
+                    &data.y,
+                    settings.nn_window,
+                    &opts,
+                    |e, hold, best| {
+                        progress(&format!("epoch {e}: hold-out {hold:.3e} (best {best:.3e})"))
+                    },
+                )?;
+                let name = match act {
+                    Activation::Swish => "nn",
+                    Activation::Sigmoid => "nn-sigmoid",
+                };
+                Ok(Surrogate::Nn(NnSurrogate {
+                    name: name.into(),
+                    ts: data.spec.ts,
+                    model,
+                }))
+            }
+        }
+    }
+
+    /// Open-loop prediction of the outputs over a data set's input signal, from its first
+    /// state (TPWL: the state; POD-TPWL: its projection; subspace: x = 0, the nominal steady
+    /// state the data start from; NN: the first N_past measured samples, then its own
+    /// predictions). Returns one output row per sample that the model predicts.
+    pub fn predict_open_loop(&self, data: &DataSet) -> Result<Vec<Vec<f64>>> {
+        match self {
+            Surrogate::Tpwl(m) => simulate_continuous(m, data.x[0].clone(), data),
+            Surrogate::PodTpwl(m) => simulate_continuous(m, m.basis.project(&data.x[0]), data),
+            Surrogate::Subspace(m) => {
+                if data.spec.start != "nominal" {
+                    bail!(
+                        "the subspace model starts at the nominal steady state; data start '{}'",
+                        data.spec.start
+                    );
+                }
+                Ok(m.model.simulate(&vec![0.0; m.model.lti.order()], &data.u))
+            }
+            Surrogate::Nn(m) => Ok(m.model.rollout(&data.u, &data.y)),
+        }
+    }
+
+    pub fn save(
+        &self,
+        path: &Path,
+        plant: &dyn DynPlant,
+        data: &DataSet,
+        fit_seconds: f64,
+    ) -> Result<()> {
+        let file = SurrogateFile {
+            schema: SURROGATE_SCHEMA.into(),
+            plant: plant.name().into(),
+            model: self.name().into(),
+            training_data_hash: data.spec.hash(),
+            provenance: Provenance::collect_without_time(),
+            fit_seconds,
+            surrogate: self.clone(),
+        };
+        write_json(path, &file)
+    }
+
+    /// Load a surrogate file, checking the schema and that it belongs to `plant`.
+    pub fn load(path: &Path, plant: &dyn DynPlant) -> Result<SurrogateFile> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read surrogate {}", path.display()))?;
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: line {} column {}: {e}",
+                path.display(),
+                e.line(),
+                e.column()
+            )
+        })?;
+        if value.get("schema").and_then(|s| s.as_str()) != Some(SURROGATE_SCHEMA) {
+            bail!(
+                "{}: not an mpc-compare surrogate file (expected schema {SURROGATE_SCHEMA})",
+                path.display()
+            );
+        }
+        let file: SurrogateFile = serde_json::from_value(value)
+            .map_err(|e| anyhow::anyhow!("{}: malformed surrogate: {e}", path.display()))?;
+        if file.plant != plant.name() {
+            bail!(
+                "{}: surrogate '{}' was fitted on plant '{}', not '{}'",
+                path.display(),
+                file.model,
+                file.plant,
+                plant.name()
+            );
+        }
+        Ok(file)
+    }
+}
+
+fn simulate_continuous(
+    model: &dyn DynPlant,
+    z0: Vec<f64>,
+    data: &DataSet,
+) -> Result<Vec<Vec<f64>>> {
+    let mut sim = Simulator::new(model, OdeOptions::default())?;
+    let none = ConstantDisturbance(vec![]);
+    let mut z = z0;
+    let mut out = Vec::with_capacity(data.len());
+    for k in 0..data.len() {
+        out.push(model.output_f64(&z, &data.u[k], &[])?);
+        let t0 = k as f64 * data.spec.ts;
+        if k + 1 < data.len() {
+            sim.advance(&mut z, &data.u[k], t0, t0 + data.spec.ts, &none)
+                .with_context(|| format!("{} open loop at sample {k}", model.name()))?;
+        }
+    }
+    Ok(out)
+}

@@ -73,17 +73,17 @@ pub struct Tpwl {
     pub point_samples: Vec<usize>,
 }
 
-/// State scale: per-state standard deviation over the data, floored at 1e-3 of the mean
-/// magnitude (and 1e-9), so constant states do not divide by zero.
-pub fn state_scale(data: &DataSet) -> Vec<f64> {
+/// State scale s_k = max(|x_nominal,k|, std_k over the data, 1e-9): relative deviations for
+/// states that stay near their nominal magnitude, standard deviations for states that swing
+/// through zero (e.g. dissolved oxygen in the anoxic reactors).
+pub fn state_scale(data: &DataSet, x_nominal: &[f64]) -> Vec<f64> {
     let n = data.x[0].len();
     let len = data.len() as f64;
     (0..n)
         .map(|k| {
             let mean = data.x.iter().map(|x| x[k]).sum::<f64>() / len;
             let var = data.x.iter().map(|x| (x[k] - mean).powi(2)).sum::<f64>() / len;
-            let mag = data.x.iter().map(|x| x[k].abs()).sum::<f64>() / len;
-            var.sqrt().max(1e-3 * mag).max(1e-9)
+            x_nominal[k].abs().max(var.sqrt()).max(1e-9)
         })
         .collect()
 }
@@ -145,7 +145,7 @@ impl Tpwl {
     /// Fit on the training data with `s` points; each point is linearised at (x_k, u_k).
     pub fn fit(plant: &dyn models::DynPlant, data: &DataSet, s: usize) -> Result<Self> {
         data.validate(plant)?;
-        let scale = state_scale(data);
+        let scale = state_scale(data, &plant.nominal().x);
         let idx = choose_points(data, &scale, s)?;
         let lin = Linearizer::new(plant)?;
         let d = plant.nominal().d;

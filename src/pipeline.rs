@@ -1,0 +1,346 @@
+//! The study's pipeline stages with content-hashed caching under an output directory:
+//! `DIR/data/<plant>-<train|validation>-<hash>.{json,csv}` and
+//! `DIR/surrogates/<plant>-<model>-<hash>.json` (hash = the training data spec's hash).
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use models::simulate::Disturbance;
+use models::DynPlant;
+use serde::Serialize;
+
+use crate::data::{DataSet, DataSpec};
+use crate::report::svg::{Plot, Series};
+use crate::report::table::Table;
+use crate::surrogate::{ModelSpec, StudySettings, Surrogate};
+
+/// The models of the study's open-loop and control tables, per plant.
+pub fn study_models(plant: &str) -> &'static [&'static str] {
+    match plant {
+        "alkylation" => &[
+            "tpwl-3",
+            "tpwl-5",
+            "pod-tpwl-3",
+            "pod-tpwl-5",
+            "subspace",
+            "nn",
+        ],
+        "bsm1" => &[
+            "tpwl-1",
+            "pod-tpwl-1",
+            "pod-tpwl-4",
+            "pod-tpwl-5",
+            "subspace",
+            "nn",
+        ],
+        _ => &[],
+    }
+}
+
+/// The paper's open-loop error per model (STUDY.md: alkylation NRMSE, BSM1 RMSE).
+pub fn paper_open_loop(plant: &str, model: &str) -> Option<f64> {
+    let v = match (plant, model) {
+        ("alkylation", "tpwl-3") | ("alkylation", "pod-tpwl-3") => 0.008,
+        ("alkylation", "tpwl-5") | ("alkylation", "pod-tpwl-5") => 0.002,
+        ("alkylation", "subspace") | ("alkylation", "nn") => 0.005,
+        ("bsm1", "tpwl-1") => 0.056,
+        ("bsm1", "pod-tpwl-1") | ("bsm1", "pod-tpwl-5") => 0.057,
+        ("bsm1", "pod-tpwl-4") => 0.059,
+        ("bsm1", "subspace") => 0.070,
+        ("bsm1", "nn") => 0.067,
+        _ => return None,
+    };
+    Some(v)
+}
+
+fn ensure_dir(p: &Path) -> Result<()> {
+    std::fs::create_dir_all(p).with_context(|| format!("cannot create directory {}", p.display()))
+}
+
+/// Load the cached data set for `spec` or generate and save it.
+pub fn ensure_data(
+    plant: &dyn DynPlant,
+    dist: &dyn Disturbance,
+    spec: &DataSpec,
+    dir: &Path,
+    force: bool,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<(DataSet, bool)> {
+    let ddir = dir.join("data");
+    ensure_dir(&ddir)?;
+    let kind = if spec.seed == 1 {
+        "train"
+    } else {
+        "validation"
+    };
+    let stem = format!("{}-{kind}-{}", plant.name(), spec.hash());
+    let path = ddir.join(format!("{stem}.json"));
+    if path.exists() && !force {
+        if let Ok(ds) = DataSet::load(&path, plant) {
+            if ds.spec == *spec {
+                return Ok((ds, true));
+            }
+        }
+    }
+    let ds = DataSet::generate(plant, dist, spec, &mut progress)?;
+    ds.save(&ddir, &stem, plant)?;
+    Ok((ds, false))
+}
+
+/// Version of the fitting code; bump when an algorithm or default changes so caches refit.
+pub const FIT_VERSION: u32 = 2;
+
+/// Cache key of a surrogate: training data spec, model name, study settings, fit version.
+pub fn surrogate_key(plant: &dyn DynPlant, model: &str, data: &DataSet) -> Result<String> {
+    use sha2::{Digest, Sha256};
+    let settings = StudySettings::for_plant(plant)?;
+    let text = serde_json::to_string(&(data.spec.hash(), model, &settings, FIT_VERSION))?;
+    Ok(Sha256::digest(text.as_bytes())
+        .iter()
+        .take(8)
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+/// Path of a cached surrogate.
+pub fn surrogate_path(
+    dir: &Path,
+    plant: &dyn DynPlant,
+    model: &str,
+    data: &DataSet,
+) -> Result<PathBuf> {
+    Ok(dir.join("surrogates").join(format!(
+        "{}-{model}-{}.json",
+        plant.name(),
+        surrogate_key(plant, model, data)?
+    )))
+}
+
+/// Load the cached surrogate fitted on `data` or fit and save it. Returns (model, fit seconds, cached).
+pub fn ensure_surrogate(
+    plant: &dyn DynPlant,
+    data: &DataSet,
+    model: &str,
+    dir: &Path,
+    force: bool,
+    progress: impl FnMut(&str),
+) -> Result<(Surrogate, f64, bool)> {
+    let spec = ModelSpec::parse(model)?;
+    ensure_dir(&dir.join("surrogates"))?;
+    let path = surrogate_path(dir, plant, model, data)?;
+    if path.exists() && !force {
+        if let Ok(f) = Surrogate::load(&path, plant) {
+            if f.training_data_hash == data.spec.hash() {
+                return Ok((f.surrogate, f.fit_seconds, true));
+            }
+        }
+    }
+    let settings = StudySettings::for_plant(plant)?;
+    let t = Instant::now();
+    let s = Surrogate::fit(plant, data, &spec, &settings, progress)
+        .with_context(|| format!("fitting {model}"))?;
+    let secs = t.elapsed().as_secs_f64();
+    s.save(&path, plant, data, secs)?;
+    Ok((s, secs, false))
+}
+
+/// One row of the open-loop comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct OpenLoopRow {
+    pub model: String,
+    pub order: Option<usize>,
+    pub error: f64,
+    pub paper: Option<f64>,
+    pub fit_seconds: f64,
+    pub predict_seconds: f64,
+}
+
+/// The error measure of the open-loop tables over samples `range`:
+/// alkylation: NRMSE = sqrt(mean (y_hat - y)^2) / y_s with y_s = 5526 (STUDY.md);
+/// BSM1: RMSE over all 41 outputs of (y_hat - y) / (max - min of that output on the validation
+/// data; outputs whose range is below 1e-9 of their magnitude are left out).
+pub fn open_loop_error(
+    plant: &str,
+    pred: &[Vec<f64>],
+    truth: &[Vec<f64>],
+    range: std::ops::Range<usize>,
+) -> f64 {
+    let ny = truth[0].len();
+    if plant == "alkylation" {
+        let n = range.len() as f64;
+        let mse: f64 = range
+            .map(|k| (pred[k][0] - truth[k][0]).powi(2))
+            .sum::<f64>()
+            / n;
+        return mse.sqrt() / 5526.0;
+    }
+    let mut lo = vec![f64::INFINITY; ny];
+    let mut hi = vec![f64::NEG_INFINITY; ny];
+    for k in range.clone() {
+        for j in 0..ny {
+            lo[j] = lo[j].min(truth[k][j]);
+            hi[j] = hi[j].max(truth[k][j]);
+        }
+    }
+    let used: Vec<usize> = (0..ny)
+        .filter(|&j| hi[j] - lo[j] > 1e-9 * hi[j].abs().max(1e-12))
+        .collect();
+    let mut acc = 0.0;
+    let mut count = 0.0;
+    for k in range {
+        for &j in &used {
+            acc += ((pred[k][j] - truth[k][j]) / (hi[j] - lo[j])).powi(2);
+            count += 1.0;
+        }
+    }
+    (acc / count).sqrt()
+}
+
+/// Output plotted in the open-loop figure: C_C4 (alkylation), effluent S_NH (BSM1).
+pub fn plotted_output(plant: &str) -> (usize, &'static str) {
+    match plant {
+        "alkylation" => (0, "C_C4 [mol/m^3]"),
+        _ => (models::bsm1::asm1::SNH, "effluent S_NH [g N/m^3]"),
+    }
+}
+
+/// Fit every model on the training data, predict the validation data open loop, and write the
+/// table and figure into `dir`. `log` receives progress lines.
+pub fn open_loop_study(
+    plant: &dyn DynPlant,
+    train: &DataSet,
+    val: &DataSet,
+    models_list: &[String],
+    dir: &Path,
+    force: bool,
+    mut log: impl FnMut(&str),
+) -> Result<(Table, Vec<OpenLoopRow>)> {
+    let settings = StudySettings::for_plant(plant)?;
+    let mut rows = Vec::new();
+    let mut preds = Vec::new();
+    for m in models_list {
+        let (s, fit_seconds, cached) = ensure_surrogate(plant, train, m, dir, force, |msg| {
+            log(&format!("  {m}: {msg}"))
+        })?;
+        log(&format!(
+            "{m}: {} in {fit_seconds:.2} s",
+            if cached {
+                "loaded from cache (fitted"
+            } else {
+                "fitted"
+            }
+        ));
+        let t = Instant::now();
+        let p = s.predict_open_loop(val)?;
+        rows.push(OpenLoopRow {
+            model: m.clone(),
+            order: s.order(),
+            error: f64::NAN,
+            paper: paper_open_loop(plant.name(), m),
+            fit_seconds,
+            predict_seconds: t.elapsed().as_secs_f64(),
+        });
+        preds.push(p);
+    }
+    // Common evaluation window: skip the NN's measured past window, end where every model predicts.
+    let start = settings.nn_window.n_past;
+    let end = preds
+        .iter()
+        .map(|p| p.len())
+        .min()
+        .unwrap_or(0)
+        .min(val.len());
+    for (row, p) in rows.iter_mut().zip(&preds) {
+        row.error = open_loop_error(plant.name(), p, &val.y, start..end);
+    }
+    let metric = if plant.name() == "alkylation" {
+        "NRMSE"
+    } else {
+        "RMSE (range-scaled)"
+    };
+    let table = Table {
+        title: format!(
+            "Open-loop prediction error, {} (validation signal, seed {})",
+            plant.name(),
+            val.spec.seed
+        ),
+        columns: vec![
+            "model".into(),
+            "order".into(),
+            format!("{metric} ours"),
+            format!("{metric} paper"),
+            "ours / paper".into(),
+            "fit time (s)".into(),
+        ],
+        rows: rows
+            .iter()
+            .map(|r| {
+                vec![
+                    r.model.clone(),
+                    r.order.map(|o| o.to_string()).unwrap_or_else(|| "-".into()),
+                    format!("{:.4}", r.error),
+                    r.paper
+                        .map(|p| format!("{p:.3}"))
+                        .unwrap_or_else(|| "-".into()),
+                    r.paper
+                        .map(|p| format!("{:.2}", r.error / p))
+                        .unwrap_or_else(|| "-".into()),
+                    format!("{:.2}", r.fit_seconds),
+                ]
+            })
+            .collect(),
+        notes: vec![format!(
+            "Samples {start}..{end} of {} ({} {} sampling). {}",
+            val.len(),
+            val.spec.ts,
+            plant.time_unit(),
+            if plant.name() == "alkylation" {
+                "NRMSE = sqrt(mean((y_hat - y)^2)) / y_s, y_s = 5526 (STUDY.md)."
+            } else {
+                "RMSE of (y_hat - y) / range(y) over the 41 outputs with a non-zero range on the validation data."
+            }
+        )],
+    };
+    table.write(dir, &format!("open-loop-{}", plant.name()))?;
+    // Figure: the plotted output of every model against the plant.
+    let (j, label) = plotted_output(plant.name());
+    let t_unit = if plant.time_unit() == "s" {
+        ("min", 1.0 / 60.0)
+    } else {
+        ("d", 1.0)
+    };
+    let time = |n: usize| {
+        (0..n)
+            .map(|k| k as f64 * val.spec.ts * t_unit.1)
+            .collect::<Vec<_>>()
+    };
+    let show = end.min(if plant.name() == "alkylation" {
+        600
+    } else {
+        960
+    });
+    let mut series = vec![Series {
+        label: "original".into(),
+        x: time(show),
+        y: val.y[..show].iter().map(|r| r[j]).collect(),
+    }];
+    for (row, p) in rows.iter().zip(&preds) {
+        series.push(Series {
+            label: row.model.clone(),
+            x: time(show),
+            y: p[..show].iter().map(|r| r[j]).collect(),
+        });
+    }
+    let plot = Plot {
+        title: format!("Open-loop responses, {} (validation signal)", plant.name()),
+        x_label: format!("time [{}]", t_unit.0),
+        y_label: label.into(),
+        series,
+        references: vec![],
+    };
+    crate::io::write_atomic(
+        &dir.join(format!("open-loop-{}.svg", plant.name())),
+        plot.to_svg().as_bytes(),
+    )?;
+    Ok((table, rows))
+}
