@@ -73,7 +73,7 @@ impl Plot {
         let (mut ymin, mut ymax) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
             (a.min(v), b.max(v))
         });
-        if !(ymax > ymin) {
+        if ymax.partial_cmp(&ymin) != Some(std::cmp::Ordering::Greater) {
             ymin -= 1.0;
             ymax += 1.0;
         }
