@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install what mpc-compare needs to build and test, idempotently:
 #   - Debian packages: libclang-dev (bindgen), g++ and pkg-config (the C++ shim),
-#     coinor-libipopt-dev (Debian's Ipopt 3.11.9, the independent second backend for cross-checks)
+#     coinor-libipopt-dev (Debian's Ipopt 3.11.9, the independent second backend for cross-checks),
+#     librsvg2-bin (rsvg-convert: PNG copies of the SVG figures)
 #   - the pinned CasADi wheel from PyPI (libcasadi, headers, the IPOPT 3.14 plugin) plus numpy for
 #     the Python cross-check scripts.
 # Safe to re-run: each step checks first and only installs what is missing.
@@ -11,7 +12,7 @@ CASADI_VERSION=3.8.2
 PYTHON=${PYTHON:-python3}
 
 need_apt=()
-for pkg in libclang-dev g++ pkg-config coinor-libipopt-dev; do
+for pkg in libclang-dev g++ pkg-config coinor-libipopt-dev librsvg2-bin; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then

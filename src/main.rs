@@ -436,7 +436,7 @@ fn open_loop_cmd(a: OpenLoopArgs) -> Result<()> {
     )?;
     println!("{}", table.markdown());
     println!(
-        "wrote {}/open-loop-{}.{{md,csv,json,svg}}",
+        "wrote {}/open-loop-{}.{{md,csv,json,svg,png}}",
         a.out_dir.display(),
         plant.name()
     );

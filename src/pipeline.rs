@@ -338,9 +338,10 @@ pub fn open_loop_study(
         series,
         references: vec![],
     };
-    crate::io::write_atomic(
-        &dir.join(format!("open-loop-{}.svg", plant.name())),
-        plot.to_svg().as_bytes(),
-    )?;
+    if let Some(note) =
+        crate::report::svg::write_figure(dir, &format!("open-loop-{}", plant.name()), &plot)?
+    {
+        log(&note);
+    }
     Ok((table, rows))
 }

@@ -178,3 +178,76 @@ fn bsm1_csv_with_input_steps() {
     assert!((before - 0.49094).abs() < 1e-3, "steady S_O,5 = {before}");
     assert!(after > before + 0.3, "S_O,5 after the KLa5 step: {after}");
 }
+
+#[test]
+fn unknown_model_and_activation_are_one_line_errors() {
+    let (code, _, err) = run(&["identify", "--plant", "alkylation", "--model", "pod-3"]);
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(
+        line.starts_with("error: unknown model 'pod-3'; valid models: original, tpwl-<S>"),
+        "{line}"
+    );
+    let (code, _, err) = run(&["identify", "--plant", "alkylation", "--model", "nn-relu"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: unknown activation 'relu' in model 'nn-relu'; valid activations: sigmoid, swish"
+    );
+    let (code, _, err) = run(&["identify", "--plant", "alkylation", "--model", "tpwl-0"]);
+    assert_eq!(code, 1);
+    assert!(one_line_error(&err).contains("integer in 1..=50"));
+}
+
+/// The open-loop table for alkylation (study signal, 5000 samples): every error at or below the
+/// paper's (STUDY.md: tpwl-3 0.008, pod-tpwl-5 0.002, subspace 0.005), and the files exist.
+#[test]
+fn alkylation_open_loop_meets_paper_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stdout, err) = run(&[
+        "open-loop",
+        "--plant",
+        "alkylation",
+        "--models",
+        "tpwl-3,pod-tpwl-5,subspace",
+        "--out-dir",
+        out,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("| tpwl-3 | 25 |"), "{stdout}");
+    let doc: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("open-loop-alkylation.json")).unwrap(),
+    )
+    .unwrap();
+    let rows = doc["rows"].as_array().unwrap();
+    for (row, paper) in rows.iter().zip([0.008, 0.002, 0.005]) {
+        let ours: f64 = row[2].as_str().unwrap().parse().unwrap();
+        assert!(
+            ours <= paper,
+            "{} NRMSE {ours} above the paper's {paper}",
+            row[0]
+        );
+    }
+    for ext in ["md", "csv", "svg", "png"] {
+        assert!(dir
+            .path()
+            .join(format!("open-loop-alkylation.{ext}"))
+            .exists());
+    }
+    // A second run reuses the cached data and surrogates.
+    let (code, _, err) = run(&[
+        "open-loop",
+        "--plant",
+        "alkylation",
+        "--models",
+        "subspace",
+        "--out-dir",
+        out,
+    ]);
+    assert_eq!(code, 0);
+    assert!(
+        err.contains("cached") && err.contains("loaded from cache"),
+        "{err}"
+    );
+}

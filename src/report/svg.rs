@@ -183,3 +183,27 @@ fn esc(s: &str) -> String {
         .replace('<', "&lt;")
         .replace('>', "&gt;")
 }
+
+/// Write `<stem>.svg` and, with `rsvg-convert` (Debian's librsvg2-bin, installed by
+/// scripts/setup.sh), `<stem>.png`. Returns a note when the PNG could not be made.
+pub fn write_figure(
+    dir: &std::path::Path,
+    stem: &str,
+    plot: &Plot,
+) -> anyhow::Result<Option<String>> {
+    let svg = dir.join(format!("{stem}.svg"));
+    crate::io::write_atomic(&svg, plot.to_svg().as_bytes())?;
+    let png = dir.join(format!("{stem}.png"));
+    let tmp = dir.join(format!(".{stem}.png.tmp"));
+    match std::process::Command::new("rsvg-convert").arg("-o").arg(&tmp).arg(&svg).status() {
+        Ok(s) if s.success() => {
+            std::fs::rename(&tmp, &png)?;
+            Ok(None)
+        }
+        Ok(s) => {
+            let _ = std::fs::remove_file(&tmp);
+            Ok(Some(format!("PNG of {stem} not written: rsvg-convert exited with {s}")))
+        }
+        Err(_) => Ok(Some(format!("PNG of {stem} not written: rsvg-convert not found (scripts/setup.sh installs librsvg2-bin)"))),
+    }
+}
