@@ -7,7 +7,8 @@
 //! 3. The oblique-projection column space: SVD of L32 (the Y_f-rows, W_p-columns block);
 //!    the order n from the singular values (given or at the largest relative gap);
 //!    Gamma_i = U_1 S_1^{1/2}, C = first l rows of Gamma_i.
-//! 4. A from the shift invariance Gamma_up A = Gamma_down (least squares by QR).
+//! 4. A from the shift invariance Gamma_up A = Gamma_down (least squares by QR); if that A is
+//!    unstable, Maciejowski's (1995) stabilised variant Gamma_i A = [Gamma_down; 0].
 //! 5. B and D by least squares from Gamma^perp H_i(B, D) = Gamma^perp L31 L11^{-1}, where H_i is
 //!    the block-Toeplitz matrix of Markov parameters (D, CB, CAB, ...), linear in (B, D);
 //!    L11^{-1} is applied by a triangular solve.
@@ -27,6 +28,8 @@ pub struct Lti {
     pub c: Matrix,
     pub d: Matrix,
     pub singular_values: Vec<f64>,
+    /// True when A came from Maciejowski's stabilised shift equation (the plain one was unstable).
+    pub stabilized: bool,
 }
 
 impl Lti {
@@ -176,7 +179,18 @@ pub fn identify(
     }
     let gamma = Matrix::from_fn(ry, n, |a, b| u32_thin.get(a, b) * s32[b].sqrt());
     let c = gamma.rows_range(0, l);
-    let a = lstsq(&gamma.rows_range(0, ry - l), &gamma.rows_range(l, ry));
+    let mut a = lstsq(&gamma.rows_range(0, ry - l), &gamma.rows_range(l, ry));
+    let mut stabilized = false;
+    if (Lti { a: a.clone(), b: Matrix::zeros(n, m), c: c.clone(), d: Matrix::zeros(l, m), singular_values: vec![], stabilized: false })
+        .spectral_radius_estimate()
+        >= 1.0
+    {
+        // Maciejowski (1995): solve Gamma_i A = [Gamma_down; 0] instead, which guarantees
+        // |eig(A)| < 1 at the price of a small bias. Used only when the plain estimate is unstable.
+        let target = Matrix::from_fn(ry, n, |r, k| if r < ry - l { gamma.get(l + r, k) } else { 0.0 });
+        a = lstsq(&gamma, &target);
+        stabilized = true;
+    }
     // Gamma^perp = U_2^T ((ry - n) x ry).
     let p = ry - n;
     let gperp = Matrix::from_fn(p, ry, |a_, b_| u32_thin.get(b_, n + a_));
@@ -234,6 +248,7 @@ pub fn identify(
         c,
         d,
         singular_values: s32,
+        stabilized,
     })
 }
 
@@ -259,6 +274,7 @@ mod tests {
             c,
             d,
             singular_values: vec![],
+            stabilized: false,
         };
         let mut rng = Stream::new(42);
         let u: Vec<Vec<f64>> = (0..3000)
