@@ -8,8 +8,10 @@
 
 pub mod data;
 pub mod io;
+pub mod nlp;
 pub mod pipeline;
 pub mod report;
 pub mod sim;
+pub mod study;
 pub mod surrogate;
 pub mod units;

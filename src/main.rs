@@ -30,8 +30,39 @@ enum Command {
     /// Fit the study's surrogates and compare their open-loop predictions on a validation
     /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG).
     OpenLoop(OpenLoopArgs),
+    /// Run one closed loop: a controller (mpc, empc) predicting with a model (original or a
+    /// surrogate) applied to the original plant; prints a one-row table.
+    Solve(SolveArgs),
     /// Print versions of the toolchain (crate, CasADi, IPOPT) and the plants available.
     Info,
+}
+
+#[derive(clap::Args)]
+struct SolveArgs {
+    /// Plant: alkylation or bsm1.
+    #[arg(long)]
+    plant: String,
+    /// Model: original, tpwl-<S>, pod-tpwl-<S>, subspace, nn, nn-sigmoid, nn-swish.
+    #[arg(long, default_value = "original")]
+    model: String,
+    /// Controller: mpc (tracking) or empc (economic).
+    #[arg(long)]
+    controller: String,
+    /// Closed-loop steps (default: 20 for alkylation, 48 for bsm1).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Prediction horizon (default: the study's, 15 / 10).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
+    #[arg(long)]
+    max_iter: Option<i64>,
+    /// Cache directory for data and surrogates.
+    #[arg(long, default_value = "results")]
+    out_dir: PathBuf,
+    /// Write the full run (trajectories, per-step statistics) as JSON.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -129,6 +160,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Simulate(a) => simulate(a),
         Command::Identify(a) => identify(a),
         Command::OpenLoop(a) => open_loop_cmd(a),
+        Command::Solve(a) => solve(a),
         Command::Info => {
             let p = Provenance::collect();
             println!("mpc-compare {}", p.tool_version);
@@ -440,5 +472,131 @@ fn open_loop_cmd(a: OpenLoopArgs) -> Result<()> {
         a.out_dir.display(),
         plant.name()
     );
+    Ok(())
+}
+
+fn solve(a: SolveArgs) -> Result<()> {
+    let plant = models::plant_by_name(&a.plant)?;
+    let spec = mpc_compare::surrogate::ModelSpec::parse(&a.model)?;
+    if !mpc_compare::nlp::controller::Objective::NAMES.contains(&a.controller.as_str()) {
+        bail!(
+            "unknown controller '{}'; valid controllers: {}",
+            a.controller,
+            mpc_compare::nlp::controller::Objective::NAMES.join(", ")
+        );
+    }
+    if a.steps == Some(0) {
+        bail!("--steps must be at least 1");
+    }
+    if a.horizon == Some(0) {
+        bail!("--horizon must be at least 1");
+    }
+    if let Some(out) = &a.out {
+        check_output_path(out)?;
+    }
+    prepare_out_dir(&a.out_dir)?;
+    let train = if spec == mpc_compare::surrogate::ModelSpec::Original {
+        None
+    } else {
+        Some(study_data(plant.as_ref(), &a.out_dir, false, false)?)
+    };
+    let dist = open_loop::disturbance(plant.as_ref(), None)?;
+    let ss = mpc_compare::study::steady_state(plant.name())?;
+    eprintln!(
+        "{} economic steady state: y_s[0] = {:.4}, u_s = {:?} ({}, {} iterations)",
+        plant.name(),
+        ss.y[0],
+        ss.u.iter()
+            .map(|v| (v * 1e4).round() / 1e4)
+            .collect::<Vec<_>>(),
+        ss.status,
+        ss.iterations
+    );
+    let mut setup = mpc_compare::study::setup(
+        plant.as_ref(),
+        dist.as_ref(),
+        &a.model,
+        &a.controller,
+        a.steps,
+        &ss,
+        train.as_ref(),
+        &a.out_dir,
+    )?;
+    if let Some(h) = a.horizon {
+        setup.options.horizon = h;
+    }
+    if let Some(m) = a.max_iter {
+        if m < 0 {
+            bail!("--max-iter must be non-negative");
+        }
+        setup.options.ipopt.insert("ipopt.max_iter", m);
+    }
+    let steps = setup.steps;
+    let horizon = setup.options.horizon;
+    let bar = indicatif::ProgressBar::new(steps as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps, eta {eta}")
+            .expect("valid template"),
+    );
+    bar.set_message(format!("{} {} {}", plant.name(), a.model, a.controller));
+    let res = mpc_compare::sim::closed_loop::run(setup, |k, _, o| {
+        bar.set_position(k as u64);
+        if o.fallback {
+            bar.println(format!(
+                "step {k}: IPOPT {} after {} iterations; fallback input applied",
+                o.status, o.iterations
+            ));
+        }
+    })?;
+    bar.finish_and_clear();
+    let order = match &spec {
+        mpc_compare::surrogate::ModelSpec::Original => Some(plant.nx()),
+        _ => {
+            let train = train
+                .as_ref()
+                .expect("surrogate runs load the training data");
+            let (s, _, _) = mpc_compare::pipeline::ensure_surrogate(
+                plant.as_ref(),
+                train,
+                &a.model,
+                &a.out_dir,
+                false,
+                |_| {},
+            )?;
+            s.order()
+        }
+    };
+    println!("| plant | model | controller | order | steps | mean solve (s) | max solve (s) | mean iterations | objective | failures | build (s) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.1} | {:.2} | {} | {:.2} |",
+        plant.name(),
+        a.model,
+        a.controller,
+        order.map(|o| o.to_string()).unwrap_or_else(|| "-".into()),
+        res.steps.len(),
+        res.mean_solve_seconds,
+        res.max_solve_seconds,
+        res.mean_iterations,
+        res.accumulated_objective,
+        res.failures,
+        res.build_seconds
+    );
+    if let Some(out) = &a.out {
+        let doc = serde_json::json!({
+            "schema": "mpc-compare/closed-loop/v1",
+            "provenance": Provenance::collect(),
+            "plant": plant.name(),
+            "model": a.model,
+            "controller": a.controller,
+            "horizon": horizon,
+            "steady_state": ss,
+            "input_names": plant.input_names(),
+            "output_names": plant.output_names(),
+            "result": res,
+        });
+        write_json(out, &doc)?;
+        eprintln!("wrote {}", out.display());
+    }
     Ok(())
 }

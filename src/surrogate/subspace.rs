@@ -181,13 +181,24 @@ pub fn identify(
     let c = gamma.rows_range(0, l);
     let mut a = lstsq(&gamma.rows_range(0, ry - l), &gamma.rows_range(l, ry));
     let mut stabilized = false;
-    if (Lti { a: a.clone(), b: Matrix::zeros(n, m), c: c.clone(), d: Matrix::zeros(l, m), singular_values: vec![], stabilized: false })
-        .spectral_radius_estimate()
+    if (Lti {
+        a: a.clone(),
+        b: Matrix::zeros(n, m),
+        c: c.clone(),
+        d: Matrix::zeros(l, m),
+        singular_values: vec![],
+        stabilized: false,
+    })
+    .spectral_radius_estimate()
         >= 1.0
     {
         // Maciejowski (1995): solve Gamma_i A = [Gamma_down; 0] instead, which guarantees
         // |eig(A)| < 1 at the price of a small bias. Used only when the plain estimate is unstable.
-        let target = Matrix::from_fn(ry, n, |r, k| if r < ry - l { gamma.get(l + r, k) } else { 0.0 });
+        let target = Matrix::from_fn(
+            ry,
+            n,
+            |r, k| if r < ry - l { gamma.get(l + r, k) } else { 0.0 },
+        );
         a = lstsq(&gamma, &target);
         stabilized = true;
     }

@@ -1,0 +1,335 @@
+//! Tracking and economic MPC on a [`Horizon`]: built once, stepped with the current initial
+//! condition, warm-started with the shifted previous primal and dual solution.
+//!
+//! - Tracking: sum_{j<N} |y_j - y_s|^2_Q + |u_j - u_s|^2_R + |y_N - y_s|^2_Pf over the tracked
+//!   outputs (deviations divided by `y_norm` and inputs by `u_norm`, 1 for the alkylation study).
+//! - Economic: sum_{j<N} l_e(y_j, u_j), the original plant's stage cost.
+//! - Both: input bounds, and y >= 0 softened with an exact l1 penalty (slack s >= 0 per output
+//!   and step, weight `penalty`), so a surrogate that predicts a negative concentration does not
+//!   make the problem infeasible; the slacks stay zero whenever y >= 0 is satisfiable.
+use anyhow::{bail, Result};
+use casadi_ffi::{
+    ipopt_quiet_options, Expr, Nlp, NlpInput, NlpSolution, NlpSolver, Options, SolveStatus, Sx,
+};
+use models::DynPlant;
+use serde::{Deserialize, Serialize};
+
+use super::horizon::Horizon;
+
+/// Which controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Objective {
+    Tracking {
+        /// Indices of the tracked outputs.
+        outputs: Vec<usize>,
+        q: Vec<f64>,
+        r: Vec<f64>,
+        pf: Vec<f64>,
+        y_s: Vec<f64>,
+        u_s: Vec<f64>,
+        y_norm: Vec<f64>,
+        u_norm: Vec<f64>,
+    },
+    Economic,
+}
+
+impl Objective {
+    pub const NAMES: [&'static str; 2] = ["mpc", "empc"];
+
+    /// Stage cost on f64 (for the accumulated closed-loop objective on the plant trajectory).
+    pub fn stage_cost(&self, plant: &dyn DynPlant, y: &[f64], u: &[f64]) -> Result<f64> {
+        match self {
+            Objective::Tracking {
+                outputs,
+                q,
+                r,
+                y_s,
+                u_s,
+                y_norm,
+                u_norm,
+                ..
+            } => {
+                let mut c = 0.0;
+                for (k, &i) in outputs.iter().enumerate() {
+                    c += q[k] * ((y[i] - y_s[k]) / y_norm[k]).powi(2);
+                }
+                for j in 0..u.len() {
+                    c += r[j] * ((u[j] - u_s[j]) / u_norm[j]).powi(2);
+                }
+                Ok(c)
+            }
+            Objective::Economic => Ok(plant.stage_cost_f64(y, u)?),
+        }
+    }
+}
+
+/// Options of a controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerOptions {
+    pub horizon: usize,
+    pub degree: usize,
+    /// Weight of the l1 penalty on y >= 0 violations.
+    pub penalty: f64,
+    pub ipopt: Options,
+    /// Extra options for warm-started solves (from the second step on).
+    pub ipopt_warm: Options,
+}
+
+impl ControllerOptions {
+    pub fn new(horizon: usize) -> Self {
+        ControllerOptions {
+            horizon,
+            degree: 3,
+            penalty: 1e4,
+            ipopt: ipopt_quiet_options()
+                .set("ipopt.tol", 1e-8)
+                .set("ipopt.max_iter", 500)
+                .set("ipopt.linear_solver", "mumps"),
+            ipopt_warm: Options::new()
+                .set("ipopt.warm_start_init_point", "yes")
+                .set("ipopt.warm_start_bound_push", 1e-8)
+                .set("ipopt.warm_start_mult_bound_push", 1e-8)
+                .set("ipopt.mu_init", 1e-5),
+        }
+    }
+}
+
+/// One solve's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepOutcome {
+    pub u: Vec<f64>,
+    pub objective: f64,
+    pub status: SolveStatus,
+    pub iterations: i64,
+    pub solve_seconds: f64,
+    pub function_seconds: f64,
+    /// True when IPOPT failed and the fallback input was applied.
+    pub fallback: bool,
+}
+
+/// A built controller.
+pub struct Controller {
+    pub horizon: Horizon,
+    cold: NlpSolver,
+    warm: NlpSolver,
+    nw: usize,
+    ny: usize,
+    lbx: Vec<f64>,
+    ubx: Vec<f64>,
+    lbg: Vec<f64>,
+    ubg: Vec<f64>,
+    prev: Option<NlpSolution>,
+    pub build_seconds: f64,
+}
+
+impl Controller {
+    /// Build the NLP. `cost_plant` provides l_e for the economic objective.
+    pub fn new(
+        horizon: Horizon,
+        objective: &Objective,
+        cost_plant: &dyn DynPlant,
+        opts: &ControllerOptions,
+    ) -> Result<Self> {
+        let started = std::time::Instant::now();
+        let n = horizon.n;
+        let ny = horizon.y[0].rows();
+        let nw = horizon.w.rows();
+        let s = Sx::sym("s", ny * (n + 1), 1)?;
+        let mut cost = Sx::constant(0.0);
+        match objective {
+            Objective::Tracking {
+                outputs,
+                q,
+                r,
+                pf,
+                y_s,
+                u_s,
+                y_norm,
+                u_norm,
+            } => {
+                if outputs.len() != q.len()
+                    || outputs.len() != pf.len()
+                    || outputs.len() != y_s.len()
+                {
+                    bail!("tracking weights do not match the tracked outputs");
+                }
+                for j in 0..=n {
+                    let yj = horizon.y[j].elements()?;
+                    for (k, &i) in outputs.iter().enumerate() {
+                        if i >= ny {
+                            bail!("tracked output {i} does not exist (the model has {ny} outputs)");
+                        }
+                        let wgt = if j < n { q[k] } else { pf[k] };
+                        cost = cost + ((&yj[i] - y_s[k]) / y_norm[k]).sq() * wgt;
+                    }
+                    if j < n {
+                        let uj = horizon.u[j].elements()?;
+                        for m in 0..uj.len() {
+                            cost = cost + ((&uj[m] - u_s[m]) / u_norm[m]).sq() * r[m];
+                        }
+                    }
+                }
+            }
+            Objective::Economic => {
+                for j in 0..n {
+                    cost = cost + cost_plant.stage_cost_sx(&horizon.y[j], &horizon.u[j])?;
+                }
+            }
+        }
+        cost = cost + s.sum() * opts.penalty;
+        let y_all = Sx::vertcat(&horizon.y)?;
+        let x = Sx::vertcat(&[horizon.w.clone(), s.clone()])?;
+        let g = Sx::vertcat(&[horizon.g.clone(), y_all + &s])?;
+        let nlp = Nlp {
+            x: &x,
+            f: &cost,
+            g: Some(&g),
+            p: Some(&horizon.p),
+        };
+        let cold = NlpSolver::new("mpc_cold", "ipopt", &nlp, &opts.ipopt)?;
+        let warm = NlpSolver::new(
+            "mpc_warm",
+            "ipopt",
+            &nlp,
+            &opts.ipopt.clone().merged(&opts.ipopt_warm),
+        )?;
+        let ng_dyn = horizon.g.rows();
+        let mut lbx = horizon.lbw.clone();
+        let mut ubx = horizon.ubw.clone();
+        lbx.extend(vec![0.0; ny * (n + 1)]);
+        ubx.extend(vec![f64::INFINITY; ny * (n + 1)]);
+        let mut lbg = vec![0.0; ng_dyn];
+        let mut ubg = vec![0.0; ng_dyn];
+        lbg.extend(vec![0.0; ny * (n + 1)]);
+        ubg.extend(vec![f64::INFINITY; ny * (n + 1)]);
+        Ok(Controller {
+            horizon,
+            cold,
+            warm,
+            nw,
+            ny,
+            lbx,
+            ubx,
+            lbg,
+            ubg,
+            prev: None,
+            build_seconds: started.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Solve for initial-condition parameters `p`; `guess` is used when there is no previous
+    /// solution. On failure the fallback is the previous plan's second input (shifted plan),
+    /// or `u_hold` when there is none.
+    pub fn step(&mut self, p: &[f64], guess: &[f64], u_hold: &[f64]) -> Result<StepOutcome> {
+        if p.len() != self.horizon.np {
+            bail!(
+                "controller parameters: {} values given, {} expected",
+                p.len(),
+                self.horizon.np
+            );
+        }
+        let ns = self.ny * (self.horizon.n + 1);
+        let (solver, input) = match &self.prev {
+            Some(prev) => {
+                let w = self.horizon.shift(&prev.x[..self.nw]);
+                let mut x0 = w;
+                x0.extend(vec![0.0; ns]);
+                let lam_x = self.shift_multipliers(&prev.lam_x, self.nw);
+                let ng_dyn = self.horizon.g.rows();
+                let lam_g = self.shift_multipliers(&prev.lam_g, ng_dyn);
+                (
+                    &self.warm,
+                    NlpInput {
+                        x0,
+                        p: p.to_vec(),
+                        lbx: self.lbx.clone(),
+                        ubx: self.ubx.clone(),
+                        lbg: self.lbg.clone(),
+                        ubg: self.ubg.clone(),
+                        lam_x0: Some(lam_x),
+                        lam_g0: Some(lam_g),
+                    },
+                )
+            }
+            None => {
+                let mut x0 = guess.to_vec();
+                x0.extend(vec![0.0; ns]);
+                (
+                    &self.cold,
+                    NlpInput {
+                        x0,
+                        p: p.to_vec(),
+                        lbx: self.lbx.clone(),
+                        ubx: self.ubx.clone(),
+                        lbg: self.lbg.clone(),
+                        ubg: self.ubg.clone(),
+                        lam_x0: None,
+                        lam_g0: None,
+                    },
+                )
+            }
+        };
+        let sol = solver.solve(&input)?;
+        let ok = sol.status.is_success() && sol.x.iter().all(|v| v.is_finite());
+        let outcome = if ok {
+            StepOutcome {
+                u: self.horizon.first_input(&sol.x),
+                objective: sol.f,
+                status: sol.status.clone(),
+                iterations: sol.iterations,
+                solve_seconds: sol.t_wall_total,
+                function_seconds: sol.t_wall_functions(),
+                fallback: false,
+            }
+        } else {
+            let u = match &self.prev {
+                Some(prev) => self
+                    .horizon
+                    .first_input(&self.horizon.shift(&prev.x[..self.nw])),
+                None => u_hold.to_vec(),
+            };
+            StepOutcome {
+                u,
+                objective: sol.f,
+                status: sol.status.clone(),
+                iterations: sol.iterations,
+                solve_seconds: sol.t_wall_total,
+                function_seconds: sol.t_wall_functions(),
+                fallback: true,
+            }
+        };
+        if ok {
+            self.prev = Some(sol);
+        } else if let Some(prev) = &mut self.prev {
+            // Keep the shifted plan as the next warm start.
+            let shifted = self.horizon.shift(&prev.x[..self.nw]);
+            prev.x[..self.nw].copy_from_slice(&shifted);
+        }
+        Ok(outcome)
+    }
+
+    /// Shift the block-structured head (length `head`) of a multiplier vector; the rest
+    /// (slack bounds, output constraints) is kept as is.
+    fn shift_multipliers(&self, lam: &[f64], head: usize) -> Vec<f64> {
+        let n = self.horizon.n;
+        if head == 0 || head % n != 0 {
+            return lam.to_vec();
+        }
+        let b = head / n;
+        let mut out = lam[b..head].to_vec();
+        out.extend_from_slice(&lam[head - b..head]);
+        out.extend_from_slice(&lam[head..]);
+        out
+    }
+
+    /// Forget the previous solution (the next step starts cold).
+    pub fn reset(&mut self) {
+        self.prev = None;
+    }
+
+    /// Save the cold-start solver (CasADi serialization), for cross-checks.
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        Ok(self.cold.save(path)?)
+    }
+}

@@ -1,0 +1,18 @@
+//! NLPs of the study, built symbolically with CasADi (SX) and solved by IPOPT with the exact
+//! Hessian: the economic steady-state optimisation ([`steady_state`]), the prediction over a
+//! horizon for every model family ([`horizon`]), and the tracking and economic MPC controllers
+//! ([`controller`]).
+pub mod collocation;
+pub mod controller;
+pub mod horizon;
+pub mod steady_state;
+
+/// Variable scale of a state: |x_nominal| floored at 1e-3 of the largest magnitude of its kind
+/// and at 1e-6. Decision variables are x / scale, and dynamics residuals are divided by it.
+pub fn state_scale(x_nominal: &[f64]) -> Vec<f64> {
+    let top = x_nominal.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    x_nominal
+        .iter()
+        .map(|v| v.abs().max(1e-3 * top).max(1e-6))
+        .collect()
+}

@@ -1,0 +1,189 @@
+//! The study's closed-loop settings (STUDY.md) and the assembly of one (plant, model,
+//! controller) run.
+//!
+//! Defaults chosen here (the paper is silent):
+//! - closed-loop length: alkylation 20 steps (40 min; the paper's EMPC objective -6867 is about
+//!   18 steps of the optimal stage cost -383), BSM1 48 steps (1 day);
+//! - closed-loop start: alkylation the published code's InitPoint (8 % from x_s); BSM1 the
+//!   nominal steady state with every state raised by 5 %, constant influent;
+//! - BSM1 tracking: deviations of XS_1, XS_2 relative to their targets and inputs relative to
+//!   their upper bounds (the study asks to scale); alkylation tracking in the study's raw units.
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use models::simulate::Disturbance;
+use models::{Alkylation, Bsm1, DynPlant};
+
+use crate::data::DataSet;
+use crate::nlp::controller::{ControllerOptions, Objective};
+use crate::nlp::horizon::PredictionModel;
+use crate::nlp::steady_state::{economic_steady_state, SteadyState};
+use crate::sim::closed_loop::{ClosedLoopSetup, InitMap, KalmanFilter};
+use crate::surrogate::{ModelSpec, Surrogate};
+
+/// Sampling time (model units), horizon and default closed-loop length per plant.
+pub fn timing(plant: &str) -> Result<(f64, usize, usize)> {
+    match plant {
+        "alkylation" => Ok((120.0, 15, 20)),
+        "bsm1" => Ok((1.0 / 48.0, 10, 48)),
+        other => bail!("no study timing for plant '{other}'"),
+    }
+}
+
+/// The plant variant used inside NLPs (BSM1: smooth settler; alkylation: as is).
+pub fn nlp_plant(plant: &str) -> Result<Box<dyn DynPlant>> {
+    match plant {
+        "alkylation" => Ok(Box::new(Alkylation)),
+        "bsm1" => Ok(Box::new(Bsm1::smooth())),
+        other => bail!("unknown plant '{other}'"),
+    }
+}
+
+/// The closed-loop initial state.
+pub fn closed_loop_start(plant: &dyn DynPlant) -> Vec<f64> {
+    match plant.name() {
+        "alkylation" => Alkylation::initial_state_code(),
+        _ => plant.nominal().x.iter().map(|v| v * 1.05).collect(),
+    }
+}
+
+/// The economic steady state on the NLP variant of the original plant.
+pub fn steady_state(plant: &str) -> Result<SteadyState> {
+    let p = nlp_plant(plant)?;
+    let ss = economic_steady_state(p.as_ref(), p.as_ref())?;
+    if !ss.status.is_success() {
+        bail!(
+            "the economic steady-state optimisation of {plant} failed: {}",
+            ss.status
+        );
+    }
+    Ok(ss)
+}
+
+/// The tracking objective of the study for `plant` around the steady state `ss`.
+pub fn tracking_objective(plant: &str, ss: &SteadyState) -> Result<Objective> {
+    match plant {
+        "alkylation" => Ok(Objective::Tracking {
+            outputs: vec![0],
+            q: vec![1.0],
+            r: vec![7.5, 5.0, 5.0, 6.0, 5.0, 4.9e-4, 4.9e-4],
+            pf: vec![10.0],
+            y_s: vec![ss.y[0]],
+            u_s: ss.u.clone(),
+            y_norm: vec![1.0],
+            u_norm: vec![1.0; 7],
+        }),
+        "bsm1" => {
+            let (i1, i2) = (
+                models::bsm1::out::REACTOR_XS,
+                models::bsm1::out::REACTOR_XS + 1,
+            );
+            Ok(Objective::Tracking {
+                outputs: vec![i1, i2],
+                q: vec![100.0, 100.0],
+                r: vec![100.0, 100.0],
+                pf: vec![1000.0, 1000.0],
+                y_s: vec![ss.y[i1], ss.y[i2]],
+                u_s: ss.u.clone(),
+                y_norm: vec![ss.y[i1], ss.y[i2]],
+                u_norm: vec![models::bsm1::KLA5_MAX, models::bsm1::QA_MAX],
+            })
+        }
+        other => bail!("no tracking objective for plant '{other}'"),
+    }
+}
+
+/// Assemble a closed-loop run of `model` with `controller` ("mpc" or "empc").
+#[allow(clippy::too_many_arguments)]
+pub fn setup<'a>(
+    plant: &'a dyn DynPlant,
+    dist: &'a dyn Disturbance,
+    model: &str,
+    controller: &str,
+    steps: Option<usize>,
+    ss: &SteadyState,
+    train: Option<&DataSet>,
+    dir: &Path,
+) -> Result<ClosedLoopSetup<'a>> {
+    let (ts, horizon, default_steps) = timing(plant.name())?;
+    let objective = match controller {
+        "mpc" => tracking_objective(plant.name(), ss)?,
+        "empc" => Objective::Economic,
+        other => bail!(
+            "unknown controller '{other}'; valid controllers: {}",
+            Objective::NAMES.join(", ")
+        ),
+    };
+    let spec = ModelSpec::parse(model)?;
+    let x0 = closed_loop_start(plant);
+    let nominal = plant.nominal();
+    let (pred, init, x_guess) = if spec == ModelSpec::Original {
+        (
+            PredictionModel::Continuous {
+                model: nlp_plant(plant.name())?,
+                bounded: true,
+            },
+            InitMap::FullState,
+            ss.x.clone(),
+        )
+    } else {
+        let data = match train {
+            Some(d) => d,
+            None => bail!("model '{model}' needs the training data"),
+        };
+        let (s, _, _) = crate::pipeline::ensure_surrogate(plant, data, model, dir, false, |_| {})?;
+        match s {
+            Surrogate::Tpwl(t) => {
+                let g = ss.x.clone();
+                (
+                    PredictionModel::Continuous {
+                        model: Box::new(t),
+                        bounded: false,
+                    },
+                    InitMap::FullState,
+                    g,
+                )
+            }
+            Surrogate::PodTpwl(p) => {
+                let g = p.basis.project(&ss.x);
+                let basis = p.basis.clone();
+                (
+                    PredictionModel::Continuous {
+                        model: Box::new(p),
+                        bounded: false,
+                    },
+                    InitMap::Pod(basis),
+                    g,
+                )
+            }
+            Surrogate::Subspace(m) => {
+                let kf = KalmanFilter::new(&m.model)?;
+                let n = m.model.lti.order();
+                (PredictionModel::Lti(m), InitMap::Kalman(kf), vec![0.0; n])
+            }
+            Surrogate::Nn(m) => {
+                let n_past = m.model.window.n_past;
+                let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
+                let init = InitMap::Window {
+                    n_past,
+                    u_hist: vec![nominal.u.clone(); n_past],
+                    y_hist: vec![y0; n_past],
+                };
+                (PredictionModel::Nn(m), init, vec![])
+            }
+        }
+    };
+    Ok(ClosedLoopSetup {
+        plant,
+        dist,
+        model: pred,
+        init,
+        objective,
+        options: ControllerOptions::new(horizon),
+        ts,
+        steps: steps.unwrap_or(default_steps),
+        x0,
+        x_guess,
+        u_guess: ss.u.clone(),
+    })
+}
