@@ -57,6 +57,9 @@ struct SolveArgs {
     /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
     #[arg(long)]
     max_iter: Option<i64>,
+    /// Extra IPOPT/CasADi option KEY=VALUE (repeatable), e.g. ipopt.linear_solver=spral.
+    #[arg(long = "ipopt", value_name = "KEY=VALUE")]
+    ipopt: Vec<String>,
     /// Cache directory for data and surrogates.
     #[arg(long, default_value = "results")]
     out_dir: PathBuf,
@@ -530,6 +533,24 @@ fn solve(a: SolveArgs) -> Result<()> {
             bail!("--max-iter must be non-negative");
         }
         setup.options.ipopt.insert("ipopt.max_iter", m);
+    }
+    for kv in &a.ipopt {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--ipopt {kv}: expected KEY=VALUE"))?;
+        let key = if k.contains('.') {
+            k.to_string()
+        } else {
+            format!("ipopt.{k}")
+        };
+        let value: casadi_ffi::OptValue = if let Ok(i) = v.parse::<i64>() {
+            i.into()
+        } else if let Ok(f) = v.parse::<f64>() {
+            f.into()
+        } else {
+            v.into()
+        };
+        setup.options.ipopt.insert(&key, value);
     }
     let steps = setup.steps;
     let horizon = setup.options.horizon;

@@ -159,7 +159,11 @@ pub fn setup<'a>(
             Surrogate::Subspace(m) => {
                 let kf = KalmanFilter::new(&m.model)?;
                 let n = m.model.lti.order();
-                (PredictionModel::Lti(m), InitMap::Kalman(kf), vec![0.0; n])
+                (
+                    PredictionModel::Lti(m),
+                    InitMap::Kalman(Box::new(kf)),
+                    vec![0.0; n],
+                )
             }
             Surrogate::Nn(m) => {
                 let n_past = m.model.window.n_past;

@@ -74,6 +74,9 @@ pub struct ControllerOptions {
     pub ipopt: Options,
     /// Extra options for warm-started solves (from the second step on).
     pub ipopt_warm: Options,
+    /// Warm-start every step after the first with the shifted previous primal and dual
+    /// solution (`false`: every step starts cold from the initial guess).
+    pub warm_start: bool,
 }
 
 impl ControllerOptions {
@@ -91,6 +94,7 @@ impl ControllerOptions {
                 .set("ipopt.warm_start_bound_push", 1e-8)
                 .set("ipopt.warm_start_mult_bound_push", 1e-8)
                 .set("ipopt.mu_init", 1e-5),
+            warm_start: true,
         }
     }
 }
@@ -120,6 +124,7 @@ pub struct Controller {
     lbg: Vec<f64>,
     ubg: Vec<f64>,
     prev: Option<NlpSolution>,
+    warm_start: bool,
     pub build_seconds: f64,
 }
 
@@ -214,6 +219,7 @@ impl Controller {
             lbg,
             ubg,
             prev: None,
+            warm_start: opts.warm_start,
             build_seconds: started.elapsed().as_secs_f64(),
         })
     }
@@ -230,7 +236,12 @@ impl Controller {
             );
         }
         let ns = self.ny * (self.horizon.n + 1);
-        let (solver, input) = match &self.prev {
+        let prev = if self.warm_start {
+            self.prev.as_ref()
+        } else {
+            None
+        };
+        let (solver, input) = match prev {
             Some(prev) => {
                 let w = self.horizon.shift(&prev.x[..self.nw]);
                 let mut x0 = w;
@@ -313,7 +324,7 @@ impl Controller {
     /// (slack bounds, output constraints) is kept as is.
     fn shift_multipliers(&self, lam: &[f64], head: usize) -> Vec<f64> {
         let n = self.horizon.n;
-        if head == 0 || head % n != 0 {
+        if head == 0 || !head.is_multiple_of(n) {
             return lam.to_vec();
         }
         let b = head / n;

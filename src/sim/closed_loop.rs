@@ -23,7 +23,7 @@ use crate::surrogate::subspace::SubspaceModel;
 pub enum InitMap {
     FullState,
     Pod(PodBasis),
-    Kalman(KalmanFilter),
+    Kalman(Box<KalmanFilter>),
     Window {
         n_past: usize,
         u_hist: Vec<Vec<f64>>,

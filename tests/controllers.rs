@@ -1,0 +1,198 @@
+//! Controllers on the alkylation plant: the study's steady state, offset-free tracking with
+//! the original model, EMPC no worse than holding u_s, warm start cutting iterations, the
+//! fallback on forced IPOPT failures, and a regression against stored closed-loop steps.
+use std::path::PathBuf;
+
+use models::integrator::OdeOptions;
+use models::simulate::{ConstantDisturbance, Simulator};
+use models::{Alkylation, DynPlant};
+use mpc_compare::nlp::controller::Objective;
+use mpc_compare::sim::closed_loop::{self, ClosedLoopSetup};
+use mpc_compare::study;
+
+fn setup<'a>(
+    plant: &'a Alkylation,
+    dist: &'a ConstantDisturbance,
+    ctrl: &str,
+    steps: usize,
+    horizon: usize,
+) -> ClosedLoopSetup<'a> {
+    let ss = study::steady_state("alkylation").unwrap();
+    let mut s = study::setup(
+        plant,
+        dist,
+        "original",
+        ctrl,
+        Some(steps),
+        &ss,
+        None,
+        &std::env::temp_dir(),
+    )
+    .unwrap();
+    s.options.horizon = horizon;
+    s
+}
+
+/// STUDY.md: u_s = (1, 1, 1, -1, -0.86, 1, 1) and y_s = 5526 (within 0.01 and 1, the issue's
+/// tolerances; the spec's independent optimum is u_Q5 = -0.8624, C_C4 = 5526.00).
+#[test]
+fn economic_steady_state_matches_the_study() {
+    let ss = study::steady_state("alkylation").unwrap();
+    let want = [1.0, 1.0, 1.0, -1.0, -0.86, 1.0, 1.0];
+    for (a, b) in ss.u.iter().zip(want) {
+        assert!((a - b).abs() <= 0.01, "u_s = {:?}", ss.u);
+    }
+    assert!((ss.y[0] - 5526.0).abs() <= 1.0, "y_s = {}", ss.y[0]);
+    assert!(
+        (ss.u[4] + 0.8624).abs() < 1e-3,
+        "interior optimum uQ5 = {}",
+        ss.u[4]
+    );
+}
+
+#[test]
+fn tracking_mpc_with_the_original_model_has_no_offset() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let res = closed_loop::run(setup(&plant, &dist, "mpc", 8, 15), |_, _, _| {}).unwrap();
+    assert_eq!(res.failures, 0);
+    let last = res.steps.last().unwrap();
+    let ss = study::steady_state("alkylation").unwrap();
+    // From InitPoint (C_C4 = 5446.18, 80 below y_s) to within 0.05 mol/m^3 in 8 steps.
+    assert!((res.steps[0].y[0] - 5446.18).abs() < 0.01);
+    assert!(
+        (last.y[0] - ss.y[0]).abs() < 0.05,
+        "y after 8 steps = {}, y_s = {}",
+        last.y[0],
+        ss.y[0]
+    );
+}
+
+#[test]
+fn empc_is_no_worse_than_holding_the_optimal_steady_input() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    // Over the default closed-loop length (20 steps): EMPC first invests in heat (uQ5 > 0 for
+    // the endothermic transalkylation) and is behind a constant u_s for the first ~6 steps.
+    let steps = 20;
+    let res = closed_loop::run(setup(&plant, &dist, "empc", steps, 15), |_, _, _| {}).unwrap();
+    assert_eq!(res.failures, 0);
+    // Baseline: hold u_s from the same start for the same number of steps.
+    let ss = study::steady_state("alkylation").unwrap();
+    let mut sim = Simulator::new(&plant, OdeOptions::default()).unwrap();
+    let mut x = Alkylation::initial_state_code();
+    let mut hold = 0.0;
+    for k in 0..steps {
+        let y = plant.output_f64(&x, &ss.u, &[]).unwrap();
+        hold += Objective::Economic.stage_cost(&plant, &y, &ss.u).unwrap();
+        sim.advance(
+            &mut x,
+            &ss.u,
+            120.0 * k as f64,
+            120.0 * (k + 1) as f64,
+            &dist,
+        )
+        .unwrap();
+    }
+    eprintln!(
+        "EMPC {} vs holding u_s {} over {steps} steps",
+        res.accumulated_objective, hold
+    );
+    assert!(
+        res.accumulated_objective <= hold + 1e-6,
+        "EMPC {} vs holding u_s {}",
+        res.accumulated_objective,
+        hold
+    );
+}
+
+#[test]
+fn warm_start_cuts_iterations() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let warm = closed_loop::run(setup(&plant, &dist, "empc", 4, 15), |_, _, _| {}).unwrap();
+    let mut cold_setup = setup(&plant, &dist, "empc", 4, 15);
+    cold_setup.options.warm_start = false;
+    let cold = closed_loop::run(cold_setup, |_, _, _| {}).unwrap();
+    let warm_iters: i64 = warm.steps[1..].iter().map(|s| s.outcome.iterations).sum();
+    let cold_iters: i64 = cold.steps[1..].iter().map(|s| s.outcome.iterations).sum();
+    assert!(
+        warm_iters < cold_iters,
+        "steps 2-4: warm-started {warm_iters} iterations, cold {cold_iters}"
+    );
+    // Both reach the same closed loop (to the NLP tolerance).
+    assert!(
+        (warm.accumulated_objective - cold.accumulated_objective).abs()
+            < 1e-3 * cold.accumulated_objective.abs()
+    );
+}
+
+#[test]
+fn forced_solver_failures_apply_the_fallback_and_the_run_continues() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let mut s = setup(&plant, &dist, "mpc", 3, 5);
+    s.options.ipopt.insert("ipopt.max_iter", 1i64);
+    let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+    assert_eq!(res.steps.len(), 3);
+    assert_eq!(res.failures, 3, "every step hits the iteration limit");
+    for st in &res.steps {
+        assert_eq!(st.outcome.status.as_str(), "Maximum_Iterations_Exceeded");
+        assert!(st.outcome.fallback);
+    }
+    // The first fallback holds the steady-state input (no previous plan).
+    let ss = study::steady_state("alkylation").unwrap();
+    assert_eq!(res.steps[0].u, ss.u);
+}
+
+/// Regression: the first three closed-loop steps of tracking and economic MPC (horizon 5) against
+/// tests/data/regression_alkylation.json (generated by this code; regenerate deliberately with
+/// MPC_COMPARE_BLESS=1 after an intended change).
+#[test]
+fn closed_loop_steps_match_stored_reference() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/regression_alkylation.json");
+    let mut got = serde_json::Map::new();
+    for ctrl in ["mpc", "empc"] {
+        let res = closed_loop::run(setup(&plant, &dist, ctrl, 3, 5), |_, _, _| {}).unwrap();
+        let u: Vec<Vec<f64>> = res.steps.iter().map(|s| s.u.clone()).collect();
+        let obj: Vec<f64> = res.steps.iter().map(|s| s.outcome.objective).collect();
+        got.insert(ctrl.to_string(), serde_json::json!({ "u": u, "objective": obj, "accumulated": res.accumulated_objective }));
+    }
+    if std::env::var("MPC_COMPARE_BLESS").is_ok() {
+        std::fs::write(&path, serde_json::to_string_pretty(&got).unwrap()).unwrap();
+        return;
+    }
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for ctrl in ["mpc", "empc"] {
+        let (g, w) = (&got[ctrl], &want[ctrl]);
+        let close = |a: f64, b: f64, what: &str| {
+            assert!(
+                (a - b).abs() <= 1e-6 * b.abs().max(1.0),
+                "{ctrl} {what}: {a} vs stored {b}"
+            )
+        };
+        close(
+            g["accumulated"].as_f64().unwrap(),
+            w["accumulated"].as_f64().unwrap(),
+            "accumulated objective",
+        );
+        for k in 0..3 {
+            close(
+                g["objective"][k].as_f64().unwrap(),
+                w["objective"][k].as_f64().unwrap(),
+                "NLP objective",
+            );
+            for j in 0..7 {
+                close(
+                    g["u"][k][j].as_f64().unwrap(),
+                    w["u"][k][j].as_f64().unwrap(),
+                    "input",
+                );
+            }
+        }
+    }
+}
