@@ -57,6 +57,10 @@ struct SolveArgs {
     /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
     #[arg(long)]
     max_iter: Option<i64>,
+    /// Warm start: full (shifted primal and dual solution, IPOPT warm-start options), primal
+    /// (shifted primal only) or off (every step cold).
+    #[arg(long, default_value = "full")]
+    warm: String,
     /// Extra IPOPT/CasADi option KEY=VALUE (repeatable), e.g. ipopt.linear_solver=spral.
     #[arg(long = "ipopt", value_name = "KEY=VALUE")]
     ipopt: Vec<String>,
@@ -533,6 +537,12 @@ fn solve(a: SolveArgs) -> Result<()> {
             bail!("--max-iter must be non-negative");
         }
         setup.options.ipopt.insert("ipopt.max_iter", m);
+    }
+    match a.warm.as_str() {
+        "full" => {}
+        "primal" => setup.options.warm_duals = false,
+        "off" => setup.options.warm_start = false,
+        other => bail!("unknown --warm '{other}'; valid: full, primal, off"),
     }
     for kv in &a.ipopt {
         let (k, v) = kv

@@ -77,6 +77,9 @@ pub struct ControllerOptions {
     /// Warm-start every step after the first with the shifted previous primal and dual
     /// solution (`false`: every step starts cold from the initial guess).
     pub warm_start: bool,
+    /// With `warm_start`: also pass the shifted multipliers and IPOPT's warm-start options
+    /// (`false`: shifted primal only, IPOPT's default initialisation of the duals).
+    pub warm_duals: bool,
 }
 
 impl ControllerOptions {
@@ -95,6 +98,7 @@ impl ControllerOptions {
                 .set("ipopt.warm_start_mult_bound_push", 1e-8)
                 .set("ipopt.mu_init", 1e-5),
             warm_start: true,
+            warm_duals: true,
         }
     }
 }
@@ -125,6 +129,7 @@ pub struct Controller {
     ubg: Vec<f64>,
     prev: Option<NlpSolution>,
     warm_start: bool,
+    warm_duals: bool,
     pub build_seconds: f64,
 }
 
@@ -220,6 +225,7 @@ impl Controller {
             ubg,
             prev: None,
             warm_start: opts.warm_start,
+            warm_duals: opts.warm_duals,
             build_seconds: started.elapsed().as_secs_f64(),
         })
     }
@@ -250,7 +256,11 @@ impl Controller {
                 let ng_dyn = self.horizon.g.rows();
                 let lam_g = self.shift_multipliers(&prev.lam_g, ng_dyn);
                 (
-                    &self.warm,
+                    if self.warm_duals {
+                        &self.warm
+                    } else {
+                        &self.cold
+                    },
                     NlpInput {
                         x0,
                         p: p.to_vec(),
@@ -258,8 +268,8 @@ impl Controller {
                         ubx: self.ubx.clone(),
                         lbg: self.lbg.clone(),
                         ubg: self.ubg.clone(),
-                        lam_x0: Some(lam_x),
-                        lam_g0: Some(lam_g),
+                        lam_x0: if self.warm_duals { Some(lam_x) } else { None },
+                        lam_g0: if self.warm_duals { Some(lam_g) } else { None },
                     },
                 )
             }

@@ -289,6 +289,37 @@ impl Horizon {
         w
     }
 
+    /// An initial guess for a continuous model: the model simulated from `x0` (model
+    /// coordinates) with the constant input `u`, sampled at every collocation point.
+    pub fn simulated_guess(
+        &self,
+        model: &dyn DynPlant,
+        x0: &[f64],
+        u: &[f64],
+        ts: f64,
+        degree: usize,
+    ) -> Result<Vec<f64>> {
+        use models::integrator::OdeOptions;
+        use models::simulate::{ConstantDisturbance, Simulator};
+        let d = ConstantDisturbance(model.nominal().d);
+        let mut sim = Simulator::new(model, OdeOptions::default())?;
+        let taus = super::collocation::radau_points(degree);
+        let mut z = x0.to_vec();
+        let mut w = Vec::with_capacity(self.n * self.block);
+        for k in 0..self.n {
+            w.extend((0..u.len()).map(|j| u[j] / self.u_scale[j]));
+            let t0 = k as f64 * ts;
+            let mut t = t0;
+            for tau in &taus {
+                let t1 = t0 + tau * ts;
+                sim.advance(&mut z, u, t, t1, &d)?;
+                w.extend(z.iter().zip(&self.state_scale).map(|(v, s)| v / s));
+                t = t1;
+            }
+        }
+        Ok(w)
+    }
+
     /// Shift a solution by one interval (drop interval 0, repeat the last block).
     pub fn shift(&self, w: &[f64]) -> Vec<f64> {
         let mut out = w[self.block..self.n * self.block].to_vec();

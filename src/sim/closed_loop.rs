@@ -169,6 +169,8 @@ pub struct ClosedLoopResult {
     pub failures: usize,
     pub build_seconds: f64,
     pub wall_seconds: f64,
+    /// How the first (cold) solve was initialised.
+    pub initial_guess: String,
 }
 
 /// Everything a closed loop needs.
@@ -220,7 +222,8 @@ pub fn run(
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
     let build_seconds = ctrl.build_seconds;
-    let guess = ctrl.horizon.guess(&u_guess, &x_guess);
+    let mut guess = ctrl.horizon.guess(&u_guess, &x_guess);
+    let mut guess_kind = "steady state repeated".to_string();
     let mut sim = Simulator::new(plant, OdeOptions::default())?;
     let mut x = x0;
     let mut xs = vec![x.clone()];
@@ -230,6 +233,24 @@ pub fn run(
         let t = k as f64 * ts;
         let y = plant.output_f64(&x, &u_prev, &dist.at(t))?;
         let p = init.params(&x, &y);
+        if k == 0 {
+            // Cold start from the model simulated from its initial condition when it can be.
+            if let PredictionModel::Continuous { model: m, .. } = &model {
+                match ctrl
+                    .horizon
+                    .simulated_guess(m.as_ref(), &p, &u_guess, ts, options.degree)
+                {
+                    Ok(g) => {
+                        guess = g;
+                        guess_kind = "model simulated from x0".into();
+                    }
+                    Err(e) => {
+                        guess_kind =
+                            format!("steady state repeated (simulating the model failed: {e})")
+                    }
+                }
+            }
+        }
         let outcome = ctrl
             .step(&p, &guess, &u_prev)
             .with_context(|| format!("controller at step {k}"))?;
@@ -268,5 +289,6 @@ pub fn run(
         x: xs,
         build_seconds,
         wall_seconds: started.elapsed().as_secs_f64(),
+        initial_guess: guess_kind,
     })
 }
