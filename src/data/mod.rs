@@ -202,16 +202,7 @@ impl DataSet {
 
     /// Load a data set written by [`DataSet::save`]; checks the plant and for non-finite values.
     pub fn load(path: &Path, plant: &dyn DynPlant) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read data set {}", path.display()))?;
-        let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: line {} column {}: {e}",
-                path.display(),
-                e.line(),
-                e.column()
-            )
-        })?;
+        let doc = crate::io::read_json(path, "data set")?;
         if doc["schema"] != "mpc-compare/dataset/v1" {
             bail!(
                 "{}: not an mpc-compare data set (schema {})",

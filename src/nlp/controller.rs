@@ -247,49 +247,41 @@ impl Controller {
         } else {
             None
         };
-        let (solver, input) = match prev {
+        // Warm: the shifted primal (and, with `warm_duals`, the shifted multipliers and IPOPT's
+        // warm-start options); cold: the initial guess.
+        let (w, lams) = match prev {
             Some(prev) => {
                 let w = self.horizon.shift(&prev.x[..self.nw]);
-                let mut x0 = w;
-                x0.extend(vec![0.0; ns]);
-                let lam_x = self.shift_multipliers(&prev.lam_x, self.nw);
-                let ng_dyn = self.horizon.g.rows();
-                let lam_g = self.shift_multipliers(&prev.lam_g, ng_dyn);
-                (
-                    if self.warm_duals {
-                        &self.warm
-                    } else {
-                        &self.cold
-                    },
-                    NlpInput {
-                        x0,
-                        p: p.to_vec(),
-                        lbx: self.lbx.clone(),
-                        ubx: self.ubx.clone(),
-                        lbg: self.lbg.clone(),
-                        ubg: self.ubg.clone(),
-                        lam_x0: if self.warm_duals { Some(lam_x) } else { None },
-                        lam_g0: if self.warm_duals { Some(lam_g) } else { None },
-                    },
-                )
+                let lams = self.warm_duals.then(|| {
+                    (
+                        self.shift_multipliers(&prev.lam_x, self.nw),
+                        self.shift_multipliers(&prev.lam_g, self.horizon.g.rows()),
+                    )
+                });
+                (w, lams)
             }
-            None => {
-                let mut x0 = guess.to_vec();
-                x0.extend(vec![0.0; ns]);
-                (
-                    &self.cold,
-                    NlpInput {
-                        x0,
-                        p: p.to_vec(),
-                        lbx: self.lbx.clone(),
-                        ubx: self.ubx.clone(),
-                        lbg: self.lbg.clone(),
-                        ubg: self.ubg.clone(),
-                        lam_x0: None,
-                        lam_g0: None,
-                    },
-                )
-            }
+            None => (guess.to_vec(), None),
+        };
+        let solver = if lams.is_some() {
+            &self.warm
+        } else {
+            &self.cold
+        };
+        let mut x0 = w;
+        x0.extend(vec![0.0; ns]);
+        let (lam_x0, lam_g0) = match lams {
+            Some((lx, lg)) => (Some(lx), Some(lg)),
+            None => (None, None),
+        };
+        let input = NlpInput {
+            x0,
+            p: p.to_vec(),
+            lbx: self.lbx.clone(),
+            ubx: self.ubx.clone(),
+            lbg: self.lbg.clone(),
+            ubg: self.ubg.clone(),
+            lam_x0,
+            lam_g0,
         };
         let sol = solver.solve(&input)?;
         let ok = sol.status.is_success() && sol.x.iter().all(|v| v.is_finite());

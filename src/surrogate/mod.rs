@@ -290,16 +290,7 @@ impl Surrogate {
 
     /// Load a surrogate file, checking the schema and that it belongs to `plant`.
     pub fn load(path: &Path, plant: &dyn DynPlant) -> Result<SurrogateFile> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read surrogate {}", path.display()))?;
-        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(
-                "{}: line {} column {}: {e}",
-                path.display(),
-                e.line(),
-                e.column()
-            )
-        })?;
+        let value = crate::io::read_json(path, "surrogate")?;
         if value.get("schema").and_then(|s| s.as_str()) != Some(SURROGATE_SCHEMA) {
             bail!(
                 "{}: not an mpc-compare surrogate file (expected schema {SURROGATE_SCHEMA})",
