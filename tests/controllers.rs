@@ -196,3 +196,29 @@ fn closed_loop_steps_match_stored_reference() {
         }
     }
 }
+
+/// BSM1's economic steady state (smooth NLP variant, alpha = beta = 1) converges and is a steady
+/// state of the exact plant to the smoothing's accuracy.
+#[test]
+fn bsm1_economic_steady_state_converges() {
+    let ss = study::steady_state("bsm1").unwrap();
+    assert!(ss.status.is_success(), "{}", ss.status);
+    assert!(
+        ss.u[0] > 0.0 && ss.u[0] < 240.0 && ss.u[1] >= 0.0 && ss.u[1] <= 92230.0,
+        "u_s = {:?}",
+        ss.u
+    );
+    let plant = models::Bsm1::exact();
+    let d = models::bsm1::CONSTANT_INFLUENT;
+    let f = plant.rhs_f64(&ss.x, &ss.u, &d).unwrap();
+    let worst = f
+        .iter()
+        .zip(&ss.x)
+        .map(|(fi, xi)| fi.abs() / xi.abs().max(1.0))
+        .fold(0.0, f64::max);
+    // The smooth settler differs from the exact one by at most a few g/(m^2 d) in the fluxes.
+    assert!(
+        worst < 1.0,
+        "exact-model residual at the smooth optimum: {worst}"
+    );
+}
