@@ -144,6 +144,13 @@ fn to_unit(v: f64, lo: f64, hi: f64) -> f64 {
     }
 }
 
+/// Every row scaled to [-1, 1] channel by channel.
+fn scale_rows(rows: &[Vec<f64>], lo: &[f64], hi: &[f64]) -> Vec<Vec<f64>> {
+    rows.iter()
+        .map(|r| (0..r.len()).map(|j| to_unit(r[j], lo[j], hi[j])).collect())
+        .collect()
+}
+
 fn minmax(rows: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
     let n = rows[0].len();
     let mut lo = vec![f64::INFINITY; n];
@@ -214,22 +221,8 @@ impl NnPredictor {
         let ts: Vec<Vec<f64>> = ks.iter().map(|&k| window.targets(y, k)).collect();
         let (in_min, in_max) = minmax(&xs);
         let (out_min, out_max) = minmax(&ts);
-        let xs: Vec<Vec<f64>> = xs
-            .iter()
-            .map(|r| {
-                (0..r.len())
-                    .map(|j| to_unit(r[j], in_min[j], in_max[j]))
-                    .collect()
-            })
-            .collect();
-        let ts: Vec<Vec<f64>> = ts
-            .iter()
-            .map(|r| {
-                (0..r.len())
-                    .map(|j| to_unit(r[j], out_min[j], out_max[j]))
-                    .collect()
-            })
-            .collect();
+        let xs = scale_rows(&xs, &in_min, &in_max);
+        let ts = scale_rows(&ts, &out_min, &out_max);
         let n_hold = ((ks.len() as f64) * opts.holdout).round() as usize;
         let n_train = ks.len() - n_hold;
         if n_train < opts.batch.max(1) || (opts.holdout > 0.0 && n_hold == 0) {

@@ -19,7 +19,7 @@ use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
 
 use super::linalg::{thin_svd, Matrix};
-use super::tpwl::{mat_vec, softmax_weights, Signature, Tpwl, BETA};
+use super::tpwl::{mat_vec, softmax_weights, weighted_sum, Signature, Tpwl, BETA};
 use crate::data::DataSet;
 
 /// A POD basis.
@@ -190,24 +190,13 @@ impl PodTpwl {
         &self,
         z: &[S],
         u: &[S],
-        out_dim: usize,
         term: impl Fn(&ReducedPoint, &[S], &[S]) -> Vec<S>,
     ) -> Vec<S> {
-        let w = self.weights(z);
-        let mut out: Option<Vec<S>> = None;
-        for (p, wi) in self.points.iter().zip(w) {
+        let terms = self.points.iter().map(|p| {
             let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
-            let v: Vec<S> = term(p, z, &du)
-                .into_iter()
-                .map(|t| t * wi.clone())
-                .collect();
-            debug_assert_eq!(v.len(), out_dim);
-            out = Some(match out {
-                None => v,
-                Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
-            });
-        }
-        out.expect("at least one point")
+            term(p, z, &du)
+        });
+        weighted_sum(self.weights(z), terms)
     }
 }
 
@@ -258,7 +247,7 @@ impl PlantInfo for PodTpwl {
 impl Plant for PodTpwl {
     fn rhs<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
         let k = self.nx();
-        self.combine(z, u, k, |p, z, du| {
+        self.combine(z, u, |p, z, du| {
             let az = mat_vec(&p.a, z);
             let bu = mat_vec(&p.b, du);
             (0..k)
@@ -268,7 +257,7 @@ impl Plant for PodTpwl {
     }
     fn output<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
         let ny = self.ny();
-        self.combine(z, u, ny, |p, z, du| {
+        self.combine(z, u, |p, z, du| {
             let cz = mat_vec(&p.c, z);
             let dy = mat_vec(&p.dm, du);
             (0..ny)

@@ -177,6 +177,13 @@ impl Tpwl {
         })
     }
 
+    /// (x - x_i, u - u_i) for linearisation point `p`.
+    fn deviations<S: Scalar>(&self, p: &LinPoint, x: &[S], u: &[S]) -> (Vec<S>, Vec<S>) {
+        let dx = (0..self.nx).map(|k| x[k].clone() - p.x[k]).collect();
+        let du = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
+        (dx, du)
+    }
+
     /// Normalised weights at x (generic scalar).
     pub fn weights<S: Scalar>(&self, x: &[S]) -> Vec<S> {
         if self.points.len() == 1 {
@@ -211,6 +218,19 @@ pub fn softmax_weights<S: Scalar>(deltas: &[S], c: f64) -> Vec<S> {
         .collect();
     let total = e.iter().skip(1).fold(e[0].clone(), |a, b| a + b.clone());
     e.into_iter().map(|v| v / total.clone()).collect()
+}
+
+/// sum_i w_i v_i for the per-point vectors v_i.
+pub fn weighted_sum<S: Scalar>(weights: Vec<S>, terms: impl Iterator<Item = Vec<S>>) -> Vec<S> {
+    let mut out: Option<Vec<S>> = None;
+    for (wi, v) in weights.into_iter().zip(terms) {
+        let v: Vec<S> = v.into_iter().map(|t| t * wi.clone()).collect();
+        out = Some(match out {
+            None => v,
+            Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
+        });
+    }
+    out.expect("at least one point")
 }
 
 /// sum_j M_ij v_j skipping structural zeros (M row-major).
@@ -278,42 +298,25 @@ impl PlantInfo for Tpwl {
 
 impl Plant for Tpwl {
     fn rhs<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
-        let w = self.weights(x);
-        let mut out: Option<Vec<S>> = None;
-        for (p, wi) in self.points.iter().zip(w) {
-            let dx: Vec<S> = (0..self.nx).map(|k| x[k].clone() - p.x[k]).collect();
-            let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
-            let ax = mat_vec(&p.a, &dx);
-            let bu = mat_vec(&p.b, &du);
-            let v: Vec<S> = (0..self.nx)
-                .map(|k| (ax[k].clone() + bu[k].clone() + p.f[k]) * wi.clone())
-                .collect();
-            out = Some(match out {
-                None => v,
-                Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
-            });
-        }
-        out.expect("at least one point")
+        let terms = self.points.iter().map(|p| {
+            let (dx, du) = self.deviations(p, x, u);
+            let (ax, bu) = (mat_vec(&p.a, &dx), mat_vec(&p.b, &du));
+            (0..self.nx)
+                .map(|k| ax[k].clone() + bu[k].clone() + p.f[k])
+                .collect()
+        });
+        weighted_sum(self.weights(x), terms)
     }
 
     fn output<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
-        let w = self.weights(x);
-        let ny = self.ny();
-        let mut out: Option<Vec<S>> = None;
-        for (p, wi) in self.points.iter().zip(w) {
-            let dx: Vec<S> = (0..self.nx).map(|k| x[k].clone() - p.x[k]).collect();
-            let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
-            let cx = mat_vec(&p.c, &dx);
-            let du_y = mat_vec(&p.dm, &du);
-            let v: Vec<S> = (0..ny)
-                .map(|k| (cx[k].clone() + du_y[k].clone() + p.g[k]) * wi.clone())
-                .collect();
-            out = Some(match out {
-                None => v,
-                Some(acc) => acc.into_iter().zip(v).map(|(a, b)| a + b).collect(),
-            });
-        }
-        out.expect("at least one point")
+        let terms = self.points.iter().map(|p| {
+            let (dx, du) = self.deviations(p, x, u);
+            let (cx, dy) = (mat_vec(&p.c, &dx), mat_vec(&p.dm, &du));
+            (0..p.g.len())
+                .map(|k| cx[k].clone() + dy[k].clone() + p.g[k])
+                .collect()
+        });
+        weighted_sum(self.weights(x), terms)
     }
 
     /// The original plant's l_e(y, u) on the surrogate's outputs.
