@@ -56,7 +56,7 @@ struct SolveArgs {
     horizon: Option<usize>,
     /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
     #[arg(long)]
-    max_iter: Option<i64>,
+    max_iter: Option<u32>,
     /// Warm start: full (shifted primal and dual solution, IPOPT warm-start options), primal
     /// (shifted primal only) or off (every step cold).
     #[arg(long, default_value = "full")]
@@ -498,6 +498,32 @@ fn solve(a: SolveArgs) -> Result<()> {
     if a.horizon == Some(0) {
         bail!("--horizon must be at least 1");
     }
+    // (warm start, warm duals)
+    let warm = match a.warm.as_str() {
+        "full" => (true, true),
+        "primal" => (true, false),
+        "off" => (false, false),
+        other => bail!("unknown --warm '{other}'; valid: full, primal, off"),
+    };
+    let mut extra: Vec<(String, casadi_ffi::OptValue)> = Vec::new();
+    for kv in &a.ipopt {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--ipopt {kv}: expected KEY=VALUE"))?;
+        let key = if k.contains('.') {
+            k.to_string()
+        } else {
+            format!("ipopt.{k}")
+        };
+        let value: casadi_ffi::OptValue = if let Ok(i) = v.parse::<i64>() {
+            i.into()
+        } else if let Ok(f) = v.parse::<f64>() {
+            f.into()
+        } else {
+            v.into()
+        };
+        extra.push((key, value));
+    }
     if let Some(out) = &a.out {
         check_output_path(out)?;
     }
@@ -533,33 +559,9 @@ fn solve(a: SolveArgs) -> Result<()> {
         setup.options.horizon = h;
     }
     if let Some(m) = a.max_iter {
-        if m < 0 {
-            bail!("--max-iter must be non-negative");
-        }
-        setup.options.ipopt.insert("ipopt.max_iter", m);
+        setup.options.ipopt.insert("ipopt.max_iter", m as i64);
     }
-    match a.warm.as_str() {
-        "full" => {}
-        "primal" => setup.options.warm_duals = false,
-        "off" => setup.options.warm_start = false,
-        other => bail!("unknown --warm '{other}'; valid: full, primal, off"),
-    }
-    for kv in &a.ipopt {
-        let (k, v) = kv
-            .split_once('=')
-            .with_context(|| format!("--ipopt {kv}: expected KEY=VALUE"))?;
-        let key = if k.contains('.') {
-            k.to_string()
-        } else {
-            format!("ipopt.{k}")
-        };
-        let value: casadi_ffi::OptValue = if let Ok(i) = v.parse::<i64>() {
-            i.into()
-        } else if let Ok(f) = v.parse::<f64>() {
-            f.into()
-        } else {
-            v.into()
-        };
+    for (key, value) in extra {
         setup.options.ipopt.insert(&key, value);
     }
     let steps = setup.steps;

@@ -251,3 +251,85 @@ fn alkylation_open_loop_meets_paper_errors() {
         "{err}"
     );
 }
+
+#[test]
+fn solve_rejects_unknown_controller_and_bad_counts() {
+    let (code, _, err) = run(&["solve", "--plant", "alkylation", "--controller", "lqr"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: unknown controller 'lqr'; valid controllers: mpc, empc"
+    );
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--steps",
+        "0",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(one_line_error(&err), "error: --steps must be at least 1");
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--horizon",
+        "0",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(one_line_error(&err), "error: --horizon must be at least 1");
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--warm",
+        "hot",
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        one_line_error(&err).contains("unknown --warm 'hot'"),
+        "{err}"
+    );
+}
+
+/// `solve` prints the one-row table and writes per-step statistics.
+#[test]
+fn solve_original_tracking_few_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.json");
+    let (code, stdout, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--steps",
+        "3",
+        "--horizon",
+        "5",
+        "--out-dir",
+        dir.path().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let row = stdout
+        .lines()
+        .find(|l| l.starts_with("| alkylation | original | mpc | 25 | 3 |"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(row.ends_with("|"), "{row}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(doc["schema"], "mpc-compare/closed-loop/v1");
+    let steps = doc["result"]["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 3);
+    assert_eq!(steps[0]["outcome"]["status"], "Solve_Succeeded");
+    assert!(steps[1]["outcome"]["iterations"].as_i64().unwrap() > 0);
+    assert_eq!(doc["result"]["failures"], 0);
+}
