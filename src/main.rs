@@ -561,6 +561,11 @@ fn solve(a: SolveArgs) -> Result<()> {
     if let Some(m) = a.max_iter {
         setup.options.ipopt.insert("ipopt.max_iter", m as i64);
     }
+    match warm {
+        (false, _) => setup.options.warm_start = false,
+        (true, false) => setup.options.warm_duals = false,
+        (true, true) => {}
+    }
     for (key, value) in extra {
         setup.options.ipopt.insert(&key, value);
     }
