@@ -11,5 +11,7 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 # The README's test command:
 cargo test --workspace --release
-# The README's main command, on the same defaults (writes into target/ so the tree stays clean):
+# The README's main command (its cache goes into target/ so the tree stays clean), and the
+# BSM1 reference simulation:
+cargo run --release -- solve --plant alkylation --model pod-tpwl-5 --controller empc --out-dir target/ci-results
 cargo run --release -- simulate --plant bsm1 --days 200 --out target/ci-bsm1.json
