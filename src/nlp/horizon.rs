@@ -77,7 +77,6 @@ impl Horizon {
         ts: f64,
         degree: usize,
         u_bounds: &(Vec<f64>, Vec<f64>),
-        ny: usize,
     ) -> Result<Self> {
         if n == 0 {
             bail!("the horizon must have at least one interval");
@@ -148,7 +147,6 @@ impl Horizon {
                 }
                 let ulast = u[n - 1].clone();
                 y.push(fun.g.call(&[&xk, &ulast, &d])?.remove(0));
-                let _ = ny;
                 Ok(Horizon {
                     w,
                     p,

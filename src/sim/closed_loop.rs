@@ -211,14 +211,12 @@ pub fn run(
     if steps == 0 {
         bail!("the closed loop needs at least one step");
     }
-    let ny = plant.ny();
     let horizon = Horizon::build(
         &model,
         options.horizon,
         ts,
         options.degree,
         &plant.input_bounds(),
-        ny,
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
     let build_seconds = ctrl.build_seconds;
