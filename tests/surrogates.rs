@@ -136,3 +136,29 @@ fn same_seed_gives_identical_data() {
         "{err:#}"
     );
 }
+
+#[test]
+fn same_seed_gives_identical_surrogate_files() {
+    use mpc_compare::surrogate::{ModelSpec, StudySettings, Surrogate};
+    let plant = Alkylation;
+    let data = short_data();
+    let mut settings = StudySettings::for_plant(&plant).unwrap();
+    settings.nn_max_epochs = 3;
+    let dir = tempfile::tempdir().unwrap();
+    for model in ["tpwl-3", "pod-tpwl-3", "subspace", "nn"] {
+        let spec = ModelSpec::parse(model).unwrap();
+        let mut files = vec![];
+        for rep in 0..2 {
+            let s = Surrogate::fit(&plant, &data, &spec, &settings, |_| {}).unwrap();
+            let p = dir.path().join(format!("{model}-{rep}.json"));
+            s.save(&p, &plant, &data, 0.0).unwrap();
+            files.push(std::fs::read(&p).unwrap());
+        }
+        assert!(
+            files[0] == files[1],
+            "{model}: two fits with the same seed wrote different files"
+        );
+        let back = Surrogate::load(&dir.path().join(format!("{model}-0.json")), &plant).unwrap();
+        assert_eq!(back.model, model);
+    }
+}
