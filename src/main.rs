@@ -28,7 +28,7 @@ enum Command {
     /// Fit one surrogate on the plant's training data (generated and cached on first use).
     Identify(IdentifyArgs),
     /// Fit the study's surrogates and compare their open-loop predictions on a validation
-    /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG).
+    /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG/PNG).
     OpenLoop(OpenLoopArgs),
     /// Run one closed loop: a controller (mpc, empc) predicting with a model (original or a
     /// surrogate) applied to the original plant; prints a one-row table.
@@ -570,6 +570,7 @@ fn solve(a: SolveArgs) -> Result<()> {
         setup.options.ipopt.insert(&key, value);
     }
     let steps = setup.steps;
+    let controller_options = serde_json::to_value(&setup.options)?;
     let horizon = setup.options.horizon;
     let bar = indicatif::ProgressBar::new(steps as u64);
     bar.set_style(
@@ -629,6 +630,8 @@ fn solve(a: SolveArgs) -> Result<()> {
             "controller": a.controller,
             "horizon": horizon,
             "steady_state": ss,
+            "controller_options": controller_options,
+            "training_data": train.as_ref().map(|t| serde_json::json!({ "seed": t.spec.seed, "spec_hash": t.spec.hash(), "samples": t.len() })),
             "input_names": plant.input_names(),
             "output_names": plant.output_names(),
             "result": res,

@@ -332,4 +332,9 @@ fn solve_original_tracking_few_steps() {
     assert_eq!(steps[0]["outcome"]["status"], "Solve_Succeeded");
     assert!(steps[1]["outcome"]["iterations"].as_i64().unwrap() > 0);
     assert_eq!(doc["result"]["failures"], 0);
+    assert_eq!(
+        doc["controller_options"]["ipopt"]["ipopt.linear_solver"],
+        "mumps"
+    );
+    assert_eq!(doc["provenance"]["casadi_version"], "3.8.2");
 }
