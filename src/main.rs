@@ -416,7 +416,7 @@ fn identify(a: IdentifyArgs) -> Result<()> {
     if spec == mpc_compare::surrogate::ModelSpec::Original {
         bail!(
             "'original' is the plant itself; choose a surrogate ({})",
-            mpc_compare::surrogate::MODEL_NAMES
+            mpc_compare::surrogate::SURROGATE_NAMES
         );
     }
     prepare_out_dir(&a.out_dir)?;

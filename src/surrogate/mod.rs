@@ -37,7 +37,9 @@ pub enum ModelSpec {
     Nn(Activation),
 }
 
-/// The names `parse` accepts, for error messages.
+/// The surrogate names `parse` accepts, for error messages.
+pub const SURROGATE_NAMES: &str = "tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish";
+/// Every name `parse` accepts, for error messages.
 pub const MODEL_NAMES: &str = "original, tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish";
 
 impl ModelSpec {
