@@ -88,7 +88,7 @@ pub fn ensure_data(
 }
 
 /// Version of the fitting code; bump when an algorithm or default changes so caches refit.
-pub const FIT_VERSION: u32 = 3;
+pub const FIT_VERSION: u32 = 4;
 
 /// Cache key of a surrogate: training data spec, model name, study settings, fit version.
 pub fn surrogate_key(plant: &dyn DynPlant, model: &str, data: &DataSet) -> Result<String> {

@@ -9,7 +9,8 @@
 //! BSM1: 20 past samples of 43 values + 9 future inputs of 2 = 878 -> 40 -> 40 -> 410.
 //!
 //! Every input and output channel is scaled to [-1, 1] by its training min/max. Hidden layers
-//! use sigmoid or swish (z sigmoid(z)); the output layer is linear. Training: Adam on the mean
+//! use sigmoid or swish (z sigmoid(z)), with sigmoid evaluated as (1 + tanh(z/2)) / 2; the
+//! output layer is linear. Training: Adam on the mean
 //! squared scaled error, mini-batches, seeded (ChaCha) initialisation and shuffling, early
 //! stopping on the last 20 % of the samples (held out, in time order).
 use anyhow::{bail, Result};
@@ -40,22 +41,25 @@ impl Activation {
             ),
         }
     }
+    /// sigmoid(z) = (1 + tanh(z/2)) / 2: the same function as 1 / (1 + exp(-z)), but its
+    /// derivatives never form inf/inf (exp(-z) overflows for z < -709, which made CasADi's
+    /// gradients NaN when a closed loop left the training range).
     fn f64(self, z: f64) -> f64 {
-        let s = 1.0 / (1.0 + (-z).exp());
+        let s = 0.5 * (1.0 + (0.5 * z).tanh());
         match self {
             Activation::Sigmoid => s,
             Activation::Swish => z * s,
         }
     }
     fn deriv(self, z: f64) -> f64 {
-        let s = 1.0 / (1.0 + (-z).exp());
+        let s = 0.5 * (1.0 + (0.5 * z).tanh());
         match self {
             Activation::Sigmoid => s * (1.0 - s),
             Activation::Swish => s + z * s * (1.0 - s),
         }
     }
     fn scalar<S: Scalar>(self, z: &S) -> S {
-        let s = S::c(1.0) / ((-z.clone()).exp() + 1.0);
+        let s = ((z.clone() * 0.5).tanh() + 1.0) * 0.5;
         match self {
             Activation::Sigmoid => s,
             Activation::Swish => z.clone() * s,
