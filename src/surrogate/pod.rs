@@ -217,11 +217,7 @@ impl PlantInfo for PodTpwl {
         0
     }
     fn time_unit(&self) -> &'static str {
-        if self.signature.time_unit == "d" {
-            "d"
-        } else {
-            "s"
-        }
+        self.signature.time_unit()
     }
     fn state_names(&self) -> Vec<String> {
         (1..=self.nx()).map(|i| format!("z{i}")).collect()

@@ -43,6 +43,15 @@ pub struct Signature {
 }
 
 impl Signature {
+    /// The plant's model time unit as the static string `PlantInfo` returns (the plants use
+    /// seconds and days only).
+    pub fn time_unit(&self) -> &'static str {
+        match self.time_unit.as_str() {
+            "d" => "d",
+            _ => "s",
+        }
+    }
+
     pub fn of(plant: &dyn models::DynPlant) -> Self {
         let (u_lo, u_hi) = plant.input_bounds();
         Signature {
@@ -269,11 +278,7 @@ impl PlantInfo for Tpwl {
         0
     }
     fn time_unit(&self) -> &'static str {
-        if self.signature.time_unit == "d" {
-            "d"
-        } else {
-            "s"
-        }
+        self.signature.time_unit()
     }
     fn state_names(&self) -> Vec<String> {
         (1..=self.nx).map(|i| format!("x{i}")).collect()
