@@ -57,6 +57,9 @@ struct SolveArgs {
     /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
     #[arg(long)]
     max_iter: Option<u32>,
+    /// Radau collocation degree for continuous-time models (1..=4; default: alkylation 3, bsm1 1).
+    #[arg(long)]
+    degree: Option<usize>,
     /// Warm start: full (shifted primal and dual solution, IPOPT warm-start options), primal
     /// (shifted primal only) or off (every step cold).
     #[arg(long, default_value = "full")]
@@ -470,6 +473,7 @@ fn open_loop_cmd(a: OpenLoopArgs) -> Result<()> {
         &val,
         &list,
         &a.out_dir,
+        &a.out_dir,
         a.force,
         |m| eprintln!("{m}"),
     )?;
@@ -560,6 +564,9 @@ fn solve(a: SolveArgs) -> Result<()> {
     }
     if let Some(m) = a.max_iter {
         setup.options.ipopt.insert("ipopt.max_iter", m as i64);
+    }
+    if let Some(d) = a.degree {
+        setup.options.degree = d;
     }
     match warm {
         (false, _) => setup.options.warm_start = false,

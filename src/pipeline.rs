@@ -204,14 +204,16 @@ pub fn plotted_output(plant: &str) -> (usize, &'static str) {
     }
 }
 
-/// Fit every model on the training data, predict the validation data open loop, and write the
-/// table and figure into `dir`. `log` receives progress lines.
+/// Fit every model on the training data (cached under `dir`), predict the validation data
+/// open loop, and write the table and figure into `out`. `log` receives progress lines.
+#[allow(clippy::too_many_arguments)]
 pub fn open_loop_study(
     plant: &dyn DynPlant,
     train: &DataSet,
     val: &DataSet,
     models_list: &[String],
     dir: &Path,
+    out: &Path,
     force: bool,
     mut log: impl FnMut(&str),
 ) -> Result<(Table, Vec<OpenLoopRow>)> {
@@ -301,7 +303,7 @@ pub fn open_loop_study(
             }
         )],
     };
-    table.write(dir, &format!("open-loop-{}", plant.name()))?;
+    table.write(out, &format!("open-loop-{}", plant.name()))?;
     // Figure: the plotted output of every model against the plant.
     let (j, label) = plotted_output(plant.name());
     let t_unit = if plant.time_unit() == "s" {
@@ -339,7 +341,7 @@ pub fn open_loop_study(
         references: vec![],
     };
     if let Some(note) =
-        crate::report::svg::write_figure(dir, &format!("open-loop-{}", plant.name()), &plot)?
+        crate::report::svg::write_figure(out, &format!("open-loop-{}", plant.name()), &plot)?
     {
         log(&note);
     }

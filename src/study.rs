@@ -16,7 +16,7 @@ use models::{Alkylation, Bsm1, DynPlant};
 
 use crate::data::DataSet;
 use crate::nlp::controller::{ControllerOptions, Objective};
-use crate::nlp::horizon::PredictionModel;
+use crate::nlp::horizon::{NlpModel, PredictionModel};
 use crate::nlp::steady_state::{economic_steady_state, SteadyState};
 use crate::sim::closed_loop::{ClosedLoopSetup, InitMap, KalmanFilter};
 use crate::surrogate::{ModelSpec, Surrogate};
@@ -30,8 +30,23 @@ pub fn timing(plant: &str) -> Result<(f64, usize, usize)> {
     }
 }
 
+/// Radau collocation degree of continuous-time models inside the NLP, per plant.
+///
+/// Alkylation: 3 (order 5 per sampling interval). BSM1: 1 (implicit Euler over each 30 min
+/// interval, L-stable): on the original model's tracking MPC over 10 steps it gives the same
+/// moves as degree 3 to within 0.3 % after the first step and the same objective (0.83 vs
+/// 0.82), while each solve is about 6x cheaper and the cold first solve converges (31
+/// iterations, 0.85 s) where degree 3 stops at the iteration limit (500 iterations, 75 s)
+/// (`mpc-compare solve --plant bsm1 --controller mpc --steps 10 --degree 1|3`).
+pub fn collocation_degree(plant: &str) -> usize {
+    match plant {
+        "bsm1" => 1,
+        _ => 3,
+    }
+}
+
 /// The plant variant used inside NLPs (BSM1: smooth settler; alkylation: as is).
-pub fn nlp_plant(plant: &str) -> Result<Box<dyn DynPlant>> {
+pub fn nlp_plant(plant: &str) -> Result<Box<dyn NlpModel>> {
     match plant {
         "alkylation" => Ok(Box::new(Alkylation)),
         "bsm1" => Ok(Box::new(Bsm1::smooth())),
@@ -49,7 +64,7 @@ pub fn closed_loop_start(plant: &dyn DynPlant) -> Vec<f64> {
 
 /// The economic steady state on the NLP variant of the original plant.
 pub fn steady_state(plant: &str) -> Result<SteadyState> {
-    let p = nlp_plant(plant)?;
+    let p: Box<dyn DynPlant> = nlp_plant(plant)?;
     let ss = economic_steady_state(p.as_ref(), p.as_ref())?;
     if !ss.status.is_success() {
         bail!(
@@ -183,7 +198,10 @@ pub fn setup<'a>(
         model: pred,
         init,
         objective,
-        options: ControllerOptions::new(horizon),
+        options: ControllerOptions {
+            degree: collocation_degree(plant.name()),
+            ..ControllerOptions::new(horizon)
+        },
         ts,
         steps: steps.unwrap_or(default_steps),
         x0,

@@ -162,3 +162,59 @@ fn same_seed_gives_identical_surrogate_files() {
         assert_eq!(back.model, model);
     }
 }
+
+/// The MX transcription of blended-affine models (matrix products) and the SX one (scalar
+/// graph of the same equations) are the same NLP: residuals and outputs agree at random
+/// points, for TPWL and POD-TPWL with several points.
+#[test]
+fn mx_and_sx_transcriptions_of_tpwl_horizons_agree() {
+    use mpc_compare::nlp::horizon::{Horizon, PredictionModel, Transcription};
+    let plant = Alkylation;
+    let data = short_data();
+    let tpwl = Tpwl::fit(&plant, &data, 3).unwrap();
+    let pod = PodTpwl::fit(&tpwl, &data, PodOrder::Fixed(15)).unwrap();
+    let models: Vec<(&str, Box<dyn mpc_compare::nlp::horizon::NlpModel>)> =
+        vec![("tpwl-3", Box::new(tpwl)), ("pod-tpwl-3", Box::new(pod))];
+    let mut rng = mpc_compare::data::rng::Stream::new(7);
+    for (name, m) in models {
+        let x_nom = m.nominal().x;
+        let model = PredictionModel::Continuous {
+            model: m,
+            bounded: false,
+        };
+        let bounds = models::PlantInfo::input_bounds(&plant);
+        let build = |t| Horizon::build_with(&model, 4, 120.0, 3, &bounds, t).unwrap();
+        let (sx, mx) = (build(Transcription::Sx), build(Transcription::Mx));
+        assert!(matches!(
+            sx.expr,
+            mpc_compare::nlp::horizon::HorizonExpr::Sx(_)
+        ));
+        assert!(matches!(
+            mx.expr,
+            mpc_compare::nlp::horizon::HorizonExpr::Mx(_)
+        ));
+        let (fs, fm) = (sx.expr.function().unwrap(), mx.expr.function().unwrap());
+        for _ in 0..3 {
+            // States near the nominal point (where the weights are non-trivial), inputs in range.
+            let xg: Vec<f64> = x_nom
+                .iter()
+                .map(|v| v + 0.05 * (2.0 * rng.uniform() - 1.0) * v.abs().max(1.0))
+                .collect();
+            let u: Vec<f64> = (0..7).map(|_| 2.0 * rng.uniform() - 1.0).collect();
+            let mut w = sx.guess(&u, &xg).unwrap();
+            for v in w.iter_mut() {
+                *v *= 1.0 + 0.01 * (2.0 * rng.uniform() - 1.0);
+            }
+            let p: Vec<f64> = xg.iter().map(|v| v * 1.01).collect();
+            let (a, b) = (fs.eval(&[&w, &p]).unwrap(), fm.eval(&[&w, &p]).unwrap());
+            for o in 0..2 {
+                for (i, (va, vb)) in a[o].iter().zip(&b[o]).enumerate() {
+                    assert!(
+                        (va - vb).abs() <= 1e-9 * va.abs().max(1.0),
+                        "{name} output {o}[{i}]: SX {va} vs MX {vb}"
+                    );
+                }
+            }
+        }
+    }
+}

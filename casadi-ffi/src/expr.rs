@@ -155,7 +155,21 @@ pub(crate) fn cstring(s: &str) -> Result<CString> {
 }
 
 /// Operations common to [`Sx`] and [`Mx`]. Shapes are (rows, cols); vectors are columns.
-pub trait Expr: sealed::Raw + Clone + std::fmt::Debug + std::fmt::Display + Sized {
+pub trait Expr:
+    sealed::Raw
+    + Clone
+    + std::fmt::Debug
+    + std::fmt::Display
+    + Sized
+    + std::ops::Add<Self, Output = Self>
+    + std::ops::Sub<Self, Output = Self>
+    + std::ops::Mul<Self, Output = Self>
+    + std::ops::Div<Self, Output = Self>
+    + std::ops::Add<f64, Output = Self>
+    + std::ops::Sub<f64, Output = Self>
+    + std::ops::Mul<f64, Output = Self>
+    + std::ops::Div<f64, Output = Self>
+{
     /// "SX" or "MX".
     const KIND: &'static str;
 

@@ -123,7 +123,7 @@ impl DataSet {
         plant: &dyn DynPlant,
         dist: &dyn Disturbance,
         spec: &DataSpec,
-        mut progress: impl FnMut(usize, usize),
+        progress: impl FnMut(usize, usize),
     ) -> Result<Self> {
         if spec.plant != plant.name() {
             bail!(
@@ -140,6 +140,21 @@ impl DataSet {
             );
         }
         let u = spec.signal.generate(spec.samples, spec.seed);
+        Self::simulate_inputs(plant, dist, spec, u, progress)
+    }
+
+    /// Simulate the plant under the given input sequence (one row per sample) from the spec's
+    /// start, with the spec's sampling time and integrator (`spec.samples` must match).
+    pub fn simulate_inputs(
+        plant: &dyn DynPlant,
+        dist: &dyn Disturbance,
+        spec: &DataSpec,
+        u: Vec<Vec<f64>>,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<Self> {
+        if u.len() != spec.samples {
+            bail!("{} input rows for {} samples", u.len(), spec.samples);
+        }
         let mut x = match spec.start.as_str() {
             "nominal" => plant.nominal().x,
             other => bail!("unknown data start '{other}' (valid: nominal)"),

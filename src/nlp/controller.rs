@@ -9,12 +9,13 @@
 //!   make the problem infeasible; the slacks stay zero whenever y >= 0 is satisfiable.
 use anyhow::{bail, Result};
 use casadi_ffi::{
-    ipopt_quiet_options, Expr, Nlp, NlpInput, NlpSolution, NlpSolver, Options, SolveStatus, Sx,
+    ipopt_quiet_options, Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, Options,
+    SolveStatus, Sx,
 };
 use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
-use super::horizon::Horizon;
+use super::horizon::{Horizon, HorizonExpr, Symbolic};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -143,68 +144,13 @@ impl Controller {
     ) -> Result<Self> {
         let started = std::time::Instant::now();
         let n = horizon.n;
-        let ny = horizon.y[0].rows();
-        let nw = horizon.w.rows();
-        let s = Sx::sym("s", ny * (n + 1), 1)?;
-        let mut cost = Sx::constant(0.0);
-        match objective {
-            Objective::Tracking {
-                outputs,
-                q,
-                r,
-                pf,
-                y_s,
-                u_s,
-                y_norm,
-                u_norm,
-            } => {
-                if outputs.len() != q.len()
-                    || outputs.len() != pf.len()
-                    || outputs.len() != y_s.len()
-                {
-                    bail!("tracking weights do not match the tracked outputs");
-                }
-                for j in 0..=n {
-                    let yj = horizon.y[j].elements()?;
-                    for (k, &i) in outputs.iter().enumerate() {
-                        if i >= ny {
-                            bail!("tracked output {i} does not exist (the model has {ny} outputs)");
-                        }
-                        let wgt = if j < n { q[k] } else { pf[k] };
-                        cost = cost + ((&yj[i] - y_s[k]) / y_norm[k]).sq() * wgt;
-                    }
-                    if j < n {
-                        let uj = horizon.u[j].elements()?;
-                        for m in 0..uj.len() {
-                            cost = cost + ((&uj[m] - u_s[m]) / u_norm[m]).sq() * r[m];
-                        }
-                    }
-                }
-            }
-            Objective::Economic => {
-                for j in 0..n {
-                    cost = cost + cost_plant.stage_cost_sx(&horizon.y[j], &horizon.u[j])?;
-                }
-            }
-        }
-        cost = cost + s.sum() * opts.penalty;
-        let y_all = Sx::vertcat(&horizon.y)?;
-        let x = Sx::vertcat(&[horizon.w.clone(), s.clone()])?;
-        let g = Sx::vertcat(&[horizon.g.clone(), y_all + &s])?;
-        let nlp = Nlp {
-            x: &x,
-            f: &cost,
-            g: Some(&g),
-            p: Some(&horizon.p),
+        let ny = horizon.ny;
+        let nw = horizon.nw;
+        let (cold, warm) = match &horizon.expr {
+            HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts)?,
+            HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts)?,
         };
-        let cold = NlpSolver::new("mpc_cold", "ipopt", &nlp, &opts.ipopt)?;
-        let warm = NlpSolver::new(
-            "mpc_warm",
-            "ipopt",
-            &nlp,
-            &opts.ipopt.clone().merged(&opts.ipopt_warm),
-        )?;
-        let ng_dyn = horizon.g.rows();
+        let ng_dyn = horizon.ng;
         let mut lbx = horizon.lbw.clone();
         let mut ubx = horizon.ubw.clone();
         lbx.extend(vec![0.0; ny * (n + 1)]);
@@ -255,7 +201,7 @@ impl Controller {
                 let lams = self.warm_duals.then(|| {
                     (
                         self.shift_multipliers(&prev.lam_x, self.nw),
-                        self.shift_multipliers(&prev.lam_g, self.horizon.g.rows()),
+                        self.shift_multipliers(&prev.lam_g, self.horizon.ng),
                     )
                 });
                 (w, lams)
@@ -345,4 +291,79 @@ impl Controller {
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         Ok(self.cold.save(path)?)
     }
+}
+
+/// The cold and warm IPOPT solvers of a horizon: objective, slacks s >= 0 with y + s >= 0.
+fn solvers<E: Expr>(
+    h: &Symbolic<E>,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+) -> Result<(NlpSolver, NlpSolver)> {
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let s = E::sym("s", ny * (n + 1), 1)?;
+    let mut cost = E::constant(0.0);
+    match objective {
+        Objective::Tracking {
+            outputs,
+            q,
+            r,
+            pf,
+            y_s,
+            u_s,
+            y_norm,
+            u_norm,
+        } => {
+            if outputs.len() != q.len() || outputs.len() != pf.len() || outputs.len() != y_s.len() {
+                bail!("tracking weights do not match the tracked outputs");
+            }
+            for j in 0..=n {
+                let yj = h.y[j].elements()?;
+                for (k, &i) in outputs.iter().enumerate() {
+                    if i >= ny {
+                        bail!("tracked output {i} does not exist (the model has {ny} outputs)");
+                    }
+                    let wgt = if j < n { q[k] } else { pf[k] };
+                    cost = cost + ((yj[i].clone() - y_s[k]) / y_norm[k]).sq() * wgt;
+                }
+                if j < n {
+                    let uj = h.u[j].elements()?;
+                    for m in 0..uj.len() {
+                        cost = cost + ((uj[m].clone() - u_s[m]) / u_norm[m]).sq() * r[m];
+                    }
+                }
+            }
+        }
+        Objective::Economic => {
+            // l_e as one SX Function, called on every step (inlined in SX, a call node in MX).
+            let (ys, us) = (Sx::sym("y", ny, 1)?, Sx::sym("u", h.u[0].rows(), 1)?);
+            let l = Function::new(
+                "stage_cost",
+                &[("y", &ys), ("u", &us)],
+                &[("l", &cost_plant.stage_cost_sx(&ys, &us)?)],
+            )?;
+            for j in 0..n {
+                cost = cost + l.call(&[&h.y[j], &h.u[j]])?.remove(0);
+            }
+        }
+    }
+    cost = cost + s.sum() * opts.penalty;
+    let y_all = E::vertcat(&h.y)?;
+    let x = E::vertcat(&[h.w.clone(), s.clone()])?;
+    let g = E::vertcat(&[h.g.clone(), y_all + s.clone()])?;
+    let nlp = Nlp {
+        x: &x,
+        f: &cost,
+        g: Some(&g),
+        p: Some(&h.p),
+    };
+    let cold = NlpSolver::new("mpc_cold", "ipopt", &nlp, &opts.ipopt)?;
+    let warm = NlpSolver::new(
+        "mpc_warm",
+        "ipopt",
+        &nlp,
+        &opts.ipopt.clone().merged(&opts.ipopt_warm),
+    )?;
+    Ok((cold, warm))
 }

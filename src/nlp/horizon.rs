@@ -2,7 +2,9 @@
 //! expressions of one decision vector w and one parameter vector p:
 //!
 //! - continuous models (original plants in their smooth NLP variant, TPWL, POD-TPWL): Radau
-//!   collocation ([`super::collocation`]), w blocks [u~_k, Z~_k1..Z~_kd], x_{k+1} = Z_kd, p = x_0;
+//!   collocation ([`super::collocation`]), w blocks [u~_k, Z~_k1..Z~_kd], x_{k+1} = Z_kd,
+//!   p = x_0; scalar SX graphs, except for models made of dense blended affine pieces
+//!   (POD-TPWL, see [`NlpModel::affine_pieces`]), transcribed with matrix-valued MX operations;
 //! - the subspace LTI model: w blocks [u~_k, x_{k+1}], p = the state estimate x_0;
 //! - the multi-step NN: w blocks [u~_k], y_1..y_N = NN(past window, u_0..u_{N-1}) in one call,
 //!   p = the past window (u and y of the last N_past samples, without u_0) and y_0.
@@ -11,18 +13,60 @@
 //! [`super::state_scale`]. Every w has the same block structure (a block per interval), which
 //! the closed loop uses to shift the previous solution for the warm start.
 use anyhow::{bail, Result};
-use casadi_ffi::{Expr, Sx};
+use casadi_ffi::{Expr, Mx, Sx};
 use models::{DynPlant, PlantFunctions};
 
 use super::collocation::derivative_matrix;
 use super::state_scale;
+use crate::surrogate::tpwl::AffinePieces;
 use crate::surrogate::{NnSurrogate, SubspaceSurrogate};
+
+/// A continuous-time model as the NLP sees it.
+pub trait NlpModel: DynPlant {
+    /// The model as blended affine pieces, when it is one (TPWL, POD-TPWL).
+    fn affine_pieces(&self) -> Option<AffinePieces> {
+        None
+    }
+}
+
+impl NlpModel for models::Alkylation {}
+impl NlpModel for models::Bsm1 {}
+
+impl NlpModel for crate::surrogate::tpwl::Tpwl {
+    fn affine_pieces(&self) -> Option<AffinePieces> {
+        Some(self.affine_pieces())
+    }
+}
+
+impl NlpModel for crate::surrogate::pod::PodTpwl {
+    fn affine_pieces(&self) -> Option<AffinePieces> {
+        Some(self.affine_pieces())
+    }
+}
+
+/// Pieces whose matrices have at least this fraction of non-zeros are transcribed in MX.
+///
+/// Measured (`solve --steps 3`, build / mean solve per step): BSM1 POD-TPWL-4 (dense 47 x 47
+/// pieces) SX 63 s / 0.31 s, MX 1.3 s / 0.25 s; BSM1 TPWL-1 (sparse 145 x 145 Jacobian) SX
+/// 0.75 s / 0.21 s, MX 5.3 s / 2.0 s. SX exploits the sparsity of a scalar graph, MX the
+/// density of matrix products; CasADi's SX derivatives of dense products cost O(n^2) nodes per
+/// direction.
+pub const MX_DENSITY: f64 = 0.5;
+
+/// How blended-affine models (TPWL, POD-TPWL) are transcribed; other models are always SX.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transcription {
+    /// MX when the pieces are dense ([`MX_DENSITY`]), SX otherwise.
+    Auto,
+    Sx,
+    Mx,
+}
 
 /// The model a controller predicts with.
 pub enum PredictionModel {
     /// A continuous-time model; `bounded` adds x >= 0 bounds (original plants).
     Continuous {
-        model: Box<dyn DynPlant>,
+        model: Box<dyn NlpModel>,
         bounded: bool,
     },
     Lti(SubspaceSurrogate),
@@ -39,16 +83,50 @@ impl PredictionModel {
     }
 }
 
+/// The symbolic part of a horizon in one expression type.
+pub struct Symbolic<E: Expr> {
+    pub w: E,
+    pub p: E,
+    /// Physical inputs u_0..u_{N-1}.
+    pub u: Vec<E>,
+    /// Physical outputs y_0..y_N.
+    pub y: Vec<E>,
+    /// Dynamics residuals (= 0), already scaled.
+    pub g: E,
+}
+
+/// SX (scalar graphs: the original plants, the subspace model, the NN) or MX (matrix-valued
+/// graphs: TPWL and POD-TPWL, see [`AffinePieces`]).
+pub enum HorizonExpr {
+    Sx(Symbolic<Sx>),
+    Mx(Symbolic<Mx>),
+}
+
+impl HorizonExpr {
+    /// `[w, p] -> [g, y_0..y_N stacked]` as one Function (tests and cross-checks).
+    pub fn function(&self) -> Result<casadi_ffi::Function> {
+        fn make<E: Expr>(s: &Symbolic<E>) -> Result<casadi_ffi::Function> {
+            let y = E::vertcat(&s.y)?;
+            Ok(casadi_ffi::Function::new(
+                "horizon",
+                &[("w", &s.w), ("p", &s.p)],
+                &[("g", &s.g), ("y", &y)],
+            )?)
+        }
+        match self {
+            HorizonExpr::Sx(s) => make(s),
+            HorizonExpr::Mx(s) => make(s),
+        }
+    }
+}
+
 /// The symbolic horizon and its numeric bounds.
 pub struct Horizon {
-    pub w: Sx,
-    pub p: Sx,
-    /// Physical inputs u_0..u_{N-1}.
-    pub u: Vec<Sx>,
-    /// Physical outputs y_0..y_N.
-    pub y: Vec<Sx>,
-    /// Dynamics residuals (= 0), already scaled.
-    pub g: Sx,
+    pub expr: HorizonExpr,
+    /// Number of decision variables in w, of dynamics residuals in g, of outputs per step.
+    pub nw: usize,
+    pub ng: usize,
+    pub ny: usize,
     pub lbw: Vec<f64>,
     pub ubw: Vec<f64>,
     /// Length of one interval's block in w (the blocks are contiguous, interval 0 first).
@@ -78,6 +156,18 @@ impl Horizon {
         degree: usize,
         u_bounds: &(Vec<f64>, Vec<f64>),
     ) -> Result<Self> {
+        Self::build_with(model, n, ts, degree, u_bounds, Transcription::Auto)
+    }
+
+    /// [`Horizon::build`] with a chosen transcription of blended-affine models.
+    pub fn build_with(
+        model: &PredictionModel,
+        n: usize,
+        ts: f64,
+        degree: usize,
+        u_bounds: &(Vec<f64>, Vec<f64>),
+        transcription: Transcription,
+    ) -> Result<Self> {
         if n == 0 {
             bail!("the horizon must have at least one interval");
         }
@@ -90,10 +180,27 @@ impl Horizon {
         let u_hi: Vec<f64> = (0..nu).map(|j| u_bounds.1[j] / u_scale[j]).collect();
         match model {
             PredictionModel::Continuous { model, bounded } => {
-                let nx = model.nx();
                 if degree == 0 || degree > 4 {
                     bail!("Radau degree must be in 1..=4, got {degree}");
                 }
+                let use_mx = |p: &AffinePieces| match transcription {
+                    Transcription::Auto => p.density() >= MX_DENSITY,
+                    Transcription::Sx => false,
+                    Transcription::Mx => true,
+                };
+                if let Some(pieces) = model.affine_pieces().filter(use_mx) {
+                    return affine_horizon(
+                        model.as_ref(),
+                        &pieces,
+                        *bounded,
+                        n,
+                        ts,
+                        degree,
+                        u_scale,
+                        (&u_lo, &u_hi),
+                    );
+                }
+                let nx = model.nx();
                 let fun = PlantFunctions::new(model.as_ref())?;
                 let op = model.nominal();
                 let sx_scale = state_scale(&op.x);
@@ -133,26 +240,20 @@ impl Horizon {
                     lbw.extend(&u_lo);
                     ubw.extend(&u_hi);
                     for _ in 0..degree {
-                        for i in 0..nx {
-                            if *bounded && op.x[i] >= 0.0 {
-                                lbw.push(0.0);
-                            } else {
-                                lbw.push(f64::NEG_INFINITY);
-                            }
-                            ubw.push(f64::INFINITY);
-                        }
+                        lbw.extend(state_lower_bounds(&op.x, *bounded));
+                        ubw.extend(vec![f64::INFINITY; nx]);
                     }
                     xk = z[degree - 1].clone();
                     u.push(uk);
                 }
                 let ulast = u[n - 1].clone();
                 y.push(fun.g.call(&[&xk, &ulast, &d])?.remove(0));
+                let g = Sx::vertcat(&g)?;
                 Ok(Horizon {
-                    w,
-                    p,
-                    u,
-                    y,
-                    g: Sx::vertcat(&g)?,
+                    nw: w.rows(),
+                    ng: g.rows(),
+                    ny: y[0].rows(),
+                    expr: HorizonExpr::Sx(Symbolic { w, p, u, y, g }),
                     lbw,
                     ubw,
                     block,
@@ -200,12 +301,12 @@ impl Horizon {
                 }
                 let us = us_last.expect("n >= 1");
                 y.push(&yref + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * &ysc);
+                let g = Sx::vertcat(&g)?;
                 Ok(Horizon {
-                    w,
-                    p,
-                    u,
-                    y,
-                    g: Sx::vertcat(&g)?,
+                    nw: w.rows(),
+                    ng: g.rows(),
+                    ny: y[0].rows(),
+                    expr: HorizonExpr::Sx(Symbolic { w, p, u, y, g }),
                     lbw,
                     ubw,
                     block,
@@ -250,11 +351,16 @@ impl Horizon {
                 let lbw = (0..n).flat_map(|_| u_lo.clone()).collect();
                 let ubw = (0..n).flat_map(|_| u_hi.clone()).collect();
                 Ok(Horizon {
-                    w,
-                    p,
-                    u,
-                    y,
-                    g: Sx::zeros(0, 1)?,
+                    nw: w.rows(),
+                    ng: 0,
+                    ny: y[0].rows(),
+                    expr: HorizonExpr::Sx(Symbolic {
+                        w,
+                        p,
+                        u,
+                        y,
+                        g: Sx::zeros(0, 1)?,
+                    }),
                     lbw,
                     ubw,
                     block,
@@ -268,23 +374,36 @@ impl Horizon {
         }
     }
 
-    /// An initial guess: every interval's input u (physical) and, for state blocks, the scaled
-    /// state `x_guess` (model coordinates) repeated.
-    pub fn guess(&self, u: &[f64], x_guess: &[f64]) -> Vec<f64> {
+    /// One collocation point's scaled variables for the state `x` (model coordinates).
+    fn point_values(&self, x: &[f64]) -> Result<Vec<f64>> {
+        Ok(x.iter()
+            .zip(&self.state_scale)
+            .map(|(x, s)| x / s)
+            .collect())
+    }
+
+    /// An initial guess: every interval's input u (physical) and, for state blocks, the state
+    /// `x_guess` (model coordinates) repeated.
+    pub fn guess(&self, u: &[f64], x_guess: &[f64]) -> Result<Vec<f64>> {
         let nu = u.len();
+        let point = if x_guess.is_empty() {
+            vec![]
+        } else {
+            self.point_values(x_guess)?
+        };
+        let reps = if point.is_empty() {
+            0
+        } else {
+            self.states_per_block / point.len()
+        };
         let mut w = Vec::with_capacity(self.n * self.block);
         for _ in 0..self.n {
             w.extend((0..nu).map(|j| u[j] / self.u_scale[j]));
-            let reps = if x_guess.is_empty() {
-                0
-            } else {
-                self.states_per_block / x_guess.len()
-            };
             for _ in 0..reps {
-                w.extend(x_guess.iter().zip(&self.state_scale).map(|(x, s)| x / s));
+                w.extend_from_slice(&point);
             }
         }
-        w
+        Ok(w)
     }
 
     /// An initial guess for a continuous model: the model simulated from `x0` (model
@@ -311,7 +430,7 @@ impl Horizon {
             for tau in &taus {
                 let t1 = t0 + tau * ts;
                 sim.advance(&mut z, u, t, t1, &d)?;
-                w.extend(z.iter().zip(&self.state_scale).map(|(v, s)| v / s));
+                w.extend(self.point_values(&z)?);
                 t = t1;
             }
         }
@@ -332,6 +451,138 @@ impl Horizon {
             .map(|j| w[j] * self.u_scale[j])
             .collect()
     }
+}
+
+/// Pieces stacked vertically as one dense MX constant.
+fn stacked(ms: &[crate::surrogate::linalg::Matrix]) -> Result<Mx> {
+    let (r, c) = (ms[0].rows, ms[0].cols);
+    let m =
+        crate::surrogate::linalg::Matrix::from_fn(ms.len() * r, c, |i, j| ms[i / r].get(i % r, j));
+    Ok(Mx::from_dense(m.rows, m.cols, &col_major(&m))?)
+}
+
+/// The distances delta(x) of [`AffinePieces`] in MX.
+fn deltas_mx(pc: &AffinePieces, x: &Mx) -> Result<Mx> {
+    let xq = x * &Mx::column(&pc.q);
+    let parts: Vec<Mx> = (0..pc.len())
+        .map(|i| ((&xq + Mx::column(&pc.o[i])).sq().sum() + pc.r[i]) / pc.n)
+        .collect();
+    Ok(Mx::vertcat(&parts)?)
+}
+
+/// Softmax weights w = exp(-c (l - min l)) / sum(...) in MX.
+fn softmax_mx(l: &Mx, c: f64) -> Result<Mx> {
+    let el = l.elements()?;
+    let m = el.iter().skip(1).fold(el[0].clone(), |a, b| a.fmin(b));
+    let e = ((l - &m) * -c).exp();
+    let total = e.sum();
+    Ok(e / total)
+}
+
+/// Lower bounds of the predicted states: 0 for states that are non-negative at the nominal
+/// point when `bounded` (the original plants' concentrations), none otherwise.
+fn state_lower_bounds(x_nominal: &[f64], bounded: bool) -> Vec<f64> {
+    x_nominal
+        .iter()
+        .map(|&v| {
+            if bounded && v >= 0.0 {
+                0.0
+            } else {
+                f64::NEG_INFINITY
+            }
+        })
+        .collect()
+}
+
+/// The horizon of a blended-affine model (TPWL, POD-TPWL) in MX, with the same layout and
+/// constraints as the SX collocation of [`Horizon::build`].
+#[allow(clippy::too_many_arguments)]
+fn affine_horizon(
+    model: &dyn NlpModel,
+    pc: &AffinePieces,
+    bounded: bool,
+    n: usize,
+    ts: f64,
+    degree: usize,
+    u_scale: Vec<f64>,
+    (u_lo, u_hi): (&[f64], &[f64]),
+) -> Result<Horizon> {
+    let nx = model.nx();
+    let nu = u_scale.len();
+    let s = pc.len();
+    let (a, b) = (stacked(&pc.a)?, stacked(&pc.b)?);
+    let (cm, dm) = (stacked(&pc.c)?, stacked(&pc.d)?);
+    let e = Mx::column(&pc.e.concat());
+    let h = Mx::column(&pc.h.concat());
+    let ny = pc.c[0].rows;
+    // sum_i w_i(x) v_i for v stacked as [v_1; ..; v_s] (one piece: v itself).
+    let blend = |v: Mx, rows: usize, x: &Mx| -> Result<Mx> {
+        if s == 1 {
+            return Ok(v);
+        }
+        let w = softmax_mx(&deltas_mx(pc, x)?, pc.sharpness)?;
+        Ok(v.reshape(rows, s)?.mtimes(&w)?)
+    };
+    let rhs = |x: &Mx, u: &Mx| -> Result<Mx> { blend(a.mtimes(x)? + b.mtimes(u)? + &e, nx, x) };
+    let out = |x: &Mx, u: &Mx| -> Result<Mx> { blend(cm.mtimes(x)? + dm.mtimes(u)? + &h, ny, x) };
+    let op = model.nominal();
+    let sx_scale = state_scale(&op.x);
+    let inv: Vec<f64> = sx_scale.iter().map(|v| 1.0 / v).collect();
+    let block = nu + degree * nx;
+    let w = Mx::sym("w", n * block, 1)?;
+    let p = Mx::sym("x0", nx, 1)?;
+    let c = derivative_matrix(degree);
+    let scale_col = Mx::column(&sx_scale);
+    let inv_col = Mx::column(&inv);
+    let usc = Mx::column(&u_scale);
+    let mut u = Vec::with_capacity(n);
+    let mut y = Vec::with_capacity(n + 1);
+    let mut g_all = Vec::with_capacity(n * degree);
+    let mut xk = p.clone();
+    let (mut lbw, mut ubw) = (Vec::with_capacity(n * block), Vec::with_capacity(n * block));
+    for k in 0..n {
+        let base = k * block;
+        let uk = w.rows_range(base..base + nu)? * &usc;
+        y.push(out(&xk, &uk)?);
+        let z: Vec<Mx> = (0..degree)
+            .map(|j| {
+                let at = base + nu + j * nx;
+                Ok(w.rows_range(at..at + nx)? * &scale_col)
+            })
+            .collect::<Result<_>>()?;
+        for j in 0..degree {
+            let mut lhs = &xk * c[0][j];
+            for r in 1..=degree {
+                lhs = lhs + &z[r - 1] * c[r][j];
+            }
+            g_all.push((lhs - rhs(&z[j], &uk)? * ts) * &inv_col);
+        }
+        lbw.extend(u_lo);
+        ubw.extend(u_hi);
+        for _ in 0..degree {
+            lbw.extend(state_lower_bounds(&op.x, bounded));
+            ubw.extend(vec![f64::INFINITY; nx]);
+        }
+        xk = z[degree - 1].clone();
+        u.push(uk);
+    }
+    let ulast = u[n - 1].clone();
+    y.push(out(&xk, &ulast)?);
+    let g = Mx::vertcat(&g_all)?;
+    Ok(Horizon {
+        nw: w.rows(),
+        ng: g.rows(),
+        ny,
+        expr: HorizonExpr::Mx(Symbolic { w, p, u, y, g }),
+        lbw,
+        ubw,
+        block,
+        n,
+        u_scale,
+        state_scale: sx_scale,
+        states_per_block: degree * nx,
+        np: nx,
+    })
 }
 
 /// Column-major data of a row-major matrix (CasADi's dense layout).

@@ -220,7 +220,7 @@ pub fn run(
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
     let build_seconds = ctrl.build_seconds;
-    let mut guess = ctrl.horizon.guess(&u_guess, &x_guess);
+    let mut guess = ctrl.horizon.guess(&u_guess, &x_guess)?;
     let mut guess_kind = "steady state repeated".to_string();
     let mut sim = Simulator::new(plant, OdeOptions::default())?;
     let mut x = x0;

@@ -19,7 +19,7 @@ use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
 
 use super::linalg::{thin_svd, Matrix};
-use super::tpwl::{mat_vec, softmax_weights, weighted_sum, Signature, Tpwl, BETA};
+use super::tpwl::{mat_vec, softmax_weights, weighted_sum, AffinePieces, Signature, Tpwl, BETA};
 use crate::data::DataSet;
 
 /// A POD basis.
@@ -167,13 +167,11 @@ impl PodTpwl {
         })
     }
 
-    fn weights<S: Scalar>(&self, z: &[S]) -> Vec<S> {
-        if self.points.len() == 1 {
-            return vec![S::c(1.0)];
-        }
+    /// The scaled squared distances of the lifted state to every point, in reduced
+    /// coordinates: |U z + a_i|^2 = |z + U^T a_i|^2 + r_i (U orthonormal), divided by n.
+    pub fn deltas<S: Scalar>(&self, z: &[S]) -> Vec<S> {
         let n = self.nx_full as f64;
-        let deltas: Vec<S> = self
-            .points
+        self.points
             .iter()
             .map(|p| {
                 let mut acc = S::c(p.r);
@@ -182,21 +180,92 @@ impl PodTpwl {
                 }
                 acc / n
             })
-            .collect();
-        softmax_weights(&deltas, BETA / self.spacing)
+            .collect()
+    }
+
+    /// The model as affine pieces (see [`AffinePieces`]).
+    pub fn affine_pieces(&self) -> AffinePieces {
+        let k = self.nx();
+        let mut out = AffinePieces {
+            a: vec![],
+            b: vec![],
+            e: vec![],
+            c: vec![],
+            d: vec![],
+            h: vec![],
+            q: vec![1.0; k],
+            o: vec![],
+            r: vec![],
+            n: self.nx_full as f64,
+            sharpness: BETA / self.spacing,
+        };
+        for p in &self.points {
+            let bu = p.b.mul_vec(&p.u);
+            let du = p.dm.mul_vec(&p.u);
+            out.e.push((0..k).map(|j| p.c_vec[j] - bu[j]).collect());
+            out.h.push((0..p.g.len()).map(|j| p.g[j] - du[j]).collect());
+            out.o.push(p.p.clone());
+            out.r.push(p.r);
+            out.a.push(p.a.clone());
+            out.b.push(p.b.clone());
+            out.c.push(p.c.clone());
+            out.d.push(p.dm.clone());
+        }
+        out
+    }
+
+    fn weights_given<S: Scalar>(&self, deltas: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            vec![S::c(1.0)]
+        } else {
+            softmax_weights(deltas, BETA / self.spacing)
+        }
     }
 
     fn combine<S: Scalar>(
         &self,
         z: &[S],
         u: &[S],
+        deltas: &[S],
         term: impl Fn(&ReducedPoint, &[S], &[S]) -> Vec<S>,
     ) -> Vec<S> {
         let terms = self.points.iter().map(|p| {
             let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
             term(p, z, &du)
         });
-        weighted_sum(self.weights(z), terms)
+        weighted_sum(self.weights_given(deltas), terms)
+    }
+
+    /// dz/dt with the weights computed from given distances (the NLP lifts them).
+    pub fn rhs_given<S: Scalar>(&self, z: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+        let k = self.nx();
+        self.combine(z, u, deltas, |p, z, du| {
+            let az = mat_vec(&p.a, z);
+            let bu = mat_vec(&p.b, du);
+            (0..k)
+                .map(|j| az[j].clone() + bu[j].clone() + p.c_vec[j])
+                .collect()
+        })
+    }
+
+    /// y with the weights computed from given distances.
+    pub fn output_given<S: Scalar>(&self, z: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+        let ny = self.ny();
+        self.combine(z, u, deltas, |p, z, du| {
+            let cz = mat_vec(&p.c, z);
+            let dy = mat_vec(&p.dm, du);
+            (0..ny)
+                .map(|j| cz[j].clone() + dy[j].clone() + p.g[j])
+                .collect()
+        })
+    }
+
+    fn deltas_if_weighted<S: Scalar>(&self, z: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            vec![]
+        } else {
+            self.deltas(z)
+        }
     }
 }
 
@@ -242,26 +311,13 @@ impl PlantInfo for PodTpwl {
 
 impl Plant for PodTpwl {
     fn rhs<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
-        let k = self.nx();
-        self.combine(z, u, |p, z, du| {
-            let az = mat_vec(&p.a, z);
-            let bu = mat_vec(&p.b, du);
-            (0..k)
-                .map(|j| az[j].clone() + bu[j].clone() + p.c_vec[j])
-                .collect()
-        })
+        let deltas = self.deltas_if_weighted(z);
+        self.rhs_given(z, u, &deltas)
     }
     fn output<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
-        let ny = self.ny();
-        self.combine(z, u, |p, z, du| {
-            let cz = mat_vec(&p.c, z);
-            let dy = mat_vec(&p.dm, du);
-            (0..ny)
-                .map(|j| cz[j].clone() + dy[j].clone() + p.g[j])
-                .collect()
-        })
+        let deltas = self.deltas_if_weighted(z);
+        self.output_given(z, u, &deltas)
     }
-    /// The original plant's l_e(y, u) on the surrogate's outputs.
     fn stage_cost<S: Scalar>(&self, y: &[S], u: &[S]) -> S {
         models::economic_cost(&self.signature.plant, y, u)
             .expect("a surrogate is fitted on a known plant")

@@ -193,14 +193,10 @@ impl Tpwl {
         (dx, du)
     }
 
-    /// Normalised weights at x (generic scalar).
-    pub fn weights<S: Scalar>(&self, x: &[S]) -> Vec<S> {
-        if self.points.len() == 1 {
-            return vec![S::c(1.0)];
-        }
+    /// The scaled squared distances delta_i(x) to every point (generic scalar).
+    pub fn deltas<S: Scalar>(&self, x: &[S]) -> Vec<S> {
         let n = self.nx as f64;
-        let deltas: Vec<S> = self
-            .points
+        self.points
             .iter()
             .map(|p| {
                 let mut acc = S::c(0.0);
@@ -210,8 +206,55 @@ impl Tpwl {
                 }
                 acc / n
             })
-            .collect();
-        softmax_weights(&deltas, BETA / self.spacing)
+            .collect()
+    }
+
+    /// Normalised weights at x (generic scalar).
+    pub fn weights<S: Scalar>(&self, x: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            return vec![S::c(1.0)];
+        }
+        softmax_weights(&self.deltas(x), BETA / self.spacing)
+    }
+
+    /// dx/dt with the weights computed from given distances `deltas` (the NLP lifts them).
+    pub fn rhs_given<S: Scalar>(&self, x: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+        let terms = self.points.iter().map(|p| {
+            let (dx, du) = self.deviations(p, x, u);
+            let (ax, bu) = (mat_vec(&p.a, &dx), mat_vec(&p.b, &du));
+            (0..self.nx)
+                .map(|k| ax[k].clone() + bu[k].clone() + p.f[k])
+                .collect()
+        });
+        weighted_sum(self.weights_given(deltas), terms)
+    }
+
+    /// y with the weights computed from given distances `deltas`.
+    pub fn output_given<S: Scalar>(&self, x: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+        let terms = self.points.iter().map(|p| {
+            let (dx, du) = self.deviations(p, x, u);
+            let (cx, dy) = (mat_vec(&p.c, &dx), mat_vec(&p.dm, &du));
+            (0..p.g.len())
+                .map(|k| cx[k].clone() + dy[k].clone() + p.g[k])
+                .collect()
+        });
+        weighted_sum(self.weights_given(deltas), terms)
+    }
+
+    fn deltas_if_weighted<S: Scalar>(&self, x: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            vec![]
+        } else {
+            self.deltas(x)
+        }
+    }
+
+    fn weights_given<S: Scalar>(&self, deltas: &[S]) -> Vec<S> {
+        if self.points.len() == 1 {
+            vec![S::c(1.0)]
+        } else {
+            softmax_weights(deltas, BETA / self.spacing)
+        }
     }
 }
 
@@ -303,30 +346,100 @@ impl PlantInfo for Tpwl {
 
 impl Plant for Tpwl {
     fn rhs<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
-        let terms = self.points.iter().map(|p| {
-            let (dx, du) = self.deviations(p, x, u);
-            let (ax, bu) = (mat_vec(&p.a, &dx), mat_vec(&p.b, &du));
-            (0..self.nx)
-                .map(|k| ax[k].clone() + bu[k].clone() + p.f[k])
-                .collect()
-        });
-        weighted_sum(self.weights(x), terms)
+        let deltas = self.deltas_if_weighted(x);
+        self.rhs_given(x, u, &deltas)
     }
 
     fn output<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
-        let terms = self.points.iter().map(|p| {
-            let (dx, du) = self.deviations(p, x, u);
-            let (cx, dy) = (mat_vec(&p.c, &dx), mat_vec(&p.dm, &du));
-            (0..p.g.len())
-                .map(|k| cx[k].clone() + dy[k].clone() + p.g[k])
-                .collect()
-        });
-        weighted_sum(self.weights(x), terms)
+        let deltas = self.deltas_if_weighted(x);
+        self.output_given(x, u, &deltas)
     }
 
     /// The original plant's l_e(y, u) on the surrogate's outputs.
     fn stage_cost<S: Scalar>(&self, y: &[S], u: &[S]) -> S {
         models::economic_cost(&self.signature.plant, y, u)
             .expect("a surrogate is fitted on a known plant")
+    }
+}
+
+/// A TPWL-type model as affine pieces blended by softmax weights of lifted distances:
+///
+/// ```text
+/// dx/dt = sum_i w_i(delta) (A_i x + B_i u + e_i),   y = sum_i w_i(delta) (C_i x + D_i u + h_i)
+/// delta_i(x) = (r_i + |q .* x + o_i|^2) / n,        w = softmax(-c delta)
+/// ```
+///
+/// The NLP transcribes dense pieces (POD-TPWL) with matrix-valued (MX) operations: one dense
+/// product per piece instead of a scalar graph of nx^2 nodes, which is what makes CasADi's
+/// derivatives of those horizons cheap to build and evaluate.
+#[derive(Debug, Clone)]
+pub struct AffinePieces {
+    pub a: Vec<Matrix>,
+    pub b: Vec<Matrix>,
+    pub e: Vec<Vec<f64>>,
+    pub c: Vec<Matrix>,
+    pub d: Vec<Matrix>,
+    pub h: Vec<Vec<f64>>,
+    pub q: Vec<f64>,
+    pub o: Vec<Vec<f64>>,
+    pub r: Vec<f64>,
+    pub n: f64,
+    /// Softmax sharpness c = beta / spacing.
+    pub sharpness: f64,
+}
+
+impl AffinePieces {
+    pub fn len(&self) -> usize {
+        self.a.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.a.is_empty()
+    }
+    /// Fraction of non-zero entries in the state matrices A_i.
+    pub fn density(&self) -> f64 {
+        let (nnz, total) = self.a.iter().fold((0usize, 0usize), |(z, t), m| {
+            (
+                z + m.data.iter().filter(|v| **v != 0.0).count(),
+                t + m.data.len(),
+            )
+        });
+        nnz as f64 / total.max(1) as f64
+    }
+}
+
+impl Tpwl {
+    /// The model as affine pieces (see [`AffinePieces`]).
+    pub fn affine_pieces(&self) -> AffinePieces {
+        let n = self.nx;
+        let q: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
+        let mut out = AffinePieces {
+            a: vec![],
+            b: vec![],
+            e: vec![],
+            c: vec![],
+            d: vec![],
+            h: vec![],
+            q: q.clone(),
+            o: vec![],
+            r: vec![],
+            n: n as f64,
+            sharpness: BETA / self.spacing,
+        };
+        for p in &self.points {
+            let ax = p.a.mul_vec(&p.x);
+            let bu = p.b.mul_vec(&p.u);
+            let cx = p.c.mul_vec(&p.x);
+            let du = p.dm.mul_vec(&p.u);
+            out.e.push((0..n).map(|k| p.f[k] - ax[k] - bu[k]).collect());
+            out.h
+                .push((0..p.g.len()).map(|k| p.g[k] - cx[k] - du[k]).collect());
+            out.o.push((0..n).map(|k| -p.x[k] * q[k]).collect());
+            out.r.push(0.0);
+            out.a.push(p.a.clone());
+            out.b.push(p.b.clone());
+            out.c.push(p.c.clone());
+            out.d.push(p.dm.clone());
+        }
+        out
     }
 }
