@@ -11,7 +11,8 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 # The README's test command:
 cargo test --workspace --release
-# The README's main command (its cache goes into target/ so the tree stays clean), and the
-# BSM1 reference simulation:
-cargo run --release -- solve --plant alkylation --model pod-tpwl-5 --controller empc --out-dir target/ci-results
+# The README's main command in its quick form (output under target/ so the tree stays clean),
+# checked for every table and figure, and the BSM1 reference simulation:
+cargo run --release -- reproduce --quick --out target/ci-reproduce
+python3 scripts/check_reproduce.py target/ci-reproduce
 cargo run --release -- simulate --plant bsm1 --days 200 --out target/ci-bsm1.json

@@ -11,6 +11,7 @@ pub mod io;
 pub mod nlp;
 pub mod pipeline;
 pub mod report;
+pub mod reproduce;
 pub mod sim;
 pub mod study;
 pub mod surrogate;

@@ -33,8 +33,27 @@ enum Command {
     /// Run one closed loop: a controller (mpc, empc) predicting with a model (original or a
     /// surrogate) applied to the original plant; prints a one-row table.
     Solve(SolveArgs),
+    /// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
+    /// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
+    Reproduce(ReproduceArgs),
     /// Print versions of the toolchain (crate, CasADi, IPOPT) and the plants available.
     Info,
+}
+
+#[derive(clap::Args)]
+struct ReproduceArgs {
+    /// Plant: alkylation, bsm1 or all.
+    #[arg(long, default_value = "all")]
+    plant: String,
+    /// Short closed loops (alkylation 4 steps, BSM1 3 steps): the whole run in a few minutes.
+    #[arg(long)]
+    quick: bool,
+    /// Output directory (tables, figures, report.md, manifest.json; cache/ inside).
+    #[arg(long, default_value = "results/reproduce")]
+    out: PathBuf,
+    /// Regenerate the data and refit every surrogate even when cached.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(clap::Args)]
@@ -171,6 +190,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Identify(a) => identify(a),
         Command::OpenLoop(a) => open_loop_cmd(a),
         Command::Solve(a) => solve(a),
+        Command::Reproduce(a) => reproduce(a),
         Command::Info => {
             let p = Provenance::collect();
             println!("mpc-compare {}", p.tool_version);
@@ -646,5 +666,34 @@ fn solve(a: SolveArgs) -> Result<()> {
         write_json(out, &doc)?;
         eprintln!("wrote {}", out.display());
     }
+    Ok(())
+}
+
+fn reproduce(a: ReproduceArgs) -> Result<()> {
+    let plants: Vec<String> = match a.plant.as_str() {
+        "all" => mpc_compare::reproduce::PLANTS
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        p if mpc_compare::reproduce::PLANTS.contains(&p) => vec![p.to_string()],
+        other => bail!(
+            "unknown plant '{other}'; valid: {}, all",
+            mpc_compare::reproduce::PLANTS.join(", ")
+        ),
+    };
+    let opts = mpc_compare::reproduce::Options {
+        plants,
+        quick: a.quick,
+        out: a.out,
+        force: a.force,
+    };
+    let results = mpc_compare::reproduce::run(&opts)?;
+    for p in &results {
+        for ctrl in mpc_compare::reproduce::CONTROLLERS {
+            let md = std::fs::read_to_string(opts.out.join(format!("{ctrl}-{}.md", p.plant)))?;
+            println!("{md}");
+        }
+    }
+    println!("report: {}", opts.out.join("report.md").display());
     Ok(())
 }

@@ -120,6 +120,8 @@ pub struct StepOutcome {
 /// A built controller.
 pub struct Controller {
     pub horizon: Horizon,
+    /// `[w, p] -> [g, y]` of the horizon, to start the output slacks consistently.
+    outputs: Function,
     cold: NlpSolver,
     warm: NlpSolver,
     nw: usize,
@@ -159,7 +161,9 @@ impl Controller {
         let mut ubg = vec![0.0; ng_dyn];
         lbg.extend(vec![0.0; ny * (n + 1)]);
         ubg.extend(vec![f64::INFINITY; ny * (n + 1)]);
+        let outputs = horizon.expr.function()?;
         Ok(Controller {
+            outputs,
             horizon,
             cold,
             warm,
@@ -213,8 +217,11 @@ impl Controller {
         } else {
             &self.cold
         };
+        // Slacks start where y + s >= 0 holds: s = max(0, -y) at the starting point.
+        let y0 = self.outputs.eval(&[&w, p])?.remove(1);
         let mut x0 = w;
-        x0.extend(vec![0.0; ns]);
+        x0.extend(y0.iter().map(|v| (-v).max(0.0)));
+        debug_assert_eq!(y0.len(), ns);
         let (lam_x0, lam_g0) = match lams {
             Some((lx, lg)) => (Some(lx), Some(lg)),
             None => (None, None),

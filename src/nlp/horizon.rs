@@ -265,48 +265,29 @@ impl Horizon {
                 })
             }
             PredictionModel::Lti(m) => {
-                let lti = &m.model.lti;
-                let nx = lti.order();
+                let nx = m.model.lti.order();
                 let block = nu + nx;
-                let w = Sx::sym("w", n * block, 1)?;
-                let p = Sx::sym("x0", nx, 1)?;
-                let usc = Sx::column(&u_scale);
-                let model = &m.model;
-                let a = Sx::from_dense(nx, nx, &col_major(&lti.a))?;
-                let b = Sx::from_dense(nx, nu, &col_major(&lti.b))?;
-                let cm = Sx::from_dense(lti.c.rows, nx, &col_major(&lti.c))?;
-                let dm = Sx::from_dense(lti.d.rows, nu, &col_major(&lti.d))?;
-                let uref = Sx::column(&model.u_ref);
-                let uinv = Sx::column(&model.u_scale.iter().map(|v| 1.0 / v).collect::<Vec<_>>());
-                let yref = Sx::column(&model.y_ref);
-                let ysc = Sx::column(&model.y_scale);
-                let mut xk = p.clone();
-                let (mut u, mut y, mut g) = (vec![], vec![], vec![]);
+                let (expr, ng, ny) = if nx >= LTI_MX_ORDER {
+                    let s = lti_symbolic::<Mx>(&m.model, n, &u_scale)?;
+                    let (ng, ny) = (s.g.rows(), s.y[0].rows());
+                    (HorizonExpr::Mx(s), ng, ny)
+                } else {
+                    let s = lti_symbolic::<Sx>(&m.model, n, &u_scale)?;
+                    let (ng, ny) = (s.g.rows(), s.y[0].rows());
+                    (HorizonExpr::Sx(s), ng, ny)
+                };
                 let (mut lbw, mut ubw) = (vec![], vec![]);
-                let mut us_last = None;
-                for k in 0..n {
-                    let base = k * block;
-                    let uk = w.rows_range(base..base + nu)? * &usc;
-                    let us = (&uk - &uref) * &uinv;
-                    y.push(&yref + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * &ysc);
-                    let next = w.rows_range(base + nu..base + block)?;
-                    g.push(&next - (a.mtimes(&xk)? + b.mtimes(&us)?));
+                for _ in 0..n {
                     lbw.extend(&u_lo);
                     ubw.extend(&u_hi);
                     lbw.extend(vec![f64::NEG_INFINITY; nx]);
                     ubw.extend(vec![f64::INFINITY; nx]);
-                    xk = next;
-                    us_last = Some(us);
-                    u.push(uk);
                 }
-                let us = us_last.expect("n >= 1");
-                y.push(&yref + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * &ysc);
-                let g = Sx::vertcat(&g)?;
                 Ok(Horizon {
-                    nw: w.rows(),
-                    ng: g.rows(),
-                    ny: y[0].rows(),
-                    expr: HorizonExpr::Sx(Symbolic { w, p, u, y, g }),
+                    nw: n * block,
+                    ng,
+                    ny,
+                    expr,
                     lbw,
                     ubw,
                     block,
@@ -437,6 +418,30 @@ impl Horizon {
         Ok(w)
     }
 
+    /// An initial guess for the subspace LTI model: its states simulated from `x0` with the
+    /// constant physical input `u`, so the dynamics hold exactly at the start.
+    pub fn lti_guess(
+        &self,
+        m: &crate::surrogate::subspace::SubspaceModel,
+        x0: &[f64],
+        u: &[f64],
+    ) -> Vec<f64> {
+        let lti = &m.lti;
+        let us: Vec<f64> = (0..u.len())
+            .map(|j| (u[j] - m.u_ref[j]) / m.u_scale[j])
+            .collect();
+        let mut x = x0.to_vec();
+        let mut w = Vec::with_capacity(self.n * self.block);
+        for _ in 0..self.n {
+            w.extend((0..u.len()).map(|j| u[j] / self.u_scale[j]));
+            let ax = lti.a.mul_vec(&x);
+            let bu = lti.b.mul_vec(&us);
+            x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
+            w.extend_from_slice(&x);
+        }
+        w
+    }
+
     /// Shift a solution by one interval (drop interval 0, repeat the last block).
     pub fn shift(&self, w: &[f64]) -> Vec<f64> {
         let mut out = w[self.block..self.n * self.block].to_vec();
@@ -451,6 +456,53 @@ impl Horizon {
             .map(|j| w[j] * self.u_scale[j])
             .collect()
     }
+}
+
+/// Subspace models of at least this order are transcribed in MX (dense A, B, C, D as matrix
+/// products). Measured (`solve --steps 3`): BSM1 (order 48) build 8.4 s in SX, 0.36 s in MX
+/// at a similar time per step; alkylation (order 2) 0.008 s per step in SX, 0.012 s in MX.
+pub const LTI_MX_ORDER: usize = 10;
+
+/// The LTI horizon: w blocks [u~_k, x_{k+1}], x_{k+1} = A x_k + B us_k as constraints,
+/// y_k = y_ref + y_scale .* (C x_k + D us_k), us = (u - u_ref) / u_scale.
+fn lti_symbolic<E: Expr>(
+    model: &crate::surrogate::subspace::SubspaceModel,
+    n: usize,
+    u_scale: &[f64],
+) -> Result<Symbolic<E>> {
+    let lti = &model.lti;
+    let nx = lti.order();
+    let nu = u_scale.len();
+    let block = nu + nx;
+    let w = E::sym("w", n * block, 1)?;
+    let p = E::sym("x0", nx, 1)?;
+    let usc = E::column(u_scale);
+    let a = E::from_dense(nx, nx, &col_major(&lti.a))?;
+    let b = E::from_dense(nx, nu, &col_major(&lti.b))?;
+    let cm = E::from_dense(lti.c.rows, nx, &col_major(&lti.c))?;
+    let dm = E::from_dense(lti.d.rows, nu, &col_major(&lti.d))?;
+    let uref = E::column(&model.u_ref);
+    let uinv = E::column(&model.u_scale.iter().map(|v| 1.0 / v).collect::<Vec<_>>());
+    let yref = E::column(&model.y_ref);
+    let ysc = E::column(&model.y_scale);
+    let mut xk = p.clone();
+    let (mut u, mut y, mut g) = (vec![], vec![], vec![]);
+    let mut us_last = None;
+    for k in 0..n {
+        let base = k * block;
+        let uk = w.rows_range(base..base + nu)? * usc.clone();
+        let us = (uk.clone() - uref.clone()) * uinv.clone();
+        y.push(yref.clone() + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc.clone());
+        let next = w.rows_range(base + nu..base + block)?;
+        g.push(next.clone() - (a.mtimes(&xk)? + b.mtimes(&us)?));
+        xk = next;
+        us_last = Some(us);
+        u.push(uk);
+    }
+    let us = us_last.expect("n >= 1");
+    y.push(yref + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc);
+    let g = E::vertcat(&g)?;
+    Ok(Symbolic { w, p, u, y, g })
 }
 
 /// Pieces stacked vertically as one dense MX constant.

@@ -248,6 +248,10 @@ pub fn run(
                     }
                 }
             }
+            if let PredictionModel::Lti(m) = &model {
+                guess = ctrl.horizon.lti_guess(&m.model, &p, &u_guess);
+                guess_kind = "model simulated from the state estimate".into();
+            }
         }
         let outcome = ctrl
             .step(&p, &guess, &u_prev)

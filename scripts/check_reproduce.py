@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""Check that `mpc-compare reproduce` wrote every table and figure, well-formed.
+
+Usage: scripts/check_reproduce.py DIR [PLANT ...]   (default plants: alkylation bsm1)
+
+Checks: each table as Markdown (header + one row per model), CSV (same column count on every
+line) and JSON (columns/rows); each figure as SVG (parses as XML, has a polyline per series)
+and PNG (signature); report.md names every conclusion and embeds every figure; manifest.json
+lists the versions and the seeds; every closed-loop row completed (no "error:" cells).
+Exit code 1 with one line per problem.
+"""
+import csv
+import json
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+MODELS = {
+    "alkylation": ["tpwl-3", "tpwl-5", "pod-tpwl-3", "pod-tpwl-5", "subspace", "nn"],
+    "bsm1": ["tpwl-1", "pod-tpwl-1", "pod-tpwl-4", "pod-tpwl-5", "subspace", "nn"],
+}
+VARS = {"alkylation": ["cc4", "uq5"], "bsm1": ["xs1", "qa", "kla5", "eq"]}
+problems = []
+
+
+def bad(msg):
+    problems.append(msg)
+
+
+def check_table(d, stem, n_rows):
+    md = d / f"{stem}.md"
+    if not md.is_file():
+        return bad(f"missing {md}")
+    rows = [l for l in md.read_text().splitlines() if l.startswith("| ")]
+    if len(rows) != n_rows + 1:
+        bad(f"{md}: {len(rows) - 1} rows, expected {n_rows}")
+    if any("error:" in r for r in rows):
+        bad(f"{md}: a run failed: " + next(r for r in rows if "error:" in r))
+    c = d / f"{stem}.csv"
+    if not c.is_file():
+        return bad(f"missing {c}")
+    lines = list(csv.reader(c.open()))
+    if len(lines) != n_rows + 1 or len({len(l) for l in lines}) != 1:
+        bad(f"{c}: malformed ({len(lines)} lines, widths {sorted({len(l) for l in lines})})")
+    j = d / f"{stem}.json"
+    try:
+        t = json.loads(j.read_text())
+        if len(t["rows"]) != n_rows or not t["columns"]:
+            bad(f"{j}: {len(t['rows'])} rows")
+    except Exception as e:  # noqa: BLE001 - any failure is a finding
+        bad(f"{j}: {e}")
+
+
+def check_figure(d, stem, min_series):
+    svg = d / f"{stem}.svg"
+    try:
+        root = ET.parse(svg).getroot()
+        lines = [e for e in root.iter() if e.tag.endswith("polyline")]
+        if len(lines) < min_series:
+            bad(f"{svg}: {len(lines)} series, expected >= {min_series}")
+        texts = " ".join(e.text or "" for e in root.iter() if e.tag.endswith("text"))
+        if "[" not in texts:
+            bad(f"{svg}: no axis label with units")
+    except Exception as e:  # noqa: BLE001
+        bad(f"{svg}: {e}")
+    png = d / f"{stem}.png"
+    if not png.is_file() or png.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n":
+        bad(f"{png}: missing or not a PNG")
+
+
+def main():
+    if len(sys.argv) < 2:
+        print(__doc__)
+        return 2
+    d = Path(sys.argv[1])
+    plants = sys.argv[2:] or ["alkylation", "bsm1"]
+    for p in plants:
+        n = len(MODELS[p])
+        check_table(d, f"open-loop-{p}", n)
+        check_figure(d, f"open-loop-{p}", n + 1)
+        check_figure(d, f"step-{p}", n + 1)
+        for ctrl in ["mpc", "empc"]:
+            check_table(d, f"{ctrl}-{p}", n + 1)
+            for v in VARS[p]:
+                check_figure(d, f"closed-loop-{p}-{ctrl}-{v}", n + 1)
+            for m in ["original"] + MODELS[p]:
+                r = d / "runs" / f"{p}-{m}-{ctrl}.json"
+                try:
+                    json.loads(r.read_text())["result"]["steps"]
+                except Exception as e:  # noqa: BLE001
+                    bad(f"{r}: {e}")
+    rep = d / "report.md"
+    if rep.is_file():
+        text = rep.read_text()
+        for k in range(1, 7):
+            if f"| {k}. " not in text:
+                bad(f"{rep}: conclusion {k} missing")
+        for f in d.glob("*.svg"):
+            if f.stem not in text:
+                bad(f"{rep}: figure {f.stem} not embedded")
+    else:
+        bad(f"missing {rep}")
+    try:
+        m = json.loads((d / "manifest.json").read_text())
+        prov = m["provenance"]
+        for k in ["tool_version", "casadi_version", "ipopt_version", "machine"]:
+            if not prov.get(k):
+                bad(f"manifest.json: provenance.{k} missing")
+        for p in m["plants"]:
+            if not p["data"] or any("seed" not in s for s in p["data"]):
+                bad(f"manifest.json: seeds missing for {p['plant']}")
+    except Exception as e:  # noqa: BLE001
+        bad(f"manifest.json: {e}")
+    for msg in problems:
+        print(f"check_reproduce: {msg}")
+    if not problems:
+        print(f"check_reproduce: {d}: every table and figure present and well-formed")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
