@@ -338,3 +338,29 @@ fn solve_original_tracking_few_steps() {
     );
     assert_eq!(doc["provenance"]["casadi_version"], "3.8.2");
 }
+
+#[test]
+fn reproduce_rejects_unknown_plant_and_unwritable_output() {
+    let (code, _, err) = run(&["reproduce", "--plant", "steam", "--quick"]);
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(
+        line.contains("unknown plant 'steam'") && line.contains("alkylation, bsm1, all"),
+        "{line}"
+    );
+    // A regular file where the output directory should be.
+    let f = tempfile::NamedTempFile::new().unwrap();
+    let (code, _, err) = run(&[
+        "reproduce",
+        "--plant",
+        "alkylation",
+        "--quick",
+        "--out",
+        f.path().to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        one_line_error(&err).contains("cannot create output directory"),
+        "{err}"
+    );
+}
