@@ -258,6 +258,13 @@ template <class M> M from_dense(const double *data, int64_t rows, int64_t cols) 
   return M(DM(Sparsity::dense(static_cast<casadi_int>(rows), static_cast<casadi_int>(cols)), v));
 }
 
+template <class M> M from_dense_sparse(const double *data, int64_t rows, int64_t cols) {
+  require(rows >= 0 && cols >= 0, "negative dimension");
+  std::vector<double> v(data, data + rows * cols);
+  DM d(Sparsity::dense(static_cast<casadi_int>(rows), static_cast<casadi_int>(cols)), v);
+  return M(sparsify(d));
+}
+
 template <class M> M block(const M &a, int64_t r0, int64_t r1, int64_t c0, int64_t c1) {
   require(0 <= r0 && r0 <= r1 && r1 <= a.size1(), "row range out of bounds");
   require(0 <= c0 && c0 <= c1 && c1 <= a.size2(), "column range out of bounds");
@@ -373,6 +380,9 @@ int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *val
   }                                                                                               \
   int P##_from_dense(const double *data, int64_t rows, int64_t cols, T **out) {                   \
     return guard([&] { *out = wrap<M>(from_dense<M>(data, rows, cols)); });                       \
+  }                                                                                                \
+  int P##_from_dense_sparse(const double *data, int64_t rows, int64_t cols, T **out) {            \
+    return guard([&] { *out = wrap<M>(from_dense_sparse<M>(data, rows, cols)); });                \
   }                                                                                               \
   int P##_zeros(int64_t rows, int64_t cols, T **out) {                                            \
     return guard([&] {                                                                            \

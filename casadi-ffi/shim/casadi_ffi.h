@@ -87,6 +87,7 @@ int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *val
 #define CFFI_DECLARE_EXPR(T, P)                                                                  \
   int P##_sym(const char *name, int64_t rows, int64_t cols, T **out);                          \
   int P##_from_dense(const double *data, int64_t rows, int64_t cols, T **out);                 \
+  int P##_from_dense_sparse(const double *data, int64_t rows, int64_t cols, T **out);          \
   int P##_zeros(int64_t rows, int64_t cols, T **out);                                          \
   int P##_clone(const T *a, T **out);                                                          \
   void P##_free(T *a);                                                                         \

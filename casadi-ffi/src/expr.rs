@@ -177,6 +177,9 @@ pub trait Expr:
     fn sym(name: &str, rows: usize, cols: usize) -> Result<Self>;
     /// A constant from dense column-major data.
     fn from_dense(rows: usize, cols: usize, data: &[f64]) -> Result<Self>;
+    /// A constant from dense column-major data with its exact zeros made structural (a sparse
+    /// matrix: products and derivatives skip them).
+    fn from_dense_sparse(rows: usize, cols: usize, data: &[f64]) -> Result<Self>;
     /// A `rows x cols` matrix of structural zeros.
     fn zeros(rows: usize, cols: usize) -> Result<Self>;
     /// (rows, cols, structural nonzeros).
@@ -428,6 +431,21 @@ macro_rules! paste_fns {
                 // Safety: data holds rows*cols doubles.
                 let s = unsafe {
                     ffi!($p, from_dense)(data.as_ptr(), rows as i64, cols as i64, &mut out)
+                };
+                Self::wrap_result(s, out)
+            }
+            fn from_dense_sparse(rows: usize, cols: usize, data: &[f64]) -> Result<Self> {
+                if data.len() != rows * cols {
+                    return invalid(format!(
+                        "{}: {} values for a {rows}x{cols} matrix",
+                        $kind,
+                        data.len()
+                    ));
+                }
+                let mut out = std::ptr::null_mut();
+                // Safety: data holds rows*cols doubles.
+                let s = unsafe {
+                    ffi!($p, from_dense_sparse)(data.as_ptr(), rows as i64, cols as i64, &mut out)
                 };
                 Self::wrap_result(s, out)
             }
@@ -724,6 +742,9 @@ mod paste_ident_impl {
         (cffi_sx_, from_dense) => {
             sys::cffi_sx_from_dense
         };
+        (cffi_sx_, from_dense_sparse) => {
+            sys::cffi_sx_from_dense_sparse
+        };
         (cffi_sx_, zeros) => {
             sys::cffi_sx_zeros
         };
@@ -801,6 +822,9 @@ mod paste_ident_impl {
         };
         (cffi_mx_, from_dense) => {
             sys::cffi_mx_from_dense
+        };
+        (cffi_mx_, from_dense_sparse) => {
+            sys::cffi_mx_from_dense_sparse
         };
         (cffi_mx_, zeros) => {
             sys::cffi_mx_zeros

@@ -217,3 +217,26 @@ fn concurrent_symbolic_work_is_safe() {
         h.join().expect("worker thread");
     }
 }
+
+/// `from_dense_sparse` keeps the values and makes exact zeros structural.
+#[test]
+fn dense_data_with_zeros_becomes_a_sparse_constant() {
+    // Column-major 2x3: [[1, 0, 3], [0, 0, 4]].
+    let data = [1.0, 0.0, 0.0, 0.0, 3.0, 4.0];
+    for (kind, (r, c, nnz), values) in [
+        (
+            "SX",
+            Sx::from_dense_sparse(2, 3, &data).unwrap().dims(),
+            Sx::from_dense_sparse(2, 3, &data).unwrap().eval_constant().unwrap(),
+        ),
+        (
+            "MX",
+            Mx::from_dense_sparse(2, 3, &data).unwrap().dims(),
+            Mx::from_dense_sparse(2, 3, &data).unwrap().eval_constant().unwrap(),
+        ),
+    ] {
+        assert_eq!((r, c, nnz), (2, 3, 3), "{kind}");
+        assert_eq!(values, data.to_vec(), "{kind}: the values, column-major");
+    }
+    assert!(Mx::from_dense_sparse(2, 2, &data).is_err());
+}
