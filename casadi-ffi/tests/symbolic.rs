@@ -227,12 +227,18 @@ fn dense_data_with_zeros_becomes_a_sparse_constant() {
         (
             "SX",
             Sx::from_dense_sparse(2, 3, &data).unwrap().dims(),
-            Sx::from_dense_sparse(2, 3, &data).unwrap().eval_constant().unwrap(),
+            Sx::from_dense_sparse(2, 3, &data)
+                .unwrap()
+                .eval_constant()
+                .unwrap(),
         ),
         (
             "MX",
             Mx::from_dense_sparse(2, 3, &data).unwrap().dims(),
-            Mx::from_dense_sparse(2, 3, &data).unwrap().eval_constant().unwrap(),
+            Mx::from_dense_sparse(2, 3, &data)
+                .unwrap()
+                .eval_constant()
+                .unwrap(),
         ),
     ] {
         assert_eq!((r, c, nnz), (2, 3, 3), "{kind}");

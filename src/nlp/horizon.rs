@@ -53,6 +53,12 @@ impl NlpModel for crate::surrogate::pod::PodTpwl {
 /// direction.
 pub const MX_DENSITY: f64 = 0.5;
 
+/// ... and at least this many entries in the stacked A_i (s * nx^2): for small models SX's
+/// scalar graph evaluates faster. Measured (20 steps, build / mean EMPC solve): alkylation
+/// POD-TPWL-3 (3 x 15^2 = 675 entries) SX 10.8 s / 0.61 s, MX 1.5 s / 1.57 s; BSM1 POD-TPWL-4
+/// (4 x 47^2 = 8836) as above.
+pub const MX_MIN_ENTRIES: usize = 4000;
+
 /// How blended-affine models (TPWL, POD-TPWL) are transcribed; other models are always SX.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transcription {
@@ -184,7 +190,10 @@ impl Horizon {
                     bail!("Radau degree must be in 1..=4, got {degree}");
                 }
                 let use_mx = |p: &AffinePieces| match transcription {
-                    Transcription::Auto => p.density() >= MX_DENSITY,
+                    Transcription::Auto => {
+                        p.density() >= MX_DENSITY
+                            && p.len() * p.a[0].rows * p.a[0].rows >= MX_MIN_ENTRIES
+                    }
                     Transcription::Sx => false,
                     Transcription::Mx => true,
                 };
