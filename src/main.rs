@@ -36,6 +36,11 @@ enum Command {
     /// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
     /// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
     Reproduce(ReproduceArgs),
+    /// Compare two NLP result files (any backend writing the schema); exit code 1 when they
+    /// disagree beyond the tolerances.
+    Crosscheck(CrosscheckArgs),
+    /// Solve an exported NLP instance with this crate's CasADi/IPOPT and write the result.
+    NlpSolve(NlpSolveArgs),
     /// Print versions of the toolchain (crate, CasADi, IPOPT) and the plants available.
     Info,
 }
@@ -92,6 +97,42 @@ struct SolveArgs {
     /// Write the full run (trajectories, per-step statistics) as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Export one step's NLP (CasADi-serialized, with bounds, parameters, guess, options) and
+    /// our result into this directory, for `crosscheck` against other backends.
+    #[arg(long)]
+    export: Option<PathBuf>,
+    /// The step that `--export` writes.
+    #[arg(long, default_value_t = 0)]
+    export_step: usize,
+}
+
+#[derive(clap::Args)]
+struct CrosscheckArgs {
+    /// Result file A (schema mpc-compare/nlp-result/v1).
+    a: PathBuf,
+    /// Result file B (the reference).
+    b: PathBuf,
+    /// Relative objective tolerance.
+    #[arg(long, default_value_t = 1e-8)]
+    tol_objective: f64,
+    /// Tolerance on max |x_a - x_b| / max(1, |x_b|).
+    #[arg(long, default_value_t = 1e-6)]
+    tol_x: f64,
+    /// Allowed constraint violation of each result.
+    #[arg(long, default_value_t = 1e-6)]
+    tol_violation: f64,
+    /// Allowed difference in IPOPT iterations (default: reported only).
+    #[arg(long)]
+    tol_iterations: Option<i64>,
+}
+
+#[derive(clap::Args)]
+struct NlpSolveArgs {
+    /// NLP instance file (schema mpc-compare/nlp-instance/v1).
+    instance: PathBuf,
+    /// Where to write the result (schema mpc-compare/nlp-result/v1).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -191,6 +232,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::OpenLoop(a) => open_loop_cmd(a),
         Command::Solve(a) => solve(a),
         Command::Reproduce(a) => reproduce(a),
+        Command::Crosscheck(a) => crosscheck(a),
+        Command::NlpSolve(a) => nlp_solve(a),
         Command::Info => {
             let p = Provenance::collect();
             println!("mpc-compare {}", p.tool_version);
@@ -588,6 +631,16 @@ fn solve(a: SolveArgs) -> Result<()> {
     if let Some(d) = a.degree {
         setup.options.degree = d;
     }
+    if let Some(dir) = &a.export {
+        if a.export_step >= setup.steps {
+            bail!(
+                "--export-step {} is past the last step ({})",
+                a.export_step,
+                setup.steps - 1
+            );
+        }
+        setup.export = Some((dir.clone(), a.export_step));
+    }
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,
@@ -695,5 +748,61 @@ fn reproduce(a: ReproduceArgs) -> Result<()> {
         }
     }
     println!("report: {}", opts.out.join("report.md").display());
+    Ok(())
+}
+
+fn nlp_solve(a: NlpSolveArgs) -> Result<()> {
+    check_output_path(&a.out)?;
+    let res = mpc_compare::crosscheck::solve_instance(&a.instance)?;
+    eprintln!(
+        "{}: {} after {} iterations, objective {:.12e}",
+        a.instance.display(),
+        res.status,
+        res.iterations,
+        res.objective
+    );
+    write_json(&a.out, &res)?;
+    Ok(())
+}
+
+fn crosscheck(a: CrosscheckArgs) -> Result<()> {
+    use mpc_compare::crosscheck::{compare, load_result, Tolerances};
+    let ra = load_result(&a.a)?;
+    let rb = load_result(&a.b)?;
+    let tol = Tolerances {
+        objective: a.tol_objective,
+        solution: a.tol_x,
+        violation: a.tol_violation,
+        iterations: a.tol_iterations,
+    };
+    let checks = compare(&ra, &rb, &tol);
+    println!(
+        "| check | A ({}) | B ({}) | difference | tolerance | verdict |",
+        ra.backend, rb.backend
+    );
+    println!("|---|---|---|---|---|---|");
+    for c in &checks {
+        println!(
+            "| {} | {} | {} | {} | {} | {} |",
+            c.what,
+            c.a,
+            c.b,
+            c.difference,
+            c.tolerance,
+            if c.ok { "agree" } else { "DISAGREE" }
+        );
+    }
+    let ok = checks.iter().all(|c| c.ok);
+    println!(
+        "{}: {} and {} {}",
+        ra.instance,
+        a.a.display(),
+        a.b.display(),
+        if ok { "agree" } else { "disagree" }
+    );
+    if !ok {
+        // The documented verdict exit code: 1 = disagreement (errors also exit 1, with a message).
+        std::process::exit(1);
+    }
     Ok(())
 }

@@ -207,5 +207,6 @@ pub fn setup<'a>(
         x0,
         x_guess,
         u_guess: ss.u.clone(),
+        export: None,
     })
 }

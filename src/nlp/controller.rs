@@ -122,6 +122,11 @@ pub struct Controller {
     pub horizon: Horizon,
     /// `[w, p] -> [g, y]` of the horizon, to start the output slacks consistently.
     outputs: Function,
+    /// `nlp(x, p) -> (f, g)` and its expression kind, for exporting instances.
+    nlp_fun: Function,
+    nlp_kind: &'static str,
+    /// The last solve: its input, options and solution (for exports).
+    last: Option<(NlpInput, Options, NlpSolution)>,
     cold: NlpSolver,
     warm: NlpSolver,
     nw: usize,
@@ -148,9 +153,13 @@ impl Controller {
         let n = horizon.n;
         let ny = horizon.ny;
         let nw = horizon.nw;
-        let (cold, warm) = match &horizon.expr {
+        let (cold, warm, nlp_fun) = match &horizon.expr {
             HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts)?,
             HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts)?,
+        };
+        let nlp_kind = match &horizon.expr {
+            HorizonExpr::Sx(_) => "SX",
+            HorizonExpr::Mx(_) => "MX",
         };
         let ng_dyn = horizon.ng;
         let mut lbx = horizon.lbw.clone();
@@ -164,6 +173,9 @@ impl Controller {
         let outputs = horizon.expr.function()?;
         Ok(Controller {
             outputs,
+            nlp_fun,
+            nlp_kind,
+            last: None,
             horizon,
             cold,
             warm,
@@ -237,6 +249,7 @@ impl Controller {
             lam_g0,
         };
         let sol = solver.solve(&input)?;
+        self.last = Some((input, solver.options().clone(), sol.clone()));
         let ok = sol.status.is_success() && sol.x.iter().all(|v| v.is_finite());
         let outcome = if ok {
             StepOutcome {
@@ -294,6 +307,25 @@ impl Controller {
         self.prev = None;
     }
 
+    /// Export the last solve as an NLP instance `<dir>/<name>.{json,casadi}` and our result as
+    /// `<dir>/<name>.result.json` (the cross-check schemas of [`crate::crosscheck`]).
+    pub fn export_last(&self, dir: &std::path::Path, name: &str) -> Result<std::path::PathBuf> {
+        let Some((input, options, sol)) = &self.last else {
+            bail!("nothing to export: the controller has not solved yet");
+        };
+        let path = crate::crosscheck::export_instance(
+            dir,
+            name,
+            &self.nlp_fun,
+            self.nlp_kind,
+            input,
+            options,
+        )?;
+        let res = crate::crosscheck::result_from_solution("mpc-compare", name, input, sol);
+        crate::io::write_json(&dir.join(format!("{name}.result.json")), &res)?;
+        Ok(path)
+    }
+
     /// Save the cold-start solver (CasADi serialization), for cross-checks.
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         Ok(self.cold.save(path)?)
@@ -306,7 +338,7 @@ fn solvers<E: Expr>(
     objective: &Objective,
     cost_plant: &dyn DynPlant,
     opts: &ControllerOptions,
-) -> Result<(NlpSolver, NlpSolver)> {
+) -> Result<(NlpSolver, NlpSolver, Function)> {
     let n = h.u.len();
     let ny = h.y[0].rows();
     let s = E::sym("s", ny * (n + 1), 1)?;
@@ -372,5 +404,6 @@ fn solvers<E: Expr>(
         &nlp,
         &opts.ipopt.clone().merged(&opts.ipopt_warm),
     )?;
-    Ok((cold, warm))
+    let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
+    Ok((cold, warm, fun))
 }

@@ -187,6 +187,9 @@ pub struct ClosedLoopSetup<'a> {
     /// Initial guess state in model coordinates (for the first, cold solve) and input.
     pub x_guess: Vec<f64>,
     pub u_guess: Vec<f64>,
+    /// Export the NLP instance and our result of this step into this directory
+    /// (`step<k>.json`, `step<k>.casadi`, `step<k>.result.json`).
+    pub export: Option<(std::path::PathBuf, usize)>,
 }
 
 /// Run the closed loop; `progress(k, steps, outcome)` after each step.
@@ -207,6 +210,7 @@ pub fn run(
         x0,
         x_guess,
         u_guess,
+        export,
     } = setup;
     if steps == 0 {
         bail!("the closed loop needs at least one step");
@@ -256,6 +260,11 @@ pub fn run(
         let outcome = ctrl
             .step(&p, &guess, &u_prev)
             .with_context(|| format!("controller at step {k}"))?;
+        if let Some((dir, at)) = &export {
+            if *at == k {
+                ctrl.export_last(dir, &format!("step{k}"))?;
+            }
+        }
         let u = outcome.u.clone();
         let stage_cost = objective.stage_cost(plant, &y, &u)?;
         sim.advance(&mut x, &u, t, t + ts, dist)

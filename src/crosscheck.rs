@@ -1,0 +1,382 @@
+//! Cross-checks against other backends, through two versioned JSON documents:
+//!
+//! - an **NLP instance** (`mpc-compare/nlp-instance/v1`): the NLP as a CasADi-serialized
+//!   Function `nlp(x, p) -> (f, g)` in a file beside the JSON, plus bounds, parameters, initial
+//!   guess (and multipliers), and the solver options. Any CasADi front end can load it
+//!   (`scripts/crosscheck_casadi.py` does, from Python) and rebuild the same IPOPT problem;
+//! - an **NLP result** (`mpc-compare/nlp-result/v1`): which backend solved which instance,
+//!   status, objective, solution, multipliers, constraint violation, iterations, times.
+//!
+//! [`compare`] turns two results into a verdict (`mpc-compare crosscheck A B`).
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use casadi_ffi::{Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, Options, Sx};
+use serde::{Deserialize, Serialize};
+
+use crate::io::{read_json, write_json, Provenance};
+
+pub const INSTANCE_SCHEMA: &str = "mpc-compare/nlp-instance/v1";
+pub const RESULT_SCHEMA: &str = "mpc-compare/nlp-result/v1";
+
+/// A self-contained NLP: min f(x, p) s.t. lbg <= g(x, p) <= ubg, lbx <= x <= ubx.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NlpInstance {
+    pub schema: String,
+    pub name: String,
+    /// The serialized `nlp(x, p) -> (f, g)`, relative to the instance file.
+    pub function_file: String,
+    /// "SX" or "MX": how the Function was built (a loader should expand MX for equal derivatives).
+    pub function_kind: String,
+    pub n_x: usize,
+    pub n_p: usize,
+    pub n_g: usize,
+    pub x0: Vec<f64>,
+    pub p: Vec<f64>,
+    /// Bounds; JSON has no infinity, so an absent bound is written as null.
+    #[serde(with = "lower")]
+    pub lbx: Vec<f64>,
+    #[serde(with = "upper")]
+    pub ubx: Vec<f64>,
+    #[serde(with = "lower")]
+    pub lbg: Vec<f64>,
+    #[serde(with = "upper")]
+    pub ubg: Vec<f64>,
+    pub lam_x0: Option<Vec<f64>>,
+    pub lam_g0: Option<Vec<f64>>,
+    pub solver: String,
+    /// nlpsol options (IPOPT's as `ipopt.<name>`).
+    pub options: Options,
+    pub provenance: Provenance,
+}
+
+/// Bounds as JSON: infinite values as null, null read back as -inf (lower) or +inf (upper).
+macro_rules! bound_serde {
+    ($m:ident, $inf:expr) => {
+        mod $m {
+            use serde::{Deserialize, Deserializer, Serializer};
+            pub fn serialize<S: Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+                s.collect_seq(v.iter().map(|x| x.is_finite().then_some(*x)))
+            }
+            pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+                let v: Vec<Option<f64>> = Vec::deserialize(d)?;
+                Ok(v.into_iter().map(|x| x.unwrap_or($inf)).collect())
+            }
+        }
+    };
+}
+bound_serde!(lower, f64::NEG_INFINITY);
+bound_serde!(upper, f64::INFINITY);
+
+/// One backend's answer to an instance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NlpResult {
+    pub schema: String,
+    pub backend: String,
+    pub instance: String,
+    pub status: String,
+    pub success: bool,
+    pub objective: f64,
+    pub x: Vec<f64>,
+    pub lam_x: Vec<f64>,
+    pub lam_g: Vec<f64>,
+    /// max over bounds and constraints of the violation at the solution.
+    pub constraint_violation: f64,
+    pub iterations: i64,
+    pub t_wall_total: f64,
+    pub provenance: Provenance,
+}
+
+/// The NLP Function of a problem, for export.
+pub fn nlp_function<E: Expr>(x: &E, p: &E, f: &E, g: &E) -> Result<Function> {
+    Ok(Function::new(
+        "nlp",
+        &[("x", x), ("p", p)],
+        &[("f", f), ("g", g)],
+    )?)
+}
+
+/// Write `<dir>/<name>.json` and `<dir>/<name>.casadi`; returns the JSON path.
+pub fn export_instance(
+    dir: &Path,
+    name: &str,
+    fun: &Function,
+    kind: &str,
+    input: &NlpInput,
+    options: &Options,
+) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create export directory {}", dir.display()))?;
+    let file = format!("{name}.casadi");
+    fun.save(&dir.join(&file))
+        .with_context(|| format!("saving {}", dir.join(&file).display()))?;
+    let inst = NlpInstance {
+        schema: INSTANCE_SCHEMA.into(),
+        name: name.into(),
+        function_file: file,
+        function_kind: kind.into(),
+        n_x: input.x0.len(),
+        n_p: input.p.len(),
+        n_g: input.lbg.len(),
+        x0: input.x0.clone(),
+        p: input.p.clone(),
+        lbx: input.lbx.clone(),
+        ubx: input.ubx.clone(),
+        lbg: input.lbg.clone(),
+        ubg: input.ubg.clone(),
+        lam_x0: input.lam_x0.clone(),
+        lam_g0: input.lam_g0.clone(),
+        solver: "ipopt".into(),
+        options: options.clone(),
+        provenance: Provenance::collect(),
+    };
+    let path = dir.join(format!("{name}.json"));
+    write_json(&path, &inst)?;
+    Ok(path)
+}
+
+/// Load an instance; errors name the file.
+pub fn load_instance(path: &Path) -> Result<NlpInstance> {
+    let v = read_json(path, "NLP instance")?;
+    if v.get("schema").and_then(|s| s.as_str()) != Some(INSTANCE_SCHEMA) {
+        bail!(
+            "{}: not an NLP instance (schema must be {INSTANCE_SCHEMA})",
+            path.display()
+        );
+    }
+    let inst: NlpInstance = serde_json::from_value(v)
+        .with_context(|| format!("{}: malformed NLP instance", path.display()))?;
+    let n = inst.n_x;
+    for (what, len, want) in [
+        ("x0", inst.x0.len(), n),
+        ("lbx", inst.lbx.len(), n),
+        ("ubx", inst.ubx.len(), n),
+        ("p", inst.p.len(), inst.n_p),
+        ("lbg", inst.lbg.len(), inst.n_g),
+        ("ubg", inst.ubg.len(), inst.n_g),
+    ] {
+        if len != want {
+            bail!(
+                "{}: {what} has length {len}, expected {want}",
+                path.display()
+            );
+        }
+    }
+    Ok(inst)
+}
+
+/// Load a result; errors name the file.
+pub fn load_result(path: &Path) -> Result<NlpResult> {
+    let v = read_json(path, "NLP result")?;
+    if v.get("schema").and_then(|s| s.as_str()) != Some(RESULT_SCHEMA) {
+        bail!(
+            "{}: not an NLP result (schema must be {RESULT_SCHEMA})",
+            path.display()
+        );
+    }
+    serde_json::from_value(v).with_context(|| format!("{}: malformed NLP result", path.display()))
+}
+
+/// Max violation of bounds and constraints at (x, g).
+pub fn violation(x: &[f64], g: &[f64], lbx: &[f64], ubx: &[f64], lbg: &[f64], ubg: &[f64]) -> f64 {
+    let side = |v: &[f64], lo: &[f64], hi: &[f64]| {
+        v.iter()
+            .zip(lo.iter().zip(hi))
+            .map(|(v, (l, h))| (l - v).max(v - h).max(0.0))
+            .fold(0.0, f64::max)
+    };
+    side(x, lbx, ubx).max(side(g, lbg, ubg))
+}
+
+/// A result document from our own solve of `input`.
+pub fn result_from_solution(
+    backend: &str,
+    instance: &str,
+    input: &NlpInput,
+    sol: &NlpSolution,
+) -> NlpResult {
+    NlpResult {
+        schema: RESULT_SCHEMA.into(),
+        backend: backend.into(),
+        instance: instance.into(),
+        status: sol.status.to_string(),
+        success: sol.status.is_success(),
+        objective: sol.f,
+        x: sol.x.clone(),
+        lam_x: sol.lam_x.clone(),
+        lam_g: sol.lam_g.clone(),
+        constraint_violation: violation(
+            &sol.x, &sol.g, &input.lbx, &input.ubx, &input.lbg, &input.ubg,
+        ),
+        iterations: sol.iterations,
+        t_wall_total: sol.t_wall_total,
+        provenance: Provenance::collect(),
+    }
+}
+
+/// Solve an exported instance with this crate's CasADi nlpsol (backend "casadi-rust"): the
+/// loaded Function is called on fresh SX (or MX) symbols and handed to a new nlpsol.
+pub fn solve_instance(path: &Path) -> Result<NlpResult> {
+    let inst = load_instance(path)?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let fun = Function::load(&dir.join(&inst.function_file))
+        .with_context(|| format!("loading {}", inst.function_file))?;
+    let input = NlpInput {
+        x0: inst.x0.clone(),
+        p: inst.p.clone(),
+        lbx: inst.lbx.clone(),
+        ubx: inst.ubx.clone(),
+        lbg: inst.lbg.clone(),
+        ubg: inst.ubg.clone(),
+        lam_x0: inst.lam_x0.clone(),
+        lam_g0: inst.lam_g0.clone(),
+    };
+    let solver = if inst.function_kind == "MX" {
+        let x = casadi_ffi::Mx::sym("x", inst.n_x, 1)?;
+        let p = casadi_ffi::Mx::sym("p", inst.n_p, 1)?;
+        let mut fg = fun.call(&[&x, &p])?;
+        let g = fg.remove(1);
+        let f = fg.remove(0);
+        NlpSolver::new(
+            "crosscheck",
+            &inst.solver,
+            &Nlp {
+                x: &x,
+                f: &f,
+                g: Some(&g),
+                p: Some(&p),
+            },
+            &inst.options,
+        )?
+    } else {
+        let x = Sx::sym("x", inst.n_x, 1)?;
+        let p = Sx::sym("p", inst.n_p, 1)?;
+        let mut fg = fun.call(&[&x, &p])?;
+        let g = fg.remove(1);
+        let f = fg.remove(0);
+        NlpSolver::new(
+            "crosscheck",
+            &inst.solver,
+            &Nlp {
+                x: &x,
+                f: &f,
+                g: Some(&g),
+                p: Some(&p),
+            },
+            &inst.options,
+        )?
+    };
+    let sol = solver.solve(&input)?;
+    Ok(result_from_solution(
+        "casadi-rust",
+        &inst.name,
+        &input,
+        &sol,
+    ))
+}
+
+/// Tolerances of [`compare`].
+#[derive(Debug, Clone, Copy)]
+pub struct Tolerances {
+    /// Relative objective difference.
+    pub objective: f64,
+    /// Max |x_a - x_b| / max(1, |x_b|).
+    pub solution: f64,
+    /// Constraint violation each result may have.
+    pub violation: f64,
+    /// Allowed difference in IPOPT iterations (None: reported, never a disagreement).
+    pub iterations: Option<i64>,
+}
+
+impl Default for Tolerances {
+    fn default() -> Self {
+        Tolerances {
+            objective: 1e-8,
+            solution: 1e-6,
+            violation: 1e-6,
+            iterations: None,
+        }
+    }
+}
+
+/// One line of the verdict.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub what: String,
+    pub a: String,
+    pub b: String,
+    pub difference: String,
+    pub tolerance: String,
+    pub ok: bool,
+}
+
+/// Compare two results; every check with its verdict.
+pub fn compare(a: &NlpResult, b: &NlpResult, tol: &Tolerances) -> Vec<Check> {
+    let mut out = Vec::new();
+    out.push(Check {
+        what: "status".into(),
+        a: a.status.clone(),
+        b: b.status.clone(),
+        difference: if a.status == b.status {
+            "same"
+        } else {
+            "different"
+        }
+        .into(),
+        tolerance: "same".into(),
+        ok: a.status == b.status,
+    });
+    let rel = (a.objective - b.objective).abs() / b.objective.abs().max(1e-300);
+    out.push(Check {
+        what: "objective".into(),
+        a: format!("{:.12e}", a.objective),
+        b: format!("{:.12e}", b.objective),
+        difference: format!("{rel:.2e} (relative)"),
+        tolerance: format!("{:.0e}", tol.objective),
+        ok: rel <= tol.objective || (a.objective == b.objective),
+    });
+    let (dx, ok_len) = if a.x.len() == b.x.len() {
+        (
+            a.x.iter()
+                .zip(&b.x)
+                .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+                .fold(0.0, f64::max),
+            true,
+        )
+    } else {
+        (f64::INFINITY, false)
+    };
+    out.push(Check {
+        what: "solution x".into(),
+        a: format!("{} values", a.x.len()),
+        b: format!("{} values", b.x.len()),
+        difference: if ok_len {
+            format!("{dx:.2e} (max scaled)")
+        } else {
+            "lengths differ".into()
+        },
+        tolerance: format!("{:.0e}", tol.solution),
+        ok: ok_len && dx <= tol.solution,
+    });
+    out.push(Check {
+        what: "constraint violation".into(),
+        a: format!("{:.2e}", a.constraint_violation),
+        b: format!("{:.2e}", b.constraint_violation),
+        difference: "-".into(),
+        tolerance: format!("<= {:.0e} each", tol.violation),
+        ok: a.constraint_violation <= tol.violation && b.constraint_violation <= tol.violation,
+    });
+    let di = (a.iterations - b.iterations).abs();
+    out.push(Check {
+        what: "IPOPT iterations".into(),
+        a: a.iterations.to_string(),
+        b: b.iterations.to_string(),
+        difference: di.to_string(),
+        tolerance: tol
+            .iterations
+            .map(|t| t.to_string())
+            .unwrap_or_else(|| "reported".into()),
+        ok: tol.iterations.is_none_or(|t| di <= t),
+    });
+    out
+}

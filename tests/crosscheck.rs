@@ -1,0 +1,168 @@
+//! Cross-checks through the exported-instance schema: our solve, this crate's reload of the
+//! exported NLP ("casadi-rust") and CasADi's Python interface (`scripts/crosscheck_casadi.py`)
+//! agree on HS071, one alkylation EMPC step and one BSM1 EMPC step (objective to 1e-8
+//! relative, same status), and a perturbed result is reported as a disagreement (exit 1).
+use std::path::Path;
+use std::process::Command;
+
+use casadi_ffi::{ipopt_quiet_options, Expr, Nlp, NlpInput, NlpSolver, Sx};
+use mpc_compare::crosscheck::{export_instance, load_result, nlp_function, result_from_solution};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_mpc-compare"));
+    c.env("OMP_NUM_THREADS", "1");
+    c
+}
+
+fn python_solve(instance: &Path, out: &Path) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/crosscheck_casadi.py");
+    let o = Command::new("python3")
+        .arg(script)
+        .arg(instance)
+        .arg(out)
+        .env("OMP_NUM_THREADS", "1")
+        .output()
+        .expect("python3 runs (scripts/setup.sh installs it with the casadi wheel)");
+    assert!(
+        o.status.success(),
+        "crosscheck_casadi.py failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// `mpc-compare crosscheck a b`: (exit code, stdout).
+fn crosscheck(a: &Path, b: &Path) -> (i32, String) {
+    let o = bin().arg("crosscheck").arg(a).arg(b).output().unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+    )
+}
+
+/// Our result, the reloaded-in-Rust result and the Python result of one instance agree;
+/// a copy of the Python result with the objective moved by 1e-6 relative does not.
+fn check_three_ways(dir: &Path, instance: &Path, ours: &Path) {
+    let py = dir.join("python.json");
+    python_solve(instance, &py);
+    let rust = dir.join("rust.json");
+    let o = bin()
+        .arg("nlp-solve")
+        .arg(instance)
+        .arg("--out")
+        .arg(&rust)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for other in [&py, &rust] {
+        let (code, out) = crosscheck(ours, other);
+        assert_eq!(code, 0, "{out}");
+        assert!(out.contains(" agree\n"), "{out}");
+    }
+    let (a, b) = (load_result(ours).unwrap(), load_result(&py).unwrap());
+    assert_eq!(a.status, b.status);
+    assert!((a.objective - b.objective).abs() <= 1e-8 * b.objective.abs());
+    let mut bad: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&py).unwrap()).unwrap();
+    bad["objective"] = (b.objective * (1.0 + 1e-6)).into();
+    let bad_path = dir.join("perturbed.json");
+    std::fs::write(&bad_path, bad.to_string()).unwrap();
+    let (code, out) = crosscheck(ours, &bad_path);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains("DISAGREE") && out.contains(" disagree"),
+        "{out}"
+    );
+}
+
+#[test]
+fn hs071_agrees_across_backends() {
+    let dir = tempfile::tempdir().unwrap();
+    let x = Sx::sym("x", 4, 1).unwrap();
+    let p = Sx::sym("p", 0, 1).unwrap();
+    let e = x.elements().unwrap();
+    let f = &e[0] * &e[3] * (&e[0] + &e[1] + &e[2]) + &e[2];
+    let g = Sx::vertcat(&[
+        &e[0] * &e[1] * &e[2] * &e[3],
+        e[0].sq() + e[1].sq() + e[2].sq() + e[3].sq(),
+    ])
+    .unwrap();
+    let opts = ipopt_quiet_options().set("ipopt.tol", 1e-10);
+    let solver = NlpSolver::new(
+        "hs071",
+        "ipopt",
+        &Nlp {
+            x: &x,
+            f: &f,
+            g: Some(&g),
+            p: Some(&p),
+        },
+        &opts,
+    )
+    .unwrap();
+    let input = NlpInput {
+        x0: vec![1.0, 5.0, 5.0, 1.0],
+        p: vec![],
+        lbx: vec![1.0; 4],
+        ubx: vec![5.0; 4],
+        lbg: vec![25.0, 40.0],
+        ubg: vec![f64::INFINITY, 40.0],
+        lam_x0: None,
+        lam_g0: None,
+    };
+    let sol = solver.solve(&input).unwrap();
+    // HS071's published optimum.
+    assert!((sol.f - 17.014017).abs() < 1e-5, "{}", sol.f);
+    let fun = nlp_function(&x, &p, &f, &g).unwrap();
+    let inst = export_instance(dir.path(), "hs071", &fun, "SX", &input, solver.options()).unwrap();
+    let ours = dir.path().join("ours.json");
+    mpc_compare::io::write_json(
+        &ours,
+        &result_from_solution("mpc-compare", "hs071", &input, &sol),
+    )
+    .unwrap();
+    check_three_ways(dir.path(), &inst, &ours);
+}
+
+/// One EMPC step of each plant's original model, exported by `solve --export`.
+#[test]
+fn empc_steps_agree_across_backends() {
+    let cache = tempfile::tempdir().unwrap();
+    for (plant, horizon) in [("alkylation", "5"), ("bsm1", "4")] {
+        let dir = tempfile::tempdir().unwrap();
+        let o = bin()
+            .args([
+                "solve",
+                "--plant",
+                plant,
+                "--controller",
+                "empc",
+                "--steps",
+                "1",
+            ])
+            .args(["--horizon", horizon, "--export"])
+            .arg(dir.path())
+            .arg("--out-dir")
+            .arg(cache.path())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let inst = dir.path().join("step0.json");
+        let ours = dir.path().join("step0.result.json");
+        assert!(
+            load_result(&ours).unwrap().success,
+            "{plant}: our solve failed"
+        );
+        check_three_ways(dir.path(), &inst, &ours);
+    }
+}
+
+#[test]
+fn crosscheck_rejects_files_of_another_schema() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("x.json");
+    std::fs::write(&f, "{\"schema\": \"something/else\"}").unwrap();
+    let o = bin().arg("crosscheck").arg(&f).arg(&f).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("not an NLP result"), "{err}");
+}
