@@ -483,6 +483,19 @@ int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *val
 CFFI_DEFINE_EXPR(cffi_sx, cffi_sx, SX)
 CFFI_DEFINE_EXPR(cffi_mx, cffi_mx, MX)
 
+int cffi_sx_integrator(const char *name, const char *plugin, const cffi_sx *x, const cffi_sx *p,
+                       const cffi_sx *ode, double t0, const double *tout, size_t n_tout,
+                       const cffi_dict *opts, cffi_function **out) {
+  return guard([&] {
+    require(name != nullptr && plugin != nullptr, "null name");
+    require(x != nullptr && p != nullptr && ode != nullptr, "integrator needs x, p and ode");
+    require(tout != nullptr && n_tout > 0, "integrator needs output times");
+    casadi::SXDict dae{{"x", x->v}, {"p", p->v}, {"ode", ode->v}};
+    std::vector<double> grid(tout, tout + n_tout);
+    *out = new cffi_function{casadi::integrator(name, plugin, dae, t0, grid, opts ? opts->v : Dict())};
+  });
+}
+
 void cffi_function_free(cffi_function *f) {
   std::lock_guard<std::recursive_mutex> lock(casadi_lock());
   delete f;

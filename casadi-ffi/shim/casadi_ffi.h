@@ -120,6 +120,12 @@ int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *val
 CFFI_DECLARE_EXPR(cffi_sx, cffi_sx)
 CFFI_DECLARE_EXPR(cffi_mx, cffi_mx)
 
+/* ODE integrator over SX: dx/dt = ode(x, p), outputs x at every time of tout (CasADi
+ * integrator(name, plugin, {x, p, ode}, t0, tout, opts); inputs x0, p; output xf (nx x nt)). */
+int cffi_sx_integrator(const char *name, const char *plugin, const cffi_sx *x, const cffi_sx *p,
+                       const cffi_sx *ode, double t0, const double *tout, size_t n_tout,
+                       const cffi_dict *opts, cffi_function **out);
+
 /* ---- functions ---- */
 void cffi_function_free(cffi_function *f);
 int cffi_function_clone(const cffi_function *f, cffi_function **out);

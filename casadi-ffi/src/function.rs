@@ -58,6 +58,45 @@ impl Function {
         Ok(f)
     }
 
+    /// CasADi's ODE integrator `plugin` ("cvodes", "idas", ...) for dx/dt = ode(x, p) from
+    /// t0, reporting x at every time of `tout`: inputs `x0`, `p`; output `xf` (nx x len(tout)).
+    #[allow(clippy::too_many_arguments)]
+    pub fn integrator(
+        name: &str,
+        plugin: &str,
+        x: &crate::Sx,
+        p: &crate::Sx,
+        ode: &crate::Sx,
+        t0: f64,
+        tout: &[f64],
+        options: &Options,
+    ) -> Result<Function> {
+        use crate::expr::sealed::Raw;
+        if tout.is_empty() {
+            return invalid("integrator: no output times".to_string());
+        }
+        let cname = cstring(name)?;
+        let cplugin = cstring(plugin)?;
+        let raw = options.to_raw()?;
+        let mut out = std::ptr::null_mut();
+        // Safety: live handles, strings and dict outlive the call, tout has tout.len() doubles.
+        let s = unsafe {
+            sys::cffi_sx_integrator(
+                cname.as_ptr(),
+                cplugin.as_ptr(),
+                x.handle(),
+                p.handle(),
+                ode.handle(),
+                t0,
+                tout.as_ptr(),
+                tout.len(),
+                raw.as_ptr(),
+                &mut out,
+            )
+        };
+        Function::from_status(s, out)
+    }
+
     pub(crate) fn raw(&self) -> *const sys::cffi_function {
         self.ptr.as_ptr()
     }
