@@ -6,6 +6,7 @@
 //! loop -> report. This crate holds everything after the plant, plus the CLI helpers.
 #![forbid(unsafe_code)]
 
+pub mod bench;
 pub mod crosscheck;
 pub mod data;
 pub mod io;

@@ -36,6 +36,9 @@ enum Command {
     /// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
     /// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
     Reproduce(ReproduceArgs),
+    /// Per-row solve-time distributions, iterations, function-evaluation share and build time,
+    /// optionally against CasADi's Python interface on the same NLP.
+    Bench(BenchArgs),
     /// Compare two NLP result files (any backend writing the schema); exit code 1 when they
     /// disagree beyond the tolerances.
     Crosscheck(CrosscheckArgs),
@@ -104,6 +107,28 @@ struct SolveArgs {
     /// The step that `--export` writes.
     #[arg(long, default_value_t = 0)]
     export_step: usize,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Plant: alkylation, bsm1 or all.
+    #[arg(long, default_value = "all")]
+    plant: String,
+    /// Models, comma-separated (default: original and the study's surrogates).
+    #[arg(long, value_delimiter = ',')]
+    model: Vec<String>,
+    /// Controllers, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "mpc,empc")]
+    controller: Vec<String>,
+    /// Closed-loop steps per row (default: 4 alkylation, 3 BSM1).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Also solve each row's first-step NLP with this baseline: casadi-python.
+    #[arg(long)]
+    baseline: Option<String>,
+    /// Output directory (bench.md/csv/json, exported NLPs, cache/).
+    #[arg(long, default_value = "results/bench")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -233,6 +258,24 @@ fn run(cli: Cli) -> Result<()> {
         Command::Solve(a) => solve(a),
         Command::Reproduce(a) => reproduce(a),
         Command::Crosscheck(a) => crosscheck(a),
+        Command::Bench(a) => {
+            let plants = match a.plant.as_str() {
+                "all" => mpc_compare::reproduce::PLANTS
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect(),
+                p => vec![p.to_string()],
+            };
+            mpc_compare::bench::run(&mpc_compare::bench::Options {
+                plants,
+                models: a.model,
+                controllers: a.controller,
+                steps: a.steps,
+                baseline: a.baseline,
+                out: a.out,
+            })
+            .map(|_| ())
+        }
         Command::NlpSolve(a) => nlp_solve(a),
         Command::Info => {
             let p = Provenance::collect();

@@ -111,14 +111,14 @@ pub struct PlantResult {
 }
 
 /// Progress: an overall bar and a bar per closed loop on a terminal, plain lines otherwise.
-struct Progress {
+pub(crate) struct Progress {
     multi: MultiProgress,
-    overall: ProgressBar,
+    pub(crate) overall: ProgressBar,
     tty: bool,
 }
 
 impl Progress {
-    fn new(total: u64) -> Self {
+    pub(crate) fn new(total: u64) -> Self {
         let tty = std::io::stderr().is_terminal();
         let multi = MultiProgress::new();
         let overall = if tty {
@@ -137,17 +137,17 @@ impl Progress {
             tty,
         }
     }
-    fn line(&self, msg: &str) {
+    pub(crate) fn line(&self, msg: &str) {
         if self.tty {
             let _ = self.multi.println(msg);
         } else {
             eprintln!("{msg}");
         }
     }
-    fn task_done(&self) {
+    pub(crate) fn task_done(&self) {
         self.overall.inc(1);
     }
-    fn run_bar(&self, steps: usize, msg: String) -> ProgressBar {
+    pub(crate) fn run_bar(&self, steps: usize, msg: String) -> ProgressBar {
         if !self.tty {
             return ProgressBar::hidden();
         }
@@ -201,7 +201,7 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
     Ok(results)
 }
 
-fn study_data(
+pub(crate) fn study_data(
     plant: &dyn DynPlant,
     dist: &dyn Disturbance,
     cache: &Path,
@@ -385,7 +385,7 @@ fn reproduce_plant(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn run_one(
+pub(crate) fn run_one(
     plant: &dyn DynPlant,
     dist: &dyn Disturbance,
     model: &str,
@@ -429,7 +429,7 @@ fn run_line(r: &RunRow) -> String {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

@@ -364,3 +364,51 @@ fn reproduce_rejects_unknown_plant_and_unwritable_output() {
         "{err}"
     );
 }
+
+#[test]
+fn bench_measures_a_row_against_casadi_python() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, out, err) = run(&[
+        "bench",
+        "--plant",
+        "alkylation",
+        "--model",
+        "subspace",
+        "--controller",
+        "empc",
+        "--steps",
+        "2",
+        "--baseline",
+        "casadi-python",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("| alkylation | subspace | empc | 2 |"),
+        "{out}"
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("bench-rows.json")).unwrap())
+            .unwrap();
+    let row = &doc["rows"][0];
+    assert!(row["baseline_seconds"].as_f64().unwrap() > 0.0);
+    assert!(row["median_seconds"].as_f64().unwrap() > 0.0);
+    let share = row["function_share"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&share), "{share}");
+    // Unknown baseline: one line, non-zero exit.
+    let (code, _, err) = run(&[
+        "bench",
+        "--plant",
+        "alkylation",
+        "--baseline",
+        "julia",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert!(
+        one_line_error(&err).contains("unknown baseline 'julia'"),
+        "{err}"
+    );
+}

@@ -1,0 +1,262 @@
+//! `mpc-compare bench`: per-row solve-time distributions, IPOPT iterations, the split between
+//! function evaluations and IPOPT's own time, the NLP build time (once per controller, shown
+//! apart), and optionally the same first-step NLP solved by CasADi's Python interface in the
+//! same run (`--baseline casadi-python`), as a ratio.
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+
+use crate::io::{write_json, Provenance};
+use crate::report::table::Table;
+use crate::reproduce::{median, paper_closed_loop, study_data, Progress, CONTROLLERS, PLANTS};
+use crate::sim::closed_loop;
+use crate::study;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub plants: Vec<String>,
+    /// Models (empty: "original" and the study's surrogates).
+    pub models: Vec<String>,
+    pub controllers: Vec<String>,
+    /// Closed-loop steps per row (default: the quick lengths of `reproduce`).
+    pub steps: Option<usize>,
+    /// "casadi-python": solve each row's first-step NLP with scripts/crosscheck_casadi.py too.
+    pub baseline: Option<String>,
+    pub out: PathBuf,
+}
+
+/// One benchmarked row.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    pub plant: String,
+    pub model: String,
+    pub controller: String,
+    pub steps: usize,
+    pub min_seconds: f64,
+    pub median_seconds: f64,
+    pub max_seconds: f64,
+    pub mean_iterations: f64,
+    /// Share of the solve time spent in NLP function evaluations (CasADi's t_wall_nlp_*).
+    pub function_share: f64,
+    pub build_seconds: f64,
+    pub failures: usize,
+    pub paper_seconds: Option<f64>,
+    /// Our first-step solve time and the baseline's on the same exported NLP.
+    pub first_step_seconds: f64,
+    pub baseline_seconds: Option<f64>,
+    pub baseline_iterations: Option<i64>,
+}
+
+fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::NlpResult> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/crosscheck_casadi.py");
+    let script = if script.exists() {
+        script
+    } else {
+        PathBuf::from("scripts/crosscheck_casadi.py")
+    };
+    let o = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(instance)
+        .arg(out)
+        .output()
+        .context("cannot run python3 (scripts/setup.sh installs it with the casadi wheel)")?;
+    if !o.status.success() {
+        bail!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        );
+    }
+    crate::crosscheck::load_result(out)
+}
+
+/// Run the benchmark; writes `bench.md`, `bench.csv`, `bench.json` into `out`.
+pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
+    if let Some(b) = &opts.baseline {
+        if b != "casadi-python" {
+            bail!("unknown baseline '{b}'; valid: casadi-python");
+        }
+    }
+    for p in &opts.plants {
+        if !PLANTS.contains(&p.as_str()) {
+            bail!("unknown plant '{p}'; valid plants: {}", PLANTS.join(", "));
+        }
+    }
+    for c in &opts.controllers {
+        if !CONTROLLERS.contains(&c.as_str()) {
+            bail!("unknown controller '{c}'; valid controllers: mpc, empc");
+        }
+    }
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("cannot create output directory {}", opts.out.display()))?;
+    let cache = opts.out.join("cache");
+    let progress = Progress::new(0);
+    let mut rows = Vec::new();
+    for name in &opts.plants {
+        let plant = models::plant_by_name(name)?;
+        let plant = plant.as_ref();
+        let dist = crate::sim::open_loop::disturbance(plant, None)?;
+        let models: Vec<String> = if opts.models.is_empty() {
+            std::iter::once("original")
+                .chain(crate::pipeline::study_models(name).iter().copied())
+                .map(String::from)
+                .collect()
+        } else {
+            opts.models.clone()
+        };
+        let needs_data = models.iter().any(|m| m != "original");
+        let train = if needs_data {
+            Some(study_data(
+                plant,
+                dist.as_ref(),
+                &cache,
+                false,
+                false,
+                &progress,
+            )?)
+        } else {
+            None
+        };
+        let ss = study::steady_state(name)?;
+        let steps = match opts.steps {
+            Some(0) => bail!("--steps must be at least 1"),
+            Some(s) => s,
+            None => crate::reproduce::closed_loop_steps(name, true)?,
+        };
+        for ctrl in &opts.controllers {
+            for model in &models {
+                let export = opts.out.join("nlp").join(format!("{name}-{model}-{ctrl}"));
+                let mut setup = study::setup(
+                    plant,
+                    dist.as_ref(),
+                    model,
+                    ctrl,
+                    Some(steps),
+                    &ss,
+                    train.as_ref(),
+                    &cache,
+                )?;
+                setup.export = opts.baseline.as_ref().map(|_| (export.clone(), 0));
+                let bar = progress.run_bar(steps, format!("{name} {model} {ctrl}"));
+                let t = Instant::now();
+                let res = closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))?;
+                bar.finish_and_clear();
+                let times: Vec<f64> = res.steps.iter().map(|s| s.outcome.solve_seconds).collect();
+                let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
+                let total: f64 = times.iter().sum();
+                let (baseline_seconds, baseline_iterations) = match &opts.baseline {
+                    Some(_) => {
+                        let r = python_baseline(
+                            &export.join("step0.json"),
+                            &export.join("step0.casadi-python.json"),
+                        )?;
+                        (Some(r.t_wall_total), Some(r.iterations))
+                    }
+                    None => (None, None),
+                };
+                let paper =
+                    paper_closed_loop(name, model).map(|p| if ctrl == "mpc" { p[0] } else { p[2] });
+                let row = BenchRow {
+                    plant: name.clone(),
+                    model: model.clone(),
+                    controller: ctrl.clone(),
+                    steps: res.steps.len(),
+                    min_seconds: times.iter().copied().fold(f64::INFINITY, f64::min),
+                    median_seconds: median(times.clone()),
+                    max_seconds: res.max_solve_seconds,
+                    mean_iterations: res.mean_iterations,
+                    function_share: func / total.max(1e-300),
+                    build_seconds: res.build_seconds,
+                    failures: res.failures,
+                    paper_seconds: paper,
+                    first_step_seconds: times[0],
+                    baseline_seconds,
+                    baseline_iterations,
+                };
+                progress.line(&format!(
+                    "{name} {model} {ctrl}: median {:.4} s ({} steps, {:.1} s wall), functions {:.0} %, build {:.2} s",
+                    row.median_seconds,
+                    row.steps,
+                    t.elapsed().as_secs_f64(),
+                    100.0 * row.function_share,
+                    row.build_seconds
+                ));
+                rows.push(row);
+            }
+        }
+    }
+    let f = |v: Option<f64>, d: usize| {
+        v.filter(|x| x.is_finite())
+            .map(|x| format!("{x:.d$}"))
+            .unwrap_or_else(|| "-".into())
+    };
+    let table = Table {
+        title: "Per-step solve times (IPOPT wall time per closed-loop step)".into(),
+        columns: [
+            "plant",
+            "model",
+            "controller",
+            "steps",
+            "min (s)",
+            "median (s)",
+            "max (s)",
+            "paper (s)",
+            "paper / median",
+            "mean iterations",
+            "function evaluations (% of solve)",
+            "build (s)",
+            "failures",
+            "first step ours (s)",
+            "first step CasADi-Python (s)",
+            "ours / CasADi-Python",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect(),
+        rows: rows
+            .iter()
+            .map(|r| {
+                vec![
+                    r.plant.clone(),
+                    r.model.clone(),
+                    r.controller.clone(),
+                    r.steps.to_string(),
+                    format!("{:.4}", r.min_seconds),
+                    format!("{:.4}", r.median_seconds),
+                    format!("{:.4}", r.max_seconds),
+                    f(r.paper_seconds, 2),
+                    f(r.paper_seconds.map(|p| p / r.median_seconds), 1),
+                    format!("{:.1}", r.mean_iterations),
+                    format!("{:.0}", 100.0 * r.function_share),
+                    format!("{:.2}", r.build_seconds),
+                    r.failures.to_string(),
+                    format!("{:.4}", r.first_step_seconds),
+                    f(r.baseline_seconds, 4),
+                    f(r.baseline_seconds.map(|b| r.first_step_seconds / b), 2),
+                ]
+            })
+            .collect(),
+        notes: vec![format!(
+            "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
+             column) and every step only solves. The CasADi-Python baseline solves the row's \
+             exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
+             same run.",
+            Provenance::collect().machine.cpus,
+            std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into())
+        )],
+    };
+    table.write(&opts.out, "bench")?;
+    write_json(
+        &opts.out.join("bench-rows.json"),
+        &serde_json::json!({
+            "schema": "mpc-compare/bench/v1",
+            "provenance": Provenance::collect(),
+            "rows": rows,
+        }),
+    )?;
+    println!("{}", table.markdown());
+    Ok(rows)
+}
