@@ -32,6 +32,9 @@ else
   echo "setup: casadi $CASADI_VERSION present"
 fi
 "$PYTHON" -c "import numpy" 2>/dev/null || "$PYTHON" -m pip install -q --disable-pip-version-check numpy
+# The identification cross-check's independent reference (scripts/crosscheck_ident.py).
+"$PYTHON" -c "import nfoursid, pandas, matplotlib" 2>/dev/null ||
+  "$PYTHON" -m pip install -q --disable-pip-version-check nfoursid==1.0.2 pandas==3.1.2 matplotlib==3.11.2
 
 dir=$("$PYTHON" -c "import importlib.util as u, os; print(os.path.dirname(u.find_spec('casadi').origin))")
 echo "setup: CasADi at $dir"
