@@ -62,6 +62,19 @@ impl Provenance {
     }
 }
 
+/// Temporary files being written right now (removed by [`remove_temporaries`] on SIGINT).
+static IN_FLIGHT: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Remove every temporary file a [`write_atomic`] is writing (the CLI's SIGINT handler calls
+/// this before exiting, so an interrupted run leaves only complete files).
+pub fn remove_temporaries() {
+    if let Ok(list) = IN_FLIGHT.lock() {
+        for p in list.iter() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
 /// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename.
 /// An interrupted run leaves either the old file or the new one, never a half-written file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -72,14 +85,27 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if !dir.is_dir() {
         anyhow::bail!("output directory {} does not exist", dir.display());
     }
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".mpc-compare-")
+        .suffix(".tmp")
+        .tempfile_in(dir)
         .with_context(|| format!("cannot write in output directory {}", dir.display()))?;
-    tmp.write_all(bytes)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    tmp.as_file().sync_all().ok();
-    tmp.persist(path)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
-    Ok(())
+    let tmp_path = tmp.path().to_path_buf();
+    if let Ok(mut l) = IN_FLIGHT.lock() {
+        l.push(tmp_path.clone());
+    }
+    let result = (|| -> Result<()> {
+        tmp.write_all(bytes)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        tmp.as_file().sync_all().ok();
+        tmp.persist(path)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error))?;
+        Ok(())
+    })();
+    if let Ok(mut l) = IN_FLIGHT.lock() {
+        l.retain(|p| p != &tmp_path);
+    }
+    result
 }
 
 /// Serialize as pretty JSON and write atomically.

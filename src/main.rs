@@ -241,6 +241,13 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    // SIGINT: remove the temporary files of writes in progress (complete files stay; caches are
+    // reused by the next run), then exit 130 as a shell does.
+    let _ = ctrlc::set_handler(|| {
+        mpc_compare::io::remove_temporaries();
+        eprintln!("\ninterrupted: partial files removed; re-running resumes from the cache");
+        std::process::exit(130);
+    });
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

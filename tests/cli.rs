@@ -412,3 +412,51 @@ fn bench_measures_a_row_against_casadi_python() {
         "{err}"
     );
 }
+
+/// The same command twice gives the same closed loop: identical IPOPT iteration counts and
+/// objectives equal to 1e-9 relative (OMP_NUM_THREADS=1, MUMPS, seeded data).
+#[test]
+fn closed_loops_are_reproducible_across_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    for (model, ctrl) in [("original", "empc"), ("subspace", "mpc")] {
+        let mut runs = vec![];
+        for k in 0..2 {
+            let out = dir.path().join(format!("{model}-{ctrl}-{k}.json"));
+            let (code, _, err) = run(&[
+                "solve",
+                "--plant",
+                "alkylation",
+                "--model",
+                model,
+                "--controller",
+                ctrl,
+                "--steps",
+                "3",
+                "--horizon",
+                "5",
+                "--out-dir",
+                cache.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert_eq!(code, 0, "{err}");
+            let doc: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+            runs.push(doc["result"]["steps"].as_array().unwrap().clone());
+        }
+        for (a, b) in runs[0].iter().zip(&runs[1]) {
+            let (oa, ob) = (&a["outcome"], &b["outcome"]);
+            assert_eq!(oa["iterations"], ob["iterations"], "{model} {ctrl}");
+            let (fa, fb) = (
+                oa["objective"].as_f64().unwrap(),
+                ob["objective"].as_f64().unwrap(),
+            );
+            assert!(
+                (fa - fb).abs() <= 1e-9 * fb.abs().max(1.0),
+                "{model} {ctrl}: {fa} vs {fb}"
+            );
+            assert_eq!(a["u"], b["u"], "{model} {ctrl}: applied inputs");
+        }
+    }
+}
