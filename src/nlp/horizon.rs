@@ -55,9 +55,10 @@ pub const MX_DENSITY: f64 = 0.5;
 
 /// ... and at least this many entries in the stacked A_i (s * nx^2): for small models SX's
 /// scalar graph evaluates faster. Measured (20 steps, build / mean EMPC solve): alkylation
-/// POD-TPWL-3 (3 x 15^2 = 675 entries) SX 10.8 s / 0.61 s, MX 1.5 s / 1.57 s; BSM1 POD-TPWL-4
+/// POD-TPWL-3 (3 x 15^2 = 675 entries) SX 10.8 s / 0.61 s, MX 1.5 s / 1.57 s; BSM1
+/// POD-TPWL-1 (47^2 = 2209; 3 steps) SX 8.5 s / 0.10 s, MX 0.34 s / 0.11 s; BSM1 POD-TPWL-4
 /// (4 x 47^2 = 8836) as above.
-pub const MX_MIN_ENTRIES: usize = 4000;
+pub const MX_MIN_ENTRIES: usize = 2000;
 
 /// How blended-affine models (TPWL, POD-TPWL) are transcribed; other models are always SX.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
