@@ -188,11 +188,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             }
         }
     }
-    let f = |v: Option<f64>, d: usize| {
-        v.filter(|x| x.is_finite())
-            .map(|x| format!("{x:.d$}"))
-            .unwrap_or_else(|| "-".into())
-    };
+    let f = crate::reproduce::fmt_opt;
     let table = Table {
         title: "Per-step solve times (IPOPT wall time per closed-loop step)".into(),
         columns: [

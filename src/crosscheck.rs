@@ -232,39 +232,9 @@ pub fn solve_instance(path: &Path) -> Result<NlpResult> {
         lam_g0: inst.lam_g0.clone(),
     };
     let solver = if inst.function_kind == "MX" {
-        let x = casadi_ffi::Mx::sym("x", inst.n_x, 1)?;
-        let p = casadi_ffi::Mx::sym("p", inst.n_p, 1)?;
-        let mut fg = fun.call(&[&x, &p])?;
-        let g = fg.remove(1);
-        let f = fg.remove(0);
-        NlpSolver::new(
-            "crosscheck",
-            &inst.solver,
-            &Nlp {
-                x: &x,
-                f: &f,
-                g: Some(&g),
-                p: Some(&p),
-            },
-            &inst.options,
-        )?
+        solver_on::<casadi_ffi::Mx>(&fun, &inst)?
     } else {
-        let x = Sx::sym("x", inst.n_x, 1)?;
-        let p = Sx::sym("p", inst.n_p, 1)?;
-        let mut fg = fun.call(&[&x, &p])?;
-        let g = fg.remove(1);
-        let f = fg.remove(0);
-        NlpSolver::new(
-            "crosscheck",
-            &inst.solver,
-            &Nlp {
-                x: &x,
-                f: &f,
-                g: Some(&g),
-                p: Some(&p),
-            },
-            &inst.options,
-        )?
+        solver_on::<Sx>(&fun, &inst)?
     };
     let sol = solver.solve(&input)?;
     Ok(result_from_solution(
@@ -273,6 +243,27 @@ pub fn solve_instance(path: &Path) -> Result<NlpResult> {
         &input,
         &sol,
     ))
+}
+
+/// A new nlpsol on the loaded `nlp(x, p) -> (f, g)` called on fresh symbols of kind `E`.
+fn solver_on<E: Expr>(fun: &Function, inst: &NlpInstance) -> Result<NlpSolver> {
+    let x = E::sym("x", inst.n_x, 1)?;
+    let p = E::sym("p", inst.n_p, 1)?;
+    let mut fg = fun.call(&[&x, &p])?;
+    let g = fg.remove(1);
+    let f = fg.remove(0);
+    let nlp = Nlp {
+        x: &x,
+        f: &f,
+        g: Some(&g),
+        p: Some(&p),
+    };
+    Ok(NlpSolver::new(
+        "crosscheck",
+        &inst.solver,
+        &nlp,
+        &inst.options,
+    )?)
 }
 
 /// Tolerances of [`compare`].

@@ -465,7 +465,7 @@ fn final_offset(
         .reduce(f64::max)
 }
 
-fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+pub(crate) fn fmt_opt(v: Option<f64>, digits: usize) -> String {
     v.filter(|x| x.is_finite())
         .map(|x| format!("{x:.digits$}"))
         .unwrap_or_else(|| "-".into())

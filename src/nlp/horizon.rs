@@ -239,14 +239,9 @@ impl Horizon {
                                 * &scale_col)
                         })
                         .collect::<Result<_>>()?;
-                    for j in 0..degree {
-                        let mut lhs = &xk * c[0][j];
-                        for r in 1..=degree {
-                            lhs = lhs + &z[r - 1] * c[r][j];
-                        }
-                        let fj = fun.f.call(&[&z[j], &uk, &d])?.remove(0);
-                        g.push((lhs - fj * ts) * &inv_col);
-                    }
+                    g.extend(collocation_residuals(&xk, &z, &c, ts, &inv_col, |zj| {
+                        Ok(fun.f.call(&[zj, &uk, &d])?.remove(0))
+                    })?);
                     lbw.extend(&u_lo);
                     ubw.extend(&u_hi);
                     for _ in 0..degree {
@@ -541,6 +536,27 @@ fn softmax_mx(l: &Mx, c: f64) -> Result<Mx> {
     Ok(e / total)
 }
 
+/// Radau collocation residuals of one interval, scaled by `inv`: for every collocation point j,
+/// (c_0j x_k + sum_r c_rj Z_r - ts f(Z_j)) .* inv, with C the derivative matrix.
+fn collocation_residuals<E: Expr>(
+    xk: &E,
+    z: &[E],
+    c: &[Vec<f64>],
+    ts: f64,
+    inv: &E,
+    f: impl Fn(&E) -> Result<E>,
+) -> Result<Vec<E>> {
+    (0..z.len())
+        .map(|j| {
+            let mut lhs = xk.clone() * c[0][j];
+            for r in 1..=z.len() {
+                lhs = lhs + z[r - 1].clone() * c[r][j];
+            }
+            Ok((lhs - f(&z[j])? * ts) * inv.clone())
+        })
+        .collect()
+}
+
 /// Lower bounds of the predicted states: 0 for states that are non-negative at the nominal
 /// point when `bounded` (the original plants' concentrations), none otherwise.
 fn state_lower_bounds(x_nominal: &[f64], bounded: bool) -> Vec<f64> {
@@ -612,13 +628,9 @@ fn affine_horizon(
                 Ok(w.rows_range(at..at + nx)? * &scale_col)
             })
             .collect::<Result<_>>()?;
-        for j in 0..degree {
-            let mut lhs = &xk * c[0][j];
-            for r in 1..=degree {
-                lhs = lhs + &z[r - 1] * c[r][j];
-            }
-            g_all.push((lhs - rhs(&z[j], &uk)? * ts) * &inv_col);
-        }
+        g_all.extend(collocation_residuals(&xk, &z, &c, ts, &inv_col, |zj| {
+            rhs(zj, &uk)
+        })?);
         lbw.extend(u_lo);
         ubw.extend(u_hi);
         for _ in 0..degree {

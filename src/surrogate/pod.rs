@@ -19,7 +19,7 @@ use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
 
 use super::linalg::{thin_svd, Matrix};
-use super::tpwl::{mat_vec, softmax_weights, weighted_sum, AffinePieces, Signature, Tpwl, BETA};
+use super::tpwl::{mat_vec, weighted_sum, weights_of, AffinePieces, Signature, Tpwl, BETA};
 use crate::data::DataSet;
 
 /// A POD basis.
@@ -215,11 +215,7 @@ impl PodTpwl {
     }
 
     fn weights_given<S: Scalar>(&self, deltas: &[S]) -> Vec<S> {
-        if self.points.len() == 1 {
-            vec![S::c(1.0)]
-        } else {
-            softmax_weights(deltas, BETA / self.spacing)
-        }
+        weights_of(deltas, self.points.len(), self.spacing)
     }
 
     fn combine<S: Scalar>(

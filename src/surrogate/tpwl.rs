@@ -250,11 +250,17 @@ impl Tpwl {
     }
 
     fn weights_given<S: Scalar>(&self, deltas: &[S]) -> Vec<S> {
-        if self.points.len() == 1 {
-            vec![S::c(1.0)]
-        } else {
-            softmax_weights(deltas, BETA / self.spacing)
-        }
+        weights_of(deltas, self.points.len(), self.spacing)
+    }
+}
+
+/// The weights of `n_points` points from their distances: 1 for a single point, otherwise the
+/// softmax with sharpness BETA / spacing.
+pub fn weights_of<S: Scalar>(deltas: &[S], n_points: usize, spacing: f64) -> Vec<S> {
+    if n_points == 1 {
+        vec![S::c(1.0)]
+    } else {
+        softmax_weights(deltas, BETA / spacing)
     }
 }
 
