@@ -214,60 +214,26 @@ impl Horizon {
                 let fun = PlantFunctions::new(model.as_ref())?;
                 let op = model.nominal();
                 let sx_scale = state_scale(&op.x);
-                let inv: Vec<f64> = sx_scale.iter().map(|s| 1.0 / s).collect();
-                let block = nu + degree * nx;
-                let w = Sx::sym("w", n * block, 1)?;
-                let p = Sx::sym("x0", nx, 1)?;
                 let d = Sx::column(&op.d);
-                let c = derivative_matrix(degree);
-                let scale_col = Sx::column(&sx_scale);
-                let inv_col = Sx::column(&inv);
-                let usc = Sx::column(&u_scale);
-                let mut u = Vec::with_capacity(n);
-                let mut y = Vec::with_capacity(n + 1);
-                let mut g = Vec::with_capacity(n * degree);
-                let mut xk = p.clone();
-                let (mut lbw, mut ubw) =
-                    (Vec::with_capacity(n * block), Vec::with_capacity(n * block));
-                for k in 0..n {
-                    let base = k * block;
-                    let uk = w.rows_range(base..base + nu)? * &usc;
-                    y.push(fun.g.call(&[&xk, &uk, &d])?.remove(0));
-                    let z: Vec<Sx> = (0..degree)
-                        .map(|j| {
-                            Ok(w.rows_range(base + nu + j * nx..base + nu + (j + 1) * nx)?
-                                * &scale_col)
-                        })
-                        .collect::<Result<_>>()?;
-                    g.extend(collocation_residuals(&xk, &z, &c, ts, &inv_col, |zj| {
-                        Ok(fun.f.call(&[zj, &uk, &d])?.remove(0))
-                    })?);
-                    lbw.extend(&u_lo);
-                    ubw.extend(&u_hi);
-                    for _ in 0..degree {
-                        lbw.extend(state_lower_bounds(&op.x, *bounded));
-                        ubw.extend(vec![f64::INFINITY; nx]);
-                    }
-                    xk = z[degree - 1].clone();
-                    u.push(uk);
-                }
-                let ulast = u[n - 1].clone();
-                y.push(fun.g.call(&[&xk, &ulast, &d])?.remove(0));
-                let g = Sx::vertcat(&g)?;
-                Ok(Horizon {
-                    nw: w.rows(),
-                    ng: g.rows(),
-                    ny: y[0].rows(),
-                    expr: HorizonExpr::Sx(Symbolic { w, p, u, y, g }),
-                    lbw,
-                    ubw,
-                    block,
+                let sym = collocation_symbolic::<Sx>(
+                    nx,
                     n,
+                    ts,
+                    degree,
+                    &sx_scale,
+                    &u_scale,
+                    |x, u| Ok(fun.f.call(&[x, u, &d])?.remove(0)),
+                    |x, u| Ok(fun.g.call(&[x, u, &d])?.remove(0)),
+                )?;
+                Ok(collocation_horizon(
+                    HorizonExpr::Sx(sym),
+                    sx_scale,
                     u_scale,
-                    state_scale: sx_scale,
-                    states_per_block: degree * nx,
-                    np: nx,
-                })
+                    (&u_lo, &u_hi),
+                    state_lower_bounds(&op.x, *bounded),
+                    n,
+                    degree,
+                ))
             }
             PredictionModel::Lti(m) => {
                 let nx = m.model.lti.order();
@@ -586,7 +552,6 @@ fn affine_horizon(
     (u_lo, u_hi): (&[f64], &[f64]),
 ) -> Result<Horizon> {
     let nx = model.nx();
-    let nu = u_scale.len();
     let s = pc.len();
     let (a, b) = (stacked(&pc.a)?, stacked(&pc.b)?);
     let (cm, dm) = (stacked(&pc.c)?, stacked(&pc.d)?);
@@ -605,58 +570,106 @@ fn affine_horizon(
     let out = |x: &Mx, u: &Mx| -> Result<Mx> { blend(cm.mtimes(x)? + dm.mtimes(u)? + &h, ny, x) };
     let op = model.nominal();
     let sx_scale = state_scale(&op.x);
-    let inv: Vec<f64> = sx_scale.iter().map(|v| 1.0 / v).collect();
+    let sym = collocation_symbolic::<Mx>(nx, n, ts, degree, &sx_scale, &u_scale, rhs, out)?;
+    Ok(collocation_horizon(
+        HorizonExpr::Mx(sym),
+        sx_scale,
+        u_scale,
+        (u_lo, u_hi),
+        state_lower_bounds(&op.x, bounded),
+        n,
+        degree,
+    ))
+}
+
+/// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u) and
+/// y = g(x, u) in the expression type `E`: w blocks [u~_k, Z~_k1..Z~_kd] (scaled by `u_scale`
+/// and `state_scale`), p = x_0, x_{k+1} = Z_kd, scaled collocation residuals as g.
+#[allow(clippy::too_many_arguments)]
+fn collocation_symbolic<E: Expr>(
+    nx: usize,
+    n: usize,
+    ts: f64,
+    degree: usize,
+    state_scale: &[f64],
+    u_scale: &[f64],
+    f: impl Fn(&E, &E) -> Result<E>,
+    g: impl Fn(&E, &E) -> Result<E>,
+) -> Result<Symbolic<E>> {
+    let nu = u_scale.len();
     let block = nu + degree * nx;
-    let w = Mx::sym("w", n * block, 1)?;
-    let p = Mx::sym("x0", nx, 1)?;
+    let inv: Vec<f64> = state_scale.iter().map(|v| 1.0 / v).collect();
+    let w = E::sym("w", n * block, 1)?;
+    let p = E::sym("x0", nx, 1)?;
     let c = derivative_matrix(degree);
-    let scale_col = Mx::column(&sx_scale);
-    let inv_col = Mx::column(&inv);
-    let usc = Mx::column(&u_scale);
+    let scale_col = E::column(state_scale);
+    let inv_col = E::column(&inv);
+    let usc = E::column(u_scale);
     let mut u = Vec::with_capacity(n);
     let mut y = Vec::with_capacity(n + 1);
-    let mut g_all = Vec::with_capacity(n * degree);
+    let mut res = Vec::with_capacity(n * degree);
     let mut xk = p.clone();
-    let (mut lbw, mut ubw) = (Vec::with_capacity(n * block), Vec::with_capacity(n * block));
     for k in 0..n {
         let base = k * block;
-        let uk = w.rows_range(base..base + nu)? * &usc;
-        y.push(out(&xk, &uk)?);
-        let z: Vec<Mx> = (0..degree)
+        let uk = w.rows_range(base..base + nu)? * usc.clone();
+        y.push(g(&xk, &uk)?);
+        let z: Vec<E> = (0..degree)
             .map(|j| {
                 let at = base + nu + j * nx;
-                Ok(w.rows_range(at..at + nx)? * &scale_col)
+                Ok(w.rows_range(at..at + nx)? * scale_col.clone())
             })
             .collect::<Result<_>>()?;
-        g_all.extend(collocation_residuals(&xk, &z, &c, ts, &inv_col, |zj| {
-            rhs(zj, &uk)
+        res.extend(collocation_residuals(&xk, &z, &c, ts, &inv_col, |zj| {
+            f(zj, &uk)
         })?);
-        lbw.extend(u_lo);
-        ubw.extend(u_hi);
-        for _ in 0..degree {
-            lbw.extend(state_lower_bounds(&op.x, bounded));
-            ubw.extend(vec![f64::INFINITY; nx]);
-        }
         xk = z[degree - 1].clone();
         u.push(uk);
     }
-    let ulast = u[n - 1].clone();
-    y.push(out(&xk, &ulast)?);
-    let g = Mx::vertcat(&g_all)?;
-    Ok(Horizon {
-        nw: w.rows(),
-        ng: g.rows(),
+    y.push(g(&xk, &u[n - 1])?);
+    let g = E::vertcat(&res)?;
+    Ok(Symbolic { w, p, u, y, g })
+}
+
+/// The [`Horizon`] of a collocation ([`collocation_symbolic`]) with its bounds: inputs within
+/// `u_bounds` (scaled), states above `x_lower` (physical; scaled here).
+fn collocation_horizon(
+    expr: HorizonExpr,
+    state_scale: Vec<f64>,
+    u_scale: Vec<f64>,
+    (u_lo, u_hi): (&[f64], &[f64]),
+    x_lower: Vec<f64>,
+    n: usize,
+    degree: usize,
+) -> Horizon {
+    let (nx, nu) = (state_scale.len(), u_scale.len());
+    let block = nu + degree * nx;
+    let (mut lbw, mut ubw) = (Vec::with_capacity(n * block), Vec::with_capacity(n * block));
+    for _ in 0..n {
+        lbw.extend(u_lo);
+        ubw.extend(u_hi);
+        for _ in 0..degree {
+            lbw.extend(&x_lower);
+            ubw.extend(vec![f64::INFINITY; nx]);
+        }
+    }
+    let (ng, ny) = match &expr {
+        HorizonExpr::Sx(s) => (s.g.rows(), s.y[0].rows()),
+        HorizonExpr::Mx(s) => (s.g.rows(), s.y[0].rows()),
+    };
+    Horizon {
+        nw: n * block,
+        ng,
         ny,
-        expr: HorizonExpr::Mx(Symbolic { w, p, u, y, g }),
+        expr,
         lbw,
         ubw,
         block,
         n,
         u_scale,
-        state_scale: sx_scale,
+        state_scale,
         states_per_block: degree * nx,
         np: nx,
-    })
+    }
 }
 
 /// Column-major data of a row-major matrix (CasADi's dense layout).

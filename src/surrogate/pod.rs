@@ -186,30 +186,20 @@ impl PodTpwl {
     /// The model as affine pieces (see [`AffinePieces`]).
     pub fn affine_pieces(&self) -> AffinePieces {
         let k = self.nx();
-        let mut out = AffinePieces {
-            a: vec![],
-            b: vec![],
-            e: vec![],
-            c: vec![],
-            d: vec![],
-            h: vec![],
-            q: vec![1.0; k],
-            o: vec![],
-            r: vec![],
-            n: self.nx_full as f64,
-            sharpness: BETA / self.spacing,
-        };
+        let mut out = AffinePieces::new(vec![1.0; k], self.nx_full as f64, BETA / self.spacing);
         for p in &self.points {
             let bu = p.b.mul_vec(&p.u);
             let du = p.dm.mul_vec(&p.u);
-            out.e.push((0..k).map(|j| p.c_vec[j] - bu[j]).collect());
-            out.h.push((0..p.g.len()).map(|j| p.g[j] - du[j]).collect());
-            out.o.push(p.p.clone());
-            out.r.push(p.r);
-            out.a.push(p.a.clone());
-            out.b.push(p.b.clone());
-            out.c.push(p.c.clone());
-            out.d.push(p.dm.clone());
+            out.push(
+                (&p.a, &p.b, (0..k).map(|j| p.c_vec[j] - bu[j]).collect()),
+                (
+                    &p.c,
+                    &p.dm,
+                    (0..p.g.len()).map(|j| p.g[j] - du[j]).collect(),
+                ),
+                p.p.clone(),
+                p.r,
+            );
         }
         out
     }

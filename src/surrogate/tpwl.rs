@@ -401,6 +401,41 @@ impl AffinePieces {
     pub fn is_empty(&self) -> bool {
         self.a.is_empty()
     }
+    /// No pieces yet: distances with weights `q`, divided by `n`, softmax sharpness c.
+    pub fn new(q: Vec<f64>, n: f64, sharpness: f64) -> Self {
+        AffinePieces {
+            a: vec![],
+            b: vec![],
+            e: vec![],
+            c: vec![],
+            d: vec![],
+            h: vec![],
+            q,
+            o: vec![],
+            r: vec![],
+            n,
+            sharpness,
+        }
+    }
+
+    /// Add the piece A x + B u + e, C x + D u + h with distance offset o and constant r.
+    pub fn push(
+        &mut self,
+        (a, b, e): (&Matrix, &Matrix, Vec<f64>),
+        (c, d, h): (&Matrix, &Matrix, Vec<f64>),
+        o: Vec<f64>,
+        r: f64,
+    ) {
+        self.a.push(a.clone());
+        self.b.push(b.clone());
+        self.e.push(e);
+        self.c.push(c.clone());
+        self.d.push(d.clone());
+        self.h.push(h);
+        self.o.push(o);
+        self.r.push(r);
+    }
+
     /// Fraction of non-zero entries in the state matrices A_i.
     pub fn density(&self) -> f64 {
         let (nnz, total) = self.a.iter().fold((0usize, 0usize), |(z, t), m| {
@@ -418,33 +453,22 @@ impl Tpwl {
     pub fn affine_pieces(&self) -> AffinePieces {
         let n = self.nx;
         let q: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
-        let mut out = AffinePieces {
-            a: vec![],
-            b: vec![],
-            e: vec![],
-            c: vec![],
-            d: vec![],
-            h: vec![],
-            q: q.clone(),
-            o: vec![],
-            r: vec![],
-            n: n as f64,
-            sharpness: BETA / self.spacing,
-        };
+        let mut out = AffinePieces::new(q.clone(), n as f64, BETA / self.spacing);
         for p in &self.points {
             let ax = p.a.mul_vec(&p.x);
             let bu = p.b.mul_vec(&p.u);
             let cx = p.c.mul_vec(&p.x);
             let du = p.dm.mul_vec(&p.u);
-            out.e.push((0..n).map(|k| p.f[k] - ax[k] - bu[k]).collect());
-            out.h
-                .push((0..p.g.len()).map(|k| p.g[k] - cx[k] - du[k]).collect());
-            out.o.push((0..n).map(|k| -p.x[k] * q[k]).collect());
-            out.r.push(0.0);
-            out.a.push(p.a.clone());
-            out.b.push(p.b.clone());
-            out.c.push(p.c.clone());
-            out.d.push(p.dm.clone());
+            out.push(
+                (&p.a, &p.b, (0..n).map(|k| p.f[k] - ax[k] - bu[k]).collect()),
+                (
+                    &p.c,
+                    &p.dm,
+                    (0..p.g.len()).map(|k| p.g[k] - cx[k] - du[k]).collect(),
+                ),
+                (0..n).map(|k| -p.x[k] * q[k]).collect(),
+                0.0,
+            );
         }
         out
     }
