@@ -126,4 +126,58 @@ fn main() {
     println!("cargo:version={version}");
     println!("cargo:rustc-env=CASADI_FFI_LIB_DIR={}", dir.display());
     println!("cargo:rustc-env=CASADI_FFI_BUILD_VERSION={version}");
+    debian_ipopt(&out);
+}
+
+/// The optional second IPOPT (module `debian_ipopt`): Debian's Ipopt 3.11 from
+/// `coinor-libipopt-dev`. bindgen on its C interface `IpStdCInterface.h`, and a link to the
+/// library **by its exact file name** `libipopt.so.1`: a plain `-lipopt` would pick the wheel's
+/// `libipopt.so` (Ipopt 3.14), which is first on the search path. Debian's `ipopt.pc` libraries
+/// are not passed through (`libipopt.so.1` carries MUMPS and BLAS as DT_NEEDED).
+/// Without it the crate still builds with `cfg(debian_ipopt)` off, a cargo warning says so, and
+/// using the backend is an error naming scripts/setup.sh.
+fn debian_ipopt(out: &Path) {
+    println!("cargo::rustc-check-cfg=cfg(debian_ipopt)");
+    println!("cargo:rerun-if-env-changed=DEBIAN_IPOPT_INCLUDE");
+    println!("cargo:rerun-if-env-changed=DEBIAN_IPOPT_LIB_DIR");
+    let include = PathBuf::from(
+        std::env::var("DEBIAN_IPOPT_INCLUDE").unwrap_or_else(|_| "/usr/include/coin".into()),
+    );
+    let lib_dir =
+        PathBuf::from(std::env::var("DEBIAN_IPOPT_LIB_DIR").unwrap_or_else(|_| "/usr/lib".into()));
+    let header = include.join("IpStdCInterface.h");
+    let lib = lib_dir.join("libipopt.so.1");
+    println!("cargo:rerun-if-changed={}", header.display());
+    if !header.is_file() || !lib.exists() {
+        println!(
+            "cargo:warning=Debian's Ipopt not found ({} / {}): the ipopt-debian backend is \
+             disabled in this build; run scripts/setup.sh (coinor-libipopt-dev) and rebuild",
+            header.display(),
+            lib.display()
+        );
+        return;
+    }
+    bindgen::Builder::default()
+        .header(header.to_string_lossy())
+        .clang_arg(format!("-I{}", include.display()))
+        .allowlist_function(
+            "CreateIpoptProblem|FreeIpoptProblem|AddIpopt(Str|Num|Int)Option|IpoptSolve|\
+             SetIntermediateCallback",
+        )
+        .layout_tests(false)
+        .generate()
+        .unwrap_or_else(|e| fail(&format!("bindgen failed on {}: {e}", header.display())))
+        .write_to_file(out.join("debian_ipopt.rs"))
+        .unwrap_or_else(|e| fail(&format!("cannot write the Ipopt bindings: {e}")));
+    println!("cargo:rustc-link-search=native={}", lib_dir.display());
+    println!("cargo:rustc-link-lib=dylib:+verbatim=libipopt.so.1");
+    println!("cargo:rustc-cfg=debian_ipopt");
+    let version = std::fs::read_to_string(lib_dir.join("pkgconfig/ipopt.pc"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("Version:").map(|v| v.trim().to_string()))
+        })
+        .unwrap_or_else(|| "unknown".into());
+    println!("cargo:rustc-env=DEBIAN_IPOPT_VERSION={version}");
 }

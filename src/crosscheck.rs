@@ -11,10 +11,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use casadi_ffi::{Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, Options, Sx};
+use casadi_ffi::{Expr, Function, Nlp, NlpInput, NlpSolution, Options, Sx};
 use serde::{Deserialize, Serialize};
 
 use crate::io::{read_json, write_json, Provenance};
+use crate::nlp::backend::{Backend, Solver};
 
 pub const INSTANCE_SCHEMA: &str = "mpc-compare/nlp-instance/v1";
 pub const RESULT_SCHEMA: &str = "mpc-compare/nlp-result/v1";
@@ -210,13 +211,22 @@ pub fn result_from_solution(
         ),
         iterations: sol.iterations,
         t_wall_total: sol.t_wall_total,
-        provenance: Provenance::collect(),
+        provenance: Provenance {
+            ipopt_version: if backend == "ipopt-debian" {
+                Backend::IpoptDebian.ipopt_version().into()
+            } else {
+                Backend::Casadi.ipopt_version().into()
+            },
+            ..Provenance::collect()
+        },
     }
 }
 
-/// Solve an exported instance with this crate's CasADi nlpsol (backend "casadi-rust"): the
-/// loaded Function is called on fresh SX (or MX) symbols and handed to a new nlpsol.
-pub fn solve_instance(path: &Path) -> Result<NlpResult> {
+/// Solve an exported instance: with [`Backend::Casadi`] by this crate's CasADi nlpsol (result
+/// backend "casadi-rust"; the loaded Function is called on fresh SX (or MX) symbols and handed
+/// to a new nlpsol), with [`Backend::IpoptDebian`] by Debian's Ipopt driven from Rust on the
+/// derivatives of the same Function (result backend "ipopt-debian").
+pub fn solve_instance(path: &Path, backend: Backend) -> Result<NlpResult> {
     let inst = load_instance(path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let fun = Function::load(&dir.join(&inst.function_file))
@@ -231,22 +241,28 @@ pub fn solve_instance(path: &Path) -> Result<NlpResult> {
         lam_x0: inst.lam_x0.clone(),
         lam_g0: inst.lam_g0.clone(),
     };
+    if inst.solver != "ipopt" {
+        bail!(
+            "{}: solver '{}' is not supported (only ipopt)",
+            path.display(),
+            inst.solver
+        );
+    }
     let solver = if inst.function_kind == "MX" {
-        solver_on::<casadi_ffi::Mx>(&fun, &inst)?
+        solver_on::<casadi_ffi::Mx>(&fun, &inst, backend)?
     } else {
-        solver_on::<Sx>(&fun, &inst)?
+        solver_on::<Sx>(&fun, &inst, backend)?
     };
     let sol = solver.solve(&input)?;
-    Ok(result_from_solution(
-        "casadi-rust",
-        &inst.name,
-        &input,
-        &sol,
-    ))
+    let name = match backend {
+        Backend::Casadi => "casadi-rust",
+        Backend::IpoptDebian => "ipopt-debian",
+    };
+    Ok(result_from_solution(name, &inst.name, &input, &sol))
 }
 
-/// A new nlpsol on the loaded `nlp(x, p) -> (f, g)` called on fresh symbols of kind `E`.
-fn solver_on<E: Expr>(fun: &Function, inst: &NlpInstance) -> Result<NlpSolver> {
+/// A new solver on the loaded `nlp(x, p) -> (f, g)` called on fresh symbols of kind `E`.
+fn solver_on<E: Expr>(fun: &Function, inst: &NlpInstance, backend: Backend) -> Result<Solver> {
     let x = E::sym("x", inst.n_x, 1)?;
     let p = E::sym("p", inst.n_p, 1)?;
     let mut fg = fun.call(&[&x, &p])?;
@@ -258,12 +274,9 @@ fn solver_on<E: Expr>(fun: &Function, inst: &NlpInstance) -> Result<NlpSolver> {
         g: Some(&g),
         p: Some(&p),
     };
-    Ok(NlpSolver::new(
-        "crosscheck",
-        &inst.solver,
-        &nlp,
-        &inst.options,
-    )?)
+    Solver::build(backend, &nlp, &[("crosscheck", &inst.options)])?
+        .pop()
+        .context("one solver")
 }
 
 /// Tolerances of [`compare`].

@@ -107,6 +107,10 @@ struct SolveArgs {
     /// The step that `--export` writes.
     #[arg(long, default_value_t = 0)]
     export_step: usize,
+    /// NLP backend: casadi (CasADi's nlpsol, the wheel's Ipopt 3.14) or ipopt-debian (Debian's
+    /// Ipopt 3.11 driven from Rust, callbacks into CasADi Functions).
+    #[arg(long, default_value = "casadi")]
+    backend: String,
 }
 
 #[derive(clap::Args)]
@@ -158,6 +162,9 @@ struct NlpSolveArgs {
     /// Where to write the result (schema mpc-compare/nlp-result/v1).
     #[arg(long)]
     out: PathBuf,
+    /// NLP backend: casadi (result backend "casadi-rust") or ipopt-debian.
+    #[arg(long, default_value = "casadi")]
+    backend: String,
 }
 
 #[derive(clap::Args)]
@@ -293,6 +300,14 @@ fn run(cli: Cli) -> Result<()> {
                 casadi_ffi::casadi_lib_dir()
             );
             println!("IPOPT {} (bundled with the casadi wheel)", p.ipopt_version);
+            if casadi_ffi::debian_ipopt::available() {
+                println!(
+                    "Debian IPOPT {} (backend ipopt-debian)",
+                    casadi_ffi::debian_ipopt::version()
+                );
+            } else {
+                println!("Debian IPOPT: not built in (backend ipopt-debian unavailable; run scripts/setup.sh and rebuild)");
+            }
             println!("plants: {}", models::PLANT_NAMES.join(", "));
             Ok(())
         }
@@ -615,6 +630,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     if a.horizon == Some(0) {
         bail!("--horizon must be at least 1");
     }
+    let backend = mpc_compare::nlp::backend::Backend::parse(&a.backend)?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
         "full" => (true, true),
@@ -691,6 +707,7 @@ fn solve(a: SolveArgs) -> Result<()> {
         }
         setup.export = Some((dir.clone(), a.export_step));
     }
+    setup.options.backend = backend;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,
@@ -803,7 +820,8 @@ fn reproduce(a: ReproduceArgs) -> Result<()> {
 
 fn nlp_solve(a: NlpSolveArgs) -> Result<()> {
     check_output_path(&a.out)?;
-    let res = mpc_compare::crosscheck::solve_instance(&a.instance)?;
+    let backend = mpc_compare::nlp::backend::Backend::parse(&a.backend)?;
+    let res = mpc_compare::crosscheck::solve_instance(&a.instance, backend)?;
     eprintln!(
         "{}: {} after {} iterations, objective {:.12e}",
         a.instance.display(),

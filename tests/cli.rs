@@ -460,3 +460,33 @@ fn closed_loops_are_reproducible_across_runs() {
         }
     }
 }
+
+#[test]
+fn unknown_backend_lists_valid_names() {
+    let expected = "error: unknown backend 'knitro'; valid backends: casadi, ipopt-debian";
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "empc",
+        "--backend",
+        "knitro",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(one_line_error(&err), expected);
+    let dir = tempfile::tempdir().unwrap();
+    let inst = dir.path().join("i.json");
+    std::fs::write(&inst, "{}").unwrap();
+    let out = dir.path().join("r.json");
+    let (code, _, err) = run(&[
+        "nlp-solve",
+        inst.to_str().unwrap(),
+        "--backend",
+        "knitro",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(one_line_error(&err), expected);
+}

@@ -1,7 +1,8 @@
 //! Cross-checks through the exported-instance schema: our solve, this crate's reload of the
-//! exported NLP ("casadi-rust") and CasADi's Python interface (`scripts/crosscheck_casadi.py`)
-//! agree on HS071, one alkylation EMPC step and one BSM1 EMPC step (objective to 1e-8
-//! relative, same status), and a perturbed result is reported as a disagreement (exit 1).
+//! exported NLP ("casadi-rust"), Debian's Ipopt 3.11 driven from Rust on the same NLP
+//! ("ipopt-debian") and CasADi's Python interface (`scripts/crosscheck_casadi.py`) agree on
+//! HS071, one alkylation EMPC step and one BSM1 EMPC step (objective to 1e-8 relative, same
+//! status), and a perturbed result is reported as a disagreement (exit 1).
 use std::path::Path;
 use std::process::Command;
 
@@ -39,28 +40,49 @@ fn crosscheck(a: &Path, b: &Path) -> (i32, String) {
     )
 }
 
-/// Our result, the reloaded-in-Rust result and the Python result of one instance agree;
-/// a copy of the Python result with the objective moved by 1e-6 relative does not.
-fn check_three_ways(dir: &Path, instance: &Path, ours: &Path) {
-    let py = dir.join("python.json");
-    python_solve(instance, &py);
-    let rust = dir.join("rust.json");
+/// `mpc-compare nlp-solve instance --backend B --out dir/<B>.json`; returns the result path.
+fn nlp_solve(dir: &Path, instance: &Path, backend: &str) -> std::path::PathBuf {
+    let out = dir.join(format!("{backend}.json"));
     let o = bin()
         .arg("nlp-solve")
         .arg(instance)
-        .arg("--out")
-        .arg(&rust)
+        .args(["--backend", backend, "--out"])
+        .arg(&out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for other in [&py, &rust] {
+    out
+}
+
+/// Our result, the reloaded-in-Rust result, the Debian-Ipopt result and the Python result of
+/// one instance agree; a copy of the Python result with the objective moved by 1e-6 relative
+/// does not.
+fn check_four_ways(dir: &Path, instance: &Path, ours: &Path) {
+    let py = dir.join("python.json");
+    python_solve(instance, &py);
+    let rust = nlp_solve(dir, instance, "casadi");
+    let debian = nlp_solve(dir, instance, "ipopt-debian");
+    for other in [&py, &rust, &debian] {
         let (code, out) = crosscheck(ours, other);
         assert_eq!(code, 0, "{out}");
         assert!(out.contains(" agree\n"), "{out}");
     }
-    let (a, b) = (load_result(ours).unwrap(), load_result(&py).unwrap());
-    assert_eq!(a.status, b.status);
-    assert!((a.objective - b.objective).abs() <= 1e-8 * b.objective.abs());
+    let a = load_result(ours).unwrap();
+    for other in [&py, &debian] {
+        let b = load_result(other).unwrap();
+        assert_eq!(a.status, b.status, "{}", b.backend);
+        assert!(
+            (a.objective - b.objective).abs() <= 1e-8 * b.objective.abs(),
+            "{}: {} vs {}",
+            b.backend,
+            a.objective,
+            b.objective
+        );
+    }
+    let d = load_result(&debian).unwrap();
+    assert_eq!(d.backend, "ipopt-debian");
+    assert_eq!(d.provenance.ipopt_version, "3.11.9");
+    let b = load_result(&py).unwrap();
     let mut bad: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&py).unwrap()).unwrap();
     bad["objective"] = (b.objective * (1.0 + 1e-6)).into();
@@ -120,7 +142,7 @@ fn hs071_agrees_across_backends() {
         &result_from_solution("mpc-compare", "hs071", &input, &sol),
     )
     .unwrap();
-    check_three_ways(dir.path(), &inst, &ours);
+    check_four_ways(dir.path(), &inst, &ours);
 }
 
 /// One EMPC step of each plant's original model, exported by `solve --export`.
@@ -152,7 +174,7 @@ fn empc_steps_agree_across_backends() {
             load_result(&ours).unwrap().success,
             "{plant}: our solve failed"
         );
-        check_three_ways(dir.path(), &inst, &ours);
+        check_four_ways(dir.path(), &inst, &ours);
     }
 }
 
@@ -165,4 +187,49 @@ fn crosscheck_rejects_files_of_another_schema() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("not an NLP result"), "{err}");
+}
+
+/// A short alkylation EMPC closed loop on either backend: same inputs applied, same accumulated
+/// objective (the loop integrates the plant, so solution differences of ~1e-8 stay small).
+#[test]
+fn closed_loop_on_debian_ipopt_matches_casadi() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for backend in ["casadi", "ipopt-debian"] {
+        let out = dir.path().join(format!("{backend}.json"));
+        let o = bin()
+            .args(["solve", "--plant", "alkylation", "--controller", "empc"])
+            .args(["--steps", "3", "--horizon", "5", "--backend", backend])
+            .arg("--out-dir")
+            .arg(dir.path())
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert_eq!(doc["controller_options"]["backend"], backend);
+        runs.push(doc["result"].clone());
+    }
+    let (a, b) = (&runs[0], &runs[1]);
+    assert_eq!(a["failures"], 0);
+    assert_eq!(b["failures"], 0);
+    let (ja, jb) = (
+        a["accumulated_objective"].as_f64().unwrap(),
+        b["accumulated_objective"].as_f64().unwrap(),
+    );
+    assert!((ja - jb).abs() <= 1e-6 * ja.abs(), "{ja} vs {jb}");
+    let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
+    for (sa, sb) in steps(a).iter().zip(&steps(b)) {
+        for (ua, ub) in sa["u"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(sb["u"].as_array().unwrap())
+        {
+            let (ua, ub) = (ua.as_f64().unwrap(), ub.as_f64().unwrap());
+            assert!((ua - ub).abs() <= 1e-6 * ua.abs().max(1.0), "{ua} vs {ub}");
+        }
+    }
 }

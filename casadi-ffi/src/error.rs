@@ -10,6 +10,10 @@ pub enum Error {
     /// The arguments were rejected before reaching CasADi (lengths, names, counts).
     #[error("{0}")]
     Invalid(String),
+    /// A callback of an externally driven solver failed (a panic or an error inside it);
+    /// the message names the callback.
+    #[error("{0}")]
+    Callback(String),
 }
 
 /// Result alias of this crate.

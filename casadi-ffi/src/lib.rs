@@ -8,7 +8,9 @@
 //!   concatenation, slicing, sparsity, Jacobian/gradient/Hessian;
 //! - [`Function`]: build, evaluate on f64, Jacobian, `map`, symbolic call, save/load;
 //! - [`NlpSolver`]: `nlpsol("ipopt")` with options, parameters, bounds, warm start, and a
-//!   [`NlpSolution`] carrying IPOPT's status, iteration count and timings.
+//!   [`NlpSolution`] carrying IPOPT's status, iteration count and timings;
+//! - [`debian_ipopt`]: the same NLPs solved by Debian's Ipopt 3.11 through its C interface, the
+//!   callbacks evaluating CasADi Functions (a second, independent IPOPT route).
 //!
 //! No C++ exception crosses the boundary: every shim call returns a status and CasADi's message
 //! becomes [`Error::Casadi`]. Handles are reference-counted by CasADi non-atomically, so they are
@@ -20,6 +22,7 @@
 //! let f = Function::new("f", &[("x", &x)], &[("y", &(x.sq() + 1.0))]).unwrap();
 //! assert_eq!(f.eval(&[&[3.0]]).unwrap()[0][0], 10.0);
 //! ```
+pub mod debian_ipopt;
 mod error;
 mod expr;
 mod function;

@@ -9,12 +9,12 @@
 //!   make the problem infeasible; the slacks stay zero whenever y >= 0 is satisfiable.
 use anyhow::{bail, Result};
 use casadi_ffi::{
-    ipopt_quiet_options, Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, Options,
-    SolveStatus, Sx,
+    ipopt_quiet_options, Expr, Function, Nlp, NlpInput, NlpSolution, Options, SolveStatus, Sx,
 };
 use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
+use super::backend::{Backend, Solver};
 use super::horizon::{Horizon, HorizonExpr, Symbolic};
 
 /// Which controller.
@@ -81,6 +81,9 @@ pub struct ControllerOptions {
     /// With `warm_start`: also pass the shifted multipliers and IPOPT's warm-start options
     /// (`false`: shifted primal only, IPOPT's default initialisation of the duals).
     pub warm_duals: bool,
+    /// Which IPOPT solves the NLPs (CasADi's nlpsol by default).
+    #[serde(default)]
+    pub backend: Backend,
 }
 
 impl ControllerOptions {
@@ -100,6 +103,7 @@ impl ControllerOptions {
                 .set("ipopt.mu_init", 1e-5),
             warm_start: true,
             warm_duals: true,
+            backend: Backend::Casadi,
         }
     }
 }
@@ -127,8 +131,8 @@ pub struct Controller {
     nlp_kind: &'static str,
     /// The last solve: its input, options and solution (for exports).
     last: Option<(NlpInput, Options, NlpSolution)>,
-    cold: NlpSolver,
-    warm: NlpSolver,
+    cold: Solver,
+    warm: Solver,
     nw: usize,
     ny: usize,
     lbx: Vec<f64>,
@@ -321,14 +325,23 @@ impl Controller {
             input,
             options,
         )?;
-        let res = crate::crosscheck::result_from_solution("mpc-compare", name, input, sol);
+        let backend = match self.cold.backend() {
+            Backend::Casadi => "mpc-compare",
+            Backend::IpoptDebian => "ipopt-debian",
+        };
+        let res = crate::crosscheck::result_from_solution(backend, name, input, sol);
         crate::io::write_json(&dir.join(format!("{name}.result.json")), &res)?;
         Ok(path)
     }
 
     /// Save the cold-start solver (CasADi serialization), for cross-checks.
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
-        Ok(self.cold.save(path)?)
+        match &self.cold {
+            Solver::Casadi(s) => Ok(s.save(path)?),
+            Solver::Debian(_) => {
+                bail!("only CasADi nlpsol solvers can be saved; export the NLP instance instead")
+            }
+        }
     }
 }
 
@@ -338,7 +351,7 @@ fn solvers<E: Expr>(
     objective: &Objective,
     cost_plant: &dyn DynPlant,
     opts: &ControllerOptions,
-) -> Result<(NlpSolver, NlpSolver, Function)> {
+) -> Result<(Solver, Solver, Function)> {
     let n = h.u.len();
     let ny = h.y[0].rows();
     let s = E::sym("s", ny * (n + 1), 1)?;
@@ -397,13 +410,14 @@ fn solvers<E: Expr>(
         g: Some(&g),
         p: Some(&h.p),
     };
-    let cold = NlpSolver::new("mpc_cold", "ipopt", &nlp, &opts.ipopt)?;
-    let warm = NlpSolver::new(
-        "mpc_warm",
-        "ipopt",
+    let warm_options = opts.ipopt.clone().merged(&opts.ipopt_warm);
+    let mut both = Solver::build(
+        opts.backend,
         &nlp,
-        &opts.ipopt.clone().merged(&opts.ipopt_warm),
+        &[("mpc_cold", &opts.ipopt), ("mpc_warm", &warm_options)],
     )?;
+    let warm = both.pop().expect("two solvers");
+    let cold = both.pop().expect("two solvers");
     let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
     Ok((cold, warm, fun))
 }

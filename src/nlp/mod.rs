@@ -1,7 +1,9 @@
 //! NLPs of the study, built symbolically with CasADi (SX) and solved by IPOPT with the exact
 //! Hessian: the economic steady-state optimisation ([`steady_state`]), the prediction over a
 //! horizon for every model family ([`horizon`]), and the tracking and economic MPC controllers
-//! ([`controller`]).
+//! ([`controller`]), on either IPOPT backend ([`backend`]: CasADi's nlpsol, or Debian's Ipopt
+//! driven from Rust, [`casadi_ffi::debian_ipopt`]).
+pub mod backend;
 pub mod collocation;
 pub mod controller;
 pub mod horizon;

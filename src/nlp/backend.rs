@@ -1,0 +1,103 @@
+//! Which IPOPT drives an NLP: CasADi's `nlpsol("ipopt")` (the default; the casadi wheel's
+//! Ipopt 3.14) or Debian's Ipopt 3.11 driven from Rust ([`casadi_ffi::debian_ipopt`]). Both take the
+//! same symbolic problem and the same [`Options`], and return an [`NlpSolution`].
+use std::rc::Rc;
+
+use anyhow::{bail, Result};
+use casadi_ffi::{Expr, Nlp, NlpInput, NlpSolution, NlpSolver, Options};
+use serde::{Deserialize, Serialize};
+
+use casadi_ffi::debian_ipopt::{self, DebianSolver, Derivatives};
+
+/// An NLP backend.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    #[default]
+    Casadi,
+    IpoptDebian,
+}
+
+impl Backend {
+    pub const NAMES: [&'static str; 2] = ["casadi", "ipopt-debian"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "casadi" => Ok(Backend::Casadi),
+            "ipopt-debian" => Ok(Backend::IpoptDebian),
+            other => bail!(
+                "unknown backend '{other}'; valid backends: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+
+    /// The IPOPT version behind this backend.
+    pub fn ipopt_version(self) -> &'static str {
+        match self {
+            Backend::Casadi => casadi_ffi::BUNDLED_IPOPT_VERSION,
+            Backend::IpoptDebian => debian_ipopt::version(),
+        }
+    }
+}
+
+/// A built solver of either backend.
+pub enum Solver {
+    Casadi(NlpSolver),
+    Debian(DebianSolver),
+}
+
+impl Solver {
+    /// One solver per (name, options), all on the same problem (the Debian backend builds the
+    /// derivative Functions once and shares them).
+    pub fn build<E: Expr>(
+        backend: Backend,
+        nlp: &Nlp<E>,
+        option_sets: &[(&str, &Options)],
+    ) -> Result<Vec<Solver>> {
+        match backend {
+            Backend::Casadi => option_sets
+                .iter()
+                .map(|(name, o)| Ok(Solver::Casadi(NlpSolver::new(name, "ipopt", nlp, o)?)))
+                .collect(),
+            Backend::IpoptDebian => {
+                let empty = E::zeros(0, 1)?;
+                let d = Rc::new(Derivatives::new(
+                    nlp.x,
+                    nlp.p.unwrap_or(&empty),
+                    nlp.f,
+                    nlp.g.unwrap_or(&empty),
+                )?);
+                option_sets
+                    .iter()
+                    .map(|(_, o)| Ok(Solver::Debian(DebianSolver::new(d.clone(), o)?)))
+                    .collect()
+            }
+        }
+    }
+
+    pub fn backend(&self) -> Backend {
+        match self {
+            Solver::Casadi(_) => Backend::Casadi,
+            Solver::Debian(_) => Backend::IpoptDebian,
+        }
+    }
+
+    pub fn options(&self) -> &Options {
+        match self {
+            Solver::Casadi(s) => s.options(),
+            Solver::Debian(s) => s.options(),
+        }
+    }
+
+    pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
+        match self {
+            Solver::Casadi(s) => Ok(s.solve(input)?),
+            Solver::Debian(s) => Ok(s.solve(input)?),
+        }
+    }
+}
