@@ -11,6 +11,8 @@ cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 # The README's test command:
 cargo test --workspace --release
+# Every cross-check (four NLP routes, simulator, identification) in its short form:
+bash scripts/crosscheck.sh --short --out target/ci-crosscheck
 # The README's main command in its quick form (output under target/ so the tree stays clean),
 # checked for every table and figure, and the BSM1 reference simulation:
 cargo run --release -- reproduce --quick --out target/ci-reproduce

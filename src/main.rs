@@ -255,6 +255,12 @@ fn main() -> ExitCode {
         eprintln!("\ninterrupted: partial files removed; re-running resumes from the cache");
         std::process::exit(130);
     });
+    // The libcasadi loaded at run time must be the one we were built against (a pip upgrade
+    // of the wheel keeps the library's file name); the message names scripts/setup.sh.
+    if let Err(e) = casadi_ffi::check_installation() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -295,9 +301,10 @@ fn run(cli: Cli) -> Result<()> {
             let p = Provenance::collect();
             println!("mpc-compare {}", p.tool_version);
             println!(
-                "CasADi {} ({})",
+                "CasADi {} ({}; loaded at run time: {})",
                 p.casadi_version,
-                casadi_ffi::casadi_lib_dir()
+                casadi_ffi::casadi_lib_dir(),
+                casadi_ffi::casadi_runtime_version()
             );
             println!("IPOPT {} (bundled with the casadi wheel)", p.ipopt_version);
             if casadi_ffi::debian_ipopt::available() {

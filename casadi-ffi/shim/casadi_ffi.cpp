@@ -338,6 +338,7 @@ const char *cffi_last_error(void) { return last_error.c_str(); }
 void cffi_string_free(char *s) { std::free(s); }
 
 const char *cffi_casadi_version(void) { return CASADI_VERSION_STRING; }
+const char *cffi_casadi_runtime_version(void) { return casadi::CasadiMeta::version(); }
 
 cffi_dict *cffi_dict_new(void) {
   std::lock_guard<std::recursive_mutex> lock(casadi_lock());

@@ -71,7 +71,8 @@ typedef struct cffi_dict cffi_dict;
 /* ---- errors, strings, version ---- */
 const char *cffi_last_error(void);
 void cffi_string_free(char *s);
-const char *cffi_casadi_version(void);
+const char *cffi_casadi_version(void);         /* the headers' version (build time) */
+const char *cffi_casadi_runtime_version(void); /* the loaded libcasadi's (run time) */
 
 /* ---- option dictionaries ---- */
 cffi_dict *cffi_dict_new(void);

@@ -45,6 +45,46 @@ pub fn casadi_version() -> &'static str {
     c.to_str().unwrap_or("unknown")
 }
 
+/// The version of the libcasadi actually loaded (run time; CasADi's `CasadiMeta::version()`).
+pub fn casadi_runtime_version() -> &'static str {
+    // Safety: CasadiMeta::version() returns a pointer to a static NUL-terminated string.
+    let c = unsafe { std::ffi::CStr::from_ptr(sys::cffi_casadi_runtime_version()) };
+    c.to_str().unwrap_or("unknown")
+}
+
+/// Check the CasADi installation at run time: the loaded libcasadi is the version this crate
+/// was built against, and the IPOPT plugin is where CasADi will look for it. The error names
+/// the fix (scripts/setup.sh, then rebuild).
+pub fn check_installation() -> std::result::Result<(), String> {
+    check_installation_of(
+        casadi_version(),
+        casadi_runtime_version(),
+        std::path::Path::new(casadi_lib_dir()),
+    )
+}
+
+/// [`check_installation`] on given versions and library directory.
+pub fn check_installation_of(
+    built: &str,
+    loaded: &str,
+    lib_dir: &std::path::Path,
+) -> std::result::Result<(), String> {
+    if built != loaded {
+        return Err(format!(
+            "CasADi {loaded} is installed but mpc-compare was built against CasADi {built}; \
+             run scripts/setup.sh (casadi=={built}) or rebuild with cargo build --release"
+        ));
+    }
+    let plugin = lib_dir.join("libcasadi_nlpsol_ipopt.so");
+    if !plugin.exists() {
+        return Err(format!(
+            "CasADi's IPOPT plugin is missing ({}); reinstall the casadi wheel with scripts/setup.sh",
+            plugin.display()
+        ));
+    }
+    Ok(())
+}
+
 /// The directory of libcasadi this crate was linked against (build time).
 pub fn casadi_lib_dir() -> &'static str {
     env!("CASADI_FFI_LIB_DIR")

@@ -149,3 +149,44 @@ fn a_nan_in_a_function_evaluation_is_a_status() {
     assert!(!sol.status.is_success(), "{:?}", sol.status);
     eprintln!("NaN objective: {}", sol.status);
 }
+
+/// NaN from the model itself (not injected), on both IPOPT routes, for min x - ln(x)
+/// (x* = 1; ln is NaN left of 0): from x0 = -1 the start is NaN, IPOPT's
+/// Invalid_Number_Detected (a status, not an error); from x0 = 3 the full Newton step lands at
+/// x = -3 (step -f'/f'' = -(1 - 1/3) * 9 = -6), the evaluation there fails, IPOPT cuts the step
+/// and both routes still converge to x* = 1.
+#[test]
+fn nan_from_the_model_is_data_on_both_routes() {
+    let x = Sx::sym("x", 1, 1).unwrap();
+    let p = Sx::sym("p", 0, 1).unwrap();
+    let g = Sx::zeros(0, 1).unwrap();
+    let f = x.clone() - x.ln();
+    let opts = options();
+    let nlp = Nlp {
+        x: &x,
+        f: &f,
+        g: Some(&g),
+        p: Some(&p),
+    };
+    let casadi = NlpSolver::new("nan", "ipopt", &nlp, &opts).unwrap();
+    let d = Rc::new(Derivatives::new(&x, &p, &f, &g).unwrap());
+    let debian = DebianSolver::new(d, &opts).unwrap();
+    let at = |x0: f64| NlpInput {
+        x0: vec![x0],
+        ..Default::default()
+    };
+    for sol in [
+        casadi.solve(&at(-1.0)).unwrap(),
+        debian.solve(&at(-1.0)).unwrap(),
+    ] {
+        assert_eq!(sol.status, SolveStatus::InvalidNumberDetected);
+    }
+    for sol in [
+        casadi.solve(&at(3.0)).unwrap(),
+        debian.solve(&at(3.0)).unwrap(),
+    ] {
+        assert_eq!(sol.status, SolveStatus::SolveSucceeded);
+        assert!((sol.x[0] - 1.0).abs() < 1e-8, "{}", sol.x[0]);
+        assert!((sol.f - 1.0).abs() < 1e-12, "{}", sol.f);
+    }
+}

@@ -358,3 +358,28 @@ fn mx_calling_sx_function_matches_pure_sx_and_roundtrips() {
     );
     assert_eq!(c.iterations, a.iterations);
 }
+
+/// The run-time installation check: the loaded libcasadi is the build's version and the IPOPT
+/// plugin is present; a mismatched version or a missing plugin is a one-line error naming
+/// scripts/setup.sh.
+#[test]
+fn installation_check_names_the_fix() {
+    assert_eq!(
+        casadi_ffi::casadi_runtime_version(),
+        casadi_ffi::casadi_version()
+    );
+    casadi_ffi::check_installation().unwrap();
+    let lib = std::path::Path::new(casadi_ffi::casadi_lib_dir());
+    let e = casadi_ffi::check_installation_of("3.8.2", "3.7.0", lib).unwrap_err();
+    assert_eq!(
+        e,
+        "CasADi 3.7.0 is installed but mpc-compare was built against CasADi 3.8.2; run \
+         scripts/setup.sh (casadi==3.8.2) or rebuild with cargo build --release"
+    );
+    let empty = tempfile::tempdir().unwrap();
+    let e = casadi_ffi::check_installation_of("3.8.2", "3.8.2", empty.path()).unwrap_err();
+    assert!(
+        e.contains("IPOPT plugin is missing") && e.contains("scripts/setup.sh"),
+        "{e}"
+    );
+}

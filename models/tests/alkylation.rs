@@ -146,3 +146,47 @@ fn bad_dimensions_are_clear_errors() {
     let err = Alkylation.rhs_f64(&[1.0; 25], &[0.0; 6], &[]).unwrap_err();
     assert_eq!(err.to_string(), "alkylation: u has length 6, expected 7");
 }
+
+/// The integrator's failures are errors naming the plant, the interval and the cause, and a
+/// step budget bounds the work (no hang): too few steps, a NaN state, an overflowing state.
+#[test]
+fn integrator_failures_are_errors_with_context() {
+    let plant = Alkylation;
+    let nod = ConstantDisturbance(vec![]);
+    let xs = plant.nominal().x;
+    let budget = OdeOptions {
+        max_steps: 3,
+        h0: Some(1e-3),
+        ..Default::default()
+    };
+    let mut sim = Simulator::new(&plant, budget).unwrap();
+    let mut x = xs.clone();
+    let err = sim
+        .advance(&mut x, &[0.5; 7], 0.0, 120.0, &nod)
+        .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.starts_with("alkylation simulation from t = 0 to 120 s: integrator: more than 3 steps"),
+        "{msg}"
+    );
+    let mut sim = Simulator::new(&plant, OdeOptions::default()).unwrap();
+    let mut x = xs.clone();
+    x[3] = f64::NAN;
+    let msg = sim
+        .advance(&mut x, &[0.0; 7], 0.0, 120.0, &nod)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("non-finite state or derivative at t = 0"),
+        "{msg}"
+    );
+    let mut x = vec![1e300; 25];
+    let msg = sim
+        .advance(&mut x, &[0.0; 7], 0.0, 120.0, &nod)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.starts_with("alkylation simulation from t = 0 to 120 s: integrator:"),
+        "{msg}"
+    );
+}
