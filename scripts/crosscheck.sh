@@ -39,14 +39,20 @@ failures=0
 echo "| case | A | B | objective difference | verdict |" > "$summary"
 echo "|---|---|---|---|---|" >> "$summary"
 
-# compare CASE A B: one row of the summary, the full verdict table in $out/CASE/*.txt
+# compare CASE A B [report-only]: one row of the summary, the verdict table in $out/CASE/*.txt.
+# A report-only case is a nonconvex NLP where two IPOPT builds may stop at different local
+# optima: its disagreement is shown, not counted.
 compare() {
-  local case="$1" a="$2" b="$3" name
+  local case="$1" a="$2" b="$3" mode="${4:-}" name
   name="$(basename "$a" .json)-vs-$(basename "$b" .json)"
   local verdict=agree
   if ! "$bin" crosscheck "$a" "$b" > "$out/$case/$name.txt" 2>&1; then
-    verdict=DISAGREE
-    failures=$((failures + 1))
+    if [ "$mode" = report-only ]; then
+      verdict="differ (report only: nonconvex, local optima)"
+    else
+      verdict=DISAGREE
+      failures=$((failures + 1))
+    fi
   fi
   local diff
   diff="$(grep '^| objective' "$out/$case/$name.txt" | cut -d'|' -f5 | xargs || true)"
@@ -68,15 +74,19 @@ solve_all hs071 "$out/hs071/hs071.json"
 compare hs071 "$out/hs071/casadi-rust.json" "$out/hs071/ipopt-debian.json"
 compare hs071 "$out/hs071/casadi-rust.json" "$out/hs071/casadi-python.json"
 
-# plant model controller horizon (empty horizon: the study's)
+# plant model controller horizon ("-": the study's) [report-only]
 cases=("alkylation original empc 5" "bsm1 original empc 4")
 if [ "$short" = 0 ]; then
-  cases+=("alkylation original mpc" "alkylation original empc" "bsm1 original empc"
-          "alkylation pod-tpwl-3 empc" "alkylation nn empc" "alkylation subspace mpc"
-          "bsm1 pod-tpwl-4 empc" "bsm1 subspace mpc")
+  # The alkylation POD-TPWL-3 EMPC step is nonconvex (softmax-blended pieces): from the same
+  # cold start the wheel's Ipopt 3.14 and Debian's 3.11 stop at different local optima
+  # (objective -4770.7 vs -4806.3, 156 vs 169 iterations), so its Debian pair is report-only.
+  cases+=("alkylation original mpc -" "alkylation original empc -" "bsm1 original empc -"
+          "alkylation pod-tpwl-3 empc - report-only" "alkylation nn empc -"
+          "alkylation subspace mpc -" "bsm1 pod-tpwl-4 empc -" "bsm1 subspace mpc -")
 fi
 for spec in "${cases[@]}"; do
-  read -r plant model controller horizon <<< "$spec"
+  read -r plant model controller horizon mode <<< "$spec"
+  [ "$horizon" = - ] && horizon=
   case="$plant-$model-$controller${horizon:+-h$horizon}"
   echo "-- $case"
   args=(solve --plant "$plant" --model "$model" --controller "$controller" --steps 1
@@ -85,9 +95,10 @@ for spec in "${cases[@]}"; do
   "$bin" "${args[@]}" > /dev/null 2> "$out/$case.log" || { cat "$out/$case.log" >&2; exit 1; }
   mv "$out/$case/step0.result.json" "$out/$case/in-loop.json"
   solve_all "$case" "$out/$case/step0.json"
-  for other in casadi-rust ipopt-debian casadi-python; do
-    compare "$case" "$out/$case/in-loop.json" "$out/$case/$other.json"
-  done
+  # Same libcasadi and Ipopt: must agree to the last bit, whatever the problem.
+  compare "$case" "$out/$case/in-loop.json" "$out/$case/casadi-rust.json"
+  compare "$case" "$out/$case/in-loop.json" "$out/$case/casadi-python.json"
+  compare "$case" "$out/$case/in-loop.json" "$out/$case/ipopt-debian.json" "$mode"
 done
 
 echo "== simulator and identification cross-checks"

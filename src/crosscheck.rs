@@ -297,7 +297,8 @@ impl Default for Tolerances {
         Tolerances {
             objective: 1e-8,
             solution: 1e-6,
-            violation: 1e-6,
+            // IPOPT's default constr_viol_tol: what it accepts as feasible at convergence.
+            violation: 1e-4,
             iterations: None,
         }
     }

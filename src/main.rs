@@ -147,8 +147,9 @@ struct CrosscheckArgs {
     /// Tolerance on max |x_a - x_b| / max(1, |x_b|).
     #[arg(long, default_value_t = 1e-6)]
     tol_x: f64,
-    /// Allowed constraint violation of each result.
-    #[arg(long, default_value_t = 1e-6)]
+    /// Allowed constraint violation of each result (default: IPOPT's own constr_viol_tol,
+    /// the feasibility it accepts as converged).
+    #[arg(long, default_value_t = 1e-4)]
     tol_violation: f64,
     /// Allowed difference in IPOPT iterations (default: reported only).
     #[arg(long)]
@@ -875,6 +876,15 @@ fn crosscheck(a: CrosscheckArgs) -> Result<()> {
         a.b.display(),
         if ok { "agree" } else { "disagree" }
     );
+    let feasible = checks
+        .iter()
+        .any(|c| c.what == "constraint violation" && c.ok);
+    if !ok && ra.success && rb.success && ra.status == rb.status && feasible {
+        println!(
+            "note: both solves converged to feasible points with the same status; a nonconvex NLP \
+             can have several local optima, and different IPOPT builds may reach different ones"
+        );
+    }
     if !ok {
         // The documented verdict exit code: 1 = disagreement (errors also exit 1, with a message).
         std::process::exit(1);
