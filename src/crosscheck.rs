@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use casadi_ffi::{Expr, Function, Nlp, NlpInput, NlpSolution, Options, Sx};
+use casadi_ffi::{Expr, Function, NlpInput, NlpSolution, Options};
 use serde::{Deserialize, Serialize};
 
 use crate::io::{read_json, write_json, Provenance};
@@ -248,35 +248,19 @@ pub fn solve_instance(path: &Path, backend: Backend) -> Result<NlpResult> {
             inst.solver
         );
     }
-    let solver = if inst.function_kind == "MX" {
-        solver_on::<casadi_ffi::Mx>(&fun, &inst, backend)?
-    } else {
-        solver_on::<Sx>(&fun, &inst, backend)?
-    };
+    let solver = Solver::from_function(
+        backend,
+        &fun,
+        &inst.function_kind,
+        "crosscheck",
+        &inst.options,
+    )?;
     let sol = solver.solve(&input)?;
     let name = match backend {
         Backend::Casadi => "casadi-rust",
         Backend::IpoptDebian => "ipopt-debian",
     };
     Ok(result_from_solution(name, &inst.name, &input, &sol))
-}
-
-/// A new solver on the loaded `nlp(x, p) -> (f, g)` called on fresh symbols of kind `E`.
-fn solver_on<E: Expr>(fun: &Function, inst: &NlpInstance, backend: Backend) -> Result<Solver> {
-    let x = E::sym("x", inst.n_x, 1)?;
-    let p = E::sym("p", inst.n_p, 1)?;
-    let mut fg = fun.call(&[&x, &p])?;
-    let g = fg.remove(1);
-    let f = fg.remove(0);
-    let nlp = Nlp {
-        x: &x,
-        f: &f,
-        g: Some(&g),
-        p: Some(&p),
-    };
-    Solver::build(backend, &nlp, &[("crosscheck", &inst.options)])?
-        .pop()
-        .context("one solver")
 }
 
 /// Tolerances of [`compare`].

@@ -701,6 +701,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     }
     if let Some(m) = a.max_iter {
         setup.options.ipopt.insert("ipopt.max_iter", m as i64);
+        setup.options.ipopt_warm.insert("ipopt.max_iter", m as i64);
     }
     if let Some(d) = a.degree {
         setup.options.degree = d;

@@ -4,7 +4,7 @@
 use std::rc::Rc;
 
 use anyhow::{bail, Result};
-use casadi_ffi::{Expr, Nlp, NlpInput, NlpSolution, NlpSolver, Options};
+use casadi_ffi::{Expr, Function, Mx, Nlp, NlpInput, NlpSolution, NlpSolver, Options, Sx};
 use serde::{Deserialize, Serialize};
 
 use casadi_ffi::debian_ipopt::{self, DebianSolver, Derivatives};
@@ -77,6 +77,45 @@ impl Solver {
                     .map(|(_, o)| Ok(Solver::Debian(DebianSolver::new(d.clone(), o)?)))
                     .collect()
             }
+        }
+    }
+
+    /// A solver on a Function `nlp(x, p) -> (f, g)` called on fresh symbols of its kind
+    /// ("SX": the same expressions again; "MX": a call node), e.g. a loaded NLP instance.
+    pub fn from_function(
+        backend: Backend,
+        fun: &Function,
+        kind: &str,
+        name: &str,
+        options: &Options,
+    ) -> Result<Solver> {
+        fn on<E: Expr>(
+            backend: Backend,
+            fun: &Function,
+            name: &str,
+            options: &Options,
+        ) -> Result<Solver> {
+            let x = E::sym("x", fun.nnz_in(0), 1)?;
+            let p = E::sym("p", fun.nnz_in(1), 1)?;
+            let mut fg = fun.call(&[&x, &p])?;
+            let g = fg.remove(1);
+            let f = fg.remove(0);
+            let nlp = Nlp {
+                x: &x,
+                f: &f,
+                g: Some(&g),
+                p: Some(&p),
+            };
+            let mut one = Solver::build(backend, &nlp, &[(name, options)])?;
+            Ok(one.pop().expect("one solver"))
+        }
+        if fun.n_in() != 2 || fun.n_out() != 2 {
+            bail!("an NLP Function must be nlp(x, p) -> (f, g)");
+        }
+        match kind {
+            "SX" => on::<Sx>(backend, fun, name, options),
+            "MX" => on::<Mx>(backend, fun, name, options),
+            other => bail!("unknown NLP Function kind '{other}' (SX or MX)"),
         }
     }
 

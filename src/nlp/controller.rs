@@ -65,6 +65,10 @@ impl Objective {
     }
 }
 
+/// Iteration limit of warm-started solves: a warm solve that has not converged by then is
+/// retried cold (see [`Controller::step`]) instead of running to the cold limit of 500.
+pub const WARM_MAX_ITER: i64 = 100;
+
 /// Options of a controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerOptions {
@@ -96,7 +100,18 @@ impl ControllerOptions {
                 .set("ipopt.tol", 1e-8)
                 .set("ipopt.max_iter", 500)
                 .set("ipopt.linear_solver", "mumps"),
+            // Adaptive barrier updates for warm starts: on exported warm-started steps of every
+            // model family the same optimum in 1.1-4x less time (alkylation original MPC 18 ->
+            // 7 iterations, BSM1 subspace EMPC 246 -> 56); cold solves keep the monotone
+            // strategy, where adaptive was mixed (BSM1 original EMPC 50 -> 63 iterations).
+            // Measured and not adopted: MUMPS' AMD ordering (ipopt.mumps_pivot_order 0)
+            // factorises the alkylation KKT systems 1.4-1.9x faster at equal iterations on the
+            // original model, but the cold POD-TPWL-3 MPC step then needs 1025 iterations
+            // instead of 72 (the ordering changes MUMPS' pivoting and IPOPT's inertia
+            // corrections); on BSM1 POD-TPWL-4 EMPC 39 instead of 14, METIS 500+.
             ipopt_warm: Options::new()
+                .set("ipopt.mu_strategy", "adaptive")
+                .set("ipopt.max_iter", WARM_MAX_ITER)
                 .set("ipopt.warm_start_init_point", "yes")
                 .set("ipopt.warm_start_bound_push", 1e-8)
                 .set("ipopt.warm_start_mult_bound_push", 1e-8)
@@ -119,6 +134,10 @@ pub struct StepOutcome {
     pub function_seconds: f64,
     /// True when IPOPT failed and the fallback input was applied.
     pub fallback: bool,
+    /// The warm solve's status when it failed and the step was re-solved cold (`status`,
+    /// `iterations` and the times then cover both attempts).
+    #[serde(default)]
+    pub retried_after: Option<SolveStatus>,
 }
 
 /// A built controller.
@@ -142,6 +161,10 @@ pub struct Controller {
     prev: Option<NlpSolution>,
     warm_start: bool,
     warm_duals: bool,
+    backend: Backend,
+    /// Options of the retry after a failed warm solve (built on first use).
+    retry_options: Options,
+    retry: Option<Solver>,
     pub build_seconds: f64,
 }
 
@@ -192,13 +215,17 @@ impl Controller {
             prev: None,
             warm_start: opts.warm_start,
             warm_duals: opts.warm_duals,
+            backend: opts.backend,
+            retry_options: retry_options(opts),
+            retry: None,
             build_seconds: started.elapsed().as_secs_f64(),
         })
     }
 
     /// Solve for initial-condition parameters `p`; `guess` is used when there is no previous
-    /// solution. On failure the fallback is the previous plan's second input (shifted plan),
-    /// or `u_hold` when there is none.
+    /// solution. A failed warm solve is retried once from the same warm start with the monotone
+    /// barrier strategy; if that fails too (or a cold solve fails), the fallback is the previous plan's second
+    /// input (shifted plan), or `u_hold` when there is none.
     pub fn step(&mut self, p: &[f64], guess: &[f64], u_hold: &[f64]) -> Result<StepOutcome> {
         if p.len() != self.horizon.np {
             bail!(
@@ -238,8 +265,8 @@ impl Controller {
         let mut x0 = w;
         x0.extend(y0.iter().map(|v| (-v).max(0.0)));
         debug_assert_eq!(y0.len(), ns);
-        let (lam_x0, lam_g0) = match lams {
-            Some((lx, lg)) => (Some(lx), Some(lg)),
+        let (lam_x0, lam_g0) = match &lams {
+            Some((lx, lg)) => (Some(lx.clone()), Some(lg.clone())),
             None => (None, None),
         };
         let input = NlpInput {
@@ -252,9 +279,36 @@ impl Controller {
             lam_x0,
             lam_g0,
         };
-        let sol = solver.solve(&input)?;
-        self.last = Some((input, solver.options().clone(), sol.clone()));
-        let ok = sol.status.is_success() && sol.x.iter().all(|v| v.is_finite());
+        let finite = |sol: &NlpSolution| sol.x.iter().all(|v| v.is_finite());
+        let mut sol = solver.solve(&input)?;
+        let mut options = solver.options().clone();
+        let mut retried = None;
+        if lams.is_some() && !(sol.status.is_success() && finite(&sol)) {
+            // Documented retry: a failed warm solve (adaptive barrier) is repeated once from
+            // the same shifted primal and dual point with the monotone barrier strategy and
+            // the cold iteration limit; its iterations and time are added to the step's.
+            if self.retry.is_none() {
+                self.retry = Some(Solver::from_function(
+                    self.backend,
+                    &self.nlp_fun,
+                    self.nlp_kind,
+                    "mpc_retry",
+                    &self.retry_options,
+                )?);
+            }
+            let retry = self.retry.as_ref().expect("built above");
+            let first = sol;
+            sol = retry.solve(&input)?;
+            sol.iterations += first.iterations;
+            sol.t_wall_total += first.t_wall_total;
+            for (k, v) in &first.t_wall {
+                *sol.t_wall.entry(k.clone()).or_insert(0.0) += v;
+            }
+            options = retry.options().clone();
+            retried = Some(first.status);
+        }
+        self.last = Some((input, options, sol.clone()));
+        let ok = sol.status.is_success() && finite(&sol);
         let outcome = if ok {
             StepOutcome {
                 u: self.horizon.first_input(&sol.x),
@@ -264,6 +318,7 @@ impl Controller {
                 solve_seconds: sol.t_wall_total,
                 function_seconds: sol.t_wall_functions(),
                 fallback: false,
+                retried_after: retried.clone(),
             }
         } else {
             let u = match &self.prev {
@@ -280,6 +335,7 @@ impl Controller {
                 solve_seconds: sol.t_wall_total,
                 function_seconds: sol.t_wall_functions(),
                 fallback: true,
+                retried_after: retried.clone(),
             }
         };
         if ok {
@@ -343,6 +399,20 @@ impl Controller {
             }
         }
     }
+}
+
+/// The retry's options: the warm options with the monotone barrier strategy and the cold
+/// iteration limit (what warm solves used before the adaptive strategy was adopted).
+fn retry_options(opts: &ControllerOptions) -> Options {
+    let mut o = opts.ipopt.clone().merged(&opts.ipopt_warm);
+    o.insert("ipopt.mu_strategy", "monotone");
+    match opts.ipopt.get("ipopt.max_iter") {
+        Some(v) => o.insert("ipopt.max_iter", v.clone()),
+        None => {
+            o.0.remove("ipopt.max_iter");
+        }
+    }
+    o
 }
 
 /// The cold and warm IPOPT solvers of a horizon: objective, slacks s >= 0 with y + s >= 0.

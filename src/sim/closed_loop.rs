@@ -167,6 +167,9 @@ pub struct ClosedLoopResult {
     pub max_solve_seconds: f64,
     pub mean_iterations: f64,
     pub failures: usize,
+    /// Steps whose warm solve failed and were re-solved cold (see `Controller::step`).
+    #[serde(default)]
+    pub retries: usize,
     pub build_seconds: f64,
     pub wall_seconds: f64,
     /// How the first (cold) solve was initialised.
@@ -296,6 +299,10 @@ pub fn run(
             .sum::<f64>()
             / n,
         failures: records.iter().filter(|r| r.outcome.fallback).count(),
+        retries: records
+            .iter()
+            .filter(|r| r.outcome.retried_after.is_some())
+            .count(),
         steps: records,
         x: xs,
         build_seconds,
