@@ -111,6 +111,11 @@ struct SolveArgs {
     /// Ipopt 3.11 driven from Rust, callbacks into CasADi Functions).
     #[arg(long, default_value = "casadi")]
     backend: String,
+    /// Compile the NLP functions with CasADi's JIT (system gcc, -O1) before the first step:
+    /// pays for long loops of small NLPs (NN MPC: functions 56 % -> 13 % of the solve) after a
+    /// compile of tens of seconds per solver (minutes for TPWL/POD-TPWL). casadi backend only.
+    #[arg(long)]
+    jit: bool,
 }
 
 #[derive(clap::Args)]
@@ -639,6 +644,9 @@ fn solve(a: SolveArgs) -> Result<()> {
         bail!("--horizon must be at least 1");
     }
     let backend = mpc_compare::nlp::backend::Backend::parse(&a.backend)?;
+    if a.jit && backend != mpc_compare::nlp::backend::Backend::Casadi {
+        bail!("--jit applies to the casadi backend only");
+    }
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
         "full" => (true, true),
@@ -724,6 +732,12 @@ fn solve(a: SolveArgs) -> Result<()> {
     }
     for (key, value) in extra {
         setup.options.ipopt.insert(&key, value);
+    }
+    if a.jit {
+        setup.options.ipopt = setup
+            .options
+            .ipopt
+            .merged(&mpc_compare::nlp::controller::jit_options());
     }
     let steps = setup.steps;
     let controller_options = serde_json::to_value(&setup.options)?;

@@ -490,3 +490,62 @@ fn unknown_backend_lists_valid_names() {
     assert_eq!(code, 1);
     assert_eq!(one_line_error(&err), expected);
 }
+
+/// `solve --jit` compiles the NLP functions (CasADi JIT, gcc -O1) and gives the same closed
+/// loop as the interpreted functions; with another backend it is a one-line error.
+#[test]
+fn jit_gives_the_same_closed_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut objectives = Vec::new();
+    for jit in [false, true] {
+        let out = dir.path().join(format!("jit-{jit}.json"));
+        let mut args = vec![
+            "solve",
+            "--plant",
+            "alkylation",
+            "--controller",
+            "empc",
+            "--steps",
+            "2",
+            "--horizon",
+            "1",
+            "--out-dir",
+            dir.path().to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if jit {
+            args.push("--jit");
+        }
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 0, "{err}");
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        let recorded = &doc["controller_options"]["ipopt"]["jit"];
+        if jit {
+            assert_eq!(recorded, true);
+        } else {
+            assert!(recorded.is_null(), "{recorded}");
+        }
+        objectives.push(doc["result"]["accumulated_objective"].as_f64().unwrap());
+    }
+    assert!(
+        (objectives[0] - objectives[1]).abs() <= 1e-9 * objectives[0].abs(),
+        "{objectives:?}"
+    );
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "empc",
+        "--jit",
+        "--backend",
+        "ipopt-debian",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: --jit applies to the casadi backend only"
+    );
+}

@@ -370,6 +370,10 @@ int cffi_dict_set_dict(cffi_dict *d, const char *key, const cffi_dict *value) {
 int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *values, size_t n) {
   return guard([&] { d->v[key] = std::vector<double>(values, values + n); });
 }
+int cffi_dict_set_string_vector(cffi_dict *d, const char *key, const char *const *values,
+                                size_t n) {
+  return guard([&] { d->v[key] = std::vector<std::string>(values, values + n); });
+}
 
 #define CFFI_DEFINE_EXPR(T, P, M)                                                                 \
   int P##_sym(const char *name, int64_t rows, int64_t cols, T **out) {                            \

@@ -16,6 +16,7 @@ pub enum OptValue {
     Float(f64),
     Str(String),
     FloatVec(Vec<f64>),
+    StrVec(Vec<String>),
     Dict(Options),
 }
 
@@ -57,6 +58,11 @@ impl From<String> for OptValue {
 impl From<Vec<f64>> for OptValue {
     fn from(v: Vec<f64>) -> Self {
         OptValue::FloatVec(v)
+    }
+}
+impl From<Vec<String>> for OptValue {
+    fn from(v: Vec<String>) -> Self {
+        OptValue::StrVec(v)
     }
 }
 impl From<Options> for OptValue {
@@ -114,6 +120,18 @@ impl Options {
                     }
                     OptValue::FloatVec(xs) => {
                         sys::cffi_dict_set_double_vector(dp, key.as_ptr(), xs.as_ptr(), xs.len())
+                    }
+                    OptValue::StrVec(items) => {
+                        let owned: Vec<_> =
+                            items.iter().map(|v| cstring(v)).collect::<Result<_>>()?;
+                        let ptrs: Vec<*const std::ffi::c_char> =
+                            owned.iter().map(|c| c.as_ptr()).collect();
+                        sys::cffi_dict_set_string_vector(
+                            dp,
+                            key.as_ptr(),
+                            ptrs.as_ptr(),
+                            ptrs.len(),
+                        )
                     }
                     OptValue::Dict(sub) => {
                         let raw = sub.to_raw()?;

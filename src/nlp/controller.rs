@@ -65,6 +65,19 @@ impl Objective {
     }
 }
 
+/// CasADi JIT options for the NLP functions (`solve --jit`): the system gcc through CasADi's
+/// "shell" compiler at -O1 (measured: -O0 compiles 2.6x faster and gains nothing; -O1 on the NN
+/// MPC step 0.072 -> 0.032 s per solve after a 31 s compile).
+pub fn jit_options() -> Options {
+    Options::new()
+        .set("jit", true)
+        .set("compiler", "shell")
+        .set(
+            "jit_options",
+            Options::new().set("flags", vec!["-O1".to_string()]),
+        )
+}
+
 /// Iteration limit of warm-started solves: a warm solve that has not converged by then is
 /// retried cold (see [`Controller::step`]) instead of running to the cold limit of 500.
 pub const WARM_MAX_ITER: i64 = 100;
