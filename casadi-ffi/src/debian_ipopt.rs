@@ -23,7 +23,8 @@ use std::rc::Rc;
 use std::time::Instant;
 
 use crate::error::{Error, Result};
-use crate::{Expr, Function, Mx, NlpInput, NlpSolution, OptValue, Options, SolveStatus, Sx};
+use crate::nlpsol::filled;
+use crate::{Expr, Function, NlpInput, NlpSolution, OptValue, Options, SolveStatus};
 
 /// Return a misuse error (`Error::Invalid`) built with `format!`.
 macro_rules! bail {
@@ -151,33 +152,6 @@ impl Derivatives {
         })
     }
 
-    /// From a Function `nlp(x, p) -> (f, g)` (e.g. a loaded NLP instance), called on fresh
-    /// symbols of its own kind ("SX" or "MX"); `expand` turns an MX Function into SX first.
-    pub fn from_function(nlp: &Function, kind: &str, expand: bool) -> Result<Self> {
-        if nlp.n_in() != 2 || nlp.n_out() != 2 {
-            bail!(
-                "the NLP Function must be nlp(x, p) -> (f, g); '{}' has {} inputs and {} outputs",
-                nlp.name(),
-                nlp.n_in(),
-                nlp.n_out()
-            );
-        }
-        fn on<E: Expr>(nlp: &Function) -> Result<Derivatives> {
-            let x = E::sym("x", nlp.nnz_in(0), 1)?;
-            let p = E::sym("p", nlp.nnz_in(1), 1)?;
-            let mut fg = nlp.call(&[&x, &p])?;
-            let g = fg.remove(1);
-            let f = fg.remove(0);
-            Derivatives::new(&x, &p, &f, &g)
-        }
-        match (kind, expand) {
-            ("SX", _) => on::<Sx>(nlp),
-            ("MX", true) => on::<Sx>(&nlp.expand()?),
-            ("MX", false) => on::<Mx>(nlp),
-            (other, _) => bail!("unknown NLP Function kind '{other}' (SX or MX)"),
-        }
-    }
-
     pub fn nx(&self) -> usize {
         self.nx
     }
@@ -247,17 +221,6 @@ impl DebianSolver {
     /// data in the solution; `Err` means misuse, a rejected option, or a failed callback.
     pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
         imp::solve(self, input)
-    }
-}
-
-/// `v`, or `n` copies of `default` when empty; other lengths are an error.
-fn filled(v: &[f64], n: usize, default: f64, what: &str) -> Result<Vec<f64>> {
-    if v.is_empty() {
-        Ok(vec![default; n])
-    } else if v.len() == n {
-        Ok(v.to_vec())
-    } else {
-        bail!("NLP {what}: {} values given, {n} expected", v.len())
     }
 }
 

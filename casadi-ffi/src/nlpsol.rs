@@ -165,6 +165,21 @@ impl NlpSolution {
     }
 }
 
+/// `v`, or `n` copies of `default` when `v` is empty; any other length is an error naming `what`
+/// (shared by both IPOPT routes: empty bounds mean unbounded, empty multipliers mean zero).
+pub(crate) fn filled(v: &[f64], n: usize, default: f64, what: &str) -> Result<Vec<f64>> {
+    if v.is_empty() {
+        Ok(vec![default; n])
+    } else if v.len() == n {
+        Ok(v.to_vec())
+    } else {
+        invalid(format!(
+            "NLP {what}: {} values given, {n} expected",
+            v.len()
+        ))
+    }
+}
+
 /// A built solver (build once, solve many times with new data).
 #[derive(Debug)]
 pub struct NlpSolver {
@@ -267,19 +282,7 @@ impl NlpSolver {
 
     /// Solve once. Lengths are checked; empty bound vectors mean -inf/+inf.
     pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
-        let fill = |v: &[f64], n: usize, default: f64, what: &str| -> Result<Vec<f64>> {
-            if v.is_empty() {
-                Ok(vec![default; n])
-            } else if v.len() == n {
-                Ok(v.to_vec())
-            } else {
-                invalid(format!(
-                    "NLP {what}: {} values given, {n} expected",
-                    v.len()
-                ))
-            }
-        };
-        let x0 = fill(&input.x0, self.nx, 0.0, "x0")?;
+        let x0 = filled(&input.x0, self.nx, 0.0, "x0")?;
         if input.p.len() != self.np {
             return invalid(format!(
                 "NLP p: {} values given, {} expected",
@@ -287,17 +290,17 @@ impl NlpSolver {
                 self.np
             ));
         }
-        let lbx = fill(&input.lbx, self.nx, f64::NEG_INFINITY, "lbx")?;
-        let ubx = fill(&input.ubx, self.nx, f64::INFINITY, "ubx")?;
-        let lbg = fill(&input.lbg, self.ng, f64::NEG_INFINITY, "lbg")?;
-        let ubg = fill(&input.ubg, self.ng, f64::INFINITY, "ubg")?;
-        let lam_x0 = fill(
+        let lbx = filled(&input.lbx, self.nx, f64::NEG_INFINITY, "lbx")?;
+        let ubx = filled(&input.ubx, self.nx, f64::INFINITY, "ubx")?;
+        let lbg = filled(&input.lbg, self.ng, f64::NEG_INFINITY, "lbg")?;
+        let ubg = filled(&input.ubg, self.ng, f64::INFINITY, "ubg")?;
+        let lam_x0 = filled(
             input.lam_x0.as_deref().unwrap_or(&[]),
             self.nx,
             0.0,
             "lam_x0",
         )?;
-        let lam_g0 = fill(
+        let lam_g0 = filled(
             input.lam_g0.as_deref().unwrap_or(&[]),
             self.ng,
             0.0,
