@@ -255,13 +255,15 @@ impl State<'_> {
         Ok(())
     }
 
-    /// Apply an injected NaN to a callback's values.
-    fn poison(&self, which: Callback, values: &mut [f64]) {
+    /// Apply an injected NaN to a callback's values, then tell whether they are all finite
+    /// (a non-finite value is reported to Ipopt as an evaluation error).
+    fn finite_after_faults(&self, which: Callback, values: &mut [f64]) -> bool {
         if self.fault == Some(Fault::Nan(which)) {
             if let Some(v) = values.first_mut() {
                 *v = f64::NAN;
             }
         }
+        values.iter().all(|v| v.is_finite())
     }
 }
 
@@ -384,8 +386,7 @@ mod imp {
         guarded(state(ud), Callback::F, |st| {
             st.fg(x, new_x != 0)?;
             *obj = st.f;
-            st.poison(Callback::F, slice::from_mut(obj));
-            Ok(obj.is_finite())
+            Ok(st.finite_after_faults(Callback::F, slice::from_mut(obj)))
         })
     }
 
@@ -402,8 +403,7 @@ mod imp {
         guarded(state(ud), Callback::G, |st| {
             st.fg(x, new_x != 0)?;
             g.copy_from_slice(&st.g);
-            st.poison(Callback::G, g);
-            Ok(g.iter().all(|v| v.is_finite()))
+            Ok(st.finite_after_faults(Callback::G, g))
         })
     }
 
@@ -418,8 +418,7 @@ mod imp {
         let grad = slice::from_raw_parts_mut(grad, n as usize);
         guarded(state(ud), Callback::GradF, |st| {
             st.d.grad.eval_into(&[x, st.p], &mut [&mut *grad])?;
-            st.poison(Callback::GradF, grad);
-            Ok(grad.iter().all(|v| v.is_finite()))
+            Ok(st.finite_after_faults(Callback::GradF, grad))
         })
     }
 
@@ -445,8 +444,7 @@ mod imp {
         let values = slice::from_raw_parts_mut(values, nele);
         guarded(state(ud), Callback::JacG, |st| {
             st.d.jac.eval_into(&[x, st.p], &mut [&mut *values])?;
-            st.poison(Callback::JacG, values);
-            Ok(values.iter().all(|v| v.is_finite()))
+            Ok(st.finite_after_faults(Callback::JacG, values))
         })
     }
 
@@ -487,8 +485,7 @@ mod imp {
             for (v, &k) in values.iter_mut().zip(&d.hess_lower) {
                 *v = st.hess_full[k];
             }
-            st.poison(Callback::Hess, values);
-            Ok(values.iter().all(|v| v.is_finite()))
+            Ok(st.finite_after_faults(Callback::Hess, values))
         })
     }
 
