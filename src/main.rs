@@ -116,6 +116,11 @@ struct SolveArgs {
     /// compile of tens of seconds per solver (minutes for TPWL/POD-TPWL). casadi backend only.
     #[arg(long)]
     jit: bool,
+    /// Transcription of the subspace LTI model: condensed (inputs only, states substituted),
+    /// sparse (inputs and states, dynamics as equality constraints) or auto (condensed when the
+    /// model has more states than inputs).
+    #[arg(long, default_value = "auto")]
+    lti: String,
 }
 
 #[derive(clap::Args)]
@@ -647,6 +652,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     if a.jit && backend != mpc_compare::nlp::backend::Backend::Casadi {
         bail!("--jit applies to the casadi backend only");
     }
+    let lti_form = mpc_compare::nlp::horizon::LtiForm::parse(&a.lti)?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
         "full" => (true, true),
@@ -725,6 +731,7 @@ fn solve(a: SolveArgs) -> Result<()> {
         setup.export = Some((dir.clone(), a.export_step));
     }
     setup.options.backend = backend;
+    setup.options.lti_form = lti_form;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use models::integrator::OdeOptions;
 use models::simulate::{ConstantDisturbance, Simulator};
-use models::{Alkylation, DynPlant};
+use models::{Alkylation, DynPlant, PlantInfo};
 use mpc_compare::nlp::controller::Objective;
 use mpc_compare::sim::closed_loop::{self, ClosedLoopSetup};
 use mpc_compare::study;
@@ -266,4 +266,104 @@ fn bsm1_economic_steady_state_converges() {
         worst < 1.0,
         "exact-model residual at the smooth optimum: {worst}"
     );
+}
+
+/// The condensed and the sparse transcription of the subspace LTI model are the same tracking
+/// QP (convex, one minimiser): three closed-loop steps apply the same inputs (1e-6 relative)
+/// and reach the same accumulated objective. The LTI horizon claims constant derivatives
+/// (jac_c/jac_d/hessian_constant), and the claim is checked on the expressions: the Jacobian
+/// of [g; y] in w does not depend on w; the original model's horizon claims nothing.
+#[test]
+fn lti_forms_agree_and_constant_derivatives_hold() {
+    use casadi_ffi::{Expr, Sx};
+    use mpc_compare::nlp::controller::constant_derivative_options;
+    use mpc_compare::nlp::horizon::{Horizon, LtiForm, Transcription};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let cache = tempfile::tempdir().unwrap();
+    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
+            .unwrap();
+    let ss = study::steady_state("alkylation").unwrap();
+    let run = |form: LtiForm| {
+        let mut s = study::setup(
+            &plant,
+            &dist,
+            "subspace",
+            "mpc",
+            Some(3),
+            &ss,
+            Some(&train),
+            cache.path(),
+        )
+        .unwrap();
+        s.options.horizon = 5;
+        s.options.lti_form = form;
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let (c, sp) = (run(LtiForm::Condensed), run(LtiForm::Sparse));
+    assert_eq!(c.failures + sp.failures, 0);
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1.0);
+    assert!(
+        rel(c.accumulated_objective, sp.accumulated_objective) < 1e-6,
+        "{} vs {}",
+        c.accumulated_objective,
+        sp.accumulated_objective
+    );
+    for (a, b) in c.steps.iter().zip(&sp.steps) {
+        for (x, y) in a.u.iter().zip(&b.u) {
+            assert!(rel(*x, *y) < 1e-6, "inputs {:?} vs {:?}", a.u, b.u);
+        }
+    }
+    // The constant-derivative claim, per form, checked on the horizon's expressions.
+    let s = study::setup(
+        &plant,
+        &dist,
+        "subspace",
+        "mpc",
+        Some(1),
+        &ss,
+        Some(&train),
+        cache.path(),
+    )
+    .unwrap();
+    let bounds = plant.input_bounds();
+    for form in [LtiForm::Condensed, LtiForm::Sparse] {
+        let h =
+            Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, Transcription::Auto, form).unwrap();
+        let o = constant_derivative_options(&h, &s.objective, &plant).unwrap();
+        for key in [
+            "ipopt.jac_c_constant",
+            "ipopt.jac_d_constant",
+            "ipopt.hessian_constant",
+        ] {
+            assert!(o.get(key).is_some(), "{form:?}: {key} not set");
+        }
+        let fun = h.expr.function().unwrap();
+        let (w, p) = (
+            Sx::sym("w", h.nw, 1).unwrap(),
+            Sx::sym("p", h.np, 1).unwrap(),
+        );
+        let out = fun.call(&[&w, &p]).unwrap();
+        let gy = Sx::vertcat(&out).unwrap();
+        assert!(
+            !gy.jacobian(&w).unwrap().depends_on(&w).unwrap(),
+            "{form:?}"
+        );
+    }
+    let original = study::setup(
+        &plant,
+        &dist,
+        "original",
+        "mpc",
+        Some(1),
+        &ss,
+        None,
+        cache.path(),
+    )
+    .unwrap();
+    let h = Horizon::build(&original.model, 2, 120.0, 3, &bounds).unwrap();
+    let o = constant_derivative_options(&h, &original.objective, &plant).unwrap();
+    assert!(o.get("ipopt.jac_c_constant").is_none());
 }

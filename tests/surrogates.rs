@@ -168,7 +168,7 @@ fn same_seed_gives_identical_surrogate_files() {
 /// points, for TPWL and POD-TPWL with several points.
 #[test]
 fn mx_and_sx_transcriptions_of_tpwl_horizons_agree() {
-    use mpc_compare::nlp::horizon::{Horizon, PredictionModel, Transcription};
+    use mpc_compare::nlp::horizon::{Horizon, LtiForm, PredictionModel, Transcription};
     let plant = Alkylation;
     let data = short_data();
     let tpwl = Tpwl::fit(&plant, &data, 3).unwrap();
@@ -183,7 +183,8 @@ fn mx_and_sx_transcriptions_of_tpwl_horizons_agree() {
             bounded: false,
         };
         let bounds = models::PlantInfo::input_bounds(&plant);
-        let build = |t| Horizon::build_with(&model, 4, 120.0, 3, &bounds, t).unwrap();
+        let build =
+            |t| Horizon::build_with(&model, 4, 120.0, 3, &bounds, t, LtiForm::default()).unwrap();
         let (sx, mx) = (build(Transcription::Sx), build(Transcription::Mx));
         assert!(matches!(
             sx.expr,

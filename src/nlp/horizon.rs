@@ -5,7 +5,9 @@
 //!   collocation ([`super::collocation`]), w blocks [u~_k, Z~_k1..Z~_kd], x_{k+1} = Z_kd,
 //!   p = x_0; scalar SX graphs, except for models made of dense blended affine pieces
 //!   (POD-TPWL, see [`NlpModel::affine_pieces`]), transcribed with matrix-valued MX operations;
-//! - the subspace LTI model: w blocks [u~_k, x_{k+1}], p = the state estimate x_0;
+//! - the subspace LTI model, condensed by default ([`LtiForm`]): w blocks [u~_k], the states
+//!   eliminated by x_{k+1} = A x_k + B u_k inside the expressions; or sparse: w blocks
+//!   [u~_k, x_{k+1}] with the dynamics as equality constraints; p = the state estimate x_0;
 //! - the multi-step NN: w blocks [u~_k], y_1..y_N = NN(past window, u_0..u_{N-1}) in one call,
 //!   p = the past window (u and y of the last N_past samples, without u_0) and y_0.
 //!
@@ -15,6 +17,7 @@
 use anyhow::{bail, Result};
 use casadi_ffi::{Expr, Mx, Sx};
 use models::{DynPlant, PlantFunctions};
+use serde::{Deserialize, Serialize};
 
 use super::collocation::derivative_matrix;
 use super::state_scale;
@@ -67,6 +70,60 @@ pub enum Transcription {
     Auto,
     Sx,
     Mx,
+}
+
+/// How the subspace LTI model enters the NLP.
+///
+/// Measured (`solve --model subspace --lti condensed|sparse`, whole closed loops, mean s per
+/// step): BSM1 (order 48, 2 inputs; dense A, so the sparse form's KKT systems carry 48 x 48
+/// blocks per interval) MPC 0.300 -> 0.048, EMPC 0.268 -> 0.055 condensed; alkylation
+/// (order 2, 7 inputs) MPC 0.009 -> 0.015, EMPC 0.005 -> 0.007 condensed (the condensed
+/// Hessian couples all 105 inputs). Hence `Auto`: condensed when the order exceeds the number
+/// of inputs. Both forms describe the same optimisation problem (same accumulated objectives;
+/// `tests/controllers.rs` checks the first tracking step, a convex QP, agrees).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LtiForm {
+    /// Condensed when the model has more states than inputs, sparse otherwise.
+    #[default]
+    Auto,
+    /// w = the inputs only; predicted states are expressions of x_0 and the inputs.
+    Condensed,
+    /// w = inputs and states; x_{k+1} = A x_k + B u_k as equality constraints.
+    Sparse,
+}
+
+impl LtiForm {
+    pub const NAMES: [&'static str; 3] = ["auto", "condensed", "sparse"];
+
+    /// `Auto` resolved for a model of `order` states and `inputs` inputs.
+    pub fn resolve(self, order: usize, inputs: usize) -> Self {
+        match self {
+            LtiForm::Auto if order > inputs => LtiForm::Condensed,
+            LtiForm::Auto => LtiForm::Sparse,
+            other => other,
+        }
+    }
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "auto" => Ok(LtiForm::Auto),
+            "condensed" => Ok(LtiForm::Condensed),
+            "sparse" => Ok(LtiForm::Sparse),
+            other => bail!(
+                "unknown LTI transcription '{other}' (expected one of: {})",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LtiForm::Auto => "auto",
+            LtiForm::Condensed => "condensed",
+            LtiForm::Sparse => "sparse",
+        }
+    }
 }
 
 /// The model a controller predicts with.
@@ -142,9 +199,12 @@ pub struct Horizon {
     pub u_scale: Vec<f64>,
     /// Scale of the predicted states inside each block after the input (for initial guesses).
     pub state_scale: Vec<f64>,
-    /// Length of the per-interval state part of a block (0 for the NN).
+    /// Length of the per-interval state part of a block (0 for the NN and the condensed LTI).
     pub states_per_block: usize,
     pub np: usize,
+    /// True when g and every y are affine in w (the LTI model): the constraint Jacobian is
+    /// constant, and so is the Hessian of a quadratic objective.
+    pub affine: bool,
 }
 
 fn input_scale(lo: &[f64], hi: &[f64]) -> Vec<f64> {
@@ -163,10 +223,19 @@ impl Horizon {
         degree: usize,
         u_bounds: &(Vec<f64>, Vec<f64>),
     ) -> Result<Self> {
-        Self::build_with(model, n, ts, degree, u_bounds, Transcription::Auto)
+        Self::build_with(
+            model,
+            n,
+            ts,
+            degree,
+            u_bounds,
+            Transcription::Auto,
+            LtiForm::default(),
+        )
     }
 
-    /// [`Horizon::build`] with a chosen transcription of blended-affine models.
+    /// [`Horizon::build`] with a chosen transcription of blended-affine models and of the LTI
+    /// model.
     pub fn build_with(
         model: &PredictionModel,
         n: usize,
@@ -174,6 +243,7 @@ impl Horizon {
         degree: usize,
         u_bounds: &(Vec<f64>, Vec<f64>),
         transcription: Transcription,
+        lti_form: LtiForm,
     ) -> Result<Self> {
         if n == 0 {
             bail!("the horizon must have at least one interval");
@@ -237,13 +307,18 @@ impl Horizon {
             }
             PredictionModel::Lti(m) => {
                 let nx = m.model.lti.order();
-                let block = nu + nx;
+                let lti_form = lti_form.resolve(nx, nu);
+                let states_per_block = match lti_form {
+                    LtiForm::Condensed => 0,
+                    _ => nx,
+                };
+                let block = nu + states_per_block;
                 let (expr, ng, ny) = if nx >= LTI_MX_ORDER {
-                    let s = lti_symbolic::<Mx>(&m.model, n, &u_scale)?;
+                    let s = lti_symbolic::<Mx>(&m.model, n, &u_scale, lti_form)?;
                     let (ng, ny) = (s.g.rows(), s.y[0].rows());
                     (HorizonExpr::Mx(s), ng, ny)
                 } else {
-                    let s = lti_symbolic::<Sx>(&m.model, n, &u_scale)?;
+                    let s = lti_symbolic::<Sx>(&m.model, n, &u_scale, lti_form)?;
                     let (ng, ny) = (s.g.rows(), s.y[0].rows());
                     (HorizonExpr::Sx(s), ng, ny)
                 };
@@ -251,8 +326,8 @@ impl Horizon {
                 for _ in 0..n {
                     lbw.extend(&u_lo);
                     ubw.extend(&u_hi);
-                    lbw.extend(vec![f64::NEG_INFINITY; nx]);
-                    ubw.extend(vec![f64::INFINITY; nx]);
+                    lbw.extend(vec![f64::NEG_INFINITY; states_per_block]);
+                    ubw.extend(vec![f64::INFINITY; states_per_block]);
                 }
                 Ok(Horizon {
                     nw: n * block,
@@ -264,9 +339,10 @@ impl Horizon {
                     block,
                     n,
                     u_scale,
-                    state_scale: vec![1.0; nx],
-                    states_per_block: nx,
+                    state_scale: vec![1.0; states_per_block],
+                    states_per_block,
                     np: nx,
+                    affine: true,
                 })
             }
             PredictionModel::Nn(m) => {
@@ -321,6 +397,7 @@ impl Horizon {
                     state_scale: vec![],
                     states_per_block: 0,
                     np,
+                    affine: false,
                 })
             }
         }
@@ -389,8 +466,9 @@ impl Horizon {
         Ok(w)
     }
 
-    /// An initial guess for the subspace LTI model: its states simulated from `x0` with the
-    /// constant physical input `u`, so the dynamics hold exactly at the start.
+    /// An initial guess for the subspace LTI model: the constant physical input `u` and, in the
+    /// sparse form, the states simulated from `x0` with it, so the dynamics hold exactly at
+    /// the start.
     pub fn lti_guess(
         &self,
         m: &crate::surrogate::subspace::SubspaceModel,
@@ -405,10 +483,12 @@ impl Horizon {
         let mut w = Vec::with_capacity(self.n * self.block);
         for _ in 0..self.n {
             w.extend((0..u.len()).map(|j| u[j] / self.u_scale[j]));
-            let ax = lti.a.mul_vec(&x);
-            let bu = lti.b.mul_vec(&us);
-            x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
-            w.extend_from_slice(&x);
+            if self.states_per_block > 0 {
+                let ax = lti.a.mul_vec(&x);
+                let bu = lti.b.mul_vec(&us);
+                x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
+                w.extend_from_slice(&x);
+            }
         }
         w
     }
@@ -434,17 +514,23 @@ impl Horizon {
 /// at a similar time per step; alkylation (order 2) 0.008 s per step in SX, 0.012 s in MX.
 pub const LTI_MX_ORDER: usize = 10;
 
-/// The LTI horizon: w blocks [u~_k, x_{k+1}], x_{k+1} = A x_k + B us_k as constraints,
-/// y_k = y_ref + y_scale .* (C x_k + D us_k), us = (u - u_ref) / u_scale.
+/// The LTI horizon, y_k = y_ref + y_scale .* (C x_k + D us_k), us = (u - u_ref) / u_scale:
+/// sparse, w blocks [u~_k, x_{k+1}] with x_{k+1} = A x_k + B us_k as constraints; condensed,
+/// w blocks [u~_k] and x_{k+1} = A x_k + B us_k substituted (no constraints).
 fn lti_symbolic<E: Expr>(
     model: &crate::surrogate::subspace::SubspaceModel,
     n: usize,
     u_scale: &[f64],
+    form: LtiForm,
 ) -> Result<Symbolic<E>> {
     let lti = &model.lti;
     let nx = lti.order();
     let nu = u_scale.len();
-    let block = nu + nx;
+    let form = form.resolve(nx, nu);
+    let block = match form {
+        LtiForm::Condensed => nu,
+        _ => nu + nx,
+    };
     let w = E::sym("w", n * block, 1)?;
     let p = E::sym("x0", nx, 1)?;
     let usc = E::column(u_scale);
@@ -464,15 +550,25 @@ fn lti_symbolic<E: Expr>(
         let uk = w.rows_range(base..base + nu)? * usc.clone();
         let us = (uk.clone() - uref.clone()) * uinv.clone();
         y.push(yref.clone() + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc.clone());
-        let next = w.rows_range(base + nu..base + block)?;
-        g.push(next.clone() - (a.mtimes(&xk)? + b.mtimes(&us)?));
-        xk = next;
+        let dynamics = a.mtimes(&xk)? + b.mtimes(&us)?;
+        xk = match form {
+            LtiForm::Condensed => dynamics,
+            _ => {
+                let next = w.rows_range(base + nu..base + block)?;
+                g.push(next.clone() - dynamics);
+                next
+            }
+        };
         us_last = Some(us);
         u.push(uk);
     }
     let us = us_last.expect("n >= 1");
     y.push(yref + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc);
-    let g = E::vertcat(&g)?;
+    let g = if g.is_empty() {
+        E::zeros(0, 1)?
+    } else {
+        E::vertcat(&g)?
+    };
     Ok(Symbolic { w, p, u, y, g })
 }
 
@@ -669,6 +765,7 @@ fn collocation_horizon(
         state_scale,
         states_per_block: degree * nx,
         np: nx,
+        affine: false,
     }
 }
 

@@ -14,7 +14,7 @@ use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
-use crate::nlp::horizon::{Horizon, PredictionModel};
+use crate::nlp::horizon::{Horizon, PredictionModel, Transcription};
 use crate::surrogate::linalg::Matrix;
 use crate::surrogate::pod::PodBasis;
 use crate::surrogate::subspace::SubspaceModel;
@@ -218,12 +218,14 @@ pub fn run(
     if steps == 0 {
         bail!("the closed loop needs at least one step");
     }
-    let horizon = Horizon::build(
+    let horizon = Horizon::build_with(
         &model,
         options.horizon,
         ts,
         options.degree,
         &plant.input_bounds(),
+        Transcription::Auto,
+        options.lti_form,
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
     let build_seconds = ctrl.build_seconds;
