@@ -26,6 +26,10 @@ pub struct Options {
     /// "casadi-python": solve each row's first-step NLP with scripts/crosscheck_casadi.py too.
     pub baseline: Option<String>,
     pub out: PathBuf,
+    /// Extra IPOPT/CasADi options for every row's solvers (cold, warm and retry).
+    pub ipopt: Vec<(String, casadi_ffi::OptValue)>,
+    /// Compiled NLP functions ([`crate::nlp::compiled`], cached in `<out>/cache/compiled`).
+    pub jit: bool,
 }
 
 /// One benchmarked row.
@@ -71,6 +75,15 @@ fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::Nlp
         );
     }
     crate::crosscheck::load_result(out)
+}
+
+/// " Extra options: k=v, ..." for the notes (empty without extra options).
+fn extra_options_note(extra: &[(String, casadi_ffi::OptValue)]) -> String {
+    if extra.is_empty() {
+        return String::new();
+    }
+    let kv: Vec<String> = extra.iter().map(|(k, v)| format!("{k}={v:?}")).collect();
+    format!(" Extra options on every row: {}.", kv.join(", "))
 }
 
 /// Run the benchmark; writes `bench.md`, `bench.csv`, `bench.json` into `out`.
@@ -140,6 +153,14 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     &cache,
                 )?;
                 setup.export = opts.baseline.as_ref().map(|_| (export.clone(), 0));
+                for (key, value) in &opts.ipopt {
+                    setup.options.ipopt.insert(key, value.clone());
+                }
+                if opts.jit {
+                    setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
+                        &cache.join("compiled"),
+                    ));
+                }
                 let bar = progress.run_bar(steps, format!("{name} {model} {ctrl}"));
                 let t = Instant::now();
                 let res = closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))?;
@@ -239,9 +260,16 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
              column) and every step only solves. The CasADi-Python baseline solves the row's \
              exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
-             same run.",
+             same run.{}{}",
             Provenance::collect().machine.cpus,
-            std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into())
+            std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+            extra_options_note(&opts.ipopt),
+            if opts.jit {
+                " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
+                 unless the library was cached."
+            } else {
+                ""
+            }
         )],
     };
     table.write(&opts.out, "bench")?;
@@ -250,6 +278,8 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
         &serde_json::json!({
             "schema": "mpc-compare/bench/v1",
             "provenance": Provenance::collect(),
+            "extra_options": opts.ipopt.iter().map(|(k, v)| (k.clone(), format!("{v:?}"))).collect::<std::collections::BTreeMap<_, _>>(),
+            "compiled_functions": opts.jit,
             "rows": rows,
         }),
     )?;

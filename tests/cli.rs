@@ -491,14 +491,15 @@ fn unknown_backend_lists_valid_names() {
     assert_eq!(one_line_error(&err), expected);
 }
 
-/// `solve --jit` compiles the NLP functions (CasADi JIT, gcc -O1) and gives the same closed
-/// loop as the interpreted functions; with another backend it is a one-line error.
+/// `solve --jit` evaluates the NLP functions from compiled C code and gives the same closed
+/// loop as the interpreted functions; the library is compiled on the first run and loaded from
+/// <out-dir>/compiled/ on the second; with another backend it is a one-line error.
 #[test]
 fn jit_gives_the_same_closed_loop() {
     let dir = tempfile::tempdir().unwrap();
     let mut objectives = Vec::new();
-    for jit in [false, true] {
-        let out = dir.path().join(format!("jit-{jit}.json"));
+    for (run_no, jit) in [false, true, true].into_iter().enumerate() {
+        let out = dir.path().join(format!("jit-{run_no}.json"));
         let mut args = vec![
             "solve",
             "--plant",
@@ -519,20 +520,31 @@ fn jit_gives_the_same_closed_loop() {
         }
         let (code, _, err) = run(&args);
         assert_eq!(code, 0, "{err}");
+        assert_eq!(
+            err.contains("compiling the NLP functions"),
+            run_no == 1,
+            "run {run_no}: {err}"
+        );
         let doc: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-        let recorded = &doc["controller_options"]["ipopt"]["jit"];
+        let recorded = &doc["controller_options"]["compile"];
         if jit {
-            assert_eq!(recorded, true);
+            assert_eq!(recorded["flags"][0], "-O1");
         } else {
             assert!(recorded.is_null(), "{recorded}");
         }
         objectives.push(doc["result"]["accumulated_objective"].as_f64().unwrap());
     }
-    assert!(
-        (objectives[0] - objectives[1]).abs() <= 1e-9 * objectives[0].abs(),
-        "{objectives:?}"
-    );
+    let libs = std::fs::read_dir(dir.path().join("compiled"))
+        .unwrap()
+        .count();
+    assert_eq!(libs, 1, "one cached library");
+    for o in &objectives[1..] {
+        assert!(
+            (objectives[0] - o).abs() <= 1e-9 * objectives[0].abs(),
+            "{objectives:?}"
+        );
+    }
     let (code, _, err) = run(&[
         "solve",
         "--plant",

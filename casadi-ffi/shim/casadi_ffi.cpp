@@ -585,6 +585,26 @@ int cffi_function_save(const cffi_function *f, const char *path) {
 int cffi_function_load(const char *path, cffi_function **out) {
   return guard([&] { *out = new cffi_function{Function::load(path)}; });
 }
+int cffi_nlpsol_codegen(const cffi_function *solver, const char *name, char **out) {
+  return guard([&] {
+    require(solver != nullptr && name != nullptr, "null argument");
+    // What Function::generate_dependencies writes (the oracle "nlp" and its derivative
+    // functions nlp_f, nlp_grad_f, nlp_jac_g, nlp_hess_l, ...), as a string instead of a file
+    // in the working directory.
+    casadi::CodeGenerator gen(name);
+    gen.add(solver->v.oracle());
+    for (const std::string &fname : solver->v.get_function()) gen.add(solver->v.get_function(fname));
+    *out = dup_string(gen.dump());
+  });
+}
+int cffi_nlpsol_library(const char *name, const char *solver, const char *library,
+                        const cffi_dict *opts, cffi_function **out) {
+  return guard([&] {
+    require(name != nullptr && solver != nullptr && library != nullptr, "null argument");
+    *out = new cffi_function{
+        casadi::nlpsol(name, solver, std::string(library), opts ? opts->v : Dict())};
+  });
+}
 int cffi_function_stats_json(const cffi_function *f, char **out) {
   return guard([&] {
     std::ostringstream os;

@@ -152,6 +152,11 @@ int cffi_function_map(const cffi_function *f, int64_t n, const char *paralleliza
                       cffi_function **out);
 int cffi_function_save(const cffi_function *f, const char *path);
 int cffi_function_load(const char *path, cffi_function **out);
+/* The C code of an nlpsol's oracle and derivative functions (as generate_dependencies). */
+int cffi_nlpsol_codegen(const cffi_function *solver, const char *name, char **out);
+/* nlpsol(name, solver, library, opts): the NLP functions loaded from a compiled library. */
+int cffi_nlpsol_library(const char *name, const char *solver, const char *library,
+                        const cffi_dict *opts, cffi_function **out);
 /* Statistics of the last evaluation (e.g. an NLP solve), as a JSON object. */
 int cffi_function_stats_json(const cffi_function *f, char **out);
 int cffi_function_repr(const cffi_function *f, char **out);

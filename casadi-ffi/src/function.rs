@@ -20,7 +20,7 @@ pub struct Function {
     _not_send: std::marker::PhantomData<*const ()>,
 }
 
-fn take_string(status: i32, p: *mut c_char) -> Result<String> {
+pub(crate) fn take_string(status: i32, p: *mut c_char) -> Result<String> {
     check(status)?;
     // Safety: on success p is a malloc'ed NUL-terminated string owned by us.
     let s = unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned();

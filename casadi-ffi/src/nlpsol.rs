@@ -15,6 +15,7 @@ use crate::error::{invalid, Result};
 use crate::expr::{cstring, Expr};
 use crate::function::Function;
 use crate::options::Options;
+use crate::sys;
 
 /// The symbolic problem: decision variables `x`, objective `f` (1x1), constraints `g`, parameters `p`.
 pub struct Nlp<'a, E: Expr> {
@@ -250,6 +251,46 @@ impl NlpSolver {
             idx_out,
             options,
         })
+    }
+
+    /// The C code of this solver's NLP functions (the oracle `nlp` and its derivatives
+    /// `nlp_f`, `nlp_grad_f`, `nlp_jac_g`, `nlp_hess_l`, ...), what CasADi's
+    /// `generate_dependencies` writes; `name` must be a C identifier. Compiled into a shared
+    /// library, it is loaded by [`NlpSolver::from_library`].
+    pub fn generate_code(&self, name: &str) -> Result<String> {
+        let cname = cstring(name)?;
+        let mut out = std::ptr::null_mut();
+        // Safety: live handle, NUL-terminated name, out-pointer.
+        let s = unsafe { sys::cffi_nlpsol_codegen(self.func.raw(), cname.as_ptr(), &mut out) };
+        crate::function::take_string(s, out)
+    }
+
+    /// `nlpsol(name, solver, library, options)`: the NLP functions loaded from a shared library
+    /// compiled from [`NlpSolver::generate_code`]. `error_on_fail` is forced to false.
+    pub fn from_library(
+        name: &str,
+        solver: &str,
+        library: &Path,
+        options: &Options,
+    ) -> Result<Self> {
+        let options = options.clone().set("error_on_fail", false);
+        let cname = cstring(name)?;
+        let csolver = cstring(solver)?;
+        let clib = cstring(&library.to_string_lossy())?;
+        let raw = options.to_raw()?;
+        let mut out = std::ptr::null_mut();
+        // Safety: NUL-terminated strings and a dict that outlive the call, out-pointer.
+        let s = unsafe {
+            sys::cffi_nlpsol_library(
+                cname.as_ptr(),
+                csolver.as_ptr(),
+                clib.as_ptr(),
+                raw.as_ptr(),
+                &mut out,
+            )
+        };
+        let func = Function::from_status(s, out)?;
+        Self::from_function(func, options)
     }
 
     /// Load a solver saved with [`NlpSolver::save`].

@@ -15,6 +15,7 @@ use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
 use super::backend::{Backend, Solver};
+use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, Symbolic};
 
 /// Which controller.
@@ -65,19 +66,6 @@ impl Objective {
     }
 }
 
-/// CasADi JIT options for the NLP functions (`solve --jit`): the system gcc through CasADi's
-/// "shell" compiler at -O1 (measured: -O0 compiles 2.6x faster and gains nothing; -O1 on the NN
-/// MPC step 0.072 -> 0.032 s per solve after a 31 s compile).
-pub fn jit_options() -> Options {
-    Options::new()
-        .set("jit", true)
-        .set("compiler", "shell")
-        .set(
-            "jit_options",
-            Options::new().set("flags", vec!["-O1".to_string()]),
-        )
-}
-
 /// Iteration limit of warm-started solves: a warm solve that has not converged by then is
 /// retried cold (see [`Controller::step`]) instead of running to the cold limit of 500.
 pub const WARM_MAX_ITER: i64 = 100;
@@ -101,6 +89,9 @@ pub struct ControllerOptions {
     /// Which IPOPT solves the NLPs (CasADi's nlpsol by default).
     #[serde(default)]
     pub backend: Backend,
+    /// Evaluate the NLP functions from compiled C code (cached on disk; casadi backend only).
+    #[serde(default)]
+    pub compile: Option<CompileSettings>,
     /// How the subspace LTI model is transcribed (by default condensed when it has more states
     /// than inputs).
     #[serde(default)]
@@ -137,6 +128,7 @@ impl ControllerOptions {
             warm_duals: true,
             backend: Backend::Casadi,
             lti_form: LtiForm::Auto,
+            compile: None,
         }
     }
 }
@@ -182,6 +174,8 @@ pub struct Controller {
     backend: Backend,
     /// Options of the retry after a failed warm solve (built on first use).
     retry_options: Options,
+    /// The compiled NLP functions the solvers use, if any.
+    library: Option<std::path::PathBuf>,
     retry: Option<Solver>,
     pub build_seconds: f64,
 }
@@ -203,9 +197,21 @@ impl Controller {
             ipopt: opts.ipopt.clone().merged(&constant),
             ..opts.clone()
         };
-        let (cold, warm, nlp_fun) = match &horizon.expr {
+        if opts.compile.is_some() && opts.backend != Backend::Casadi {
+            bail!("compiled NLP functions (--jit) apply to the casadi backend only");
+        }
+        let (mut cold, mut warm, nlp_fun) = match &horizon.expr {
             HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts)?,
             HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts)?,
+        };
+        let library = match (&opts.compile, &cold) {
+            (Some(settings), Solver::Casadi(interpreted)) => {
+                let lib = compiled::library(interpreted, settings)?;
+                cold = Solver::Casadi(compiled::solver("mpc_cold", &lib, cold.options())?);
+                warm = Solver::Casadi(compiled::solver("mpc_warm", &lib, warm.options())?);
+                Some(lib)
+            }
+            _ => None,
         };
         let nlp_kind = match &horizon.expr {
             HorizonExpr::Sx(_) => "SX",
@@ -241,6 +247,7 @@ impl Controller {
             backend: opts.backend,
             retry_options: retry_options(opts),
             retry: None,
+            library,
             build_seconds: started.elapsed().as_secs_f64(),
         })
     }
@@ -311,13 +318,18 @@ impl Controller {
             // the same shifted primal and dual point with the monotone barrier strategy and
             // the cold iteration limit; its iterations and time are added to the step's.
             if self.retry.is_none() {
-                self.retry = Some(Solver::from_function(
-                    self.backend,
-                    &self.nlp_fun,
-                    self.nlp_kind,
-                    "mpc_retry",
-                    &self.retry_options,
-                )?);
+                self.retry = Some(match &self.library {
+                    Some(lib) => {
+                        Solver::Casadi(compiled::solver("mpc_retry", lib, &self.retry_options)?)
+                    }
+                    None => Solver::from_function(
+                        self.backend,
+                        &self.nlp_fun,
+                        self.nlp_kind,
+                        "mpc_retry",
+                        &self.retry_options,
+                    )?,
+                });
             }
             let retry = self.retry.as_ref().expect("built above");
             let first = sol;

@@ -5,6 +5,7 @@
 //! driven from Rust, [`casadi_ffi::debian_ipopt`]).
 pub mod backend;
 pub mod collocation;
+pub mod compiled;
 pub mod controller;
 pub mod horizon;
 pub mod steady_state;
