@@ -259,7 +259,11 @@ pub fn run(
             }
             if let PredictionModel::Lti(m) = &model {
                 guess = ctrl.horizon.lti_guess(&m.model, &p, &u_guess);
-                guess_kind = "model simulated from the state estimate".into();
+                guess_kind = if ctrl.horizon.states_per_block > 0 {
+                    "model simulated from the state estimate".into()
+                } else {
+                    "steady input repeated (condensed LTI: no state variables)".into()
+                };
             }
         }
         let outcome = ctrl
