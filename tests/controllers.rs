@@ -33,6 +33,18 @@ fn setup<'a>(
     s
 }
 
+/// The study's alkylation training data, generated into `dir` (the surrogates are fitted on it).
+fn study_training_data(
+    plant: &Alkylation,
+    dist: &ConstantDisturbance,
+    dir: &std::path::Path,
+) -> mpc_compare::data::DataSet {
+    let spec = mpc_compare::data::DataSpec::study(plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(plant, dist, &spec, dir, false, |_, _| {}).unwrap();
+    train
+}
+
 /// STUDY.md: u_s = (1, 1, 1, -1, -0.86, 1, 1) and y_s = 5526 (within 0.01 and 1, the issue's
 /// tolerances; the spec's independent optimum is u_Q5 = -0.8624, C_C4 = 5526.00).
 #[test]
@@ -179,10 +191,7 @@ fn closed_loop_steps_match_stored_reference() {
     let path =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/regression_alkylation.json");
     let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
-    let (train, _) =
-        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
-            .unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
     let ss = study::steady_state("alkylation").unwrap();
     let mut got = serde_json::Map::new();
     for model in ["original", "pod-tpwl-3", "subspace", "nn"] {
@@ -281,10 +290,7 @@ fn lti_forms_agree_and_constant_derivatives_hold() {
     let plant = Alkylation;
     let dist = ConstantDisturbance(vec![]);
     let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
-    let (train, _) =
-        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
-            .unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
     let ss = study::steady_state("alkylation").unwrap();
     let run = |form: LtiForm| {
         let mut s = study::setup(

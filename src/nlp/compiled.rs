@@ -8,10 +8,11 @@
 //! a second run of the same NLP (same model, horizon, scaling) loads it without compiling; the
 //! cold, warm and retry solvers of one controller share one library.
 //!
-//! Measured (session 3, CasADi's own JIT, the same code and flags): alkylation NN MPC step
-//! 0.072 -> 0.032 s with functions 56 % -> 13 % of the solve, after a 31 s compile; the
-//! scalar TPWL/POD-TPWL graphs take minutes to compile (alkylation POD-TPWL-3: 319 s at -O1).
-//! With the cache that compile is paid once per NLP, not once per run.
+//! Measured (`solve --plant alkylation --model nn --controller mpc --jit`, 20 steps): 0.0182 s
+//! per step against 0.0352 interpreted, same objective; the first run compiles 7 MB of C in
+//! 29 s (build 32.1 s), the second loads the library (build 2.6 s). The scalar graphs of the
+//! collocation models are much larger (alkylation original MPC 14.5 MB, 132 s; TPWL-3 57 MB),
+//! so compiling stays opt-in.
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
