@@ -96,12 +96,13 @@ pub enum LtiForm {
 impl LtiForm {
     pub const NAMES: [&'static str; 3] = ["auto", "condensed", "sparse"];
 
-    /// `Auto` resolved for a model of `order` states and `inputs` inputs.
-    pub fn resolve(self, order: usize, inputs: usize) -> Self {
+    /// Whether a model of `order` states and `inputs` inputs is condensed (`Auto`: when the
+    /// order exceeds the inputs).
+    pub fn condenses(self, order: usize, inputs: usize) -> bool {
         match self {
-            LtiForm::Auto if order > inputs => LtiForm::Condensed,
-            LtiForm::Auto => LtiForm::Sparse,
-            other => other,
+            LtiForm::Auto => order > inputs,
+            LtiForm::Condensed => true,
+            LtiForm::Sparse => false,
         }
     }
 
@@ -307,18 +308,15 @@ impl Horizon {
             }
             PredictionModel::Lti(m) => {
                 let nx = m.model.lti.order();
-                let lti_form = lti_form.resolve(nx, nu);
-                let states_per_block = match lti_form {
-                    LtiForm::Condensed => 0,
-                    _ => nx,
-                };
+                let condensed = lti_form.condenses(nx, nu);
+                let states_per_block = if condensed { 0 } else { nx };
                 let block = nu + states_per_block;
                 let (expr, ng, ny) = if nx >= LTI_MX_ORDER {
-                    let s = lti_symbolic::<Mx>(&m.model, n, &u_scale, lti_form)?;
+                    let s = lti_symbolic::<Mx>(&m.model, n, &u_scale, condensed)?;
                     let (ng, ny) = (s.g.rows(), s.y[0].rows());
                     (HorizonExpr::Mx(s), ng, ny)
                 } else {
-                    let s = lti_symbolic::<Sx>(&m.model, n, &u_scale, lti_form)?;
+                    let s = lti_symbolic::<Sx>(&m.model, n, &u_scale, condensed)?;
                     let (ng, ny) = (s.g.rows(), s.y[0].rows());
                     (HorizonExpr::Sx(s), ng, ny)
                 };
@@ -521,16 +519,12 @@ fn lti_symbolic<E: Expr>(
     model: &crate::surrogate::subspace::SubspaceModel,
     n: usize,
     u_scale: &[f64],
-    form: LtiForm,
+    condensed: bool,
 ) -> Result<Symbolic<E>> {
     let lti = &model.lti;
     let nx = lti.order();
     let nu = u_scale.len();
-    let form = form.resolve(nx, nu);
-    let block = match form {
-        LtiForm::Condensed => nu,
-        _ => nu + nx,
-    };
+    let block = if condensed { nu } else { nu + nx };
     let w = E::sym("w", n * block, 1)?;
     let p = E::sym("x0", nx, 1)?;
     let usc = E::column(u_scale);
@@ -551,13 +545,12 @@ fn lti_symbolic<E: Expr>(
         let us = (uk.clone() - uref.clone()) * uinv.clone();
         y.push(yref.clone() + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc.clone());
         let dynamics = a.mtimes(&xk)? + b.mtimes(&us)?;
-        xk = match form {
-            LtiForm::Condensed => dynamics,
-            _ => {
-                let next = w.rows_range(base + nu..base + block)?;
-                g.push(next.clone() - dynamics);
-                next
-            }
+        xk = if condensed {
+            dynamics
+        } else {
+            let next = w.rows_range(base + nu..base + block)?;
+            g.push(next.clone() - dynamics);
+            next
         };
         us_last = Some(us);
         u.push(uk);
