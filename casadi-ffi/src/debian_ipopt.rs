@@ -557,6 +557,12 @@ mod imp {
     }
 
     pub(super) fn solve(s: &DebianSolver, input: &NlpInput) -> Result<NlpSolution> {
+        // Debian's sequential MUMPS keeps global Fortran state: one problem's whole life at a
+        // time per process, from CreateIpoptProblem to FreeIpoptProblem (the guard is declared
+        // first, so it is dropped after the problem). Concurrent solves from test threads crashed
+        // in DMUMPS_LOAD_INIT; freeing a problem outside the lock while another thread solved
+        // crashed 1 run in 15 (segfault, or MPI_ABORT from DMUMPS_F77 "Instance Error 1").
+        let _one_at_a_time = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         let d = &*s.d;
         let (nx, ng) = (d.nx, d.ng);
         let mut x = filled(&input.x0, nx, 0.0, "x0")?;
@@ -615,9 +621,6 @@ mod imp {
             t_wall: BTreeMap::new(),
             n_call: BTreeMap::new(),
         };
-        // Debian's sequential MUMPS keeps global Fortran state: one solve at a time per process
-        // (concurrent solves from test threads crashed in DMUMPS_LOAD_INIT).
-        let _one_at_a_time = SOLVE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         let started = Instant::now();
         // Safety: every array has the length Ipopt expects (n or m); `st` outlives the call
         // and is only touched by the callbacks on this thread.
