@@ -9,8 +9,18 @@ export CARGO_TERM_COLOR=never
 bash scripts/setup.sh
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
-# The README's test command:
-cargo test --workspace --release
+# The README's test command. A test binary that exits 0 in the middle of its run (Debian's MPI
+# stub turns MUMPS' MPI_ABORT into exit status 0) would pass unseen: every binary that started
+# must also print its result line.
+mkdir -p target
+cargo test --workspace --release 2>&1 | tee target/ci-test.log
+started=$(grep -cE '^ +(Running|Doc-tests) ' target/ci-test.log)
+finished=$(grep -c '^test result: ' target/ci-test.log)
+if [ "$started" -ne "$finished" ]; then
+    echo "ci: $started test binaries started but $finished printed a result; see target/ci-test.log" >&2
+    exit 1
+fi
+echo "ci: all $finished test binaries reported a result"
 # Every cross-check (four NLP routes, simulator, identification) in its short form:
 bash scripts/crosscheck.sh --short --out target/ci-crosscheck
 # The README's main command in its quick form (output under target/ so the tree stays clean),
