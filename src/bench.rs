@@ -30,6 +30,8 @@ pub struct Options {
     pub ipopt: Vec<(String, casadi_ffi::OptValue)>,
     /// Compiled NLP functions ([`crate::nlp::compiled`], cached in `<out>/cache/compiled`).
     pub jit: bool,
+    /// How TPWL/POD-TPWL weights enter the NLPs.
+    pub weights: crate::nlp::horizon::WeightForm,
 }
 
 /// One benchmarked row.
@@ -156,6 +158,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 for (key, value) in &opts.ipopt {
                     setup.options.ipopt.insert(key, value.clone());
                 }
+                setup.options.weights = opts.weights;
                 if opts.jit {
                     setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
                         &cache.join("compiled"),
@@ -260,9 +263,10 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
              column) and every step only solves. The CasADi-Python baseline solves the row's \
              exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
-             same run.{}{}",
+             same run. TPWL/POD-TPWL weights: {}.{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+            opts.weights.name(),
             extra_options_note(&opts.ipopt),
             if opts.jit {
                 " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
@@ -280,6 +284,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "provenance": Provenance::collect(),
             "extra_options": opts.ipopt.iter().map(|(k, v)| (k.clone(), format!("{v:?}"))).collect::<std::collections::BTreeMap<_, _>>(),
             "compiled_functions": opts.jit,
+            "weights": opts.weights.name(),
             "rows": rows,
         }),
     )?;

@@ -147,6 +147,11 @@ struct SolveArgs {
     /// model has more states than inputs).
     #[arg(long, default_value = "auto")]
     lti: String,
+    /// Transcription of the TPWL/POD-TPWL weights: lifted (the relative distances as decision
+    /// variables with linear defining constraints), inline (the weights as expressions of the
+    /// states) or auto (lifted when the model has more than one piece).
+    #[arg(long, default_value = "auto")]
+    weights: String,
 }
 
 #[derive(clap::Args)]
@@ -177,6 +182,9 @@ struct BenchArgs {
     /// <out>/cache/compiled/).
     #[arg(long)]
     jit: bool,
+    /// Transcription of the TPWL/POD-TPWL weights, as `solve --weights`.
+    #[arg(long, default_value = "auto")]
+    weights: String,
 }
 
 #[derive(clap::Args)]
@@ -340,6 +348,7 @@ fn run(cli: Cli) -> Result<()> {
                 out: a.out,
                 ipopt: parse_ipopt_options(&a.ipopt)?,
                 jit: a.jit,
+                weights: mpc_compare::nlp::horizon::WeightForm::parse(&a.weights)?,
             })
             .map(|_| ())
         }
@@ -689,6 +698,7 @@ fn solve(a: SolveArgs) -> Result<()> {
         bail!("--jit applies to the casadi backend only");
     }
     let lti_form = mpc_compare::nlp::horizon::LtiForm::parse(&a.lti)?;
+    let weights = mpc_compare::nlp::horizon::WeightForm::parse(&a.weights)?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
         "full" => (true, true),
@@ -750,6 +760,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     }
     setup.options.backend = backend;
     setup.options.lti_form = lti_form;
+    setup.options.weights = weights;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

@@ -286,7 +286,7 @@ fn bsm1_economic_steady_state_converges() {
 fn lti_forms_agree_and_constant_derivatives_hold() {
     use casadi_ffi::{Expr, Sx};
     use mpc_compare::nlp::controller::constant_derivative_options;
-    use mpc_compare::nlp::horizon::{Horizon, LtiForm, Transcription};
+    use mpc_compare::nlp::horizon::{Forms, Horizon, LtiForm};
     let plant = Alkylation;
     let dist = ConstantDisturbance(vec![]);
     let cache = tempfile::tempdir().unwrap();
@@ -336,8 +336,11 @@ fn lti_forms_agree_and_constant_derivatives_hold() {
     .unwrap();
     let bounds = plant.input_bounds();
     for form in [LtiForm::Condensed, LtiForm::Sparse] {
-        let h =
-            Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, Transcription::Auto, form).unwrap();
+        let forms = Forms {
+            lti: form,
+            ..Forms::default()
+        };
+        let h = Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, forms).unwrap();
         let o = constant_derivative_options(&h, &s.objective, &plant).unwrap();
         for key in [
             "ipopt.jac_c_constant",

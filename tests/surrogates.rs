@@ -164,11 +164,15 @@ fn same_seed_gives_identical_surrogate_files() {
 }
 
 /// The MX transcription of blended-affine models (matrix products) and the SX one (scalar
-/// graph of the same equations) are the same NLP: residuals and outputs agree at random
-/// points, for TPWL and POD-TPWL with several points.
+/// graph of the same equations), each with the weights inline or lifted, are the same NLP:
+/// residuals and outputs agree at random trajectories, for TPWL and POD-TPWL with several
+/// points; the lifted forms' extra residuals (rho = L x + l0) vanish where the lifted values
+/// are computed from the states.
 #[test]
-fn mx_and_sx_transcriptions_of_tpwl_horizons_agree() {
-    use mpc_compare::nlp::horizon::{Horizon, LtiForm, PredictionModel, Transcription};
+fn transcriptions_of_tpwl_horizons_agree() {
+    use mpc_compare::nlp::horizon::{
+        Forms, Horizon, HorizonExpr, PredictionModel, Transcription, WeightForm,
+    };
     let plant = Alkylation;
     let data = short_data();
     let tpwl = Tpwl::fit(&plant, &data, 3).unwrap();
@@ -176,44 +180,78 @@ fn mx_and_sx_transcriptions_of_tpwl_horizons_agree() {
     let models: Vec<(&str, Box<dyn mpc_compare::nlp::horizon::NlpModel>)> =
         vec![("tpwl-3", Box::new(tpwl)), ("pod-tpwl-3", Box::new(pod))];
     let mut rng = mpc_compare::data::rng::Stream::new(7);
+    let (n, degree) = (4, 3);
     for (name, m) in models {
-        let x_nom = m.nominal().x;
+        let (nx, x_nom) = (m.nx(), m.nominal().x);
         let model = PredictionModel::Continuous {
             model: m,
             bounded: false,
         };
         let bounds = models::PlantInfo::input_bounds(&plant);
-        let build =
-            |t| Horizon::build_with(&model, 4, 120.0, 3, &bounds, t, LtiForm::default()).unwrap();
-        let (sx, mx) = (build(Transcription::Sx), build(Transcription::Mx));
-        assert!(matches!(
-            sx.expr,
-            mpc_compare::nlp::horizon::HorizonExpr::Sx(_)
-        ));
-        assert!(matches!(
-            mx.expr,
-            mpc_compare::nlp::horizon::HorizonExpr::Mx(_)
-        ));
-        let (fs, fm) = (sx.expr.function().unwrap(), mx.expr.function().unwrap());
-        for _ in 0..3 {
-            // States near the nominal point (where the weights are non-trivial), inputs in range.
-            let xg: Vec<f64> = x_nom
-                .iter()
-                .map(|v| v + 0.05 * (2.0 * rng.uniform() - 1.0) * v.abs().max(1.0))
-                .collect();
-            let u: Vec<f64> = (0..7).map(|_| 2.0 * rng.uniform() - 1.0).collect();
-            let mut w = sx.guess(&u, &xg).unwrap();
-            for v in w.iter_mut() {
-                *v *= 1.0 + 0.01 * (2.0 * rng.uniform() - 1.0);
-            }
-            let p: Vec<f64> = xg.iter().map(|v| v * 1.01).collect();
-            let (a, b) = (fs.eval(&[&w, &p]).unwrap(), fm.eval(&[&w, &p]).unwrap());
-            for o in 0..2 {
-                for (i, (va, vb)) in a[o].iter().zip(&b[o]).enumerate() {
+        let build = |transcription, weights| {
+            let forms = Forms {
+                transcription,
+                weights,
+                ..Forms::default()
+            };
+            Horizon::build_with(&model, n, 120.0, degree, &bounds, forms).unwrap()
+        };
+        let reference = build(Transcription::Sx, WeightForm::Inline);
+        assert!(matches!(reference.expr, HorizonExpr::Sx(_)));
+        assert!(reference.lift.is_none());
+        let fr = reference.expr.function().unwrap();
+        for (t, wf) in [
+            (Transcription::Mx, WeightForm::Inline),
+            (Transcription::Sx, WeightForm::Lifted),
+            (Transcription::Mx, WeightForm::Lifted),
+        ] {
+            let h = build(t, wf);
+            assert_eq!(matches!(h.expr, HorizonExpr::Mx(_)), t == Transcription::Mx);
+            let lifted = h.lift.as_ref().map_or(0, |l| l.l0.len());
+            assert_eq!(lifted, if wf == WeightForm::Lifted { 3 } else { 0 });
+            assert_eq!(h.nw, reference.nw + n * degree * lifted);
+            assert_eq!(h.ng, reference.ng + n * degree * lifted);
+            let fh = h.expr.function().unwrap();
+            for _ in 0..3 {
+                // States near the nominal point (where the weights are non-trivial), inputs in
+                // range.
+                let x: Vec<Vec<f64>> = (0..n * degree)
+                    .map(|_| {
+                        x_nom
+                            .iter()
+                            .map(|v| v + 0.05 * (2.0 * rng.uniform() - 1.0) * v.abs().max(1.0))
+                            .collect()
+                    })
+                    .collect();
+                let u: Vec<Vec<f64>> = (0..n)
+                    .map(|_| (0..7).map(|_| 2.0 * rng.uniform() - 1.0).collect())
+                    .collect();
+                let p: Vec<f64> = x[0].iter().map(|v| v * 1.01).collect();
+                let wr = reference.from_trajectory(&u, &x).unwrap();
+                let wh = h.from_trajectory(&u, &x).unwrap();
+                let (a, b) = (fr.eval(&[&wr, &p]).unwrap(), fh.eval(&[&wh, &p]).unwrap());
+                let close = |va: f64, vb: f64, what: &str| {
                     assert!(
                         (va - vb).abs() <= 1e-9 * va.abs().max(1.0),
-                        "{name} output {o}[{i}]: SX {va} vs MX {vb}"
-                    );
+                        "{name} {t:?} {wf:?} {what}: reference {va} vs {vb}"
+                    )
+                };
+                // g per interval: degree * nx collocation residuals, then (lifted) the
+                // degree * s lift residuals.
+                let per = degree * nx;
+                for k in 0..n {
+                    let at = k * (per + degree * lifted);
+                    for i in 0..per {
+                        close(a[0][k * per + i], b[0][at + i], &format!("g[{k}][{i}]"));
+                    }
+                    for i in 0..degree * lifted {
+                        let r = b[0][at + per + i];
+                        assert!(r.abs() <= 1e-7, "{name} {t:?} lift residual {r}");
+                    }
+                }
+                assert_eq!(a[1].len(), b[1].len());
+                for (i, (va, vb)) in a[1].iter().zip(&b[1]).enumerate() {
+                    close(*va, *vb, &format!("y[{i}]"));
                 }
             }
         }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::backend::{Backend, Solver};
 use super::compiled::{self, CompileSettings};
-use super::horizon::{Horizon, HorizonExpr, LtiForm, Symbolic};
+use super::horizon::{Horizon, HorizonExpr, LtiForm, Symbolic, WeightForm};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -96,6 +96,9 @@ pub struct ControllerOptions {
     /// than inputs).
     #[serde(default)]
     pub lti_form: LtiForm,
+    /// How the weights of blended-affine models enter the NLP (by default lifted).
+    #[serde(default)]
+    pub weights: WeightForm,
 }
 
 impl ControllerOptions {
@@ -107,16 +110,22 @@ impl ControllerOptions {
             ipopt: ipopt_quiet_options()
                 .set("ipopt.tol", 1e-8)
                 .set("ipopt.max_iter", 500)
-                .set("ipopt.linear_solver", "mumps"),
+                .set("ipopt.linear_solver", "mumps")
+                // MUMPS' AMD ordering instead of its automatic choice, which is made from the
+                // matrix values at every IPOPT call and varied from solve to solve: on an
+                // exported warm alkylation TPWL-5 MPC step (lifted weights) the factorisations
+                // took 55 ms with the automatic choice and 17 ms with AMD, same 16 iterations;
+                // `bench` (quick lengths, both runs side by side): sum of the 28 row medians
+                // 8.82 -> 5.50 s, alkylation TPWL-5 MPC 1.22 -> 0.14 s, TPWL-3 EMPC 1.69 ->
+                // 0.63 s, the other rows within +-15 %. An earlier measurement against it (the
+                // cold alkylation POD-TPWL-3 MPC step needing 1025 iterations instead of 72)
+                // was made while the POD coordinates were scaled by 1e-6 (see
+                // [`super::state_scale`]).
+                .set("ipopt.mumps_pivot_order", 0),
             // Adaptive barrier updates for warm starts: on exported warm-started steps of every
             // model family the same optimum in 1.1-4x less time (alkylation original MPC 18 ->
             // 7 iterations, BSM1 subspace EMPC 246 -> 56); cold solves keep the monotone
             // strategy, where adaptive was mixed (BSM1 original EMPC 50 -> 63 iterations).
-            // Measured and not adopted: MUMPS' AMD ordering (ipopt.mumps_pivot_order 0)
-            // factorises the alkylation KKT systems 1.4-1.9x faster at equal iterations on the
-            // original model, but the cold POD-TPWL-3 MPC step then needs 1025 iterations
-            // instead of 72 (the ordering changes MUMPS' pivoting and IPOPT's inertia
-            // corrections); on BSM1 POD-TPWL-4 EMPC 39 instead of 14, METIS 500+.
             ipopt_warm: Options::new()
                 .set("ipopt.mu_strategy", "adaptive")
                 .set("ipopt.max_iter", WARM_MAX_ITER)
@@ -128,6 +137,7 @@ impl ControllerOptions {
             warm_duals: true,
             backend: Backend::Casadi,
             lti_form: LtiForm::Auto,
+            weights: WeightForm::Auto,
             compile: None,
         }
     }

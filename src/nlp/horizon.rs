@@ -5,6 +5,8 @@
 //!   collocation ([`super::collocation`]), w blocks [u~_k, Z~_k1..Z~_kd], x_{k+1} = Z_kd,
 //!   p = x_0; scalar SX graphs, except for models made of dense blended affine pieces
 //!   (POD-TPWL, see [`NlpModel::affine_pieces`]), transcribed with matrix-valued MX operations;
+//!   the weights of several pieces lifted by default ([`WeightForm`]): every collocation point
+//!   then carries its relative distances after its state, Z~_kj = [x~, c rho];
 //! - the subspace LTI model, condensed by default ([`LtiForm`]): w blocks [u~_k], the states
 //!   eliminated by x_{k+1} = A x_k + B u_k inside the expressions; or sparse: w blocks
 //!   [u~_k, x_{k+1}] with the dynamics as equality constraints; p = the state estimate x_0;
@@ -21,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use super::collocation::derivative_matrix;
 use super::state_scale;
+use crate::surrogate::linalg::Matrix;
 use crate::surrogate::tpwl::AffinePieces;
 use crate::surrogate::{NnSurrogate, SubspaceSurrogate};
 
@@ -64,9 +67,10 @@ pub const MX_DENSITY: f64 = 0.5;
 pub const MX_MIN_ENTRIES: usize = 2000;
 
 /// How blended-affine models (TPWL, POD-TPWL) are transcribed; other models are always SX.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Transcription {
     /// MX when the pieces are dense ([`MX_DENSITY`]), SX otherwise.
+    #[default]
     Auto,
     Sx,
     Mx,
@@ -124,6 +128,110 @@ impl LtiForm {
             LtiForm::Condensed => "condensed",
             LtiForm::Sparse => "sparse",
         }
+    }
+}
+
+/// How the softmax weights of a blended-affine model (TPWL, POD-TPWL with several pieces) enter
+/// the NLP.
+///
+/// The weights are a softmax of the relative distances rho = L x + l0, affine in the state
+/// (see [`crate::surrogate::tpwl`]). Inline, the weights are expressions of the collocation
+/// states, so every state couples with every other through them: dense nx x nx blocks in the
+/// constraint Jacobian and the Hessian at every collocation point. Lifted, rho is a decision
+/// variable at every collocation point (scaled by the softmax sharpness, so a unit step moves
+/// the weights by O(1)), defined by the linear constraints rho = L x + l0: the model is then
+/// bilinear in (x, weights), the Hessian has no state-state block and the Jacobian only the
+/// union of the A_i's sparsity plus s columns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WeightForm {
+    /// Lifted when the model has more than one piece.
+    #[default]
+    Auto,
+    /// The weights as expressions of the states.
+    Inline,
+    /// The relative distances as decision variables with their defining linear constraints.
+    Lifted,
+}
+
+impl WeightForm {
+    pub const NAMES: [&'static str; 3] = ["auto", "inline", "lifted"];
+
+    /// Whether a model of `pieces` affine pieces is lifted (one piece has constant weights).
+    pub fn lifts(self, pieces: usize) -> bool {
+        pieces > 1
+            && match self {
+                WeightForm::Auto | WeightForm::Lifted => true,
+                WeightForm::Inline => false,
+            }
+    }
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "auto" => Ok(WeightForm::Auto),
+            "inline" => Ok(WeightForm::Inline),
+            "lifted" => Ok(WeightForm::Lifted),
+            other => bail!(
+                "unknown weight transcription '{other}' (expected one of: {})",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            WeightForm::Auto => "auto",
+            WeightForm::Inline => "inline",
+            WeightForm::Lifted => "lifted",
+        }
+    }
+}
+
+/// The transcription choices of [`Horizon::build_with`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Forms {
+    pub transcription: Transcription,
+    pub lti: LtiForm,
+    pub weights: WeightForm,
+}
+
+/// Lifted relative distances of a blended-affine model: rho = L x + l0 at every collocation
+/// point, carried in w as `sharpness * rho` after the point's scaled state.
+#[derive(Debug, Clone)]
+pub struct Lift {
+    pub l: Matrix,
+    pub l0: Vec<f64>,
+    pub sharpness: f64,
+}
+
+impl Lift {
+    fn of(pc: &AffinePieces) -> Self {
+        let (l, l0) = pc.relative_distances();
+        Lift {
+            l,
+            l0,
+            sharpness: pc.sharpness,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.l0.len()
+    }
+
+    /// The w entries of the lifted distances at state x: sharpness * (L x + l0).
+    fn values(&self, x: &[f64]) -> Vec<f64> {
+        let lx = self.l.mul_vec(x);
+        (0..self.len())
+            .map(|i| self.sharpness * (lx[i] + self.l0[i]))
+            .collect()
+    }
+
+    /// (L, l0) as constants of the expression type `E`.
+    fn constants<E: Expr>(&self) -> Result<(E, E)> {
+        Ok((
+            E::from_dense(self.l.rows, self.l.cols, &col_major(&self.l))?,
+            E::column(&self.l0),
+        ))
     }
 }
 
@@ -206,6 +314,9 @@ pub struct Horizon {
     /// True when g and every y are affine in w (the LTI model): the constraint Jacobian is
     /// constant, and so is the Hessian of a quadratic objective.
     pub affine: bool,
+    /// The lifted relative distances carried at every collocation point after its state
+    /// ([`WeightForm::Lifted`]), if any.
+    pub lift: Option<Lift>,
 }
 
 fn input_scale(lo: &[f64], hi: &[f64]) -> Vec<f64> {
@@ -224,27 +335,18 @@ impl Horizon {
         degree: usize,
         u_bounds: &(Vec<f64>, Vec<f64>),
     ) -> Result<Self> {
-        Self::build_with(
-            model,
-            n,
-            ts,
-            degree,
-            u_bounds,
-            Transcription::Auto,
-            LtiForm::default(),
-        )
+        Self::build_with(model, n, ts, degree, u_bounds, Forms::default())
     }
 
-    /// [`Horizon::build`] with a chosen transcription of blended-affine models and of the LTI
-    /// model.
+    /// [`Horizon::build`] with chosen transcriptions of blended-affine models, their weights and
+    /// the LTI model.
     pub fn build_with(
         model: &PredictionModel,
         n: usize,
         ts: f64,
         degree: usize,
         u_bounds: &(Vec<f64>, Vec<f64>),
-        transcription: Transcription,
-        lti_form: LtiForm,
+        forms: Forms,
     ) -> Result<Self> {
         if n == 0 {
             bail!("the horizon must have at least one interval");
@@ -261,7 +363,7 @@ impl Horizon {
                 if degree == 0 || degree > 4 {
                     bail!("Radau degree must be in 1..=4, got {degree}");
                 }
-                let use_mx = |p: &AffinePieces| match transcription {
+                let use_mx = |p: &AffinePieces| match forms.transcription {
                     Transcription::Auto => {
                         p.density() >= MX_DENSITY
                             && p.len() * p.a[0].rows * p.a[0].rows >= MX_MIN_ENTRIES
@@ -269,10 +371,16 @@ impl Horizon {
                     Transcription::Sx => false,
                     Transcription::Mx => true,
                 };
-                if let Some(pieces) = model.affine_pieces().filter(use_mx) {
+                let pieces = model.affine_pieces();
+                let lift = pieces
+                    .as_ref()
+                    .filter(|p| forms.weights.lifts(p.len()))
+                    .map(Lift::of);
+                if let Some(pieces) = pieces.filter(use_mx) {
                     return affine_horizon(
                         model.as_ref(),
                         &pieces,
+                        lift,
                         *bounded,
                         n,
                         ts,
@@ -282,33 +390,66 @@ impl Horizon {
                     );
                 }
                 let nx = model.nx();
-                let fun = PlantFunctions::new(model.as_ref())?;
                 let op = model.nominal();
                 let sx_scale = state_scale(&op.x);
-                let d = Sx::column(&op.d);
-                let sym = collocation_symbolic::<Sx>(
-                    nx,
-                    n,
-                    ts,
-                    degree,
-                    &sx_scale,
-                    &u_scale,
-                    |x, u| Ok(fun.f.call(&[x, u, &d])?.remove(0)),
-                    |x, u| Ok(fun.g.call(&[x, u, &d])?.remove(0)),
-                )?;
+                let sym = match (&lift, model.affine_pieces()) {
+                    (Some(lf), Some(pc)) => {
+                        // The blend as functions of (x, u, rho): the weights come from the
+                        // lifted distances.
+                        let (x, u) = (Sx::sym("x", nx, 1)?, Sx::sym("u", nu, 1)?);
+                        let rho = Sx::sym("rho", lf.len(), 1)?;
+                        let (xe, ue, re) = (x.elements()?, u.elements()?, rho.elements()?);
+                        let ins = [("x", &x), ("u", &u), ("rho", &rho)];
+                        let f = casadi_ffi::Function::new(
+                            "blend_f",
+                            &ins,
+                            &[("xdot", &Sx::vertcat(&pc.blend_rhs(&xe, &ue, &re))?)],
+                        )?;
+                        let g = casadi_ffi::Function::new(
+                            "blend_g",
+                            &ins,
+                            &[("y", &Sx::vertcat(&pc.blend_output(&xe, &ue, &re))?)],
+                        )?;
+                        collocation_symbolic::<Sx>(
+                            nx,
+                            n,
+                            ts,
+                            degree,
+                            (&sx_scale, &u_scale),
+                            Some(lf),
+                            |x, u, r| Ok(f.call(&[x, u, r])?.remove(0)),
+                            |x, u, r| Ok(g.call(&[x, u, r])?.remove(0)),
+                        )?
+                    }
+                    _ => {
+                        let fun = PlantFunctions::new(model.as_ref())?;
+                        let d = Sx::column(&op.d);
+                        collocation_symbolic::<Sx>(
+                            nx,
+                            n,
+                            ts,
+                            degree,
+                            (&sx_scale, &u_scale),
+                            None,
+                            |x, u, _| Ok(fun.f.call(&[x, u, &d])?.remove(0)),
+                            |x, u, _| Ok(fun.g.call(&[x, u, &d])?.remove(0)),
+                        )?
+                    }
+                };
                 Ok(collocation_horizon(
                     HorizonExpr::Sx(sym),
                     sx_scale,
                     u_scale,
                     (&u_lo, &u_hi),
                     state_lower_bounds(&op.x, *bounded),
+                    lift,
                     n,
                     degree,
                 ))
             }
             PredictionModel::Lti(m) => {
                 let nx = m.model.lti.order();
-                let condensed = lti_form.condenses(nx, nu);
+                let condensed = forms.lti.condenses(nx, nu);
                 let states_per_block = if condensed { 0 } else { nx };
                 let block = nu + states_per_block;
                 let (expr, ng, ny) = if nx >= LTI_MX_ORDER {
@@ -341,6 +482,7 @@ impl Horizon {
                     states_per_block,
                     np: nx,
                     affine: true,
+                    lift: None,
                 })
             }
             PredictionModel::Nn(m) => {
@@ -396,24 +538,73 @@ impl Horizon {
                     states_per_block: 0,
                     np,
                     affine: false,
+                    lift: None,
                 })
             }
         }
     }
 
-    /// One collocation point's scaled variables for the state `x` (model coordinates).
+    /// One collocation point's scaled variables for the state `x` (model coordinates), with the
+    /// lifted distances at x when there are.
     fn point_values(&self, x: &[f64]) -> Result<Vec<f64>> {
-        Ok(x.iter()
+        if x.len() != self.state_scale.len() {
+            bail!(
+                "a state of {} values given, the horizon's model has {}",
+                x.len(),
+                self.state_scale.len()
+            );
+        }
+        let mut v: Vec<f64> = x
+            .iter()
             .zip(&self.state_scale)
             .map(|(x, s)| x / s)
-            .collect())
+            .collect();
+        if let Some(lift) = &self.lift {
+            v.extend(lift.values(x));
+        }
+        Ok(v)
+    }
+
+    /// w of a collocation horizon from every interval's input `u` (physical) and every
+    /// collocation point's state `x` (model coordinates, interval by interval, `degree` points
+    /// each), with the lifted distances computed from the states.
+    pub fn from_trajectory(&self, u: &[Vec<f64>], x: &[Vec<f64>]) -> Result<Vec<f64>> {
+        let point = self.state_scale.len() + self.lift.as_ref().map_or(0, Lift::len);
+        if self.states_per_block == 0 || point == 0 {
+            bail!("this horizon has no collocation states");
+        }
+        let degree = self.states_per_block / point;
+        if u.len() != self.n || x.len() != self.n * degree {
+            bail!(
+                "a trajectory of {} inputs and {} states given, the horizon needs {} and {}",
+                u.len(),
+                x.len(),
+                self.n,
+                self.n * degree
+            );
+        }
+        let mut w = Vec::with_capacity(self.nw);
+        for (k, uk) in u.iter().enumerate() {
+            if uk.len() != self.u_scale.len() {
+                bail!(
+                    "input {k}: {} values given, {} expected",
+                    uk.len(),
+                    self.u_scale.len()
+                );
+            }
+            w.extend(uk.iter().zip(&self.u_scale).map(|(v, s)| v / s));
+            for xj in &x[k * degree..(k + 1) * degree] {
+                w.extend(self.point_values(xj)?);
+            }
+        }
+        Ok(w)
     }
 
     /// An initial guess: every interval's input u (physical) and, for state blocks, the state
     /// `x_guess` (model coordinates) repeated.
     pub fn guess(&self, u: &[f64], x_guess: &[f64]) -> Result<Vec<f64>> {
         let nu = u.len();
-        let point = if x_guess.is_empty() {
+        let point = if x_guess.is_empty() || self.states_per_block == 0 {
             vec![]
         } else {
             self.point_values(x_guess)?
@@ -573,15 +764,6 @@ fn stacked(ms: &[crate::surrogate::linalg::Matrix]) -> Result<Mx> {
     Ok(Mx::from_dense(m.rows, m.cols, &col_major(&m))?)
 }
 
-/// The distances delta(x) of [`AffinePieces`] in MX.
-fn deltas_mx(pc: &AffinePieces, x: &Mx) -> Result<Mx> {
-    let xq = x * &Mx::column(&pc.q);
-    let parts: Vec<Mx> = (0..pc.len())
-        .map(|i| ((&xq + Mx::column(&pc.o[i])).sq().sum() + pc.r[i]) / pc.n)
-        .collect();
-    Ok(Mx::vertcat(&parts)?)
-}
-
 /// Softmax weights w = exp(-c (l - min l)) / sum(...) in MX.
 fn softmax_mx(l: &Mx, c: f64) -> Result<Mx> {
     let el = l.elements()?;
@@ -589,27 +771,6 @@ fn softmax_mx(l: &Mx, c: f64) -> Result<Mx> {
     let e = ((l - &m) * -c).exp();
     let total = e.sum();
     Ok(e / total)
-}
-
-/// Radau collocation residuals of one interval, scaled by `inv`: for every collocation point j,
-/// (c_0j x_k + sum_r c_rj Z_r - ts f(Z_j)) .* inv, with C the derivative matrix.
-fn collocation_residuals<E: Expr>(
-    xk: &E,
-    z: &[E],
-    c: &[Vec<f64>],
-    ts: f64,
-    inv: &E,
-    f: impl Fn(&E) -> Result<E>,
-) -> Result<Vec<E>> {
-    (0..z.len())
-        .map(|j| {
-            let mut lhs = xk.clone() * c[0][j];
-            for r in 1..=z.len() {
-                lhs = lhs + z[r - 1].clone() * c[r][j];
-            }
-            Ok((lhs - f(&z[j])? * ts) * inv.clone())
-        })
-        .collect()
 }
 
 /// Lower bounds of the predicted states: 0 for states that are non-negative at the nominal
@@ -633,6 +794,7 @@ fn state_lower_bounds(x_nominal: &[f64], bounded: bool) -> Vec<f64> {
 fn affine_horizon(
     model: &dyn NlpModel,
     pc: &AffinePieces,
+    lift: Option<Lift>,
     bounded: bool,
     n: usize,
     ts: f64,
@@ -647,46 +809,73 @@ fn affine_horizon(
     let e = Mx::column(&pc.e.concat());
     let h = Mx::column(&pc.h.concat());
     let ny = pc.c[0].rows;
-    // sum_i w_i(x) v_i for v stacked as [v_1; ..; v_s] (one piece: v itself).
-    let blend = |v: Mx, rows: usize, x: &Mx| -> Result<Mx> {
+    let (rho_l, rho_0) = Lift::of(pc).constants::<Mx>()?;
+    // sum_i w_i v_i for v stacked as [v_1; ..; v_s] (one piece: v itself), the weights from the
+    // lifted distances `rho` or, inline, from x.
+    let blend = |v: Mx, rows: usize, x: &Mx, rho: &Mx| -> Result<Mx> {
         if s == 1 {
             return Ok(v);
         }
-        let w = softmax_mx(&deltas_mx(pc, x)?, pc.sharpness)?;
+        let rho = if lift.is_some() {
+            rho.clone()
+        } else {
+            rho_l.mtimes(x)? + &rho_0
+        };
+        let w = softmax_mx(&rho, pc.sharpness)?;
         Ok(v.reshape(rows, s)?.mtimes(&w)?)
     };
-    let rhs = |x: &Mx, u: &Mx| -> Result<Mx> { blend(a.mtimes(x)? + b.mtimes(u)? + &e, nx, x) };
-    let out = |x: &Mx, u: &Mx| -> Result<Mx> { blend(cm.mtimes(x)? + dm.mtimes(u)? + &h, ny, x) };
+    let rhs = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
+        blend(a.mtimes(x)? + b.mtimes(u)? + &e, nx, x, rho)
+    };
+    let out = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
+        blend(cm.mtimes(x)? + dm.mtimes(u)? + &h, ny, x, rho)
+    };
     let op = model.nominal();
     let sx_scale = state_scale(&op.x);
-    let sym = collocation_symbolic::<Mx>(nx, n, ts, degree, &sx_scale, &u_scale, rhs, out)?;
+    let sym = collocation_symbolic::<Mx>(
+        nx,
+        n,
+        ts,
+        degree,
+        (&sx_scale, &u_scale),
+        lift.as_ref(),
+        rhs,
+        out,
+    )?;
     Ok(collocation_horizon(
         HorizonExpr::Mx(sym),
         sx_scale,
         u_scale,
         (u_lo, u_hi),
         state_lower_bounds(&op.x, bounded),
+        lift,
         n,
         degree,
     ))
 }
 
-/// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u) and
-/// y = g(x, u) in the expression type `E`: w blocks [u~_k, Z~_k1..Z~_kd] (scaled by `u_scale`
-/// and `state_scale`), p = x_0, x_{k+1} = Z_kd, scaled collocation residuals as g.
+/// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u, rho) and
+/// y = g(x, u, rho) in the expression type `E`: w blocks [u~_k, P_k1..P_kd] (inputs scaled by
+/// `u_scale`), each collocation point P = [Z~, V] its state scaled by `state_scale` and, with a
+/// `lift`, V = sharpness * rho, the lifted relative distances, constrained to
+/// rho = L Z + l0; without one, rho is empty. p = x_0 (rho at x_0 computed from it),
+/// x_{k+1} = Z_kd; g: the scaled collocation residuals of every point, then the lift residuals
+/// sharpness * (rho - L Z - l0).
 #[allow(clippy::too_many_arguments)]
 fn collocation_symbolic<E: Expr>(
     nx: usize,
     n: usize,
     ts: f64,
     degree: usize,
-    state_scale: &[f64],
-    u_scale: &[f64],
-    f: impl Fn(&E, &E) -> Result<E>,
-    g: impl Fn(&E, &E) -> Result<E>,
+    (state_scale, u_scale): (&[f64], &[f64]),
+    lift: Option<&Lift>,
+    f: impl Fn(&E, &E, &E) -> Result<E>,
+    g: impl Fn(&E, &E, &E) -> Result<E>,
 ) -> Result<Symbolic<E>> {
     let nu = u_scale.len();
-    let block = nu + degree * nx;
+    let nl = lift.map_or(0, Lift::len);
+    let point = nx + nl;
+    let block = nu + degree * point;
     let inv: Vec<f64> = state_scale.iter().map(|v| 1.0 / v).collect();
     let w = E::sym("w", n * block, 1)?;
     let p = E::sym("x0", nx, 1)?;
@@ -694,32 +883,58 @@ fn collocation_symbolic<E: Expr>(
     let scale_col = E::column(state_scale);
     let inv_col = E::column(&inv);
     let usc = E::column(u_scale);
+    let consts = lift.map(Lift::constants::<E>).transpose()?;
+    let sharpness = lift.map_or(1.0, |l| l.sharpness);
+    // rho as an expression of a state (the initial state, a parameter).
+    let rho_of = |x: &E| -> Result<E> {
+        match &consts {
+            Some((l, l0)) => Ok(l.mtimes(x)? + l0.clone()),
+            None => Ok(E::zeros(0, 1)?),
+        }
+    };
     let mut u = Vec::with_capacity(n);
     let mut y = Vec::with_capacity(n + 1);
-    let mut res = Vec::with_capacity(n * degree);
+    let mut res = Vec::with_capacity(n * degree * 2);
     let mut xk = p.clone();
+    let mut rk = rho_of(&p)?;
     for k in 0..n {
         let base = k * block;
         let uk = w.rows_range(base..base + nu)? * usc.clone();
-        y.push(g(&xk, &uk)?);
-        let z: Vec<E> = (0..degree)
-            .map(|j| {
-                let at = base + nu + j * nx;
-                Ok(w.rows_range(at..at + nx)? * scale_col.clone())
-            })
-            .collect::<Result<_>>()?;
-        res.extend(collocation_residuals(&xk, &z, &c, ts, &inv_col, |zj| {
-            f(zj, &uk)
-        })?);
+        y.push(g(&xk, &uk, &rk)?);
+        let mut z = Vec::with_capacity(degree);
+        let mut rho = Vec::with_capacity(degree);
+        for j in 0..degree {
+            let at = base + nu + j * point;
+            z.push(w.rows_range(at..at + nx)? * scale_col.clone());
+            rho.push(if nl == 0 {
+                E::zeros(0, 1)?
+            } else {
+                w.rows_range(at + nx..at + point)? / sharpness
+            });
+        }
+        let mut dynamics = Vec::with_capacity(degree);
+        for j in 0..degree {
+            let mut lhs = xk.clone() * c[0][j];
+            for r in 1..=degree {
+                lhs = lhs + z[r - 1].clone() * c[r][j];
+            }
+            dynamics.push((lhs - f(&z[j], &uk, &rho[j])? * ts) * inv_col.clone());
+        }
+        res.extend(dynamics);
+        if let Some((l, l0)) = &consts {
+            for j in 0..degree {
+                res.push((rho[j].clone() - l.mtimes(&z[j])? - l0.clone()) * sharpness);
+            }
+        }
         xk = z[degree - 1].clone();
+        rk = rho[degree - 1].clone();
         u.push(uk);
     }
-    y.push(g(&xk, &u[n - 1])?);
+    y.push(g(&xk, &u[n - 1], &rk)?);
     let g = E::vertcat(&res)?;
     Ok(Symbolic { w, p, u, y, g })
 }
 
-/// The [`Horizon`] of a collocation ([`collocation_symbolic`]) with its bounds: inputs within
 /// `u_bounds` (scaled), states above `x_lower` (physical; scaled here).
 fn collocation_horizon(
     expr: HorizonExpr,
@@ -727,11 +942,13 @@ fn collocation_horizon(
     u_scale: Vec<f64>,
     (u_lo, u_hi): (&[f64], &[f64]),
     x_lower: Vec<f64>,
+    lift: Option<Lift>,
     n: usize,
     degree: usize,
 ) -> Horizon {
     let (nx, nu) = (state_scale.len(), u_scale.len());
-    let block = nu + degree * nx;
+    let nl = lift.as_ref().map_or(0, Lift::len);
+    let block = nu + degree * (nx + nl);
     let (mut lbw, mut ubw) = (Vec::with_capacity(n * block), Vec::with_capacity(n * block));
     for _ in 0..n {
         lbw.extend(u_lo);
@@ -739,6 +956,8 @@ fn collocation_horizon(
         for _ in 0..degree {
             lbw.extend(&x_lower);
             ubw.extend(vec![f64::INFINITY; nx]);
+            lbw.extend(vec![f64::NEG_INFINITY; nl]);
+            ubw.extend(vec![f64::INFINITY; nl]);
         }
     }
     let (ng, ny) = match &expr {
@@ -756,9 +975,10 @@ fn collocation_horizon(
         n,
         u_scale,
         state_scale,
-        states_per_block: degree * nx,
+        states_per_block: degree * (nx + nl),
         np: nx,
         affine: false,
+        lift,
     }
 }
 

@@ -12,8 +12,18 @@ pub mod steady_state;
 
 /// Variable scale of a state: |x_nominal| floored at 1e-3 of the largest magnitude of its kind
 /// and at 1e-6. Decision variables are x / scale, and dynamics residuals are divided by it.
+///
+/// A nominal state of zeros carries no magnitude: the scale is then 1. That is the POD-TPWL
+/// model, whose coordinates z = U^T S^-1 (x - x_ref) are already scaled deviations (O(1) over
+/// the training data) and zero at the nominal point. Measured before this rule, when every z
+/// got the 1e-6 floor (scaled variables of 1e6, residuals multiplied by 1e6): alkylation
+/// POD-TPWL-5 tracking MPC started at a primal infeasibility of 2e5 and hit the iteration limit
+/// on some linear-solver settings.
 pub fn state_scale(x_nominal: &[f64]) -> Vec<f64> {
     let top = x_nominal.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    if top == 0.0 {
+        return vec![1.0; x_nominal.len()];
+    }
     x_nominal
         .iter()
         .map(|v| v.abs().max(1e-3 * top).max(1e-6))

@@ -14,7 +14,7 @@ use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
-use crate::nlp::horizon::{Horizon, PredictionModel, Transcription};
+use crate::nlp::horizon::{Forms, Horizon, PredictionModel, Transcription};
 use crate::surrogate::linalg::Matrix;
 use crate::surrogate::pod::PodBasis;
 use crate::surrogate::subspace::SubspaceModel;
@@ -224,8 +224,11 @@ pub fn run(
         ts,
         options.degree,
         &plant.input_bounds(),
-        Transcription::Auto,
-        options.lti_form,
+        Forms {
+            transcription: Transcription::Auto,
+            lti: options.lti_form,
+            weights: options.weights,
+        },
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
     let build_seconds = ctrl.build_seconds;

@@ -13,7 +13,9 @@
 //! ```
 //!
 //! so the reduced model never forms n-dimensional vectors: delta_i equals the TPWL distance of
-//! x(z) exactly, because U has orthonormal columns.
+//! x(z) exactly, because U has orthonormal columns. As in the TPWL model the weights use the
+//! relative distances rho_i(z) = delta_i(z) - |z|^2 / n = (2 p_i . z + |p_i|^2 + r_i) / n,
+//! affine in z, which give the same softmax.
 use anyhow::{bail, Result};
 use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
@@ -167,16 +169,18 @@ impl PodTpwl {
         })
     }
 
-    /// The scaled squared distances of the lifted state to every point, in reduced
-    /// coordinates: |U z + a_i|^2 = |z + U^T a_i|^2 + r_i (U orthonormal), divided by n.
-    pub fn deltas<S: Scalar>(&self, z: &[S]) -> Vec<S> {
+    /// The relative distances of the lifted state to every point, in reduced coordinates:
+    /// |U z + a_i|^2 - |z|^2 = 2 p_i . z + |p_i|^2 + r_i (U orthonormal), divided by n.
+    pub fn relative_deltas<S: Scalar>(&self, z: &[S]) -> Vec<S> {
         let n = self.nx_full as f64;
         self.points
             .iter()
             .map(|p| {
-                let mut acc = S::c(p.r);
+                let mut acc = S::c(p.r + p.p.iter().map(|v| v * v).sum::<f64>());
                 for j in 0..z.len() {
-                    acc = acc + (z[j].clone() + p.p[j]).sq();
+                    if p.p[j] != 0.0 {
+                        acc = acc + z[j].clone() * (2.0 * p.p[j]);
+                    }
                 }
                 acc / n
             })
@@ -222,7 +226,7 @@ impl PodTpwl {
         weighted_sum(self.weights_given(deltas), terms)
     }
 
-    /// dz/dt with the weights computed from given distances (the NLP lifts them).
+    /// dz/dt with the weights computed from given (relative) distances.
     pub fn rhs_given<S: Scalar>(&self, z: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
         let k = self.nx();
         self.combine(z, u, deltas, |p, z, du| {
@@ -250,7 +254,7 @@ impl PodTpwl {
         if self.points.len() == 1 {
             vec![]
         } else {
-            self.deltas(z)
+            self.relative_deltas(z)
         }
     }
 }

@@ -16,6 +16,16 @@
 //! squared distance between two linearisation points, beta = 25 (Rewienski & White's value) and
 //! m = min_j delta_j, a shift that leaves w unchanged and only prevents underflow.
 //!
+//! The softmax is invariant to a term common to every delta_i, and delta_i contains the common
+//! term |x / s|^2 / n. The models therefore blend with the relative distances
+//!
+//! ```text
+//! rho_i(x) = delta_i(x) - |x / s|^2 / n = (|x_i / s|^2 - 2 (x_i / s^2) . x) / n
+//! ```
+//!
+//! which give the same weights and are affine in x: the weights are a softmax of affine
+//! functions, and the quadratic part drops out of the NLP's derivatives.
+//!
 //! Points are chosen along the training trajectory by the distance rule: the first state is a
 //! point, and a state becomes a new point when its scaled distance to every existing point
 //! exceeds a threshold; the threshold is bisected until exactly `s` points are chosen.
@@ -193,16 +203,18 @@ impl Tpwl {
         (dx, du)
     }
 
-    /// The scaled squared distances delta_i(x) to every point (generic scalar).
-    pub fn deltas<S: Scalar>(&self, x: &[S]) -> Vec<S> {
+    /// The relative distances rho_i(x) to every point (affine in x; see the module docs).
+    pub fn relative_deltas<S: Scalar>(&self, x: &[S]) -> Vec<S> {
         let n = self.nx as f64;
         self.points
             .iter()
             .map(|p| {
-                let mut acc = S::c(0.0);
+                let mut acc = S::c((0..self.nx).map(|k| (p.x[k] / self.scale[k]).powi(2)).sum());
                 for k in 0..self.nx {
-                    let e = (x[k].clone() - p.x[k]) / self.scale[k];
-                    acc = acc + e.sq();
+                    let g = -2.0 * p.x[k] / (self.scale[k] * self.scale[k]);
+                    if g != 0.0 {
+                        acc = acc + x[k].clone() * g;
+                    }
                 }
                 acc / n
             })
@@ -214,10 +226,10 @@ impl Tpwl {
         if self.points.len() == 1 {
             return vec![S::c(1.0)];
         }
-        softmax_weights(&self.deltas(x), BETA / self.spacing)
+        softmax_weights(&self.relative_deltas(x), BETA / self.spacing)
     }
 
-    /// dx/dt with the weights computed from given distances `deltas` (the NLP lifts them).
+    /// dx/dt with the weights computed from given (relative) distances `deltas`.
     pub fn rhs_given<S: Scalar>(&self, x: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
         let terms = self.points.iter().map(|p| {
             let (dx, du) = self.deviations(p, x, u);
@@ -229,7 +241,7 @@ impl Tpwl {
         weighted_sum(self.weights_given(deltas), terms)
     }
 
-    /// y with the weights computed from given distances `deltas`.
+    /// y with the weights computed from given (relative) distances `deltas`.
     pub fn output_given<S: Scalar>(&self, x: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
         let terms = self.points.iter().map(|p| {
             let (dx, du) = self.deviations(p, x, u);
@@ -245,7 +257,7 @@ impl Tpwl {
         if self.points.len() == 1 {
             vec![]
         } else {
-            self.deltas(x)
+            self.relative_deltas(x)
         }
     }
 
@@ -289,6 +301,14 @@ pub fn weighted_sum<S: Scalar>(weights: Vec<S>, terms: impl Iterator<Item = Vec<
         });
     }
     out.expect("at least one point")
+}
+
+/// A x + B u + e (generic scalar, skipping structural zeros).
+fn affine<S: Scalar>(a: &Matrix, b: &Matrix, e: &[f64], x: &[S], u: &[S]) -> Vec<S> {
+    let (ax, bu) = (mat_vec(a, x), mat_vec(b, u));
+    (0..a.rows)
+        .map(|k| ax[k].clone() + bu[k].clone() + e[k])
+        .collect()
 }
 
 /// sum_j M_ij v_j skipping structural zeros (M row-major).
@@ -368,12 +388,15 @@ impl Plant for Tpwl {
     }
 }
 
-/// A TPWL-type model as affine pieces blended by softmax weights of lifted distances:
+/// A TPWL-type model as affine pieces blended by softmax weights of distances:
 ///
 /// ```text
 /// dx/dt = sum_i w_i(delta) (A_i x + B_i u + e_i),   y = sum_i w_i(delta) (C_i x + D_i u + h_i)
 /// delta_i(x) = (r_i + |q .* x + o_i|^2) / n,        w = softmax(-c delta)
 /// ```
+///
+/// (the NLP blends with the relative distances delta_i - |q .* x|^2 / n, affine in x, which give
+/// the same weights).
 ///
 /// The NLP transcribes dense pieces (POD-TPWL) with matrix-valued (MX) operations: one dense
 /// product per piece instead of a scalar graph of nx^2 nodes, which is what makes CasADi's
@@ -434,6 +457,39 @@ impl AffinePieces {
         self.h.push(h);
         self.o.push(o);
         self.r.push(r);
+    }
+
+    /// The relative distances rho(x) = L x + l0: delta_i(x) without the term |q .* x|^2 / n
+    /// common to every piece, which the softmax ignores; row i of L is 2 o_i .* q / n and
+    /// l0_i = (|o_i|^2 + r_i) / n.
+    pub fn relative_distances(&self) -> (Matrix, Vec<f64>) {
+        let l = Matrix::from_fn(self.len(), self.q.len(), |i, k| {
+            2.0 * self.o[i][k] * self.q[k] / self.n
+        });
+        let l0 = (0..self.len())
+            .map(|i| (self.o[i].iter().map(|v| v * v).sum::<f64>() + self.r[i]) / self.n)
+            .collect();
+        (l, l0)
+    }
+
+    /// sum_i w_i(rho) (A_i x + B_i u + e_i) for given relative distances rho.
+    pub fn blend_rhs<S: Scalar>(&self, x: &[S], u: &[S], rho: &[S]) -> Vec<S> {
+        let terms = (0..self.len()).map(|i| affine(&self.a[i], &self.b[i], &self.e[i], x, u));
+        weighted_sum(self.weights_from(rho), terms)
+    }
+
+    /// sum_i w_i(rho) (C_i x + D_i u + h_i) for given relative distances rho.
+    pub fn blend_output<S: Scalar>(&self, x: &[S], u: &[S], rho: &[S]) -> Vec<S> {
+        let terms = (0..self.len()).map(|i| affine(&self.c[i], &self.d[i], &self.h[i], x, u));
+        weighted_sum(self.weights_from(rho), terms)
+    }
+
+    fn weights_from<S: Scalar>(&self, rho: &[S]) -> Vec<S> {
+        if self.len() == 1 {
+            vec![S::c(1.0)]
+        } else {
+            softmax_weights(rho, self.sharpness)
+        }
     }
 
     /// Fraction of non-zero entries in the state matrices A_i.
