@@ -29,3 +29,19 @@ pub fn state_scale(x_nominal: &[f64]) -> Vec<f64> {
         .map(|v| v.abs().max(1e-3 * top).max(1e-6))
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::state_scale;
+
+    /// The floors of `state_scale`, and unit scale for a nominal state of zeros (POD-TPWL's
+    /// coordinates), which used to get 1e-6 for every coordinate.
+    #[test]
+    fn state_scale_floors_and_zero_nominal() {
+        let s = state_scale(&[200.0, -0.05, 0.0]);
+        assert_eq!(s, vec![200.0, 0.2, 0.2]);
+        let s = state_scale(&[1e-12, 0.0]);
+        assert_eq!(s, vec![1e-6, 1e-6]);
+        assert_eq!(state_scale(&[0.0; 4]), vec![1.0; 4]);
+    }
+}
