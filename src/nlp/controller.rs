@@ -112,9 +112,9 @@ impl ControllerOptions {
                 .set("ipopt.max_iter", 500)
                 .set("ipopt.linear_solver", "mumps")
                 // MUMPS' AMD ordering instead of its automatic choice, which is made from the
-                // matrix values at every IPOPT call and varied from solve to solve: on an
-                // exported warm alkylation TPWL-5 MPC step (lifted weights) the factorisations
-                // took 55 ms with the automatic choice and 17 ms with AMD, same 16 iterations;
+                // matrix values at every IPOPT call: on an exported warm alkylation TPWL-5 MPC
+                // step (lifted weights) a numeric factorisation took about 55 ms with the
+                // automatic choice and 15-20 ms with AMD, same 16 iterations;
                 // `bench` (quick lengths, both runs side by side): sum of the 28 row medians
                 // 8.82 -> 5.50 s, alkylation TPWL-5 MPC 1.22 -> 0.14 s, TPWL-3 EMPC 1.69 ->
                 // 0.63 s, the other rows within +-15 %. An earlier measurement against it (the
