@@ -376,10 +376,10 @@ impl Horizon {
                     .as_ref()
                     .filter(|p| forms.weights.lifts(p.len()))
                     .map(Lift::of);
-                if let Some(pieces) = pieces.filter(use_mx) {
+                if let Some(pieces) = pieces.as_ref().filter(|p| use_mx(p)) {
                     return affine_horizon(
                         model.as_ref(),
-                        &pieces,
+                        pieces,
                         lift,
                         *bounded,
                         n,
@@ -392,7 +392,7 @@ impl Horizon {
                 let nx = model.nx();
                 let op = model.nominal();
                 let sx_scale = state_scale(&op.x);
-                let sym = match (&lift, model.affine_pieces()) {
+                let sym = match (&lift, &pieces) {
                     (Some(lf), Some(pc)) => {
                         // The blend as functions of (x, u, rho): the weights come from the
                         // lifted distances.

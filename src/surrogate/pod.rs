@@ -209,7 +209,7 @@ impl PodTpwl {
     }
 
     fn weights_given<S: Scalar>(&self, deltas: &[S]) -> Vec<S> {
-        weights_of(deltas, self.points.len(), self.spacing)
+        weights_of(deltas, self.points.len(), BETA / self.spacing)
     }
 
     fn combine<S: Scalar>(

@@ -262,17 +262,17 @@ impl Tpwl {
     }
 
     fn weights_given<S: Scalar>(&self, deltas: &[S]) -> Vec<S> {
-        weights_of(deltas, self.points.len(), self.spacing)
+        weights_of(deltas, self.points.len(), BETA / self.spacing)
     }
 }
 
 /// The weights of `n_points` points from their distances: 1 for a single point, otherwise the
-/// softmax with sharpness BETA / spacing.
-pub fn weights_of<S: Scalar>(deltas: &[S], n_points: usize, spacing: f64) -> Vec<S> {
+/// softmax with sharpness c (BETA / spacing).
+pub fn weights_of<S: Scalar>(deltas: &[S], n_points: usize, c: f64) -> Vec<S> {
     if n_points == 1 {
         vec![S::c(1.0)]
     } else {
-        softmax_weights(deltas, BETA / spacing)
+        softmax_weights(deltas, c)
     }
 }
 
@@ -485,11 +485,7 @@ impl AffinePieces {
     }
 
     fn weights_from<S: Scalar>(&self, rho: &[S]) -> Vec<S> {
-        if self.len() == 1 {
-            vec![S::c(1.0)]
-        } else {
-            softmax_weights(rho, self.sharpness)
-        }
+        weights_of(rho, self.len(), self.sharpness)
     }
 
     /// Fraction of non-zero entries in the state matrices A_i.
