@@ -809,7 +809,16 @@ fn affine_horizon(
     let e = Mx::column(&pc.e.concat());
     let h = Mx::column(&pc.h.concat());
     let ny = pc.c[0].rows;
-    let (rho_l, rho_0) = Lift::of(pc).constants::<Mx>()?;
+    // (L, l0) for the inline weights; the lifted form has them already.
+    let inline_lift;
+    let distances = match &lift {
+        Some(l) => l,
+        None => {
+            inline_lift = Lift::of(pc);
+            &inline_lift
+        }
+    };
+    let (rho_l, rho_0) = distances.constants::<Mx>()?;
     // sum_i w_i v_i for v stacked as [v_1; ..; v_s] (one piece: v itself), the weights from the
     // lifted distances `rho` or, inline, from x.
     let blend = |v: Mx, rows: usize, x: &Mx, rho: &Mx| -> Result<Mx> {
