@@ -32,6 +32,8 @@ pub struct Options {
     pub jit: bool,
     /// How TPWL/POD-TPWL weights enter the NLPs.
     pub weights: crate::nlp::horizon::WeightForm,
+    /// How the NN predictor enters the NLPs.
+    pub nn: crate::nlp::horizon::NnForm,
 }
 
 /// One benchmarked row.
@@ -159,6 +161,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     setup.options.ipopt.insert(key, value.clone());
                 }
                 setup.options.weights = opts.weights;
+                setup.options.nn = opts.nn;
                 if opts.jit {
                     setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
                         &cache.join("compiled"),
@@ -263,10 +266,11 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
              column) and every step only solves. The CasADi-Python baseline solves the row's \
              exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
-             same run. TPWL/POD-TPWL weights: {}.{}{}",
+             same run. TPWL/POD-TPWL weights: {}; NN: {}.{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
             opts.weights.name(),
+            opts.nn.name(),
             extra_options_note(&opts.ipopt),
             if opts.jit {
                 " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
@@ -285,6 +289,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "extra_options": opts.ipopt.iter().map(|(k, v)| (k.clone(), format!("{v:?}"))).collect::<std::collections::BTreeMap<_, _>>(),
             "compiled_functions": opts.jit,
             "weights": opts.weights.name(),
+            "nn": opts.nn.name(),
             "rows": rows,
         }),
     )?;

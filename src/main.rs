@@ -152,6 +152,12 @@ struct SolveArgs {
     /// states) or auto (lifted when the model has more than one piece).
     #[arg(long, default_value = "auto")]
     weights: String,
+    /// Transcription of the NN predictor: lifted (the hidden layers' pre-activations as
+    /// decision variables with their defining constraints), inline (the outputs as explicit
+    /// equations of the inputs) or auto (lifted when the last hidden layer has fewer units than
+    /// the horizon has inputs).
+    #[arg(long, default_value = "auto")]
+    nn: String,
 }
 
 #[derive(clap::Args)]
@@ -185,6 +191,9 @@ struct BenchArgs {
     /// Transcription of the TPWL/POD-TPWL weights, as `solve --weights`.
     #[arg(long, default_value = "auto")]
     weights: String,
+    /// Transcription of the NN predictor, as `solve --nn`.
+    #[arg(long, default_value = "auto")]
+    nn: String,
 }
 
 #[derive(clap::Args)]
@@ -349,6 +358,7 @@ fn run(cli: Cli) -> Result<()> {
                 ipopt: parse_ipopt_options(&a.ipopt)?,
                 jit: a.jit,
                 weights: mpc_compare::nlp::horizon::WeightForm::parse(&a.weights)?,
+                nn: mpc_compare::nlp::horizon::NnForm::parse(&a.nn)?,
             })
             .map(|_| ())
         }
@@ -699,6 +709,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     }
     let lti_form = mpc_compare::nlp::horizon::LtiForm::parse(&a.lti)?;
     let weights = mpc_compare::nlp::horizon::WeightForm::parse(&a.weights)?;
+    let nn_form = mpc_compare::nlp::horizon::NnForm::parse(&a.nn)?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
         "full" => (true, true),
@@ -761,6 +772,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     setup.options.backend = backend;
     setup.options.lti_form = lti_form;
     setup.options.weights = weights;
+    setup.options.nn = nn_form;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

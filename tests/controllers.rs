@@ -376,3 +376,117 @@ fn lti_forms_agree_and_constant_derivatives_hold() {
     let o = constant_derivative_options(&h, &original.objective, &plant).unwrap();
     assert!(o.get("ipopt.jac_c_constant").is_none());
 }
+
+/// The lifted NN transcription is the inline one with the hidden pre-activations as variables:
+/// at random inputs and past windows the completed lifted w satisfies its defining constraints
+/// and gives the inline outputs (to 1e-12 relative), a wrong lifted value violates them, and
+/// both closed loops apply the same inputs (3 steps, horizon 5, to 1e-6 relative; IPOPT's
+/// tolerance is 1e-8).
+#[test]
+fn nn_forms_agree() {
+    use mpc_compare::data::rng::Stream;
+    use mpc_compare::nlp::horizon::{Forms, Horizon, NnForm};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let cache = tempfile::tempdir().unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
+    let ss = study::steady_state("alkylation").unwrap();
+    let setup = |form: NnForm| {
+        let mut s = study::setup(
+            &plant,
+            &dist,
+            "nn",
+            "empc",
+            Some(3),
+            &ss,
+            Some(&train),
+            cache.path(),
+        )
+        .unwrap();
+        s.options.horizon = 5;
+        s.options.nn = form;
+        s
+    };
+    let bounds = plant.input_bounds();
+    let s = setup(NnForm::Inline);
+    let build = |nn| {
+        let forms = Forms {
+            nn,
+            ..Forms::default()
+        };
+        Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, forms).unwrap()
+    };
+    let (inline, lifted) = (build(NnForm::Inline), build(NnForm::Lifted));
+    assert_eq!(inline.nw, 5 * 7);
+    assert_eq!(lifted.nw, 5 * 7 + 10 + 3, "hidden layers 10 and 3 lifted");
+    assert_eq!((inline.ng, lifted.ng), (0, 13));
+    assert_eq!(lifted.blocked_lengths(), (35, 0));
+    assert!(
+        Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, Forms::default())
+            .unwrap()
+            .nn_lift
+            .is_some(),
+        "auto lifts a last hidden layer of 3 units under 35 inputs"
+    );
+    let (fi, fl) = (
+        inline.expr.function().unwrap(),
+        lifted.expr.function().unwrap(),
+    );
+    let mut rng = Stream::new(5);
+    for _ in 0..5 {
+        let u: Vec<f64> = (0..inline.nw)
+            .map(|j| {
+                let (lo, hi) = (inline.lbw[j], inline.ubw[j]);
+                lo + (hi - lo) * rng.uniform()
+            })
+            .collect();
+        // A past window around the steady output: inputs in their bounds, outputs near y_s.
+        let p: Vec<f64> = (0..inline.np)
+            .map(|j| {
+                if (j + 1) % 8 == 0 || j + 1 == inline.np {
+                    ss.y[0] * (0.9 + 0.2 * rng.uniform())
+                } else {
+                    let (lo, hi) = (bounds.0[j % 8], bounds.1[j % 8]);
+                    lo + (hi - lo) * rng.uniform()
+                }
+            })
+            .collect();
+        let yi = fi.eval(&[&u, &p]).unwrap().remove(1);
+        let mut w = u.clone();
+        w.resize(lifted.nw, 0.0);
+        lifted.complete(&mut w, &p).unwrap();
+        let out = fl.eval(&[&w, &p]).unwrap();
+        let scale = yi.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in out[1].iter().zip(&yi) {
+            assert!((a - b).abs() <= 1e-12 * scale, "outputs {a} vs inline {b}");
+        }
+        assert!(
+            out[0].iter().all(|r| r.abs() < 1e-12),
+            "residuals {:?}",
+            out[0]
+        );
+        w[35] += 0.1;
+        let g = fl.eval(&[&w, &p]).unwrap().remove(0);
+        assert!(
+            (g[0] - 0.1).abs() < 1e-12,
+            "a lifted value off by 0.1: {g:?}"
+        );
+    }
+    let (a, b) = (
+        closed_loop::run(setup(NnForm::Inline), |_, _, _| {}).unwrap(),
+        closed_loop::run(setup(NnForm::Lifted), |_, _, _| {}).unwrap(),
+    );
+    assert_eq!(a.failures + b.failures, 0);
+    let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1.0);
+    assert!(
+        rel(b.accumulated_objective, a.accumulated_objective) < 1e-6,
+        "{} vs {}",
+        b.accumulated_objective,
+        a.accumulated_objective
+    );
+    for (x, y) in a.steps.iter().zip(&b.steps) {
+        for (p, q) in x.u.iter().zip(&y.u) {
+            assert!(rel(*q, *p) < 1e-6, "inputs {:?} vs {:?}", y.u, x.u);
+        }
+    }
+}

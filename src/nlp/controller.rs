@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::backend::{Backend, Solver};
 use super::compiled::{self, CompileSettings};
-use super::horizon::{Horizon, HorizonExpr, LtiForm, Symbolic, WeightForm};
+use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, WeightForm};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -99,6 +99,10 @@ pub struct ControllerOptions {
     /// How the weights of blended-affine models enter the NLP (by default lifted).
     #[serde(default)]
     pub weights: WeightForm,
+    /// How the NN predictor enters the NLP (by default lifted when its last hidden layer is
+    /// narrower than the horizon's inputs).
+    #[serde(default)]
+    pub nn: NnForm,
 }
 
 impl ControllerOptions {
@@ -138,6 +142,7 @@ impl ControllerOptions {
             backend: Backend::Casadi,
             lti_form: LtiForm::Auto,
             weights: WeightForm::Auto,
+            nn: NnForm::Auto,
             compile: None,
         }
     }
@@ -285,16 +290,19 @@ impl Controller {
         let (w, lams) = match prev {
             Some(prev) => {
                 let w = self.horizon.shift(&prev.x[..self.nw]);
+                let (w_head, g_head) = self.horizon.blocked_lengths();
                 let lams = self.warm_duals.then(|| {
                     (
-                        self.shift_multipliers(&prev.lam_x, self.nw),
-                        self.shift_multipliers(&prev.lam_g, self.horizon.ng),
+                        self.shift_multipliers(&prev.lam_x, w_head),
+                        self.shift_multipliers(&prev.lam_g, g_head),
                     )
                 });
                 (w, lams)
             }
             None => (guess.to_vec(), None),
         };
+        let mut w = w;
+        self.horizon.complete(&mut w, p)?;
         let solver = if lams.is_some() {
             &self.warm
         } else {

@@ -11,11 +11,14 @@
 //!   eliminated by x_{k+1} = A x_k + B u_k inside the expressions; or sparse: w blocks
 //!   [u~_k, x_{k+1}] with the dynamics as equality constraints; p = the state estimate x_0;
 //! - the multi-step NN: w blocks [u~_k], y_1..y_N = NN(past window, u_0..u_{N-1}) in one call,
-//!   p = the past window (u and y of the last N_past samples, without u_0) and y_0.
+//!   p = the past window (u and y of the last N_past samples, without u_0) and y_0; lifted
+//!   ([`NnForm`]), w ends with the hidden layers' pre-activations after the blocks, defined by
+//!   equality constraints.
 //!
 //! Inputs are scaled u = u_scale .* u~ (u_scale = largest |bound|); states by
-//! [`super::state_scale`]. Every w has the same block structure (a block per interval), which
-//! the closed loop uses to shift the previous solution for the warm start.
+//! [`super::state_scale`]. Every w has the same block structure (a block per interval, then the
+//! lifted NN's variables if any), which the closed loop uses to shift the previous solution for
+//! the warm start ([`Horizon::blocked_lengths`], [`Horizon::complete`]).
 use anyhow::{bail, Result};
 use casadi_ffi::{Expr, Mx, Sx};
 use models::{DynPlant, PlantFunctions};
@@ -187,12 +190,73 @@ impl WeightForm {
     }
 }
 
+/// How the multi-step NN enters the NLP.
+///
+/// Inline, the outputs are the network's explicit equations in the inputs: every output
+/// depends nonlinearly on every future input, so the Hessian of the Lagrangian is a dense
+/// (N nu) x (N nu) block made of the second derivatives of every output. Lifted, the hidden
+/// layers' pre-activations z_l are decision variables (after the input blocks), defined by
+/// z_1 = W_1 a_0 + b_1 (linear in the inputs) and z_l = W_l s(z_{l-1}) + b_l; the outputs are
+/// W_L s(z_{L-1}) + b_L, so the model's second derivatives are diagonal in the z's. The
+/// price: the outputs' Jacobian has a column per last-layer unit instead of per input, so
+/// lifting pays when that layer is narrower than the horizon's inputs. Measured (`solve --nn
+/// inline|lifted`, mean s per step): alkylation (hidden 10, 3; 105 inputs) MPC 0.0345 ->
+/// 0.0103, EMPC 0.0196 -> 0.0080, builds 1.3 -> 0.2 s; BSM1 (hidden 40, 40; 20 inputs, 410
+/// outputs) MPC 0.268 -> 0.283, EMPC 0.242 -> 0.298 (12 steps): fewer function evaluations
+/// (57 % -> 14 % of an exported MPC step) but a denser KKT system.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NnForm {
+    /// Lifted when the last hidden layer has fewer units than the horizon has inputs.
+    #[default]
+    Auto,
+    /// The network's outputs as expressions of the inputs.
+    Inline,
+    /// The hidden pre-activations as decision variables with their defining constraints.
+    Lifted,
+}
+
+impl NnForm {
+    pub const NAMES: [&'static str; 3] = ["auto", "inline", "lifted"];
+
+    /// Whether a network whose last hidden layer has `last_hidden` units is lifted in a
+    /// horizon of `inputs` input variables.
+    pub fn lifts(self, last_hidden: usize, inputs: usize) -> bool {
+        match self {
+            NnForm::Auto => last_hidden < inputs,
+            NnForm::Lifted => true,
+            NnForm::Inline => false,
+        }
+    }
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "auto" => Ok(NnForm::Auto),
+            "inline" => Ok(NnForm::Inline),
+            "lifted" => Ok(NnForm::Lifted),
+            other => bail!(
+                "unknown NN transcription '{other}' (expected one of: {})",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NnForm::Auto => "auto",
+            NnForm::Inline => "inline",
+            NnForm::Lifted => "lifted",
+        }
+    }
+}
+
 /// The transcription choices of [`Horizon::build_with`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Forms {
     pub transcription: Transcription,
     pub lti: LtiForm,
     pub weights: WeightForm,
+    pub nn: NnForm,
 }
 
 /// Lifted relative distances of a blended-affine model: rho = L x + l0 at every collocation
@@ -317,6 +381,10 @@ pub struct Horizon {
     /// The lifted relative distances carried at every collocation point after its state
     /// ([`WeightForm::Lifted`]), if any.
     pub lift: Option<Lift>,
+    /// The lifted NN ([`NnForm::Lifted`]): `[w, p] -> z`, the values of the hidden
+    /// pre-activations carried in w after the input blocks, at the inputs of w and the past
+    /// window p (see [`Horizon::complete`]).
+    pub nn_lift: Option<casadi_ffi::Function>,
 }
 
 fn input_scale(lo: &[f64], hi: &[f64]) -> Vec<f64> {
@@ -483,6 +551,7 @@ impl Horizon {
                     np: nx,
                     affine: true,
                     lift: None,
+                    nn_lift: None,
                 })
             }
             PredictionModel::Nn(m) => {
@@ -495,7 +564,14 @@ impl Horizon {
                 }
                 let (nu_w, ny_w) = (win.nu, win.ny);
                 let block = nu;
-                let w = Sx::sym("w", n * block, 1)?;
+                let hidden: Vec<usize> = m.model.layers[..m.model.layers.len() - 1]
+                    .iter()
+                    .map(|l| l.b.len())
+                    .collect();
+                let lifted =
+                    !hidden.is_empty() && forms.nn.lifts(hidden[hidden.len() - 1], n * block);
+                let nz = if lifted { hidden.iter().sum() } else { 0 };
+                let w = Sx::sym("w", n * block + nz, 1)?;
                 // p = [u_{-Np+1}, y_{-Np+1}, ..., u_{-1}, y_{-1}, y_0]
                 let np = (win.n_past - 1) * (nu_w + ny_w) + ny_w;
                 let p = Sx::sym("past", np, 1)?;
@@ -511,24 +587,46 @@ impl Horizon {
                     let uk = &u[t.min(n - 1)];
                     feat.extend(uk.elements()?);
                 }
-                let out = m.model.predict_scalar(&feat);
+                let (out, g, nn_lift) = if lifted {
+                    let we = w.elements()?;
+                    let mut at = n * block;
+                    let zs: Vec<Vec<Sx>> = hidden
+                        .iter()
+                        .map(|&h| {
+                            at += h;
+                            we[at - h..at].to_vec()
+                        })
+                        .collect();
+                    let (residuals, out) = m.model.predict_lifted(&feat, &zs)?;
+                    let values = Sx::vertcat(
+                        &m.model
+                            .hidden_scalar(&feat)
+                            .into_iter()
+                            .flatten()
+                            .collect::<Vec<_>>(),
+                    )?;
+                    let f = casadi_ffi::Function::new(
+                        "nn_lift",
+                        &[("w", &w), ("p", &p)],
+                        &[("z", &values)],
+                    )?;
+                    (out, Sx::vertcat(&residuals)?, Some(f))
+                } else {
+                    (m.model.predict_scalar(&feat), Sx::zeros(0, 1)?, None)
+                };
                 let mut y = vec![Sx::vertcat(&pe[(win.n_past - 1) * (nu_w + ny_w)..])?];
                 for t in 0..n {
                     y.push(Sx::vertcat(&out[t * ny_w..(t + 1) * ny_w])?);
                 }
-                let lbw = (0..n).flat_map(|_| u_lo.clone()).collect();
-                let ubw = (0..n).flat_map(|_| u_hi.clone()).collect();
+                let mut lbw: Vec<f64> = (0..n).flat_map(|_| u_lo.clone()).collect();
+                let mut ubw: Vec<f64> = (0..n).flat_map(|_| u_hi.clone()).collect();
+                lbw.resize(n * block + nz, f64::NEG_INFINITY);
+                ubw.resize(n * block + nz, f64::INFINITY);
                 Ok(Horizon {
                     nw: w.rows(),
-                    ng: 0,
+                    ng: nz,
                     ny: y[0].rows(),
-                    expr: HorizonExpr::Sx(Symbolic {
-                        w,
-                        p,
-                        u,
-                        y,
-                        g: Sx::zeros(0, 1)?,
-                    }),
+                    expr: HorizonExpr::Sx(Symbolic { w, p, u, y, g }),
                     lbw,
                     ubw,
                     block,
@@ -539,6 +637,7 @@ impl Horizon {
                     np,
                     affine: false,
                     lift: None,
+                    nn_lift,
                 })
             }
         }
@@ -621,7 +720,36 @@ impl Horizon {
                 w.extend_from_slice(&point);
             }
         }
+        // The lifted NN's variables after the blocks: placeholders for [`Horizon::complete`].
+        w.resize(w.len().max(self.nw), 0.0);
         Ok(w)
+    }
+
+    /// Set the variables of w that are functions of the others and of p (the lifted NN's
+    /// hidden pre-activations, after the input blocks) to their defining values, so a start
+    /// point (guess or shifted solution) satisfies their constraints exactly. Other horizons
+    /// have none; w is left as it is.
+    pub fn complete(&self, w: &mut [f64], p: &[f64]) -> Result<()> {
+        let Some(f) = &self.nn_lift else {
+            return Ok(());
+        };
+        if w.len() != self.nw {
+            bail!(
+                "a start point of {} values, the horizon has {}",
+                w.len(),
+                self.nw
+            );
+        }
+        let z = f.eval(&[w, p])?.remove(0);
+        w[self.n * self.block..].copy_from_slice(&z);
+        Ok(())
+    }
+
+    /// The lengths of the block-structured heads of w and of g (one block per interval,
+    /// shifted by one interval for warm starts); what follows is not tied to intervals.
+    pub fn blocked_lengths(&self) -> (usize, usize) {
+        let g = if self.nn_lift.is_some() { 0 } else { self.ng };
+        (self.n * self.block, g)
     }
 
     /// An initial guess for a continuous model: the model simulated from `x0` (model
@@ -988,6 +1116,7 @@ fn collocation_horizon(
         np: nx,
         affine: false,
         lift,
+        nn_lift: None,
     }
 }
 

@@ -228,6 +228,7 @@ pub fn run(
             transcription: Transcription::Auto,
             lti: options.lti_form,
             weights: options.weights,
+            nn: options.nn,
         },
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;

@@ -399,7 +399,59 @@ impl NnPredictor {
     /// The same network as explicit equations on a generic scalar (f64 or CasADi `Sx`):
     /// y = unscale(W_L s(... s(W_1 scale(x) + b_1) ...) + b_L).
     pub fn predict_scalar<S: Scalar>(&self, features: &[S]) -> Vec<S> {
-        let mut a: Vec<S> = (0..features.len())
+        let mut a = self.scale_features(features);
+        for li in 0..self.layers.len() - 1 {
+            a = self.activate(&self.pre_activation(li, &a));
+        }
+        self.output_layer(&a)
+    }
+
+    /// The hidden layers' pre-activations z_l = W_l a_{l-1} + b_l of the network at
+    /// `features` (a_0 the scaled features, a_l = s(z_l)): the values of the lifted variables
+    /// of [`NnPredictor::predict_lifted`].
+    pub fn hidden_scalar<S: Scalar>(&self, features: &[S]) -> Vec<Vec<S>> {
+        let mut a = self.scale_features(features);
+        let mut zs = Vec::with_capacity(self.layers.len() - 1);
+        for li in 0..self.layers.len() - 1 {
+            let z = self.pre_activation(li, &a);
+            a = self.activate(&z);
+            zs.push(z);
+        }
+        zs
+    }
+
+    /// The network with its hidden pre-activations lifted: `hidden` holds one variable vector
+    /// per hidden layer. Returns the residuals z_l - (W_l s(z_{l-1}) + b_l) of their defining
+    /// equations (z_0 replaced by the scaled features, without activation), layer after layer,
+    /// and the physical outputs from the last hidden layer's variables. Each residual and each
+    /// output involves one layer's activations only, so the second derivatives of the whole
+    /// network are diagonal in the lifted variables.
+    pub fn predict_lifted<S: Scalar>(
+        &self,
+        features: &[S],
+        hidden: &[Vec<S>],
+    ) -> Result<(Vec<S>, Vec<S>)> {
+        let nh = self.layers.len() - 1;
+        if hidden.len() != nh || (0..nh).any(|l| hidden[l].len() != self.layers[l].b.len()) {
+            bail!(
+                "lifted NN: {} hidden layers of sizes {:?} expected, got {:?}",
+                nh,
+                self.options.hidden,
+                hidden.iter().map(Vec::len).collect::<Vec<_>>()
+            );
+        }
+        let mut residuals = Vec::new();
+        let mut a = self.scale_features(features);
+        for (li, z) in hidden.iter().enumerate() {
+            let def = self.pre_activation(li, &a);
+            residuals.extend(z.iter().zip(def).map(|(v, d)| v.clone() - d));
+            a = self.activate(z);
+        }
+        Ok((residuals, self.output_layer(&a)))
+    }
+
+    fn scale_features<S: Scalar>(&self, features: &[S]) -> Vec<S> {
+        (0..features.len())
             .map(|j| {
                 let (lo, hi) = (self.in_min[j], self.in_max[j]);
                 if hi > lo {
@@ -408,24 +460,27 @@ impl NnPredictor {
                     S::c(0.0)
                 }
             })
-            .collect();
-        let nl = self.layers.len();
-        for (li, layer) in self.layers.iter().enumerate() {
-            let z = super::tpwl::mat_vec(&layer.w, &a);
-            a = z
-                .into_iter()
-                .enumerate()
-                .map(|(o, zo)| {
-                    let zo = zo + layer.b[o];
-                    if li + 1 == nl {
-                        zo
-                    } else {
-                        self.activation.scalar(&zo)
-                    }
-                })
-                .collect();
-        }
-        a.into_iter()
+            .collect()
+    }
+
+    /// W_l a + b_l of layer `li`.
+    fn pre_activation<S: Scalar>(&self, li: usize, a: &[S]) -> Vec<S> {
+        let layer = &self.layers[li];
+        super::tpwl::mat_vec(&layer.w, a)
+            .into_iter()
+            .zip(&layer.b)
+            .map(|(z, &b)| z + b)
+            .collect()
+    }
+
+    fn activate<S: Scalar>(&self, z: &[S]) -> Vec<S> {
+        z.iter().map(|v| self.activation.scalar(v)).collect()
+    }
+
+    /// The linear output layer on the last hidden activations, unscaled to physical outputs.
+    fn output_layer<S: Scalar>(&self, a: &[S]) -> Vec<S> {
+        self.pre_activation(self.layers.len() - 1, a)
+            .into_iter()
             .enumerate()
             .map(|(j, v)| (v + 1.0) * (0.5 * (self.out_max[j] - self.out_min[j])) + self.out_min[j])
             .collect()
