@@ -56,6 +56,13 @@ pub struct BenchRow {
     pub first_step_seconds: f64,
     pub baseline_seconds: Option<f64>,
     pub baseline_iterations: Option<i64>,
+    /// The last step's NLP re-solved from its own solution ([`crate::nlp::controller::
+    /// Controller::floor`]): a lower bound on a warm-started step's time with this NLP and
+    /// these solver options.
+    pub floor_seconds: f64,
+    pub floor_iterations: i64,
+    /// IPOPT's status of that re-solve (a failure is reported in the table, not hidden).
+    pub floor_status: String,
 }
 
 fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::NlpResult> {
@@ -162,6 +169,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 }
                 setup.options.weights = opts.weights;
                 setup.options.nn = opts.nn;
+                setup.floor = true;
                 if opts.jit {
                     setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
                         &cache.join("compiled"),
@@ -174,6 +182,10 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 let times: Vec<f64> = res.steps.iter().map(|s| s.outcome.solve_seconds).collect();
                 let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
                 let total: f64 = times.iter().sum();
+                let floor = res
+                    .floor
+                    .as_ref()
+                    .context("the closed loop did not measure the floor")?;
                 let (baseline_seconds, baseline_iterations) = match &opts.baseline {
                     Some(_) => {
                         let r = python_baseline(
@@ -202,6 +214,9 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     first_step_seconds: times[0],
                     baseline_seconds,
                     baseline_iterations,
+                    floor_seconds: floor.solve_seconds,
+                    floor_iterations: floor.iterations,
+                    floor_status: floor.status.to_string(),
                 };
                 progress.line(&format!(
                     "{name} {model} {ctrl}: median {:.4} s ({} steps, {:.1} s wall), functions {:.0} %, build {:.2} s",
@@ -228,6 +243,8 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "max (s)",
             "paper (s)",
             "paper / median",
+            "floor (s)",
+            "paper / floor",
             "mean iterations",
             "function evaluations (% of solve)",
             "build (s)",
@@ -252,6 +269,12 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     format!("{:.4}", r.max_seconds),
                     f(r.paper_seconds, 2),
                     f(r.paper_seconds.map(|p| p / r.median_seconds), 1),
+                    if r.floor_status == "Solve_Succeeded" {
+                        format!("{:.4} ({} it.)", r.floor_seconds, r.floor_iterations)
+                    } else {
+                        format!("{} ({:.4})", r.floor_status, r.floor_seconds)
+                    },
+                    f(r.paper_seconds.map(|p| p / r.floor_seconds), 1),
                     format!("{:.1}", r.mean_iterations),
                     format!("{:.0}", 100.0 * r.function_share),
                     format!("{:.2}", r.build_seconds),
@@ -266,7 +289,10 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
              column) and every step only solves. The CasADi-Python baseline solves the row's \
              exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
-             same run. TPWL/POD-TPWL weights: {}; NN: {}.{}{}",
+             same run. Floor: the last step's NLP re-solved by the warm solver from its own \
+             primal-dual solution, a lower bound on any warm-started step with this NLP and \
+             these options; paper / floor bounds the ratio a better initialisation could reach. \
+             TPWL/POD-TPWL weights: {}; NN: {}.{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
             opts.weights.name(),

@@ -208,5 +208,6 @@ pub fn setup<'a>(
         x_guess,
         u_guess: ss.u.clone(),
         export: None,
+        floor: false,
     })
 }

@@ -164,10 +164,11 @@ fn same_seed_gives_identical_surrogate_files() {
 }
 
 /// The MX transcription of blended-affine models (matrix products) and the SX one (scalar
-/// graph of the same equations), each with the weights inline or lifted, are the same NLP:
-/// residuals and outputs agree at random trajectories, for TPWL and POD-TPWL with several
-/// points; the lifted forms' extra residuals (rho = L x + l0) vanish where the lifted values
-/// are computed from the states.
+/// graph of the same equations), each with the weights inline, the distances lifted or the
+/// distances and weights lifted, are the same NLP: residuals and outputs agree at random
+/// trajectories, for TPWL and POD-TPWL with several points; the lifted forms' extra residuals
+/// (rho = L x + l0, w = softmax(rho)) vanish where the lifted values are computed from the
+/// states.
 #[test]
 fn transcriptions_of_tpwl_horizons_agree() {
     use mpc_compare::nlp::horizon::{
@@ -177,12 +178,24 @@ fn transcriptions_of_tpwl_horizons_agree() {
     let data = short_data();
     let tpwl = Tpwl::fit(&plant, &data, 3).unwrap();
     let pod = PodTpwl::fit(&tpwl, &data, PodOrder::Fixed(15)).unwrap();
-    let models: Vec<(&str, Box<dyn mpc_compare::nlp::horizon::NlpModel>)> =
-        vec![("tpwl-3", Box::new(tpwl)), ("pod-tpwl-3", Box::new(pod))];
+    // The linearisation points in each model's coordinates: states are drawn between two of
+    // them, where the weights are far from 0 and 1 (near a single point they saturate and
+    // would hide errors in the weights).
+    let anchors: Vec<Vec<f64>> = tpwl.points.iter().map(|p| p.x.clone()).collect();
+    let pod_anchors: Vec<Vec<f64>> = anchors.iter().map(|x| pod.basis.project(x)).collect();
+    type Case = (
+        &'static str,
+        Box<dyn mpc_compare::nlp::horizon::NlpModel>,
+        Vec<Vec<f64>>,
+    );
+    let models: Vec<Case> = vec![
+        ("tpwl-3", Box::new(tpwl), anchors),
+        ("pod-tpwl-3", Box::new(pod), pod_anchors),
+    ];
     let mut rng = mpc_compare::data::rng::Stream::new(7);
     let (n, degree) = (4, 3);
-    for (name, m) in models {
-        let (nx, x_nom) = (m.nx(), m.nominal().x);
+    for (name, m, anchors) in models {
+        let nx = m.nx();
         let model = PredictionModel::Continuous {
             model: m,
             bounded: false,
@@ -204,25 +217,48 @@ fn transcriptions_of_tpwl_horizons_agree() {
             (Transcription::Mx, WeightForm::Inline),
             (Transcription::Sx, WeightForm::Lifted),
             (Transcription::Mx, WeightForm::Lifted),
+            (Transcription::Sx, WeightForm::LiftedWeights),
+            (Transcription::Mx, WeightForm::LiftedWeights),
         ] {
             let h = build(t, wf);
             assert_eq!(matches!(h.expr, HorizonExpr::Mx(_)), t == Transcription::Mx);
-            let lifted = h.lift.as_ref().map_or(0, |l| l.l0.len());
-            assert_eq!(lifted, if wf == WeightForm::Lifted { 3 } else { 0 });
+            let lifted = h
+                .lift
+                .as_ref()
+                .map_or(0, |l| l.l0.len() * if l.weights { 2 } else { 1 });
+            let want = match wf {
+                WeightForm::Lifted => 3,
+                WeightForm::LiftedWeights => 6,
+                _ => 0,
+            };
+            assert_eq!(lifted, want, "{wf:?}");
             assert_eq!(h.nw, reference.nw + n * degree * lifted);
             assert_eq!(h.ng, reference.ng + n * degree * lifted);
             let fh = h.expr.function().unwrap();
+            let mut mixed = 0;
             for _ in 0..3 {
-                // States near the nominal point (where the weights are non-trivial), inputs in
-                // range.
+                // States between two linearisation points, inputs in range.
                 let x: Vec<Vec<f64>> = (0..n * degree)
-                    .map(|_| {
-                        x_nom
-                            .iter()
-                            .map(|v| v + 0.05 * (2.0 * rng.uniform() - 1.0) * v.abs().max(1.0))
+                    .map(|k| {
+                        let (i, j) = (k % anchors.len(), (k + 1) % anchors.len());
+                        let a = 0.45 + 0.1 * rng.uniform();
+                        (0..nx)
+                            .map(|c| a * anchors[i][c] + (1.0 - a) * anchors[j][c])
                             .collect()
                     })
                     .collect();
+                if let Some(l) = &h.lift {
+                    for xk in &x {
+                        let rho: Vec<f64> =
+                            l.l.mul_vec(xk)
+                                .iter()
+                                .zip(&l.l0)
+                                .map(|(a, b)| a + b)
+                                .collect();
+                        let w = mpc_compare::surrogate::tpwl::weights_of(&rho, 3, l.sharpness);
+                        mixed += w.iter().filter(|v| **v > 0.05 && **v < 0.95).count().min(1);
+                    }
+                }
                 let u: Vec<Vec<f64>> = (0..n)
                     .map(|_| (0..7).map(|_| 2.0 * rng.uniform() - 1.0).collect())
                     .collect();
@@ -253,6 +289,13 @@ fn transcriptions_of_tpwl_horizons_agree() {
                 for (i, (va, vb)) in a[1].iter().zip(&b[1]).enumerate() {
                     close(*va, *vb, &format!("y[{i}]"));
                 }
+            }
+            if h.lift.is_some() {
+                assert!(
+                    mixed >= n * degree,
+                    "{name}: only {mixed} of {} states have a weight in (0.05, 0.95)",
+                    3 * n * degree
+                );
             }
         }
     }

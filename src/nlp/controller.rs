@@ -415,6 +415,40 @@ impl Controller {
         out
     }
 
+    /// The last step's NLP solved again by the warm solver from that step's own primal and
+    /// dual solution: the cost of a solve that has nothing left to do (IPOPT's set-up, the
+    /// symbolic and first numeric factorisations, the iterations its warm start needs to
+    /// re-establish the barrier problem). No warm-started step can be cheaper, so this bounds
+    /// from below what any better initialisation could give on this NLP with these options.
+    pub fn floor(&self) -> Result<StepOutcome> {
+        let Some((input, _, sol)) = &self.last else {
+            bail!("no solve to re-solve: the controller has not solved yet");
+        };
+        if !sol.status.is_success() {
+            bail!(
+                "the last solve failed ({}); it has no solution to start from",
+                sol.status
+            );
+        }
+        let at_solution = NlpInput {
+            x0: sol.x.clone(),
+            lam_x0: Some(sol.lam_x.clone()),
+            lam_g0: Some(sol.lam_g.clone()),
+            ..input.clone()
+        };
+        let again = self.warm.solve(&at_solution)?;
+        Ok(StepOutcome {
+            u: self.horizon.first_input(&again.x),
+            objective: again.f,
+            status: again.status.clone(),
+            iterations: again.iterations,
+            solve_seconds: again.t_wall_total,
+            function_seconds: again.t_wall_functions(),
+            fallback: false,
+            retried_after: None,
+        })
+    }
+
     /// Forget the previous solution (the next step starts cold).
     pub fn reset(&mut self) {
         self.prev = None;

@@ -155,18 +155,35 @@ pub enum WeightForm {
     Inline,
     /// The relative distances as decision variables with their defining linear constraints.
     Lifted,
+    /// The relative distances and the weights as decision variables: rho = L x + l0 and
+    /// w = softmax(rho) as constraints, the model sum_i w_i (A_i x + B_i u + e_i) bilinear in
+    /// (w, x, u), so the second derivatives through the weights are those of the softmax alone.
+    /// Not the default: per collocation point of alkylation POD-TPWL-5 (15 states, 5 pieces)
+    /// CasADi's SX Hessian has 5,373 instructions instead of 22,495, but the KKT system grows;
+    /// measured (`solve --plant alkylation --weights lifted|lifted-weights`, 20 steps, mean s
+    /// per step): POD-TPWL-3/-5 MPC 0.076 -> 0.061, 0.300 -> 0.242, EMPC 0.338 -> 0.342,
+    /// 0.487 -> 0.426 (function share 36-49 % -> 22-31 %); TPWL-3 MPC 0.113 -> 0.094, EMPC
+    /// 1.33 -> 1.11; TPWL-5 MPC 0.188 -> 0.614 (warm solves need about 20 iterations instead
+    /// of 2-6), EMPC 1.13 -> 1.59; sum of the eight rows 3.96 -> 4.48 s. BSM1 POD-TPWL-4/-5
+    /// (MX, 12 steps): 5-20 % slower.
+    LiftedWeights,
 }
 
 impl WeightForm {
-    pub const NAMES: [&'static str; 3] = ["auto", "inline", "lifted"];
+    pub const NAMES: [&'static str; 4] = ["auto", "inline", "lifted", "lifted-weights"];
 
     /// Whether a model of `pieces` affine pieces is lifted (one piece has constant weights).
     pub fn lifts(self, pieces: usize) -> bool {
         pieces > 1
             && match self {
-                WeightForm::Auto | WeightForm::Lifted => true,
+                WeightForm::Auto | WeightForm::Lifted | WeightForm::LiftedWeights => true,
                 WeightForm::Inline => false,
             }
+    }
+
+    /// Whether the weights themselves are lifted too (when [`WeightForm::lifts`]).
+    pub fn lifts_weights(self) -> bool {
+        matches!(self, WeightForm::LiftedWeights)
     }
 
     pub fn parse(name: &str) -> Result<Self> {
@@ -174,6 +191,7 @@ impl WeightForm {
             "auto" => Ok(WeightForm::Auto),
             "inline" => Ok(WeightForm::Inline),
             "lifted" => Ok(WeightForm::Lifted),
+            "lifted-weights" => Ok(WeightForm::LiftedWeights),
             other => bail!(
                 "unknown weight transcription '{other}' (expected one of: {})",
                 Self::NAMES.join(", ")
@@ -186,6 +204,7 @@ impl WeightForm {
             WeightForm::Auto => "auto",
             WeightForm::Inline => "inline",
             WeightForm::Lifted => "lifted",
+            WeightForm::LiftedWeights => "lifted-weights",
         }
     }
 }
@@ -260,34 +279,50 @@ pub struct Forms {
 }
 
 /// Lifted relative distances of a blended-affine model: rho = L x + l0 at every collocation
-/// point, carried in w as `sharpness * rho` after the point's scaled state.
+/// point, carried in w as `sharpness * rho` after the point's scaled state, and with `weights`
+/// the softmax weights of rho after them.
 #[derive(Debug, Clone)]
 pub struct Lift {
     pub l: Matrix,
     pub l0: Vec<f64>,
     pub sharpness: f64,
+    pub weights: bool,
 }
 
 impl Lift {
-    fn of(pc: &AffinePieces) -> Self {
+    fn of(pc: &AffinePieces, weights: bool) -> Self {
         let (l, l0) = pc.relative_distances();
         Lift {
             l,
             l0,
             sharpness: pc.sharpness,
+            weights,
         }
     }
 
-    fn len(&self) -> usize {
+    /// The number of pieces.
+    fn pieces(&self) -> usize {
         self.l0.len()
     }
 
-    /// The w entries of the lifted distances at state x: sharpness * (L x + l0).
+    /// The lifted values per collocation point.
+    fn len(&self) -> usize {
+        self.pieces() * if self.weights { 2 } else { 1 }
+    }
+
+    /// The w entries of the lifted values at state x: sharpness * (L x + l0), then the weights.
     fn values(&self, x: &[f64]) -> Vec<f64> {
         let lx = self.l.mul_vec(x);
-        (0..self.len())
-            .map(|i| self.sharpness * (lx[i] + self.l0[i]))
-            .collect()
+        let rho: Vec<f64> = (0..self.pieces()).map(|i| lx[i] + self.l0[i]).collect();
+        let mut v: Vec<f64> = rho.iter().map(|r| self.sharpness * r).collect();
+        if self.weights {
+            v.extend(crate::surrogate::tpwl::weights_of(
+                &rho,
+                self.pieces(),
+                self.sharpness,
+            ));
+        }
+        v
     }
 
     /// (L, l0) as constants of the expression type `E`.
@@ -443,7 +478,7 @@ impl Horizon {
                 let lift = pieces
                     .as_ref()
                     .filter(|p| forms.weights.lifts(p.len()))
-                    .map(Lift::of);
+                    .map(|p| Lift::of(p, forms.weights.lifts_weights()));
                 if let Some(pieces) = pieces.as_ref().filter(|p| use_mx(p)) {
                     return affine_horizon(
                         model.as_ref(),
@@ -462,22 +497,31 @@ impl Horizon {
                 let sx_scale = state_scale(&op.x);
                 let sym = match (&lift, &pieces) {
                     (Some(lf), Some(pc)) => {
-                        // The blend as functions of (x, u, rho): the weights come from the
-                        // lifted distances.
+                        // The blend as functions of (x, u, v): v the lifted distances rho (the
+                        // weights computed from them) or the lifted weights themselves.
                         let (x, u) = (Sx::sym("x", nx, 1)?, Sx::sym("u", nu, 1)?);
-                        let rho = Sx::sym("rho", lf.len(), 1)?;
-                        let (xe, ue, re) = (x.elements()?, u.elements()?, rho.elements()?);
-                        let ins = [("x", &x), ("u", &u), ("rho", &rho)];
+                        let v = Sx::sym("v", lf.pieces(), 1)?;
+                        let (xe, ue, ve) = (x.elements()?, u.elements()?, v.elements()?);
+                        let ins = [("x", &x), ("u", &u), ("v", &v)];
+                        let (xdot, y) = if lf.weights {
+                            (
+                                pc.blend_rhs_weighted(&xe, &ue, ve.clone()),
+                                pc.blend_output_weighted(&xe, &ue, ve),
+                            )
+                        } else {
+                            (pc.blend_rhs(&xe, &ue, &ve), pc.blend_output(&xe, &ue, &ve))
+                        };
                         let f = casadi_ffi::Function::new(
                             "blend_f",
                             &ins,
-                            &[("xdot", &Sx::vertcat(&pc.blend_rhs(&xe, &ue, &re))?)],
+                            &[("xdot", &Sx::vertcat(&xdot)?)],
                         )?;
                         let g = casadi_ffi::Function::new(
                             "blend_g",
                             &ins,
-                            &[("y", &Sx::vertcat(&pc.blend_output(&xe, &ue, &re))?)],
+                            &[("y", &Sx::vertcat(&y)?)],
                         )?;
+                        let (pieces, c) = (lf.pieces(), lf.sharpness);
                         collocation_symbolic::<Sx>(
                             nx,
                             n,
@@ -485,8 +529,15 @@ impl Horizon {
                             degree,
                             (&sx_scale, &u_scale),
                             Some(lf),
-                            |x, u, r| Ok(f.call(&[x, u, r])?.remove(0)),
-                            |x, u, r| Ok(g.call(&[x, u, r])?.remove(0)),
+                            |x, u, v| Ok(f.call(&[x, u, v])?.remove(0)),
+                            |x, u, v| Ok(g.call(&[x, u, v])?.remove(0)),
+                            |rho| {
+                                Ok(Sx::vertcat(&crate::surrogate::tpwl::weights_of(
+                                    &rho.elements()?,
+                                    pieces,
+                                    c,
+                                ))?)
+                            },
                         )?
                     }
                     _ => {
@@ -501,6 +552,7 @@ impl Horizon {
                             None,
                             |x, u, _| Ok(fun.f.call(&[x, u, &d])?.remove(0)),
                             |x, u, _| Ok(fun.g.call(&[x, u, &d])?.remove(0)),
+                            |rho| Ok(rho.clone()),
                         )?
                     }
                 };
@@ -942,23 +994,22 @@ fn affine_horizon(
     let distances = match &lift {
         Some(l) => l,
         None => {
-            inline_lift = Lift::of(pc);
+            inline_lift = Lift::of(pc, false);
             &inline_lift
         }
     };
     let (rho_l, rho_0) = distances.constants::<Mx>()?;
-    // sum_i w_i v_i for v stacked as [v_1; ..; v_s] (one piece: v itself), the weights from the
-    // lifted distances `rho` or, inline, from x.
-    let blend = |v: Mx, rows: usize, x: &Mx, rho: &Mx| -> Result<Mx> {
+    // sum_i w_i v_i for v stacked as [v_1; ..; v_s] (one piece: v itself), the weights lifted
+    // (`lifted` holds them), from the lifted distances (`lifted` holds rho) or, inline, from x.
+    let blend = |v: Mx, rows: usize, x: &Mx, lifted: &Mx| -> Result<Mx> {
         if s == 1 {
             return Ok(v);
         }
-        let rho = if lift.is_some() {
-            rho.clone()
-        } else {
-            rho_l.mtimes(x)? + &rho_0
+        let w = match &lift {
+            Some(l) if l.weights => lifted.clone(),
+            Some(_) => softmax_mx(lifted, pc.sharpness)?,
+            None => softmax_mx(&(rho_l.mtimes(x)? + &rho_0), pc.sharpness)?,
         };
-        let w = softmax_mx(&rho, pc.sharpness)?;
         Ok(v.reshape(rows, s)?.mtimes(&w)?)
     };
     let rhs = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
@@ -978,6 +1029,7 @@ fn affine_horizon(
         lift.as_ref(),
         rhs,
         out,
+        |rho| softmax_mx(rho, pc.sharpness),
     )?;
     Ok(collocation_horizon(
         HorizonExpr::Mx(sym),
@@ -991,13 +1043,14 @@ fn affine_horizon(
     ))
 }
 
-/// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u, rho) and
-/// y = g(x, u, rho) in the expression type `E`: w blocks [u~_k, P_k1..P_kd] (inputs scaled by
+/// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u, v) and
+/// y = g(x, u, v) in the expression type `E`: w blocks [u~_k, P_k1..P_kd] (inputs scaled by
 /// `u_scale`), each collocation point P = [Z~, V] its state scaled by `state_scale` and, with a
 /// `lift`, V = sharpness * rho, the lifted relative distances, constrained to
-/// rho = L Z + l0; without one, rho is empty. p = x_0 (rho at x_0 computed from it),
-/// x_{k+1} = Z_kd; g: the scaled collocation residuals of every point, then the lift residuals
-/// sharpness * (rho - L Z - l0).
+/// rho = L Z + l0, followed with lifted weights by W = softmax(rho) (`softmax`); v is W when
+/// the weights are lifted, rho otherwise, empty without a lift. p = x_0 (v at x_0 computed
+/// from it), x_{k+1} = Z_kd; g: the scaled collocation residuals of every point, then the lift
+/// residuals sharpness * (rho - L Z - l0) and W - softmax(rho), interval by interval.
 #[allow(clippy::too_many_arguments)]
 fn collocation_symbolic<E: Expr>(
     nx: usize,
@@ -1008,9 +1061,12 @@ fn collocation_symbolic<E: Expr>(
     lift: Option<&Lift>,
     f: impl Fn(&E, &E, &E) -> Result<E>,
     g: impl Fn(&E, &E, &E) -> Result<E>,
+    softmax: impl Fn(&E) -> Result<E>,
 ) -> Result<Symbolic<E>> {
     let nu = u_scale.len();
     let nl = lift.map_or(0, Lift::len);
+    let pieces = lift.map_or(0, Lift::pieces);
+    let weights = lift.is_some_and(|l| l.weights);
     let point = nx + nl;
     let block = nu + degree * point;
     let inv: Vec<f64> = state_scale.iter().map(|v| 1.0 / v).collect();
@@ -1033,20 +1089,30 @@ fn collocation_symbolic<E: Expr>(
     let mut y = Vec::with_capacity(n + 1);
     let mut res = Vec::with_capacity(n * degree * 2);
     let mut xk = p.clone();
-    let mut rk = rho_of(&p)?;
+    let mut rk = if weights {
+        softmax(&rho_of(&p)?)?
+    } else {
+        rho_of(&p)?
+    };
     for k in 0..n {
         let base = k * block;
         let uk = w.rows_range(base..base + nu)? * usc.clone();
         y.push(g(&xk, &uk, &rk)?);
         let mut z = Vec::with_capacity(degree);
         let mut rho = Vec::with_capacity(degree);
+        let mut v = Vec::with_capacity(degree);
         for j in 0..degree {
             let at = base + nu + j * point;
             z.push(w.rows_range(at..at + nx)? * scale_col.clone());
-            rho.push(if nl == 0 {
-                E::zeros(0, 1)?
+            if nl == 0 {
+                rho.push(E::zeros(0, 1)?);
             } else {
-                w.rows_range(at + nx..at + point)? / sharpness
+                rho.push(w.rows_range(at + nx..at + nx + pieces)? / sharpness);
+            }
+            v.push(if weights {
+                w.rows_range(at + nx + pieces..at + point)?
+            } else {
+                rho[j].clone()
             });
         }
         let mut dynamics = Vec::with_capacity(degree);
@@ -1055,16 +1121,21 @@ fn collocation_symbolic<E: Expr>(
             for r in 1..=degree {
                 lhs = lhs + z[r - 1].clone() * c[r][j];
             }
-            dynamics.push((lhs - f(&z[j], &uk, &rho[j])? * ts) * inv_col.clone());
+            dynamics.push((lhs - f(&z[j], &uk, &v[j])? * ts) * inv_col.clone());
         }
         res.extend(dynamics);
         if let Some((l, l0)) = &consts {
             for j in 0..degree {
                 res.push((rho[j].clone() - l.mtimes(&z[j])? - l0.clone()) * sharpness);
             }
+            if weights {
+                for j in 0..degree {
+                    res.push(v[j].clone() - softmax(&rho[j])?);
+                }
+            }
         }
         xk = z[degree - 1].clone();
-        rk = rho[degree - 1].clone();
+        rk = v[degree - 1].clone();
         u.push(uk);
     }
     y.push(g(&xk, &u[n - 1], &rk)?);

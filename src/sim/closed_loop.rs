@@ -174,6 +174,10 @@ pub struct ClosedLoopResult {
     pub wall_seconds: f64,
     /// How the first (cold) solve was initialised.
     pub initial_guess: String,
+    /// The last step's NLP re-solved from its own solution, when asked for
+    /// ([`ClosedLoopSetup::floor`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floor: Option<StepOutcome>,
 }
 
 /// Everything a closed loop needs.
@@ -193,6 +197,8 @@ pub struct ClosedLoopSetup<'a> {
     /// Export the NLP instance and our result of this step into this directory
     /// (`step<k>.json`, `step<k>.casadi`, `step<k>.result.json`).
     pub export: Option<(std::path::PathBuf, usize)>,
+    /// After the last step, re-solve its NLP from its own solution ([`Controller::floor`]).
+    pub floor: bool,
 }
 
 /// Run the closed loop; `progress(k, steps, outcome)` after each step.
@@ -214,6 +220,7 @@ pub fn run(
         x_guess,
         u_guess,
         export,
+        floor,
     } = setup;
     if steps == 0 {
         bail!("the closed loop needs at least one step");
@@ -295,6 +302,7 @@ pub fn run(
         xs.push(x.clone());
         u_prev = u;
     }
+    let floor = if floor { Some(ctrl.floor()?) } else { None };
     let n = records.len() as f64;
     Ok(ClosedLoopResult {
         accumulated_objective: records.iter().map(|r| r.stage_cost).sum(),
@@ -318,5 +326,6 @@ pub fn run(
         build_seconds,
         wall_seconds: started.elapsed().as_secs_f64(),
         initial_guess: guess_kind,
+        floor,
     })
 }

@@ -474,14 +474,24 @@ impl AffinePieces {
 
     /// sum_i w_i(rho) (A_i x + B_i u + e_i) for given relative distances rho.
     pub fn blend_rhs<S: Scalar>(&self, x: &[S], u: &[S], rho: &[S]) -> Vec<S> {
-        let terms = (0..self.len()).map(|i| affine(&self.a[i], &self.b[i], &self.e[i], x, u));
-        weighted_sum(self.weights_from(rho), terms)
+        self.blend_rhs_weighted(x, u, self.weights_from(rho))
     }
 
     /// sum_i w_i(rho) (C_i x + D_i u + h_i) for given relative distances rho.
     pub fn blend_output<S: Scalar>(&self, x: &[S], u: &[S], rho: &[S]) -> Vec<S> {
+        self.blend_output_weighted(x, u, self.weights_from(rho))
+    }
+
+    /// sum_i w_i (A_i x + B_i u + e_i) for given weights w.
+    pub fn blend_rhs_weighted<S: Scalar>(&self, x: &[S], u: &[S], w: Vec<S>) -> Vec<S> {
+        let terms = (0..self.len()).map(|i| affine(&self.a[i], &self.b[i], &self.e[i], x, u));
+        weighted_sum(w, terms)
+    }
+
+    /// sum_i w_i (C_i x + D_i u + h_i) for given weights w.
+    pub fn blend_output_weighted<S: Scalar>(&self, x: &[S], u: &[S], w: Vec<S>) -> Vec<S> {
         let terms = (0..self.len()).map(|i| affine(&self.c[i], &self.d[i], &self.h[i], x, u));
-        weighted_sum(self.weights_from(rho), terms)
+        weighted_sum(w, terms)
     }
 
     fn weights_from<S: Scalar>(&self, rho: &[S]) -> Vec<S> {
