@@ -109,7 +109,7 @@ struct SolveArgs {
     /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
     #[arg(long)]
     max_iter: Option<u32>,
-    /// Radau collocation degree for continuous-time models (1..=4; default: alkylation 3, bsm1 1).
+    /// Radau collocation degree for continuous-time models (1..=4; default: alkylation 2, bsm1 1).
     #[arg(long)]
     degree: Option<usize>,
     /// Warm start: full (shifted primal and dual solution, IPOPT warm-start options), primal

@@ -32,7 +32,18 @@ pub fn timing(plant: &str) -> Result<(f64, usize, usize)> {
 
 /// Radau collocation degree of continuous-time models inside the NLP, per plant.
 ///
-/// Alkylation: 3 (order 5 per sampling interval). BSM1: 1 (implicit Euler over each 30 min
+/// Alkylation: 2 (order 3 per 2-min sampling interval). Against degree 3 on the original
+/// model's closed loops (`mpc-compare solve --plant alkylation --controller mpc|empc --degree
+/// 3|2|1`, 20 steps): accumulated objective MPC 9549.25 / 9549.64 / 9710.54, EMPC -6189.02 /
+/// -6188.83 / -6207.12; outputs within 7e-5 (degree 2) and 1.6e-3 (degree 1) relative; inputs
+/// within 0.15 (normalised) in the first three MPC steps and 0.014 in EMPC with degree 2, up to
+/// the whole range with degree 1; mean s per step 0.088 / 0.050 / 0.024 (MPC), 0.093 / 0.039
+/// / 0.019 (EMPC): the KKT blocks of 50 instead of 75 state values per interval halve the
+/// factorisations. On the TPWL/POD-TPWL rows (same command with `--model`, degree 3 -> 2):
+/// sum of the eight mean step times 3.96 -> 1.62 s, every EMPC objective equal or better
+/// (TPWL-3 -5378 -> -6094, POD-TPWL-3 -5100 -> -6080: fewer excursions to worse local optima),
+/// TPWL-3 MPC 2.4 % worse (9732 -> 9961), TPWL-5 MPC slower (0.19 -> 0.37 s, 6 -> 26
+/// iterations per step). BSM1: 1 (implicit Euler over each 30 min
 /// interval, L-stable): on the original model's tracking MPC over 10 steps it gives the same
 /// moves as degree 3 to within 0.3 % after the first step and the same objective (0.83 vs
 /// 0.82), while each solve is about 6x cheaper and the cold first solve converges (31
@@ -41,7 +52,7 @@ pub fn timing(plant: &str) -> Result<(f64, usize, usize)> {
 pub fn collocation_degree(plant: &str) -> usize {
     match plant {
         "bsm1" => 1,
-        _ => 3,
+        _ => 2,
     }
 }
 
