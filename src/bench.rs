@@ -59,9 +59,11 @@ pub struct BenchRow {
     /// The last step's NLP re-solved from its own solution ([`crate::nlp::controller::
     /// Controller::floor`]): a lower bound on a warm-started step's time with this NLP and
     /// these solver options.
-    pub floor_seconds: f64,
-    pub floor_iterations: i64,
-    /// IPOPT's status of that re-solve (a failure is reported in the table, not hidden).
+    /// None when the last step fell back (no solution to start from).
+    pub floor_seconds: Option<f64>,
+    pub floor_iterations: Option<i64>,
+    /// IPOPT's status of that re-solve (a failure is reported in the table, not hidden), or
+    /// why there is none.
     pub floor_status: String,
 }
 
@@ -182,10 +184,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 let times: Vec<f64> = res.steps.iter().map(|s| s.outcome.solve_seconds).collect();
                 let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
                 let total: f64 = times.iter().sum();
-                let floor = res
-                    .floor
-                    .as_ref()
-                    .context("the closed loop did not measure the floor")?;
+                let floor = res.floor.as_ref();
                 let (baseline_seconds, baseline_iterations) = match &opts.baseline {
                     Some(_) => {
                         let r = python_baseline(
@@ -214,9 +213,10 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     first_step_seconds: times[0],
                     baseline_seconds,
                     baseline_iterations,
-                    floor_seconds: floor.solve_seconds,
-                    floor_iterations: floor.iterations,
-                    floor_status: floor.status.to_string(),
+                    floor_seconds: floor.map(|f| f.solve_seconds),
+                    floor_iterations: floor.map(|f| f.iterations),
+                    floor_status: floor
+                        .map_or("last step fell back".into(), |f| f.status.to_string()),
                 };
                 progress.line(&format!(
                     "{name} {model} {ctrl}: median {:.4} s ({} steps, {:.1} s wall), functions {:.0} %, build {:.2} s",
@@ -269,12 +269,19 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     format!("{:.4}", r.max_seconds),
                     f(r.paper_seconds, 2),
                     f(r.paper_seconds.map(|p| p / r.median_seconds), 1),
-                    if r.floor_status == "Solve_Succeeded" {
-                        format!("{:.4} ({} it.)", r.floor_seconds, r.floor_iterations)
-                    } else {
-                        format!("{} ({:.4})", r.floor_status, r.floor_seconds)
+                    match (r.floor_seconds, r.floor_iterations) {
+                        (Some(s), Some(i)) if r.floor_status == "Solve_Succeeded" => {
+                            format!("{s:.4} ({i} it.)")
+                        }
+                        _ => format!("- ({})", r.floor_status),
                     },
-                    f(r.paper_seconds.map(|p| p / r.floor_seconds), 1),
+                    f(
+                        r.paper_seconds
+                            .zip(r.floor_seconds)
+                            .filter(|_| r.floor_status == "Solve_Succeeded")
+                            .map(|(p, s)| p / s),
+                        1,
+                    ),
                     format!("{:.1}", r.mean_iterations),
                     format!("{:.0}", 100.0 * r.function_share),
                     format!("{:.2}", r.build_seconds),

@@ -175,7 +175,7 @@ pub struct ClosedLoopResult {
     /// How the first (cold) solve was initialised.
     pub initial_guess: String,
     /// The last step's NLP re-solved from its own solution, when asked for
-    /// ([`ClosedLoopSetup::floor`]).
+    /// ([`ClosedLoopSetup::floor`]) and that step was solved (not a fallback).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub floor: Option<StepOutcome>,
 }
@@ -302,7 +302,13 @@ pub fn run(
         xs.push(x.clone());
         u_prev = u;
     }
-    let floor = if floor { Some(ctrl.floor()?) } else { None };
+    // The floor needs the last step's solution: none when that step fell back.
+    let last_solved = records.last().is_some_and(|r| !r.outcome.fallback);
+    let floor = if floor && last_solved {
+        Some(ctrl.floor()?)
+    } else {
+        None
+    };
     let n = records.len() as f64;
     Ok(ClosedLoopResult {
         accumulated_objective: records.iter().map(|r| r.stage_cost).sum(),
