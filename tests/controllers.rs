@@ -118,6 +118,43 @@ fn empc_is_no_worse_than_holding_the_optimal_steady_input() {
     );
 }
 
+/// The bench's floor re-solves the last step's NLP from its own solution: it must find that
+/// same optimum (objective and first input to 1e-6) in a few iterations (the bench measures
+/// 1-4 on every row), and is not measured unless asked for.
+#[test]
+fn floor_resolves_the_last_step_at_its_optimum() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let plain = closed_loop::run(setup(&plant, &dist, "mpc", 2, 5), |_, _, _| {}).unwrap();
+    assert!(plain.floor.is_none());
+    let mut s = setup(&plant, &dist, "mpc", 2, 5);
+    s.floor = true;
+    let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+    let floor = res.floor.as_ref().expect("floor measured");
+    let last = &res.steps.last().unwrap().outcome;
+    assert!(floor.status.is_success(), "{}", floor.status);
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1.0);
+    assert!(
+        rel(floor.objective, last.objective) < 1e-6,
+        "floor objective {} vs the step's {}",
+        floor.objective,
+        last.objective
+    );
+    for (a, b) in floor.u.iter().zip(&last.u) {
+        assert!(
+            (a - b).abs() < 1e-6,
+            "first input {:?} vs {:?}",
+            floor.u,
+            last.u
+        );
+    }
+    assert!(
+        floor.iterations <= 5,
+        "{} iterations from the solution",
+        floor.iterations
+    );
+}
+
 #[test]
 fn warm_start_cuts_iterations() {
     let plant = Alkylation;

@@ -158,7 +158,8 @@ pub enum WeightForm {
     /// The relative distances and the weights as decision variables: rho = L x + l0 and
     /// w = softmax(rho) as constraints, the model sum_i w_i (A_i x + B_i u + e_i) bilinear in
     /// (w, x, u), so the second derivatives through the weights are those of the softmax alone.
-    /// Not the default: per collocation point of alkylation POD-TPWL-5 (15 states, 5 pieces)
+    /// Not the default (measured at collocation degree 3): per collocation point of alkylation
+    /// POD-TPWL-5 (15 states, 5 pieces)
     /// CasADi's SX Hessian has 5,373 instructions instead of 22,495, but the KKT system grows;
     /// measured (`solve --plant alkylation --weights lifted|lifted-weights`, 20 steps, mean s
     /// per step): POD-TPWL-3/-5 MPC 0.076 -> 0.061, 0.300 -> 0.242, EMPC 0.338 -> 0.342,
