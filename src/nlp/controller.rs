@@ -165,6 +165,27 @@ pub struct StepOutcome {
     pub retried_after: Option<SolveStatus>,
 }
 
+impl StepOutcome {
+    /// The outcome of solve `sol` applying input `u`.
+    fn of(
+        sol: &NlpSolution,
+        u: Vec<f64>,
+        fallback: bool,
+        retried_after: Option<SolveStatus>,
+    ) -> Self {
+        StepOutcome {
+            u,
+            objective: sol.f,
+            status: sol.status.clone(),
+            iterations: sol.iterations,
+            solve_seconds: sol.t_wall_total,
+            function_seconds: sol.t_wall_functions(),
+            fallback,
+            retried_after,
+        }
+    }
+}
+
 /// A built controller.
 pub struct Controller {
     pub horizon: Horizon,
@@ -363,16 +384,7 @@ impl Controller {
         self.last = Some((input, options, sol.clone()));
         let ok = sol.status.is_success() && finite(&sol);
         let outcome = if ok {
-            StepOutcome {
-                u: self.horizon.first_input(&sol.x),
-                objective: sol.f,
-                status: sol.status.clone(),
-                iterations: sol.iterations,
-                solve_seconds: sol.t_wall_total,
-                function_seconds: sol.t_wall_functions(),
-                fallback: false,
-                retried_after: retried.clone(),
-            }
+            StepOutcome::of(&sol, self.horizon.first_input(&sol.x), false, retried)
         } else {
             let u = match &self.prev {
                 Some(prev) => self
@@ -380,16 +392,7 @@ impl Controller {
                     .first_input(&self.horizon.shift(&prev.x[..self.nw])),
                 None => u_hold.to_vec(),
             };
-            StepOutcome {
-                u,
-                objective: sol.f,
-                status: sol.status.clone(),
-                iterations: sol.iterations,
-                solve_seconds: sol.t_wall_total,
-                function_seconds: sol.t_wall_functions(),
-                fallback: true,
-                retried_after: retried.clone(),
-            }
+            StepOutcome::of(&sol, u, true, retried)
         };
         if ok {
             self.prev = Some(sol);
@@ -437,16 +440,12 @@ impl Controller {
             ..input.clone()
         };
         let again = self.warm.solve(&at_solution)?;
-        Ok(StepOutcome {
-            u: self.horizon.first_input(&again.x),
-            objective: again.f,
-            status: again.status.clone(),
-            iterations: again.iterations,
-            solve_seconds: again.t_wall_total,
-            function_seconds: again.t_wall_functions(),
-            fallback: false,
-            retried_after: None,
-        })
+        Ok(StepOutcome::of(
+            &again,
+            self.horizon.first_input(&again.x),
+            false,
+            None,
+        ))
     }
 
     /// Forget the previous solution (the next step starts cold).
