@@ -148,8 +148,9 @@ struct SolveArgs {
     #[arg(long, default_value = "auto")]
     lti: String,
     /// Transcription of the TPWL/POD-TPWL weights: lifted (the relative distances as decision
-    /// variables with linear defining constraints), inline (the weights as expressions of the
-    /// states) or auto (lifted when the model has more than one piece).
+    /// variables with linear defining constraints), lifted-weights (the softmax weights as
+    /// variables too), inline (the weights as expressions of the states) or auto (lifted when
+    /// the model has more than one piece).
     #[arg(long, default_value = "auto")]
     weights: String,
     /// Transcription of the NN predictor: lifted (the hidden layers' pre-activations as
