@@ -45,6 +45,39 @@ fn study_training_data(
     train
 }
 
+/// A short closed loop (3 steps, horizon 5) of `model` under `ctrl`, fitted on `train`.
+fn short_loop<'a>(
+    plant: &'a Alkylation,
+    dist: &'a ConstantDisturbance,
+    model: &str,
+    ctrl: &str,
+    ss: &mpc_compare::nlp::steady_state::SteadyState,
+    train: &mpc_compare::data::DataSet,
+    cache: &std::path::Path,
+) -> ClosedLoopSetup<'a> {
+    let mut s = study::setup(plant, dist, model, ctrl, Some(3), ss, Some(train), cache).unwrap();
+    s.options.horizon = 5;
+    s
+}
+
+/// Two closed loops of the same NLP in different transcriptions: no failures, the same
+/// accumulated objective and the same inputs, both to 1e-6 relative.
+fn assert_same_closed_loop(a: &closed_loop::ClosedLoopResult, b: &closed_loop::ClosedLoopResult) {
+    assert_eq!(a.failures + b.failures, 0);
+    let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1.0);
+    assert!(
+        rel(b.accumulated_objective, a.accumulated_objective) < 1e-6,
+        "{} vs {}",
+        b.accumulated_objective,
+        a.accumulated_objective
+    );
+    for (x, y) in a.steps.iter().zip(&b.steps) {
+        for (p, q) in x.u.iter().zip(&y.u) {
+            assert!(rel(*q, *p) < 1e-6, "inputs {:?} vs {:?}", y.u, x.u);
+        }
+    }
+}
+
 /// STUDY.md: u_s = (1, 1, 1, -1, -0.86, 1, 1) and y_s = 5526 (within 0.01 and 1, the issue's
 /// tolerances; the spec's independent optimum is u_Q5 = -0.8624, C_C4 = 5526.00).
 #[test]
@@ -233,18 +266,7 @@ fn closed_loop_steps_match_stored_reference() {
     let mut got = serde_json::Map::new();
     for model in ["original", "pod-tpwl-3", "subspace", "nn"] {
         for ctrl in ["mpc", "empc"] {
-            let mut s = study::setup(
-                &plant,
-                &dist,
-                model,
-                ctrl,
-                Some(3),
-                &ss,
-                Some(&train),
-                cache.path(),
-            )
-            .unwrap();
-            s.options.horizon = 5;
+            let s = short_loop(&plant, &dist, model, ctrl, &ss, &train, cache.path());
             let res = closed_loop::run(s, |_, _, _| {}).unwrap();
             assert_eq!(res.failures, 0, "{model} {ctrl}");
             let u: Vec<Vec<f64>> = res.steps.iter().map(|s| s.u.clone()).collect();
@@ -330,35 +352,11 @@ fn lti_forms_agree_and_constant_derivatives_hold() {
     let train = study_training_data(&plant, &dist, cache.path());
     let ss = study::steady_state("alkylation").unwrap();
     let run = |form: LtiForm| {
-        let mut s = study::setup(
-            &plant,
-            &dist,
-            "subspace",
-            "mpc",
-            Some(3),
-            &ss,
-            Some(&train),
-            cache.path(),
-        )
-        .unwrap();
-        s.options.horizon = 5;
+        let mut s = short_loop(&plant, &dist, "subspace", "mpc", &ss, &train, cache.path());
         s.options.lti_form = form;
         closed_loop::run(s, |_, _, _| {}).unwrap()
     };
-    let (c, sp) = (run(LtiForm::Condensed), run(LtiForm::Sparse));
-    assert_eq!(c.failures + sp.failures, 0);
-    let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1.0);
-    assert!(
-        rel(c.accumulated_objective, sp.accumulated_objective) < 1e-6,
-        "{} vs {}",
-        c.accumulated_objective,
-        sp.accumulated_objective
-    );
-    for (a, b) in c.steps.iter().zip(&sp.steps) {
-        for (x, y) in a.u.iter().zip(&b.u) {
-            assert!(rel(*x, *y) < 1e-6, "inputs {:?} vs {:?}", a.u, b.u);
-        }
-    }
+    assert_same_closed_loop(&run(LtiForm::Sparse), &run(LtiForm::Condensed));
     // The constant-derivative claim, per form, checked on the horizon's expressions.
     let s = study::setup(
         &plant,
@@ -429,18 +427,7 @@ fn nn_forms_agree() {
     let train = study_training_data(&plant, &dist, cache.path());
     let ss = study::steady_state("alkylation").unwrap();
     let setup = |form: NnForm| {
-        let mut s = study::setup(
-            &plant,
-            &dist,
-            "nn",
-            "empc",
-            Some(3),
-            &ss,
-            Some(&train),
-            cache.path(),
-        )
-        .unwrap();
-        s.options.horizon = 5;
+        let mut s = short_loop(&plant, &dist, "nn", "empc", &ss, &train, cache.path());
         s.options.nn = form;
         s
     };
@@ -509,21 +496,8 @@ fn nn_forms_agree() {
             "a lifted value off by 0.1: {g:?}"
         );
     }
-    let (a, b) = (
-        closed_loop::run(setup(NnForm::Inline), |_, _, _| {}).unwrap(),
-        closed_loop::run(setup(NnForm::Lifted), |_, _, _| {}).unwrap(),
+    assert_same_closed_loop(
+        &closed_loop::run(setup(NnForm::Inline), |_, _, _| {}).unwrap(),
+        &closed_loop::run(setup(NnForm::Lifted), |_, _, _| {}).unwrap(),
     );
-    assert_eq!(a.failures + b.failures, 0);
-    let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1.0);
-    assert!(
-        rel(b.accumulated_objective, a.accumulated_objective) < 1e-6,
-        "{} vs {}",
-        b.accumulated_objective,
-        a.accumulated_objective
-    );
-    for (x, y) in a.steps.iter().zip(&b.steps) {
-        for (p, q) in x.u.iter().zip(&y.u) {
-            assert!(rel(*q, *p) < 1e-6, "inputs {:?} vs {:?}", y.u, x.u);
-        }
-    }
 }
