@@ -65,6 +65,8 @@ pub struct BenchRow {
     /// IPOPT's status of that re-solve (a failure is reported in the table, not hidden), or
     /// why there is none.
     pub floor_status: String,
+    /// Whether the re-solve succeeded (IPOPT's own success test, `SolveStatus::is_success`).
+    pub floor_solved: bool,
 }
 
 fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::NlpResult> {
@@ -215,6 +217,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     baseline_iterations,
                     floor_seconds: floor.map(|f| f.solve_seconds),
                     floor_iterations: floor.map(|f| f.iterations),
+                    floor_solved: floor.is_some_and(|f| f.status.is_success()),
                     floor_status: floor
                         .map_or("last step fell back".into(), |f| f.status.to_string()),
                 };
@@ -270,7 +273,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     f(r.paper_seconds, 2),
                     f(r.paper_seconds.map(|p| p / r.median_seconds), 1),
                     match (r.floor_seconds, r.floor_iterations) {
-                        (Some(s), Some(i)) if r.floor_status == "Solve_Succeeded" => {
+                        (Some(s), Some(i)) if r.floor_solved => {
                             format!("{s:.4} ({i} it.)")
                         }
                         _ => format!("- ({})", r.floor_status),
@@ -278,7 +281,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     f(
                         r.paper_seconds
                             .zip(r.floor_seconds)
-                            .filter(|_| r.floor_status == "Solve_Succeeded")
+                            .filter(|_| r.floor_solved)
                             .map(|(p, s)| p / s),
                         1,
                     ),
