@@ -34,6 +34,7 @@ pub struct Options {
     pub weights: crate::nlp::horizon::WeightForm,
     /// How the NN predictor enters the NLPs.
     pub nn: crate::nlp::horizon::NnForm,
+    pub graph: crate::nlp::horizon::Transcription,
 }
 
 /// One benchmarked row.
@@ -173,6 +174,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 }
                 setup.options.weights = opts.weights;
                 setup.options.nn = opts.nn;
+                setup.options.graph = opts.graph;
                 setup.floor = true;
                 if opts.jit {
                     setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
@@ -302,11 +304,12 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
              same run. Floor: the last step's NLP re-solved by the warm solver from its own \
              primal-dual solution, a lower bound on any warm-started step with this NLP and \
              these options; paper / floor bounds the ratio a better initialisation could reach. \
-             TPWL/POD-TPWL weights: {}; NN: {}.{}{}",
+             TPWL/POD-TPWL weights: {}; NN: {}; graphs: {}.{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
             opts.weights.name(),
             opts.nn.name(),
+            opts.graph.name(),
             extra_options_note(&opts.ipopt),
             if opts.jit {
                 " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
@@ -326,6 +329,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "compiled_functions": opts.jit,
             "weights": opts.weights.name(),
             "nn": opts.nn.name(),
+            "graph": opts.graph.name(),
             "rows": rows,
         }),
     )?;

@@ -159,6 +159,11 @@ struct SolveArgs {
     /// the horizon has inputs).
     #[arg(long, default_value = "auto")]
     nn: String,
+    /// CasADi graph of the TPWL/POD-TPWL and NN horizons: sx (scalar graphs), mx
+    /// (matrix-valued graphs; the inline NN only) or auto (MX for dense blended pieces and for
+    /// an inline NN of 10,000 weights or more).
+    #[arg(long, default_value = "auto")]
+    graph: String,
 }
 
 #[derive(clap::Args)]
@@ -195,6 +200,9 @@ struct BenchArgs {
     /// Transcription of the NN predictor, as `solve --nn`.
     #[arg(long, default_value = "auto")]
     nn: String,
+    /// CasADi graph of the TPWL/POD-TPWL and NN horizons, as `solve --graph`.
+    #[arg(long, default_value = "auto")]
+    graph: String,
 }
 
 #[derive(clap::Args)]
@@ -360,6 +368,7 @@ fn run(cli: Cli) -> Result<()> {
                 jit: a.jit,
                 weights: mpc_compare::nlp::horizon::WeightForm::parse(&a.weights)?,
                 nn: mpc_compare::nlp::horizon::NnForm::parse(&a.nn)?,
+                graph: mpc_compare::nlp::horizon::Transcription::parse(&a.graph)?,
             })
             .map(|_| ())
         }
@@ -711,6 +720,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     let lti_form = mpc_compare::nlp::horizon::LtiForm::parse(&a.lti)?;
     let weights = mpc_compare::nlp::horizon::WeightForm::parse(&a.weights)?;
     let nn_form = mpc_compare::nlp::horizon::NnForm::parse(&a.nn)?;
+    let graph = mpc_compare::nlp::horizon::Transcription::parse(&a.graph)?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
         "full" => (true, true),
@@ -774,6 +784,7 @@ fn solve(a: SolveArgs) -> Result<()> {
     setup.options.lti_form = lti_form;
     setup.options.weights = weights;
     setup.options.nn = nn_form;
+    setup.options.graph = graph;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

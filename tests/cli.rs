@@ -296,6 +296,20 @@ fn solve_rejects_unknown_controller_and_bad_counts() {
         one_line_error(&err).contains("unknown --warm 'hot'"),
         "{err}"
     );
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--graph",
+        "tree",
+    ]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: unknown graph 'tree' (expected one of: auto, sx, mx)"
+    );
 }
 
 /// `solve` prints the one-row table and writes per-step statistics.

@@ -420,27 +420,43 @@ fn lti_forms_agree_and_constant_derivatives_hold() {
 #[test]
 fn nn_forms_agree() {
     use mpc_compare::data::rng::Stream;
-    use mpc_compare::nlp::horizon::{Forms, Horizon, NnForm};
+    use mpc_compare::nlp::horizon::{Forms, Horizon, HorizonExpr, NnForm, Transcription};
     let plant = Alkylation;
     let dist = ConstantDisturbance(vec![]);
     let cache = tempfile::tempdir().unwrap();
     let train = study_training_data(&plant, &dist, cache.path());
     let ss = study::steady_state("alkylation").unwrap();
-    let setup = |form: NnForm| {
+    let setup = |form: NnForm, graph: Transcription| {
         let mut s = short_loop(&plant, &dist, "nn", "empc", &ss, &train, cache.path());
         s.options.nn = form;
+        s.options.graph = graph;
         s
     };
     let bounds = plant.input_bounds();
-    let s = setup(NnForm::Inline);
-    let build = |nn| {
+    let s = setup(NnForm::Inline, Transcription::Auto);
+    let build_in = |nn, transcription| {
         let forms = Forms {
             nn,
+            transcription,
             ..Forms::default()
         };
-        Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, forms).unwrap()
+        Horizon::build_with(&s.model, 5, 120.0, 3, &bounds, forms)
     };
+    let build = |nn| build_in(nn, Transcription::Auto).unwrap();
     let (inline, lifted) = (build(NnForm::Inline), build(NnForm::Lifted));
+    // The same network as one MX graph of matrix products (auto keeps this small one in SX).
+    let inline_mx = build_in(NnForm::Inline, Transcription::Mx).unwrap();
+    assert!(
+        matches!(inline.expr, HorizonExpr::Sx(_)),
+        "3,455 weights stay SX"
+    );
+    assert!(matches!(inline_mx.expr, HorizonExpr::Mx(_)));
+    assert_eq!(
+        (inline_mx.nw, inline_mx.ng, inline_mx.np),
+        (inline.nw, 0, inline.np)
+    );
+    let err = build_in(NnForm::Lifted, Transcription::Mx).err().unwrap();
+    assert!(err.to_string().contains("SX only"), "{err}");
     assert_eq!(inline.nw, 5 * 7);
     assert_eq!(lifted.nw, 5 * 7 + 10 + 3, "hidden layers 10 and 3 lifted");
     assert_eq!((inline.ng, lifted.ng), (0, 13));
@@ -452,9 +468,10 @@ fn nn_forms_agree() {
             .is_some(),
         "auto lifts a last hidden layer of 3 units under 35 inputs"
     );
-    let (fi, fl) = (
+    let (fi, fl, fm) = (
         inline.expr.function().unwrap(),
         lifted.expr.function().unwrap(),
+        inline_mx.expr.function().unwrap(),
     );
     let mut rng = Stream::new(5);
     for _ in 0..5 {
@@ -476,6 +493,14 @@ fn nn_forms_agree() {
             })
             .collect();
         let yi = fi.eval(&[&u, &p]).unwrap().remove(1);
+        let ym = fm.eval(&[&u, &p]).unwrap().remove(1);
+        assert_eq!(ym.len(), yi.len());
+        for (a, b) in ym.iter().zip(&yi) {
+            assert!(
+                (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                "MX {a} vs SX {b}"
+            );
+        }
         let mut w = u.clone();
         w.resize(lifted.nw, 0.0);
         lifted.complete(&mut w, &p).unwrap();
@@ -496,8 +521,14 @@ fn nn_forms_agree() {
             "a lifted value off by 0.1: {g:?}"
         );
     }
+    let inline_loop = closed_loop::run(setup(NnForm::Inline, Transcription::Auto), |_, _, _| {});
+    let inline_loop = inline_loop.unwrap();
     assert_same_closed_loop(
-        &closed_loop::run(setup(NnForm::Inline), |_, _, _| {}).unwrap(),
-        &closed_loop::run(setup(NnForm::Lifted), |_, _, _| {}).unwrap(),
+        &inline_loop,
+        &closed_loop::run(setup(NnForm::Lifted, Transcription::Auto), |_, _, _| {}).unwrap(),
+    );
+    assert_same_closed_loop(
+        &inline_loop,
+        &closed_loop::run(setup(NnForm::Inline, Transcription::Mx), |_, _, _| {}).unwrap(),
     );
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::backend::{Backend, Solver};
 use super::compiled::{self, CompileSettings};
-use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, WeightForm};
+use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,6 +103,9 @@ pub struct ControllerOptions {
     /// narrower than the horizon's inputs).
     #[serde(default)]
     pub nn: NnForm,
+    /// The CasADi graph of TPWL/POD-TPWL and NN horizons (by default chosen per model).
+    #[serde(default)]
+    pub graph: Transcription,
 }
 
 impl ControllerOptions {
@@ -143,6 +146,7 @@ impl ControllerOptions {
             lti_form: LtiForm::Auto,
             weights: WeightForm::Auto,
             nn: NnForm::Auto,
+            graph: Transcription::Auto,
             compile: None,
         }
     }

@@ -13,7 +13,8 @@
 //! - the multi-step NN: w blocks [u~_k], y_1..y_N = NN(past window, u_0..u_{N-1}) in one call,
 //!   p = the past window (u and y of the last N_past samples, without u_0) and y_0; lifted
 //!   ([`NnForm`]), w ends with the hidden layers' pre-activations after the blocks, defined by
-//!   equality constraints.
+//!   equality constraints; a large inline network is an MX graph of matrix products
+//!   ([`Transcription`], [`NN_MX_MIN_WEIGHTS`]).
 //!
 //! Inputs are scaled u = u_scale .* u~ (u_scale = largest |bound|); states by
 //! [`super::state_scale`]. Every w has the same block structure (a block per interval, then the
@@ -69,14 +70,52 @@ pub const MX_DENSITY: f64 = 0.5;
 /// (4 x 47^2 = 8836) as above.
 pub const MX_MIN_ENTRIES: usize = 2000;
 
-/// How blended-affine models (TPWL, POD-TPWL) are transcribed; other models are always SX.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// The inline NN is built in MX from this many weights on ([`Transcription::Auto`]).
+/// Measured (`solve --model nn --nn inline --graph sx|mx`, mean s per step): BSM1 (53,120
+/// weights; 12 steps) MPC 0.281 -> 0.211, EMPC 0.256 -> 0.167, builds 5.4 -> 0.09 s, same
+/// objectives; alkylation (3,455 weights; 20 steps) MPC 0.034 -> 0.041, EMPC 0.019 -> 0.023.
+pub const NN_MX_MIN_WEIGHTS: usize = 10_000;
+
+/// Which CasADi graph carries the horizon of blended-affine models (TPWL, POD-TPWL) and of the
+/// NN; the original plants and the subspace model are always SX.
+///
+/// NN (inline; the lifted NN is SX only): on BSM1's 878 -> 40 -> 40 -> 410 network the
+/// outputs, their Jacobian in the 20 inputs and the Hessian of a weighted sum of them are
+/// 1,089,980 SX instructions (2.0 s to build, 3.6 ms per evaluation) against 3,398 MX nodes
+/// (0.14 s, 1.6 ms), the same values to 1e-16 (Python prototype on the trained network).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Transcription {
-    /// MX when the pieces are dense ([`MX_DENSITY`]), SX otherwise.
+    /// Blended-affine models: MX when the pieces are dense ([`MX_DENSITY`]), SX otherwise;
+    /// the NN: MX inline when it has [`NN_MX_MIN_WEIGHTS`] weights or more, else SX.
     #[default]
     Auto,
     Sx,
     Mx,
+}
+
+impl Transcription {
+    pub const NAMES: [&'static str; 3] = ["auto", "sx", "mx"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "auto" => Ok(Transcription::Auto),
+            "sx" => Ok(Transcription::Sx),
+            "mx" => Ok(Transcription::Mx),
+            other => bail!(
+                "unknown graph '{other}' (expected one of: {})",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Transcription::Auto => "auto",
+            Transcription::Sx => "sx",
+            Transcription::Mx => "mx",
+        }
+    }
 }
 
 /// How the subspace LTI model enters the NLP.
@@ -329,7 +368,7 @@ impl Lift {
     /// (L, l0) as constants of the expression type `E`.
     fn constants<E: Expr>(&self) -> Result<(E, E)> {
         Ok((
-            E::from_dense(self.l.rows, self.l.cols, &col_major(&self.l))?,
+            E::from_dense(self.l.rows, self.l.cols, &self.l.col_major())?,
             E::column(&self.l0),
         ))
     }
@@ -368,8 +407,9 @@ pub struct Symbolic<E: Expr> {
     pub g: E,
 }
 
-/// SX (scalar graphs: the original plants, the subspace model, the NN) or MX (matrix-valued
-/// graphs: TPWL and POD-TPWL, see [`AffinePieces`]).
+/// SX (scalar graphs: the original plants, the subspace model, small or lifted NNs) or MX
+/// (matrix-valued graphs: dense TPWL and POD-TPWL pieces, see [`AffinePieces`], and large
+/// inline NNs; [`Transcription`]).
 pub enum HorizonExpr {
     Sx(Symbolic<Sx>),
     Mx(Symbolic<Mx>),
@@ -623,63 +663,71 @@ impl Horizon {
                     .collect();
                 let lifted =
                     !hidden.is_empty() && forms.nn.lifts(hidden[hidden.len() - 1], n * block);
+                let weights: usize = m.model.layers.iter().map(|l| l.w.data.len()).sum();
+                let mx = match forms.transcription {
+                    Transcription::Auto => !lifted && weights >= NN_MX_MIN_WEIGHTS,
+                    Transcription::Sx => false,
+                    Transcription::Mx if lifted => {
+                        bail!(
+                            "the lifted NN is transcribed in SX only (use the inline form for MX)"
+                        )
+                    }
+                    Transcription::Mx => true,
+                };
                 let nz = if lifted { hidden.iter().sum() } else { 0 };
-                let w = Sx::sym("w", n * block + nz, 1)?;
                 // p = [u_{-Np+1}, y_{-Np+1}, ..., u_{-1}, y_{-1}, y_0]
                 let np = (win.n_past - 1) * (nu_w + ny_w) + ny_w;
-                let p = Sx::sym("past", np, 1)?;
-                let usc = Sx::column(&u_scale);
-                let u: Vec<Sx> = (0..n)
-                    .map(|k| Ok(w.rows_range(k * nu..(k + 1) * nu)? * &usc))
-                    .collect::<Result<_>>()?;
-                let pe = p.elements()?;
-                let mut feat: Vec<Sx> = pe[..(win.n_past - 1) * (nu_w + ny_w)].to_vec();
-                feat.extend(u[0].elements()?);
-                feat.extend(pe[(win.n_past - 1) * (nu_w + ny_w)..].iter().cloned());
-                for t in 1..win.n_future {
-                    let uk = &u[t.min(n - 1)];
-                    feat.extend(uk.elements()?);
-                }
-                let (out, g, nn_lift) = if lifted {
-                    let we = w.elements()?;
-                    let mut at = n * block;
-                    let zs: Vec<Vec<Sx>> = hidden
-                        .iter()
-                        .map(|&h| {
-                            at += h;
-                            we[at - h..at].to_vec()
-                        })
-                        .collect();
-                    let (residuals, out) = m.model.predict_lifted(&feat, &zs)?;
-                    let values = Sx::vertcat(
-                        &m.model
-                            .hidden_scalar(&feat)
-                            .into_iter()
-                            .flatten()
-                            .collect::<Vec<_>>(),
-                    )?;
-                    let f = casadi_ffi::Function::new(
-                        "nn_lift",
-                        &[("w", &w), ("p", &p)],
-                        &[("z", &values)],
-                    )?;
-                    (out, Sx::vertcat(&residuals)?, Some(f))
+                let (expr, nn_lift) = if mx {
+                    let w = Mx::sym("w", n * block, 1)?;
+                    let p = Mx::sym("past", np, 1)?;
+                    let (u, feat) = nn_features(&w, &p, n, &u_scale, win)?;
+                    let y = nn_outputs(&p, &m.model.predict_expr(&feat)?, n, win)?;
+                    let g = Mx::zeros(0, 1)?;
+                    (HorizonExpr::Mx(Symbolic { w, p, u, y, g }), None)
                 } else {
-                    (m.model.predict_scalar(&feat), Sx::zeros(0, 1)?, None)
+                    let w = Sx::sym("w", n * block + nz, 1)?;
+                    let p = Sx::sym("past", np, 1)?;
+                    let (u, feat) = nn_features(&w, &p, n, &u_scale, win)?;
+                    let feat = feat.elements()?;
+                    let (out, g, nn_lift) = if lifted {
+                        let we = w.elements()?;
+                        let mut at = n * block;
+                        let zs: Vec<Vec<Sx>> = hidden
+                            .iter()
+                            .map(|&h| {
+                                at += h;
+                                we[at - h..at].to_vec()
+                            })
+                            .collect();
+                        let (residuals, out) = m.model.predict_lifted(&feat, &zs)?;
+                        let values = Sx::vertcat(
+                            &m.model
+                                .hidden_scalar(&feat)
+                                .into_iter()
+                                .flatten()
+                                .collect::<Vec<_>>(),
+                        )?;
+                        let f = casadi_ffi::Function::new(
+                            "nn_lift",
+                            &[("w", &w), ("p", &p)],
+                            &[("z", &values)],
+                        )?;
+                        (out, Sx::vertcat(&residuals)?, Some(f))
+                    } else {
+                        (m.model.predict_scalar(&feat), Sx::zeros(0, 1)?, None)
+                    };
+                    let y = nn_outputs(&p, &Sx::vertcat(&out)?, n, win)?;
+                    (HorizonExpr::Sx(Symbolic { w, p, u, y, g }), nn_lift)
                 };
-                let mut y = vec![Sx::vertcat(&pe[(win.n_past - 1) * (nu_w + ny_w)..])?];
-                for t in 0..n {
-                    y.push(Sx::vertcat(&out[t * ny_w..(t + 1) * ny_w])?);
-                }
                 let mut lbw: Vec<f64> = (0..n).flat_map(|_| u_lo.clone()).collect();
                 let mut ubw: Vec<f64> = (0..n).flat_map(|_| u_hi.clone()).collect();
                 lbw.resize(n * block + nz, f64::NEG_INFINITY);
                 ubw.resize(n * block + nz, f64::INFINITY);
                 Ok(Horizon {
-                    nw: w.rows(),
+                    nw: n * block + nz,
                     ng: nz,
-                    ny: y[0].rows(),
-                    expr: HorizonExpr::Sx(Symbolic { w, p, u, y, g }),
+                    ny: ny_w,
+                    expr,
                     lbw,
                     ubw,
                     block,
@@ -900,10 +948,10 @@ fn lti_symbolic<E: Expr>(
     let w = E::sym("w", n * block, 1)?;
     let p = E::sym("x0", nx, 1)?;
     let usc = E::column(u_scale);
-    let a = E::from_dense(nx, nx, &col_major(&lti.a))?;
-    let b = E::from_dense(nx, nu, &col_major(&lti.b))?;
-    let cm = E::from_dense(lti.c.rows, nx, &col_major(&lti.c))?;
-    let dm = E::from_dense(lti.d.rows, nu, &col_major(&lti.d))?;
+    let a = E::from_dense(nx, nx, &lti.a.col_major())?;
+    let b = E::from_dense(nx, nu, &lti.b.col_major())?;
+    let cm = E::from_dense(lti.c.rows, nx, &lti.c.col_major())?;
+    let dm = E::from_dense(lti.d.rows, nu, &lti.d.col_major())?;
     let uref = E::column(&model.u_ref);
     let uinv = E::column(&model.u_scale.iter().map(|v| 1.0 / v).collect::<Vec<_>>());
     let yref = E::column(&model.y_ref);
@@ -942,7 +990,48 @@ fn stacked(ms: &[crate::surrogate::linalg::Matrix]) -> Result<Mx> {
     let (r, c) = (ms[0].rows, ms[0].cols);
     let m =
         crate::surrogate::linalg::Matrix::from_fn(ms.len() * r, c, |i, j| ms[i / r].get(i % r, j));
-    Ok(Mx::from_dense(m.rows, m.cols, &col_major(&m))?)
+    Ok(Mx::from_dense(m.rows, m.cols, &m.col_major())?)
+}
+
+/// The NN's physical inputs u_0..u_{N-1} from w, and its feature column [past window without
+/// u_0 and y_0, u_0, y_0, u_1, ..., u_{Nf-1}] (inputs beyond the horizon repeat its last one).
+fn nn_features<E: Expr>(
+    w: &E,
+    p: &E,
+    n: usize,
+    u_scale: &[f64],
+    win: crate::surrogate::nn::Window,
+) -> Result<(Vec<E>, E)> {
+    let nu = u_scale.len();
+    let usc = E::column(u_scale);
+    let u: Vec<E> = (0..n)
+        .map(|k| Ok(w.rows_range(k * nu..(k + 1) * nu)? * usc.clone()))
+        .collect::<Result<_>>()?;
+    let split = (win.n_past - 1) * (win.nu + win.ny);
+    let mut parts = vec![
+        p.rows_range(0..split)?,
+        u[0].clone(),
+        p.rows_range(split..p.rows())?,
+    ];
+    for t in 1..win.n_future {
+        parts.push(u[t.min(n - 1)].clone());
+    }
+    Ok((u, E::vertcat(&parts)?))
+}
+
+/// y_0 (the last measured output, the end of p) and y_1..y_N from the NN's output column.
+fn nn_outputs<E: Expr>(
+    p: &E,
+    out: &E,
+    n: usize,
+    win: crate::surrogate::nn::Window,
+) -> Result<Vec<E>> {
+    let ny = win.ny;
+    let mut y = vec![p.rows_range(p.rows() - ny..p.rows())?];
+    for t in 0..n {
+        y.push(out.rows_range(t * ny..(t + 1) * ny)?);
+    }
+    Ok(y)
 }
 
 /// Softmax weights w = exp(-c (l - min l)) / sum(...) in MX.
@@ -1190,15 +1279,4 @@ fn collocation_horizon(
         lift,
         nn_lift: None,
     }
-}
-
-/// Column-major data of a row-major matrix (CasADi's dense layout).
-fn col_major(m: &crate::surrogate::linalg::Matrix) -> Vec<f64> {
-    let mut v = Vec::with_capacity(m.data.len());
-    for j in 0..m.cols {
-        for i in 0..m.rows {
-            v.push(m.get(i, j));
-        }
-    }
-    v
 }

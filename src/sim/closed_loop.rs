@@ -14,7 +14,7 @@ use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
-use crate::nlp::horizon::{Forms, Horizon, PredictionModel, Transcription};
+use crate::nlp::horizon::{Forms, Horizon, PredictionModel};
 use crate::surrogate::linalg::Matrix;
 use crate::surrogate::pod::PodBasis;
 use crate::surrogate::subspace::SubspaceModel;
@@ -232,7 +232,7 @@ pub fn run(
         options.degree,
         &plant.input_bounds(),
         Forms {
-            transcription: Transcription::Auto,
+            transcription: options.graph,
             lti: options.lti_form,
             weights: options.weights,
             nn: options.nn,

@@ -29,6 +29,16 @@ impl From<Matrix> for Vec<Vec<f64>> {
 }
 
 impl Matrix {
+    /// The entries in column-major order (CasADi's dense layout).
+    pub fn col_major(&self) -> Vec<f64> {
+        let mut v = Vec::with_capacity(self.data.len());
+        for j in 0..self.cols {
+            for i in 0..self.rows {
+                v.push(self.get(i, j));
+            }
+        }
+        v
+    }
     pub fn zeros(rows: usize, cols: usize) -> Self {
         Matrix {
             rows,

@@ -14,6 +14,7 @@
 //! squared scaled error, mini-batches, seeded (ChaCha) initialisation and shuffling, early
 //! stopping on the last 20 % of the samples (held out, in time order).
 use anyhow::{bail, Result};
+use casadi_ffi::Expr;
 use models::Scalar;
 use serde::{Deserialize, Serialize};
 
@@ -59,6 +60,14 @@ impl Activation {
         }
     }
     fn scalar<S: Scalar>(self, z: &S) -> S {
+        let s = ((z.clone() * 0.5).tanh() + 1.0) * 0.5;
+        match self {
+            Activation::Sigmoid => s,
+            Activation::Swish => z.clone() * s,
+        }
+    }
+    /// [`Activation::scalar`] elementwise on a CasADi matrix expression (same operations).
+    fn expr<E: Expr>(self, z: &E) -> E {
         let s = ((z.clone() * 0.5).tanh() + 1.0) * 0.5;
         match self {
             Activation::Sigmoid => s,
@@ -404,6 +413,45 @@ impl NnPredictor {
             a = self.activate(&self.pre_activation(li, &a));
         }
         self.output_layer(&a)
+    }
+
+    /// [`NnPredictor::predict_scalar`] as matrix expressions on a feature column: every layer
+    /// one product with its constant weight matrix, so an MX graph keeps the network's dense
+    /// products as such instead of one scalar node per multiply-add (BSM1's network is about
+    /// 1.1 million SX instructions with its Jacobian and Hessian). The same operations in the
+    /// same order per element, so SX and MX agree to rounding.
+    pub fn predict_expr<E: Expr>(&self, features: &E) -> Result<E> {
+        let n = self.in_min.len();
+        if features.rows() != n || features.cols() != 1 {
+            bail!(
+                "the NN takes a column of {n} features, got {}x{}",
+                features.rows(),
+                features.cols()
+            );
+        }
+        // (f - lo) * 2 / (hi - lo) - 1, and 0 for a channel that was constant in training.
+        let (mut k, mut m) = (vec![0.0; n], vec![0.0; n]);
+        for j in 0..n {
+            let (lo, hi) = (self.in_min[j], self.in_max[j]);
+            if hi > lo {
+                k[j] = 2.0 / (hi - lo);
+                m[j] = -1.0;
+            }
+        }
+        let mut a = (features.clone() - E::column(&self.in_min)) * E::column(&k) + E::column(&m);
+        for (li, layer) in self.layers.iter().enumerate() {
+            let w = E::from_dense(layer.w.rows, layer.w.cols, &layer.w.col_major())?;
+            let z = w.mtimes(&a)? + E::column(&layer.b);
+            a = if li + 1 < self.layers.len() {
+                self.activation.expr(&z)
+            } else {
+                z
+            };
+        }
+        let half: Vec<f64> = (0..self.out_min.len())
+            .map(|j| 0.5 * (self.out_max[j] - self.out_min[j]))
+            .collect();
+        Ok((a + 1.0) * E::column(&half) + E::column(&self.out_min))
     }
 
     /// The hidden layers' pre-activations z_l = W_l a_{l-1} + b_l of the network at
