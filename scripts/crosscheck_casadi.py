@@ -1,14 +1,16 @@
 #!/usr/bin/env python3
 """Solve an exported NLP instance with CasADi's Python interface and write the result.
 
-Usage: scripts/crosscheck_casadi.py INSTANCE.json RESULT.json
+Usage: scripts/crosscheck_casadi.py [--repeat K] INSTANCE.json RESULT.json
 
 INSTANCE.json follows mpc-compare/nlp-instance/v1 (written by `mpc-compare solve --export DIR`
 or by the cross-check tests): a CasADi-serialized Function nlp(x, p) -> (f, g) beside it, plus
 bounds, parameters, initial guess (and multipliers) and the nlpsol options. The Function is
 called on fresh Python symbols (SX, or MX for MX-built functions) and handed to a new nlpsol
 with the same options, so CasADi's Python front end builds its own derivatives of the same NLP.
-RESULT.json follows mpc-compare/nlp-result/v1 (backend "casadi-python").
+RESULT.json follows mpc-compare/nlp-result/v1 (backend "casadi-python"). With --repeat K the
+same solver solves the instance K times from the same start: the result is the first solve's,
+t_wall_total the shortest of the K (what `mpc-compare bench --baseline casadi-python` compares).
 """
 import json
 import os
@@ -32,10 +34,21 @@ def floats(values, default):
 
 
 def main():
-    if len(sys.argv) != 3:
+    args = sys.argv[1:]
+    repeat = 1
+    if len(args) == 4 and args[0] == "--repeat":
+        try:
+            repeat = int(args[1])
+        except ValueError:
+            repeat = 0
+        if repeat < 1:
+            print(f"error: --repeat takes a positive integer, got {args[1]!r}", file=sys.stderr)
+            return 2
+        args = args[2:]
+    if len(args) != 2:
         print(__doc__, file=sys.stderr)
         return 2
-    path, out = sys.argv[1], sys.argv[2]
+    path, out = args
     with open(path) as f:
         inst = json.load(f)
     if inst.get("schema") != "mpc-compare/nlp-instance/v1":
@@ -65,6 +78,10 @@ def main():
     sol = solver(**args)
     wall = time.time() - t
     st = solver.stats()
+    best = float(st.get("t_wall_total", wall))
+    for _ in range(repeat - 1):
+        solver(**args)
+        best = min(best, float(solver.stats().get("t_wall_total", wall)))
     xs = [float(v) for v in ca.DM(sol["x"]).full().ravel()]
     gs = [float(v) for v in ca.DM(sol["g"]).full().ravel()]
     res = {
@@ -81,7 +98,8 @@ def main():
             xs, gs, args["lbx"], args["ubx"], args["lbg"], args["ubg"]
         ),
         "iterations": int(st.get("iter_count", -1)),
-        "t_wall_total": float(st.get("t_wall_total", wall)),
+        "t_wall_total": best,
+        "repeats": repeat,
         "provenance": {
             "tool": "crosscheck_casadi.py",
             "tool_version": "1",

@@ -53,8 +53,12 @@ pub struct BenchRow {
     pub build_seconds: f64,
     pub failures: usize,
     pub paper_seconds: Option<f64>,
-    /// Our first-step solve time and the baseline's on the same exported NLP.
+    /// Our first-step solve time in the closed loop.
     pub first_step_seconds: f64,
+    /// The exported first-step NLP solved [`BASELINE_REPEATS`] times from the same start by
+    /// our CasADi nlpsol (loaded and called on fresh symbols, as the Python side does) and by
+    /// CasADi's Python interface: the shortest of each.
+    pub same_nlp_seconds: Option<f64>,
     pub baseline_seconds: Option<f64>,
     pub baseline_iterations: Option<i64>,
     /// The last step's NLP re-solved from its own solution ([`crate::nlp::controller::
@@ -70,6 +74,11 @@ pub struct BenchRow {
     pub floor_solved: bool,
 }
 
+/// Solves of the exported first-step NLP on each side of the baseline comparison (the shortest
+/// counts): a single cold solve of 5-100 ms differed by up to 7 % between two runs of the same
+/// binary, more than the difference the comparison is after.
+pub const BASELINE_REPEATS: usize = 3;
+
 fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::NlpResult> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/crosscheck_casadi.py");
     let script = if script.exists() {
@@ -79,6 +88,8 @@ fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::Nlp
     };
     let o = std::process::Command::new("python3")
         .arg(&script)
+        .arg("--repeat")
+        .arg(BASELINE_REPEATS.to_string())
         .arg(instance)
         .arg(out)
         .output()
@@ -189,15 +200,24 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
                 let total: f64 = times.iter().sum();
                 let floor = res.floor.as_ref();
-                let (baseline_seconds, baseline_iterations) = match &opts.baseline {
+                let (same_nlp_seconds, baseline_seconds, baseline_iterations) = match &opts.baseline
+                {
                     Some(_) => {
-                        let r = python_baseline(
-                            &export.join("step0.json"),
-                            &export.join("step0.casadi-python.json"),
+                        let instance = export.join("step0.json");
+                        let ours = crate::crosscheck::solve_instance_repeated(
+                            &instance,
+                            crate::nlp::backend::Backend::Casadi,
+                            BASELINE_REPEATS,
                         )?;
-                        (Some(r.t_wall_total), Some(r.iterations))
+                        let r =
+                            python_baseline(&instance, &export.join("step0.casadi-python.json"))?;
+                        (
+                            Some(ours.t_wall_total),
+                            Some(r.t_wall_total),
+                            Some(r.iterations),
+                        )
                     }
-                    None => (None, None),
+                    None => (None, None, None),
                 };
                 let paper =
                     paper_closed_loop(name, model).map(|p| if ctrl == "mpc" { p[0] } else { p[2] });
@@ -215,6 +235,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     failures: res.failures,
                     paper_seconds: paper,
                     first_step_seconds: times[0],
+                    same_nlp_seconds,
                     baseline_seconds,
                     baseline_iterations,
                     floor_seconds: floor.map(|f| f.solve_seconds),
@@ -255,7 +276,8 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "build (s)",
             "failures",
             "first step ours (s)",
-            "first step CasADi-Python (s)",
+            "same NLP ours (s)",
+            "same NLP CasADi-Python (s)",
             "ours / CasADi-Python",
         ]
         .iter()
@@ -292,8 +314,9 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     format!("{:.2}", r.build_seconds),
                     r.failures.to_string(),
                     format!("{:.4}", r.first_step_seconds),
+                    f(r.same_nlp_seconds, 4),
                     f(r.baseline_seconds, 4),
-                    f(r.baseline_seconds.map(|b| r.first_step_seconds / b), 2),
+                    f(r.same_nlp_seconds.zip(r.baseline_seconds).map(|(a, b)| a / b), 2),
                 ]
             })
             .collect(),
@@ -301,12 +324,15 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
              column) and every step only solves. The CasADi-Python baseline solves the row's \
              exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
-             same run. Floor: the last step's NLP re-solved by the warm solver from its own \
+             same run, {} times from the same start, and so does our CasADi nlpsol on the same \
+             exported NLP (same NLP columns, shortest of each; the first-step column is the \
+             closed loop's own cold solve). Floor: the last step's NLP re-solved by the warm solver from its own \
              primal-dual solution, a lower bound on any warm-started step with this NLP and \
              these options; paper / floor bounds the ratio a better initialisation could reach. \
              TPWL/POD-TPWL weights: {}; NN: {}; graphs: {}.{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+            BASELINE_REPEATS,
             opts.weights.name(),
             opts.nn.name(),
             opts.graph.name(),

@@ -227,6 +227,16 @@ pub fn result_from_solution(
 /// to a new nlpsol), with [`Backend::IpoptDebian`] by Debian's Ipopt driven from Rust on the
 /// derivatives of the same Function (result backend "ipopt-debian").
 pub fn solve_instance(path: &Path, backend: Backend) -> Result<NlpResult> {
+    solve_instance_repeated(path, backend, 1)
+}
+
+/// [`solve_instance`] `repeats` times from the same start by the same solver: the result of
+/// the first solve, with `t_wall_total` the shortest of the `repeats` (the timing comparison
+/// of `bench --baseline`, which does the same on the Python side).
+pub fn solve_instance_repeated(path: &Path, backend: Backend, repeats: usize) -> Result<NlpResult> {
+    if repeats == 0 {
+        bail!("at least one solve is needed");
+    }
     let inst = load_instance(path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let fun = Function::load(&dir.join(&inst.function_file))
@@ -256,11 +266,17 @@ pub fn solve_instance(path: &Path, backend: Backend) -> Result<NlpResult> {
         &inst.options,
     )?;
     let sol = solver.solve(&input)?;
+    let mut best = sol.t_wall_total;
+    for _ in 1..repeats {
+        best = best.min(solver.solve(&input)?.t_wall_total);
+    }
     let name = match backend {
         Backend::Casadi => "casadi-rust",
         Backend::IpoptDebian => "ipopt-debian",
     };
-    Ok(result_from_solution(name, &inst.name, &input, &sol))
+    let mut res = result_from_solution(name, &inst.name, &input, &sol);
+    res.t_wall_total = best;
+    Ok(res)
 }
 
 /// Tolerances of [`compare`].

@@ -236,6 +236,10 @@ struct NlpSolveArgs {
     /// NLP backend: casadi (result backend "casadi-rust") or ipopt-debian.
     #[arg(long, default_value = "casadi")]
     backend: String,
+    /// Solve the instance this many times from the same start; the result is the first
+    /// solve's, its t_wall_total the shortest (as scripts/crosscheck_casadi.py --repeat).
+    #[arg(long, default_value_t = 1)]
+    repeat: usize,
 }
 
 #[derive(clap::Args)]
@@ -319,6 +323,11 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    // Keep IPOPT's and MUMPS' freed work arrays in the heap between solves (see
+    // casadi_ffi::keep_freed_memory: page faults cost a small solve about 15 %).
+    if !casadi_ffi::keep_freed_memory() {
+        eprintln!("warning: glibc refused the malloc settings; small solves may be slower");
+    }
     // SIGINT: remove the temporary files of writes in progress (complete files stay; caches are
     // reused by the next run), then exit 130 as a shell does.
     let _ = ctrlc::set_handler(|| {
@@ -903,13 +912,18 @@ fn reproduce(a: ReproduceArgs) -> Result<()> {
 fn nlp_solve(a: NlpSolveArgs) -> Result<()> {
     check_output_path(&a.out)?;
     let backend = mpc_compare::nlp::backend::Backend::parse(&a.backend)?;
-    let res = mpc_compare::crosscheck::solve_instance(&a.instance, backend)?;
+    if a.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let res = mpc_compare::crosscheck::solve_instance_repeated(&a.instance, backend, a.repeat)?;
     eprintln!(
-        "{}: {} after {} iterations, objective {:.12e}",
+        "{}: {} after {} iterations, objective {:.12e}, {:.4} s (shortest of {})",
         a.instance.display(),
         res.status,
         res.iterations,
-        res.objective
+        res.objective,
+        res.t_wall_total,
+        a.repeat
     );
     write_json(&a.out, &res)?;
     Ok(())

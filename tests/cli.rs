@@ -407,6 +407,17 @@ fn bench_measures_a_row_against_casadi_python() {
             .unwrap();
     let row = &doc["rows"][0];
     assert!(row["baseline_seconds"].as_f64().unwrap() > 0.0);
+    assert!(row["same_nlp_seconds"].as_f64().unwrap() > 0.0);
+    // Both sides time the shortest of BASELINE_REPEATS solves of the exported NLP.
+    let py: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            dir.path()
+                .join("nlp/alkylation-subspace-empc/step0.casadi-python.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(py["repeats"].as_u64(), Some(3));
     assert!(row["median_seconds"].as_f64().unwrap() > 0.0);
     let share = row["function_share"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&share), "{share}");

@@ -38,6 +38,40 @@ pub use nlpsol::{ipopt_quiet_options, Nlp, NlpInput, NlpSolution, NlpSolver, Sol
 pub use options::{OptValue, Options};
 pub use sparsity::Sparsity;
 
+/// Tell glibc's malloc to keep freed memory instead of returning it to the kernel after every
+/// solve (mmap threshold 64 MiB, trim threshold 128 MiB; no-op returning true elsewhere).
+///
+/// IPOPT and MUMPS allocate and free their work arrays on every call. With glibc's defaults a
+/// process that has not yet freed large blocks (ours, unlike a Python interpreter after its
+/// imports) serves them by mmap and unmaps them on free, so every solve pays page faults:
+/// an exported 9-iteration alkylation subspace EMPC NLP (`mpc-compare nlp-solve --repeat
+/// 400`) took 6.2 ms, 5.2 ms with these settings, 5.3 ms from CasADi's Python interface;
+/// kernel time in `perf` 7.1 % -> 3.4 % of the samples. Call it once, before any solve, from a
+/// program's `main` (it changes the whole process's allocator). Returns whether glibc
+/// accepted both settings.
+pub fn keep_freed_memory() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        extern "C" {
+            fn mallopt(
+                param: std::os::raw::c_int,
+                value: std::os::raw::c_int,
+            ) -> std::os::raw::c_int;
+        }
+        // glibc's malloc.h: M_TRIM_THRESHOLD -1, M_MMAP_THRESHOLD -3.
+        const M_TRIM_THRESHOLD: std::os::raw::c_int = -1;
+        const M_MMAP_THRESHOLD: std::os::raw::c_int = -3;
+        // SAFETY: mallopt only changes allocator parameters; both values are in range.
+        unsafe {
+            mallopt(M_MMAP_THRESHOLD, 64 << 20) == 1 && mallopt(M_TRIM_THRESHOLD, 128 << 20) == 1
+        }
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        true
+    }
+}
+
 /// The CasADi version this crate was compiled against (from the wheel's config.h).
 pub fn casadi_version() -> &'static str {
     // Safety: returns a pointer to a static NUL-terminated string literal inside the shim.
