@@ -82,7 +82,8 @@ pub const NN_MX_MIN_WEIGHTS: usize = 10_000;
 /// NN (inline; the lifted NN is SX only): on BSM1's 878 -> 40 -> 40 -> 410 network the
 /// outputs, their Jacobian in the 20 inputs and the Hessian of a weighted sum of them are
 /// 1,089,980 SX instructions (2.0 s to build, 3.6 ms per evaluation) against 3,398 MX nodes
-/// (0.14 s, 1.6 ms), the same values to 1e-16 (Python prototype on the trained network).
+/// (0.14 s, 1.6 ms), the same values to 1e-16 (`scripts/nn_graph_sizes.py` on the cached
+/// surrogate).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Transcription {
