@@ -260,54 +260,29 @@ fn solve_rejects_unknown_controller_and_bad_counts() {
         one_line_error(&err),
         "error: unknown controller 'lqr'; valid controllers: mpc, empc"
     );
-    let (code, _, err) = run(&[
-        "solve",
-        "--plant",
-        "alkylation",
-        "--controller",
-        "mpc",
-        "--steps",
-        "0",
-    ]);
-    assert_eq!(code, 1);
-    assert_eq!(one_line_error(&err), "error: --steps must be at least 1");
-    let (code, _, err) = run(&[
-        "solve",
-        "--plant",
-        "alkylation",
-        "--controller",
-        "mpc",
-        "--horizon",
-        "0",
-    ]);
-    assert_eq!(code, 1);
-    assert_eq!(one_line_error(&err), "error: --horizon must be at least 1");
-    let (code, _, err) = run(&[
-        "solve",
-        "--plant",
-        "alkylation",
-        "--controller",
-        "mpc",
-        "--warm",
-        "hot",
-    ]);
-    assert_eq!(code, 1);
-    assert!(
-        one_line_error(&err).contains("unknown --warm 'hot'"),
-        "{err}"
-    );
-    let (code, _, err) = run(&[
-        "solve",
-        "--plant",
-        "alkylation",
-        "--controller",
-        "mpc",
-        "--graph",
-        "tree",
-    ]);
-    assert_eq!(code, 1);
+    // `solve --plant alkylation --controller mpc` with one bad option: exit 1, one-line error.
+    let rejects = |option: &str, value: &str| {
+        let (code, _, err) = run(&[
+            "solve",
+            "--plant",
+            "alkylation",
+            "--controller",
+            "mpc",
+            option,
+            value,
+        ]);
+        assert_eq!(code, 1, "{option} {value}: {err}");
+        one_line_error(&err).to_string()
+    };
+    assert_eq!(rejects("--steps", "0"), "error: --steps must be at least 1");
     assert_eq!(
-        one_line_error(&err),
+        rejects("--horizon", "0"),
+        "error: --horizon must be at least 1"
+    );
+    let warm = rejects("--warm", "hot");
+    assert!(warm.contains("unknown --warm 'hot'"), "{warm}");
+    assert_eq!(
+        rejects("--graph", "tree"),
         "error: unknown graph 'tree' (expected one of: auto, sx, mx)"
     );
 }
