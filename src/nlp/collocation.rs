@@ -6,7 +6,7 @@
 //! sum_{r=0..d} C[r][j] Z_r = h f(Z_j, u_k),   j = 1..d,   and x_{k+1} = Z_d (tau_d = 1),
 //! ```
 //!
-//! with C[r][j] = dL_r/dtau(tau_j) for the Lagrange basis L_r on (0, tau_1, ..., tau_d). Radau
+//! with `C[r][j]` = dL_r/dtau(tau_j) for the Lagrange basis L_r on (0, tau_1, ..., tau_d). Radau
 //! IIA is L-stable and stiffly accurate (order 2d - 1), which suits the stiff BSM1.
 
 /// Radau IIA collocation points on (0, 1] for degree 1..=4.
@@ -21,7 +21,7 @@ pub fn radau_points(degree: usize) -> Vec<f64> {
     }
 }
 
-/// The derivative matrix C[r][j] (r = 0..=d, j = 1..=d stored at index j-1).
+/// The derivative matrix `C[r][j]` (r = 0..=d, j = 1..=d stored at index j-1).
 pub fn derivative_matrix(degree: usize) -> Vec<Vec<f64>> {
     let mut tau = vec![0.0];
     tau.extend(radau_points(degree));
