@@ -573,11 +573,6 @@ impl Horizon {
     }
 }
 
-/// Subspace models of at least this order are transcribed in MX (dense A, B, C, D as matrix
-/// products). Measured (`solve --steps 3`): BSM1 (order 48) build 8.4 s in SX, 0.36 s in MX
-/// at a similar time per step; alkylation (order 2) 0.008 s per step in SX, 0.012 s in MX.
-pub const LTI_MX_ORDER: usize = 10;
-
 /// The LTI horizon, y_k = y_ref + y_scale .* (C x_k + D us_k), us = (u - u_ref) / u_scale:
 /// sparse, w blocks [u~_k, x_{k+1}] with x_{k+1} = A x_k + B us_k as constraints; condensed,
 /// w blocks [u~_k] and x_{k+1} = A x_k + B us_k substituted (no constraints).

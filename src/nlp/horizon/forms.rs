@@ -20,6 +20,11 @@ pub const MX_DENSITY: f64 = 0.5;
 /// (4 x 47^2 = 8836) as above.
 pub const MX_MIN_ENTRIES: usize = 2000;
 
+/// Subspace models of at least this order are transcribed in MX (dense A, B, C, D as matrix
+/// products). Measured (`solve --steps 3`): BSM1 (order 48) build 8.4 s in SX, 0.36 s in MX
+/// at a similar time per step; alkylation (order 2) 0.008 s per step in SX, 0.012 s in MX.
+pub const LTI_MX_ORDER: usize = 10;
+
 /// The inline NN is built in MX from this many weights on ([`Transcription::Auto`]).
 /// Measured (`solve --model nn --nn inline --graph sx|mx`, mean s per step): BSM1 (53,120
 /// weights; 12 steps) MPC 0.281 -> 0.211, EMPC 0.256 -> 0.167, builds 5.4 -> 0.09 s, same
