@@ -34,6 +34,7 @@ pub struct Options {
     pub weights: crate::nlp::horizon::WeightForm,
     /// How the NN predictor enters the NLPs.
     pub nn: crate::nlp::horizon::NnForm,
+    /// The CasADi graph of TPWL/POD-TPWL and NN horizons.
     pub graph: crate::nlp::horizon::Transcription,
 }
 

@@ -159,9 +159,10 @@ struct SolveArgs {
     /// the horizon has inputs).
     #[arg(long, default_value = "auto")]
     nn: String,
-    /// CasADi graph of the TPWL/POD-TPWL and NN horizons: sx (scalar graphs), mx
-    /// (matrix-valued graphs; the inline NN only) or auto (MX for dense blended pieces and for
-    /// an inline NN of 10,000 weights or more).
+    /// CasADi graph of the TPWL/POD-TPWL and NN horizons (the original plants are SX, the
+    /// subspace model MX from order 10): sx (scalar graphs), mx (matrix-valued graphs; an NN
+    /// only in its inline form) or auto (MX for dense blended pieces and for an inline NN of
+    /// 10,000 weights or more).
     #[arg(long, default_value = "auto")]
     graph: String,
 }

@@ -34,7 +34,9 @@ pub(super) fn horizon(
         Transcription::Auto => !lifted && weights >= NN_MX_MIN_WEIGHTS,
         Transcription::Sx => false,
         Transcription::Mx if lifted => {
-            bail!("the lifted NN is transcribed in SX only (use the inline form for MX)")
+            bail!(
+                "the lifted NN is transcribed in SX only (the inline form, --nn inline, can be MX)"
+            )
         }
         Transcription::Mx => true,
     };
