@@ -10,7 +10,7 @@ use models::DynPlant;
 use serde::Serialize;
 
 use crate::data::{DataSet, DataSpec};
-use crate::report::svg::{Plot, Series};
+use crate::report::svg::{Draw, Plot, Series};
 use crate::report::table::Table;
 use crate::surrogate::{ModelSpec, StudySettings, Surrogate};
 
@@ -199,8 +199,8 @@ pub fn open_loop_error(
 /// Output plotted in the open-loop figure: C_C4 (alkylation), effluent S_NH (BSM1).
 pub fn plotted_output(plant: &str) -> (usize, &'static str) {
     match plant {
-        "alkylation" => (0, "C_C4 [mol/m^3]"),
-        _ => (models::bsm1::asm1::SNH, "effluent S_NH [g N/m^3]"),
+        "alkylation" => (0, "C_C4 [mol/m³]"),
+        _ => (models::bsm1::asm1::SNH, "effluent S_NH [g N/m³]"),
     }
 }
 
@@ -325,12 +325,14 @@ pub fn open_loop_study(
         label: "original".into(),
         x: time(show),
         y: val.y[..show].iter().map(|r| r[j]).collect(),
+        draw: Draw::Line,
     }];
     for (row, p) in rows.iter().zip(&preds) {
         series.push(Series {
             label: row.model.clone(),
             x: time(show),
             y: p[..show].iter().map(|r| r[j]).collect(),
+            draw: Draw::Line,
         });
     }
     let plot = Plot {

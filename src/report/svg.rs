@@ -1,11 +1,63 @@
-//! Minimal SVG line plots (no dependencies): one panel, several labelled series, axis labels
-//! with units, optional horizontal reference lines (set-points).
+//! Minimal SVG plots (no dependencies): one panel, several labelled series drawn as sampled
+//! lines or as zero-order-hold steps, axis labels with units, labelled horizontal levels
+//! (set-points and limits).
 use std::fmt::Write;
+
+/// How a series joins its samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Draw {
+    /// Straight segments between samples: a sampled continuous signal (an output).
+    #[default]
+    Line,
+    /// Zero-order hold: y\[k\] holds from x\[k\] to x\[k+1\], a vertical jump at x\[k+1\]; a
+    /// piecewise-constant input. With one more x than y, the last value holds until the last x
+    /// (the end of its interval); with as many, the last value is a point at its x.
+    Step,
+}
 
 pub struct Series {
     pub label: String,
     pub x: Vec<f64>,
     pub y: Vec<f64>,
+    pub draw: Draw,
+}
+
+/// What a horizontal level marks; it sets the line style and where its label sits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LevelKind {
+    /// A set-point or target (dashed, label at the right end).
+    Target,
+    /// A bound (dotted red, label at the left end).
+    Limit,
+}
+
+/// A labelled horizontal line, drawn as "`label` = `value`" (e.g. "y_s = 5526").
+pub struct Level {
+    pub label: String,
+    pub value: f64,
+    pub kind: LevelKind,
+}
+
+impl Level {
+    pub fn target(label: impl Into<String>, value: f64) -> Self {
+        Level {
+            label: label.into(),
+            value,
+            kind: LevelKind::Target,
+        }
+    }
+    pub fn limit(label: impl Into<String>, value: f64) -> Self {
+        Level {
+            label: label.into(),
+            value,
+            kind: LevelKind::Limit,
+        }
+    }
+    /// The text written beside the line: the label and the value to 4 significant digits
+    /// ([`fmt_compact`]).
+    pub fn text(&self) -> String {
+        format!("{} = {}", self.label, fmt_compact(self.value, 4))
+    }
 }
 
 pub struct Plot {
@@ -13,8 +65,59 @@ pub struct Plot {
     pub x_label: String,
     pub y_label: String,
     pub series: Vec<Series>,
-    /// (label, y value) of dashed horizontal lines.
-    pub references: Vec<(String, f64)>,
+    /// Horizontal set-points and limits.
+    pub references: Vec<Level>,
+}
+
+/// The SVG path data of one series in pixel coordinates (`px`, `py` map data to pixels).
+/// [`Draw::Line`]: `M x0,y0 L x1,y1 ...`; [`Draw::Step`]: `M x0,y0 H x1 V y1 H x2 ...`, each
+/// value held over its interval. A non-finite sample breaks the path (the next finite one
+/// starts a new `M`).
+pub fn series_path(ser: &Series, px: impl Fn(f64) -> f64, py: impl Fn(f64) -> f64) -> String {
+    let mut d = String::new();
+    let mut open = false;
+    match ser.draw {
+        Draw::Line => {
+            for (x, y) in ser.x.iter().zip(&ser.y) {
+                if !(x.is_finite() && y.is_finite()) {
+                    open = false;
+                    continue;
+                }
+                let _ = write!(
+                    d,
+                    "{}{}{:.2},{:.2}",
+                    if d.is_empty() { "" } else { " " },
+                    if open { "L" } else { "M" },
+                    px(*x),
+                    py(*y)
+                );
+                open = true;
+            }
+        }
+        Draw::Step => {
+            for (k, y) in ser.y.iter().enumerate() {
+                let Some(&x) = ser.x.get(k) else { break };
+                if !(x.is_finite() && y.is_finite()) {
+                    open = false;
+                    continue;
+                }
+                let sep = if d.is_empty() { "" } else { " " };
+                if open {
+                    let _ = write!(d, " V{:.2}", py(*y));
+                } else {
+                    let _ = write!(d, "{sep}M{:.2},{:.2}", px(x), py(*y));
+                    open = true;
+                }
+                match ser.x.get(k + 1) {
+                    Some(x1) if x1.is_finite() => {
+                        let _ = write!(d, " H{:.2}", px(*x1));
+                    }
+                    _ => open = false,
+                }
+            }
+        }
+    }
+    d
 }
 
 const COLORS: [&str; 8] = [
@@ -40,7 +143,36 @@ fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     t
 }
 
-fn fmt_tick(v: f64) -> String {
+/// `v` to `sig` significant digits without trailing zeros; exponent form outside [1e-3, 1e5):
+/// 5526.0012 -> "5526", -0.86237 -> "-0.8624", 1e300 -> "1e300".
+pub fn fmt_compact(v: f64, sig: usize) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return if v == 0.0 { "0".into() } else { v.to_string() };
+    }
+    let sig = sig.max(1);
+    let e = v.abs().log10().floor() as i32;
+    let trim = |s: String| {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
+    if !(-3..5).contains(&e) {
+        let m = format!("{:.*e}", sig - 1, v);
+        match m.split_once('e') {
+            Some((mant, exp)) => format!("{}e{exp}", trim(mant.to_string())),
+            None => m,
+        }
+    } else {
+        let decimals = (sig as i32 - 1 - e).max(0) as usize;
+        trim(format!("{v:.decimals$}"))
+    }
+}
+
+/// Compact number for ticks and labels: up to 4 decimals without trailing zeros, or 3
+/// significant digits in exponent form outside [1e-3, 1e5).
+pub fn fmt_tick(v: f64) -> String {
     if v == 0.0 {
         "0".into()
     } else if v.abs() >= 1e5 || v.abs() < 1e-3 {
@@ -68,7 +200,7 @@ impl Plot {
             .series
             .iter()
             .flat_map(|s| s.y.iter().copied())
-            .chain(self.references.iter().map(|r| r.1))
+            .chain(self.references.iter().map(|r| r.value))
             .filter(finite);
         let (mut ymin, mut ymax) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
             (a.min(v), b.max(v))
@@ -137,30 +269,37 @@ impl Plot {
             (t + h - b) / 2.0,
             esc(&self.y_label)
         );
-        for (label, v) in &self.references {
-            let y = py(*v);
+        // Level lines under the series, their labels over them (with a white halo) so a
+        // trajectory that settles on its set-point does not hide the label.
+        let levels: Vec<(&Level, f64, &str, f64, &str)> = self
+            .references
+            .iter()
+            .filter(|level| level.value.is_finite())
+            .map(|level| {
+                let (stroke, x, anchor) = match level.kind {
+                    LevelKind::Target => ("#555", w - r - 6.0, "end"),
+                    LevelKind::Limit => ("#b22222", l + 6.0, "start"),
+                };
+                (level, py(level.value), stroke, x, anchor)
+            })
+            .collect();
+        for (level, y, stroke, _, _) in &levels {
+            let dash = match level.kind {
+                LevelKind::Target => "7,4",
+                LevelKind::Limit => "2,3",
+            };
             let _ = writeln!(
                 s,
-                r##"<line x1="{l}" y1="{y}" x2="{}" y2="{y}" stroke="#888" stroke-dasharray="6,4"/><text x="{}" y="{}" fill="#555">{}</text>"##,
+                r##"<line x1="{l}" y1="{y:.2}" x2="{}" y2="{y:.2}" stroke="{stroke}" stroke-width="1.2" stroke-dasharray="{dash}"/>"##,
                 w - r,
-                w - r + 6.0,
-                y + 4.0,
-                esc(label)
             );
         }
         for (k, ser) in self.series.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
-            let pts: Vec<String> = ser
-                .x
-                .iter()
-                .zip(&ser.y)
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .map(|(x, y)| format!("{:.2},{:.2}", px(*x), py(*y)))
-                .collect();
             let _ = writeln!(
                 s,
-                r#"<polyline fill="none" stroke="{color}" stroke-width="1.5" points="{}"/>"#,
-                pts.join(" ")
+                r#"<path fill="none" stroke="{color}" stroke-width="1.5" stroke-linejoin="round" d="{}"/>"#,
+                series_path(ser, px, py)
             );
             let ly = t + 20.0 + 20.0 * k as f64;
             let _ = writeln!(
@@ -171,6 +310,14 @@ impl Plot {
                 w - r + 40.0,
                 ly + 4.0,
                 esc(&ser.label)
+            );
+        }
+        for (level, y, stroke, x, anchor) in &levels {
+            let _ = writeln!(
+                s,
+                r##"<text x="{x}" y="{:.2}" text-anchor="{anchor}" fill="{stroke}" font-size="12" stroke="white" stroke-width="3" paint-order="stroke">{}</text>"##,
+                y - 4.0,
+                esc(&level.text())
             );
         }
         s += "</svg>\n";
@@ -205,5 +352,89 @@ pub fn write_figure(
             Ok(Some(format!("PNG of {stem} not written: rsvg-convert exited with {s}")))
         }
         Err(_) => Ok(Some(format!("PNG of {stem} not written: rsvg-convert not found (scripts/setup.sh installs librsvg2-bin)"))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn three(draw: Draw, x: Vec<f64>) -> Series {
+        Series {
+            label: "u".into(),
+            x,
+            y: vec![1.0, 3.0, 2.0],
+            draw,
+        }
+    }
+
+    /// Hand-drawn: u = 1 on [0, 1), 3 on [1, 2), 2 on [2, 3) is the staircase
+    /// (0,1)-(1,1)-(1,3)-(2,3)-(2,2)-(3,2).
+    #[test]
+    fn step_path_holds_each_value_over_its_interval() {
+        let id = |v: f64| v;
+        let d = series_path(&three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0]), id, id);
+        assert_eq!(d, "M0.00,1.00 H1.00 V3.00 H2.00 V2.00 H3.00");
+        // Without the end of the last interval the last value is a point at its x.
+        let d = series_path(&three(Draw::Step, vec![0.0, 1.0, 2.0]), id, id);
+        assert_eq!(d, "M0.00,1.00 H1.00 V3.00 H2.00 V2.00");
+        // The same samples as a sampled signal: straight segments.
+        let d = series_path(&three(Draw::Line, vec![0.0, 1.0, 2.0]), id, id);
+        assert_eq!(d, "M0.00,1.00 L1.00,3.00 L2.00,2.00");
+        // A missing sample breaks the staircase.
+        let mut ser = three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0]);
+        ser.y[1] = f64::NAN;
+        let d = series_path(&ser, id, id);
+        assert_eq!(d, "M0.00,1.00 H1.00 M2.00,2.00 H3.00");
+    }
+
+    /// The staircase in the full figure, in pixels computed by hand from the layout: the plot
+    /// area is x in [90, 900 - 200] = [90, 700] px and y in [40, 500 - 60] = [40, 440] px; the
+    /// data span x in [0, 3] and y in [1, 3] widened by 5 % each side to [0.9, 3.1]. So
+    /// px(x) = 90 + 610 x / 3 and py(y) = 440 - 400 (y - 0.9) / 2.2:
+    /// px = 90, 293.33, 496.67, 700; py(1) = 421.82, py(3) = 58.18, py(2) = 240.
+    #[test]
+    fn step_series_in_the_figure_is_a_staircase_in_pixels() {
+        let plot = Plot {
+            title: "t".into(),
+            x_label: "time [min]".into(),
+            y_label: "u [-]".into(),
+            series: vec![three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0])],
+            references: vec![],
+        };
+        let svg = plot.to_svg();
+        assert!(
+            svg.contains(r#"d="M90.00,421.82 H293.33 V58.18 H496.67 V240.00 H700.00""#),
+            "{svg}"
+        );
+    }
+
+    /// A limit at 3 and a target at 2 (both inside the data range above): drawn at
+    /// py(3) = 58.18 and py(2) = 240 px, labelled with name and compact value.
+    #[test]
+    fn levels_are_labelled_lines_at_their_values() {
+        let plot = Plot {
+            title: "t".into(),
+            x_label: "time [min]".into(),
+            y_label: "u [-]".into(),
+            series: vec![three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0])],
+            references: vec![Level::limit("upper bound", 3.0), Level::target("u_s", 2.0)],
+        };
+        let svg = plot.to_svg();
+        assert!(
+            svg.contains(r##"y1="58.18" x2="700" y2="58.18" stroke="#b22222""##),
+            "{svg}"
+        );
+        assert!(svg.contains(">upper bound = 3</text>"), "{svg}");
+        assert!(
+            svg.contains(r##"y1="240.00" x2="700" y2="240.00" stroke="#555""##),
+            "{svg}"
+        );
+        assert!(svg.contains(">u_s = 2</text>"), "{svg}");
+        assert_eq!(Level::target("y_s", 5526.0012).text(), "y_s = 5526");
+        assert_eq!(Level::target("u_s", -0.86237).text(), "u_s = -0.8624");
+        assert_eq!(Level::limit("KLa5 max", 240.0).text(), "KLa5 max = 240");
+        assert_eq!(Level::limit("big", 1e300).text(), "big = 1e300");
+        assert_eq!(Level::limit("small", 1.25e-7).text(), "small = 1.25e-7");
     }
 }

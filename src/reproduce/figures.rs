@@ -7,7 +7,7 @@ use models::DynPlant;
 
 use crate::data::{DataSet, DataSpec};
 use crate::pipeline;
-use crate::report::svg::{write_figure, Plot, Series};
+use crate::report::svg::{write_figure, Draw, Level, Plot, Series};
 use crate::sim::closed_loop::ClosedLoopResult;
 
 /// Time axis of the figures: (label, factor from model time units).
@@ -63,6 +63,7 @@ pub(super) fn step_response_figure(
         label: "original".into(),
         x: time.clone(),
         y: data.y.iter().map(|r| r[yi]).collect(),
+        draw: Draw::Line,
     }];
     for m in models {
         let (s, _, _) = pipeline::ensure_surrogate(plant, train, m, cache, false, |_| {})?;
@@ -71,14 +72,20 @@ pub(super) fn step_response_figure(
             label: m.clone(),
             x: time[..p.len()].to_vec(),
             y: p.iter().map(|r| r[yi]).collect(),
+            draw: Draw::Line,
         });
     }
     let plot = Plot {
         title: format!(
-            "Step responses, {}: {} +{:.3} at t = 0",
+            "Step responses, {}: {} +{}{} at t = 0",
             plant.name(),
             plant.input_names()[j],
-            step
+            crate::report::svg::fmt_compact(step, 3),
+            if plant.name() == "alkylation" {
+                " (normalised)"
+            } else {
+                " 1/d"
+            }
         ),
         x_label: tl.into(),
         y_label: label.into(),
@@ -89,7 +96,20 @@ pub(super) fn step_response_figure(
     Ok(())
 }
 
-/// Closed-loop trajectories of every model for one controller.
+/// What one closed-loop figure shows: a sampled output (line) or an applied input (held
+/// piecewise constant over each sampling interval: a step line between its bounds).
+enum Var {
+    Output(OutputFn),
+    Input(usize),
+}
+
+type OutputFn = Box<dyn Fn(&[f64]) -> f64>;
+/// The target of a figure: its label and value.
+type Target = Option<(&'static str, f64)>;
+
+/// Closed-loop trajectories of every model for one controller: outputs as sampled lines with
+/// the steady-state optimum as labelled target, inputs as zero-order-hold steps with their
+/// bounds and the optimum input as labelled lines.
 pub(super) fn closed_loop_figures(
     plant: &dyn DynPlant,
     ss: &crate::nlp::steady_state::SteadyState,
@@ -99,22 +119,24 @@ pub(super) fn closed_loop_figures(
 ) -> Result<()> {
     let (tl, tf) = time_axis(plant);
     let name = plant.name();
+    let (ts, _, _) = crate::study::timing(name)?;
+    let (lo, hi) = plant.input_bounds();
     let runs: Vec<&(String, String, ClosedLoopResult)> =
         runs.iter().filter(|r| r.1 == ctrl).collect();
-    type Getter = Box<dyn Fn(&[f64], &[f64]) -> f64>;
-    let vars: Vec<(&str, String, Getter, Option<f64>)> = match name {
+    // (file stem, axis label with unit, what, target label and value)
+    let vars: Vec<(&str, String, Var, Target)> = match name {
         "alkylation" => vec![
             (
                 "cc4",
-                "C_C4 [mol/m^3]".to_string(),
-                Box::new(|y: &[f64], _: &[f64]| y[0]),
-                Some(ss.y[0]),
+                "C_C4 [mol/m³]".to_string(),
+                Var::Output(Box::new(|y: &[f64]| y[0])),
+                Some(("y_s", ss.y[0])),
             ),
             (
                 "uq5",
-                "uQ5 (normalised)".to_string(),
-                Box::new(|_: &[f64], u: &[f64]| u[4]),
-                Some(ss.u[4]),
+                "uQ5 [-] (normalised heat input)".to_string(),
+                Var::Input(4),
+                Some(("u_s", ss.u[4])),
             ),
         ],
         _ => {
@@ -123,40 +145,62 @@ pub(super) fn closed_loop_figures(
             vec![
                 (
                     "xs1",
-                    "X_S in reactor 1 [g COD/m^3]".to_string(),
-                    Box::new(move |y: &[f64], _: &[f64]| y[xs]),
-                    Some(ss.y[xs]),
+                    "X_S in reactor 1 [g COD/m³]".to_string(),
+                    Var::Output(Box::new(move |y: &[f64]| y[xs])),
+                    Some(("X_S,1 at the optimum", ss.y[xs])),
                 ),
                 (
                     "qa",
-                    "Qa [m^3/d]".to_string(),
-                    Box::new(|_: &[f64], u: &[f64]| u[1]),
-                    Some(ss.u[1]),
+                    "Qa [m³/d]".to_string(),
+                    Var::Input(1),
+                    Some(("u_s", ss.u[1])),
                 ),
                 (
                     "kla5",
                     "KLa5 [1/d]".to_string(),
-                    Box::new(|_: &[f64], u: &[f64]| u[0]),
-                    Some(ss.u[0]),
+                    Var::Input(0),
+                    Some(("u_s", ss.u[0])),
                 ),
                 (
                     "eq",
                     "EQ rate [kg PU/d]".to_string(),
-                    Box::new(move |y: &[f64], _: &[f64]| models::bsm1::indices::eq_rate(y, qe)),
+                    Var::Output(Box::new(move |y: &[f64]| {
+                        models::bsm1::indices::eq_rate(y, qe)
+                    })),
                     None,
                 ),
             ]
         }
     };
-    for (stem, label, get, reference) in vars {
+    for (stem, label, var, target) in vars {
         let series = runs
             .iter()
-            .map(|(model, _, res)| Series {
-                label: model.clone(),
-                x: res.steps.iter().map(|s| s.t * tf).collect(),
-                y: res.steps.iter().map(|s| get(&s.y, &s.u)).collect(),
+            .map(|(model, _, res)| {
+                let t = res.steps.iter().map(|s| s.t * tf);
+                match &var {
+                    Var::Output(get) => Series {
+                        label: model.clone(),
+                        x: t.collect(),
+                        y: res.steps.iter().map(|s| get(&s.y)).collect(),
+                        draw: Draw::Line,
+                    },
+                    // Each input holds over [t_k, t_k + ts): one more edge than values.
+                    Var::Input(j) => Series {
+                        label: model.clone(),
+                        x: t.chain(res.steps.last().map(|s| (s.t + ts) * tf)).collect(),
+                        y: res.steps.iter().map(|s| s.u[*j]).collect(),
+                        draw: Draw::Step,
+                    },
+                }
             })
             .collect();
+        let mut references: Vec<Level> = target
+            .map(|(l, v)| vec![Level::target(l, v)])
+            .unwrap_or_default();
+        if let Var::Input(j) = var {
+            references.push(Level::limit("lower bound", lo[j]));
+            references.push(Level::limit("upper bound", hi[j]));
+        }
         let plot = Plot {
             title: format!(
                 "{} closed loop, {name}",
@@ -169,9 +213,7 @@ pub(super) fn closed_loop_figures(
             x_label: tl.into(),
             y_label: label,
             series,
-            references: reference
-                .map(|v| vec![("steady-state optimum".to_string(), v)])
-                .unwrap_or_default(),
+            references,
         };
         write_figure(out, &format!("closed-loop-{name}-{ctrl}-{stem}"), &plot)?;
     }
