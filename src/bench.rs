@@ -78,7 +78,8 @@ pub struct BenchRow {
 /// Solves of the exported first-step NLP on each side of the baseline comparison (the shortest
 /// counts): two single cold solves of the same NLP by the same binary differed by up to 5.5 %
 /// (alkylation POD-TPWL-3 EMPC, the closed loop's first step 0.841 s, the exported NLP 0.797 s,
-/// session-7 bench), more than the difference the comparison is after.
+/// `bench --baseline casadi-python` of 2026-12-14), more than the difference the comparison is
+/// after.
 pub const BASELINE_REPEATS: usize = 3;
 
 fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::NlpResult> {
