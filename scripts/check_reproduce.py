@@ -4,7 +4,7 @@
 Usage: scripts/check_reproduce.py DIR [PLANT ...]   (default plants: alkylation bsm1)
 
 Checks: each table as Markdown (header + one row per model), CSV (same column count on every
-line) and JSON (columns/rows); each figure as SVG (parses as XML, has a polyline per series)
+line) and JSON (columns/rows); each figure as SVG (parses as XML, has a line or path per series)
 and PNG (signature); report.md names every conclusion and embeds every figure; manifest.json
 lists the versions and the seeds; every closed-loop row completed (no "error:" cells).
 Exit code 1 with one line per problem.
@@ -55,7 +55,7 @@ def check_figure(d, stem, min_series):
     svg = d / f"{stem}.svg"
     try:
         root = ET.parse(svg).getroot()
-        lines = [e for e in root.iter() if e.tag.endswith("polyline")]
+        lines = [e for e in root.iter() if e.tag.endswith(("polyline", "path"))]
         if len(lines) < min_series:
             bad(f"{svg}: {len(lines)} series, expected >= {min_series}")
         texts = " ".join(e.text or "" for e in root.iter() if e.tag.endswith("text"))

@@ -45,7 +45,7 @@ pub(super) fn write_report(
         }
     );
     s += "Our values stand beside the paper's (STUDY.md). Speed-up = paper's per-step time / ours. \
-          Settings, defaults and the choices where the paper is silent are documented in the README.\n\n";
+          Settings, defaults and the choices where the paper is silent are documented in docs/modelling.md.\n\n";
     s += "## The paper's conclusions\n\n| conclusion | verdict | why |\n|---|---|---|\n";
     for v in verdicts(results) {
         s += &format!(
