@@ -368,6 +368,18 @@ mod tests {
         }
     }
 
+    /// The 3-sample input held to x = 3, with the given levels, as an SVG document.
+    fn staircase_svg(references: Vec<Level>) -> String {
+        Plot {
+            title: "t".into(),
+            x_label: "time [min]".into(),
+            y_label: "u [-]".into(),
+            series: vec![three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0])],
+            references,
+        }
+        .to_svg()
+    }
+
     /// Hand-drawn: u = 1 on [0, 1), 3 on [1, 2), 2 on [2, 3) is the staircase
     /// (0,1)-(1,1)-(1,3)-(2,3)-(2,2)-(3,2).
     #[test]
@@ -395,14 +407,7 @@ mod tests {
     /// px = 90, 293.33, 496.67, 700; py(1) = 421.82, py(3) = 58.18, py(2) = 240.
     #[test]
     fn step_series_in_the_figure_is_a_staircase_in_pixels() {
-        let plot = Plot {
-            title: "t".into(),
-            x_label: "time [min]".into(),
-            y_label: "u [-]".into(),
-            series: vec![three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0])],
-            references: vec![],
-        };
-        let svg = plot.to_svg();
+        let svg = staircase_svg(vec![]);
         assert!(
             svg.contains(r#"d="M90.00,421.82 H293.33 V58.18 H496.67 V240.00 H700.00""#),
             "{svg}"
@@ -413,14 +418,10 @@ mod tests {
     /// py(3) = 58.18 and py(2) = 240 px, labelled with name and compact value.
     #[test]
     fn levels_are_labelled_lines_at_their_values() {
-        let plot = Plot {
-            title: "t".into(),
-            x_label: "time [min]".into(),
-            y_label: "u [-]".into(),
-            series: vec![three(Draw::Step, vec![0.0, 1.0, 2.0, 3.0])],
-            references: vec![Level::limit("upper bound", 3.0), Level::target("u_s", 2.0)],
-        };
-        let svg = plot.to_svg();
+        let svg = staircase_svg(vec![
+            Level::limit("upper bound", 3.0),
+            Level::target("u_s", 2.0),
+        ]);
         assert!(
             svg.contains(r##"y1="58.18" x2="700" y2="58.18" stroke="#b22222""##),
             "{svg}"

@@ -16,6 +16,11 @@ pub struct Table {
 }
 
 impl Table {
+    /// Column headers from string slices.
+    pub fn headers(names: &[&str]) -> Vec<String> {
+        names.iter().map(|s| s.to_string()).collect()
+    }
+
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "### {}\n\n| {} |\n|{}|\n",

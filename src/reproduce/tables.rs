@@ -55,7 +55,7 @@ pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&
     };
     Table {
         title: format!("{what}, {plant} ({steps} closed-loop steps)"),
-        columns: [
+        columns: Table::headers(&[
             "model",
             "order",
             "mean solve ours (s)",
@@ -69,10 +69,7 @@ pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&
             "relative difference",
             "failures",
             "build (s)",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect(),
+        ]),
         rows: rows
             .iter()
             .map(|r| {
