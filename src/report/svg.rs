@@ -313,11 +313,21 @@ impl Plot {
             );
         }
         for (level, y, stroke, x, anchor) in &levels {
+            let text = level.text();
+            // A white box under the label (about 6.8 px per character at 12 px) keeps it
+            // legible where trajectories cross it.
+            let width = 6.8 * text.chars().count() as f64 + 4.0;
+            let x0 = if *anchor == "end" {
+                x - width + 2.0
+            } else {
+                x - 2.0
+            };
             let _ = writeln!(
                 s,
-                r##"<text x="{x}" y="{:.2}" text-anchor="{anchor}" fill="{stroke}" font-size="12" stroke="white" stroke-width="3" paint-order="stroke">{}</text>"##,
-                y - 4.0,
-                esc(&level.text())
+                r##"<rect x="{x0:.2}" y="{:.2}" width="{width:.2}" height="14" fill="white" fill-opacity="0.85"/><text x="{x}" y="{:.2}" text-anchor="{anchor}" fill="{stroke}" font-size="12">{}</text>"##,
+                y - 16.0,
+                y - 5.0,
+                esc(&text)
             );
         }
         s += "</svg>\n";

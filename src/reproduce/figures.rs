@@ -147,7 +147,7 @@ pub(super) fn closed_loop_figures(
                     "xs1",
                     "X_S in reactor 1 [g COD/m³]".to_string(),
                     Var::Output(Box::new(move |y: &[f64]| y[xs])),
-                    Some(("X_S,1 at the optimum", ss.y[xs])),
+                    Some(("optimum X_S,1", ss.y[xs])),
                 ),
                 (
                     "qa",
