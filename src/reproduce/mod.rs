@@ -9,6 +9,10 @@
 //! - `closed-loop-<plant>-<mpc|empc>-<variable>.{svg,png}`;
 //! - `runs/<plant>-<model>-<controller>.json`: every closed loop in full;
 //! - `report.md`, `manifest.json`.
+//!
+//! This module runs the plants, models and controllers; `tables`, `figures` and `report`
+//! write what they produced, `verdicts` judges the paper's conclusions from it, and
+//! `progress` draws the progress bars.
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
