@@ -17,8 +17,11 @@
 //!   smooth variants for NLPs ([`settler::SettlerSmoothing`]); the exact model (the default) is
 //!   the one used for simulation and evaluation.
 pub mod asm1;
+pub mod assessment;
 pub mod indices;
 pub mod influent;
+pub mod influent_files;
+pub mod pi;
 pub mod settler;
 
 use crate::plant::{OperatingPoint, Plant, PlantInfo};
