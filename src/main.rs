@@ -300,7 +300,7 @@ struct SimulateArgs {
     /// KLa5 and Qa; alkylation: seconds, normalised inputs). Default: nominal inputs.
     #[arg(long)]
     input_file: Option<PathBuf>,
-    /// BSM1 influent time series (t [d], 13 ASM1 concentrations, Q0); default: constant influent.
+    /// BSM1 influent: constant (default), dry, rain, storm (IWA 14-day files) or FILE (t [d], 13 ASM1 concentrations, Q0; or the 22-column bsm2-python layout).
     #[arg(long)]
     influent: Option<PathBuf>,
     /// Integrator relative tolerance.
@@ -436,6 +436,10 @@ fn simulate(a: SimulateArgs) -> Result<()> {
         None => InputSignal::constant(plant.nominal().u),
     };
     let dist = open_loop::disturbance(plant.as_ref(), a.influent.as_deref())?;
+    if let (Some(i), "bsm1") = (&a.influent, plant.name()) {
+        models::bsm1::influent::Influent::named(&i.to_string_lossy())?
+            .check_covers(0.0, duration)?;
+    }
     if let Some(out) = &a.out {
         check_output_path(out)?;
     }

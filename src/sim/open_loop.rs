@@ -211,7 +211,7 @@ pub fn initial_state(plant: &dyn DynPlant, start: &str) -> Result<Vec<f64>> {
 pub fn disturbance(plant: &dyn DynPlant, influent: Option<&Path>) -> Result<Box<dyn Disturbance>> {
     match (plant.name(), influent) {
         ("bsm1", None) => Ok(Box::new(Influent::default())),
-        ("bsm1", Some(p)) => Ok(Box::new(Influent::from_file(p)?)),
+        ("bsm1", Some(p)) => Ok(Box::new(Influent::named(&p.to_string_lossy())?)),
         (_, Some(_)) => bail!("--influent applies to bsm1 only"),
         (_, None) => Ok(Box::new(ConstantDisturbance(plant.nominal().d))),
     }
