@@ -300,7 +300,7 @@ struct SimulateArgs {
     /// KLa5 and Qa; alkylation: seconds, normalised inputs). Default: nominal inputs.
     #[arg(long)]
     input_file: Option<PathBuf>,
-    /// BSM1 influent: constant (default), dry, rain, storm (IWA 14-day files) or FILE (t [d], 13 ASM1 concentrations, Q0; or the 22-column bsm2-python layout).
+    /// BSM1 influent: constant (default), dry or rain (the IWA 14-day files; storm is not shipped) or FILE (t [d], 13 ASM1 concentrations, Q0; or the 22-column bsm2-python layout).
     #[arg(long)]
     influent: Option<PathBuf>,
     /// Integrator relative tolerance.

@@ -232,3 +232,36 @@ fn bad_input_is_a_one_line_error() {
     assert!(e.contains("Ti > 0"), "{e}");
     assert!(pi.nx() == 147 && pi.ny() == NY_PI);
 }
+
+/// `simulate --influent`: an unknown scenario, a missing file and an influent shorter than the
+/// run are one-line errors with a non-zero exit, and no output file is written.
+#[test]
+fn simulate_influent_bad_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("traj.json");
+    for (influent, days, needle) in [
+        ("storm", "1", "storm-weather file is not shipped"),
+        ("/nonexistent/inf.csv", "1", "cannot read influent file"),
+        ("dry", "15", "shorter than the run"),
+    ] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+            .args([
+                "simulate",
+                "--plant",
+                "bsm1",
+                "--days",
+                days,
+                "--influent",
+                influent,
+            ])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{influent}: exit 0");
+        assert!(err.contains(needle), "{influent}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(!out.exists());
+    }
+}
