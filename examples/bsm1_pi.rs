@@ -3,8 +3,14 @@
 //!
 //! ```text
 //! cargo run --release --example bsm1_pi -- [dry|rain|FILE] [--kla-max 360|240] [--sensors]
-//!     [--stabilise DAYS] [--rtol R] [--atol A] [--sampled-minutes H]
+//!     [--stabilise DAYS] [--rtol R] [--atol A] [--sampled-minutes H] [--hold] [--noise SEED]
 //! ```
+//! `--noise SEED` adds white measurement noise held per minute (seeded ChaCha8, std 0.025 of the
+//! measuring range: 0.25 g/m3 on S_O5, range 10; 0.5 g N/m3 on S_NO2, range 20; as the IWA
+//! MATLAB `sensorinit.m` configures the default strategy) during the scenario; use it with
+//! `--sensors` for the benchmark's default closed loop.
+//! `--hold` holds each influent sample over its 15 min (zero-order hold) instead of the linear
+//! interpolation of `Influent::at`.
 //! `--sampled-minutes H` runs the scenario with the sampled PI route (control period H min,
 //! held inputs; `models::bsm1::pi::run_sampled`) after the same continuous stabilisation, to
 //! measure what a fixed control interval would change.
@@ -17,11 +23,14 @@ use std::time::Instant;
 use models::bsm1::assessment::Assessment;
 use models::bsm1::influent::Influent;
 use models::bsm1::influent_files::SAMPLE_INTERVAL;
+use models::bsm1::pi::PiTrajectory;
 use models::bsm1::pi::{
     benchmark_protocol, run_sampled, Bsm1Pi, PiParams, PiSimulation, SensorModel,
 };
 use models::integrator::OdeOptions;
-use models::PlantInfo;
+use models::{Plant, PlantInfo};
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
@@ -30,6 +39,8 @@ fn run() -> Result<(), String> {
     let mut stabilise = 100.0;
     let mut options = OdeOptions::default();
     let mut sampled: Option<f64> = None;
+    let mut hold = false;
+    let mut noise: Option<u64> = None;
     let num = |v: Option<String>, what: &str| -> Result<f64, String> {
         v.ok_or(format!("{what} needs a value"))?
             .parse::<f64>()
@@ -38,6 +49,8 @@ fn run() -> Result<(), String> {
     while let Some(a) = args.next() {
         match a.as_str() {
             "--kla-max" => params.oxygen.hi = num(args.next(), "--kla-max")?,
+            "--hold" => hold = true,
+            "--noise" => noise = Some(num(args.next(), "--noise")? as u64),
             "--sensors" => params = params.with_sensors(SensorModel::Benchmark),
             "--stabilise" => stabilise = num(args.next(), "--stabilise")?,
             "--rtol" => options.rtol = num(args.next(), "--rtol")?,
@@ -55,7 +68,29 @@ fn run() -> Result<(), String> {
     let pi = Bsm1Pi::new(params);
     let start = Instant::now();
     let (traj, assessment) = match sampled {
-        None => benchmark_protocol(&pi, &influent, stabilise, days, days / 2.0, options),
+        None if noise.is_some() => (|| {
+            let mut sim = PiSimulation::new(&pi, options)?;
+            let stable = sim.run(&pi.nominal().x, &Influent::default(), -stabilise, 0.0, 1.0)?;
+            let traj = noisy_run(
+                &pi,
+                &mut sim,
+                stable.x_end,
+                &influent,
+                days,
+                noise.unwrap_or(0),
+            )?;
+            let a = Assessment::evaluate(&traj.samples(), days / 2.0, days)?;
+            Ok::<_, models::ModelError>((traj, a))
+        })(),
+        None if !hold => benchmark_protocol(&pi, &influent, stabilise, days, days / 2.0, options),
+        None => (|| {
+            let mut sim = PiSimulation::new(&pi, options)?;
+            let stable = sim.run(&pi.nominal().x, &Influent::default(), -stabilise, 0.0, 1.0)?;
+            sim.hold_influent = true;
+            let traj = sim.run(&stable.x_end, &influent, 0.0, days, SAMPLE_INTERVAL)?;
+            let a = Assessment::evaluate(&traj.samples(), days / 2.0, days)?;
+            Ok::<_, models::ModelError>((traj, a))
+        })(),
         Some(h) => (|| {
             let mut sim = PiSimulation::new(&pi, options)?;
             let stable = sim.run(&pi.nominal().x, &Influent::default(), -stabilise, 0.0, 1.0)?;
@@ -88,6 +123,8 @@ fn run() -> Result<(), String> {
         "stabilise_days": stabilise,
         "integrator": options,
         "sampled_minutes": sampled,
+        "hold_influent": hold,
+        "noise_seed": noise,
         "samples": traj.t.len(),
         "kla5_peak": peak(models::bsm1::NY),
         "qa_peak": peak(models::bsm1::NY + 1),
@@ -99,6 +136,54 @@ fn run() -> Result<(), String> {
         serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?
     );
     Ok(())
+}
+
+/// Standard normal draws by Box-Muller from a seeded ChaCha8 stream.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u = |rng: &mut ChaCha8Rng| ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let (a, b) = (u(rng), u(rng));
+    (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+}
+
+/// The scenario over [0, days] with per-minute measurement noise injected through the set
+/// points (e = (r - n) - y), sampled every 15 min.
+fn noisy_run(
+    pi: &Bsm1Pi,
+    sim: &mut PiSimulation<'_>,
+    mut x: Vec<f64>,
+    influent: &Influent,
+    days: f64,
+    seed: u64,
+) -> Result<PiTrajectory, models::ModelError> {
+    influent.check_covers(0.0, days)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let minute = 1.0 / 1440.0;
+    let steps = (days / minute).round() as usize;
+    let r = pi.setpoints();
+    let mut traj = PiTrajectory {
+        t: vec![],
+        y: vec![],
+        q0: vec![],
+        x_end: vec![],
+    };
+    for k in 0..=steps {
+        let t = k as f64 * minute;
+        let sp = [
+            r[0] - 0.25 * normal(&mut rng),
+            r[1] - 0.5 * normal(&mut rng),
+        ];
+        if k % 15 == 0 {
+            let d = influent.at(t);
+            traj.t.push(t);
+            traj.y.push(pi.output(&x, &sp, &d));
+            traj.q0.push(d[13]);
+        }
+        if k < steps {
+            sim.advance(&mut x, &sp, t, (k + 1) as f64 * minute, influent)?;
+        }
+    }
+    traj.x_end = x;
+    Ok(traj)
 }
 
 fn main() -> ExitCode {

@@ -9,7 +9,8 @@ use models::bsm1::assessment::{Assessment, Quantity};
 use models::bsm1::indices::Sample;
 use models::bsm1::influent::Influent;
 use models::bsm1::pi::{
-    benchmark_protocol, run_sampled, Bsm1Pi, PiParams, PiSimulation, PiTrajectory, NY_PI,
+    benchmark_protocol, run_sampled, Bsm1Pi, PiParams, PiSimulation, PiTrajectory, SensorModel,
+    NY_PI,
 };
 use models::bsm1::{asm1, Bsm1, CONSTANT_INFLUENT, NY, QW, REFERENCE_STEADY_STATE};
 use models::integrator::OdeOptions;
@@ -28,12 +29,16 @@ fn max_diff(a: &PiTrajectory, b: &PiTrajectory, j: usize) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Integral action: on constant influent both loops reach their set points, KLa5 and Qa stay
-/// inside their boxes, and the study-box variant saturates at 240 no higher.
+/// Integral action: on constant influent both loops reach their set points (also behind the
+/// benchmark's sensor and actuator lags), KLa5 and Qa stay inside their boxes.
 #[test]
 fn pi_loops_reach_their_setpoints_on_constant_influent() {
-    for params in [PiParams::benchmark(), PiParams::study_box()] {
+    let with_lags = PiParams::benchmark().with_sensors(SensorModel::Benchmark);
+    for params in [PiParams::benchmark(), PiParams::study_box(), with_lags] {
         let pi = Bsm1Pi::new(params);
+        // 145 plant states + 2 integrators (+ 2 DO sensor, 8 nitrate sensor, 2 KLa5 actuator lags).
+        let nx = if params == with_lags { 159 } else { 147 };
+        assert_eq!(pi.nx(), nx);
         let mut sim = PiSimulation::new(&pi, OdeOptions::default()).unwrap();
         let traj = sim
             .run(&pi.nominal().x, &Influent::default(), 0.0, 2.0, 0.25)

@@ -18,10 +18,13 @@
 //! followed by the applied KLa5 and Qa.
 //!
 //! **Sensors and actuators.** Ideal by default. [`SensorModel::Benchmark`] adds the benchmark's
-//! dynamics as chains of equal first-order lags, 1/(T s + 1)^n: DO sensor n = 2, T90 = 1 min
-//! (T = T90/3.89); nitrate sensor n = 8, T90 = 10 min (T = T90/11.7724); KLa actuator n = 2,
-//! T90 = 4 min (T = T90/3.89); Qa actuator n = 1, T = 0.001 d (as bsm2-python). Sensor noise and
-//! the measuring ranges [0, 10] are not modelled.
+//! dynamics as chains of equal first-order lags, 1/(T s + 1)^n, as in the IWA MATLAB
+//! `sensorinit.m`: DO sensor (class A) n = 2, T90 = 1 min (T = T90/3.89); nitrate sensor
+//! (class B0) n = 8, T90 = 10 min (T = T90/11.7724); KLa5 actuator n = 2, T90 = 4 min
+//! (T = T90/3.89); Qa is applied directly. The measuring ranges ([0, 10] and [0, 20]) are not
+//! modelled. Sensor noise is not part of the ODE: the benchmark's default run adds it to the
+//! measurements (std 0.025 of the range), which [`PiSimulation::advance`] allows through the set
+//! points (e = (r - n) - y is the same as e = r - (y + n)).
 use super::{Bsm1, CONSTANT_INFLUENT, KLA5_DEFAULT, NX, NY, QA_DEFAULT, QA_MAX};
 use crate::plant::{OperatingPoint, Plant, PlantInfo};
 use crate::scalar::Scalar;
@@ -65,14 +68,11 @@ pub const DO_SENSOR_T: f64 = 1.0 / 1440.0 / 3.89;
 pub const NO_SENSOR_T: f64 = 10.0 / 1440.0 / 11.7724;
 /// KLa actuator: 2 lags, T90 = 4 min.
 pub const KLA_ACTUATOR_T: f64 = 4.0 / 1440.0 / 3.89;
-/// Qa actuator: 1 lag, T = 0.001 d.
-pub const QA_ACTUATOR_T: f64 = 0.001;
 const DO_SENSOR_N: usize = 2;
 const NO_SENSOR_N: usize = 8;
 const KLA_ACTUATOR_N: usize = 2;
-const QA_ACTUATOR_N: usize = 1;
 /// Number of sensor and actuator states of [`SensorModel::Benchmark`].
-pub const SENSOR_STATES: usize = DO_SENSOR_N + NO_SENSOR_N + KLA_ACTUATOR_N + QA_ACTUATOR_N;
+pub const SENSOR_STATES: usize = DO_SENSOR_N + NO_SENSOR_N + KLA_ACTUATOR_N;
 
 impl PiParams {
     /// The benchmark's settings: KLa5 in [0, 360], ideal sensors.
@@ -189,15 +189,12 @@ impl Bsm1Pi {
         let qa_c = e_n.clone() * n.k + x[I_NITRATE].clone() + n.offset;
         let kla_s = clamp(&kla_c, o.lo, o.hi);
         let qa_s = clamp(&qa_c, n.lo, n.hi);
-        let (kla, qa) = if self.has_sensors() {
-            let a0 = SENSOR0 + DO_SENSOR_N + NO_SENSOR_N;
-            (
-                x[a0 + KLA_ACTUATOR_N - 1].clone(),
-                x[a0 + KLA_ACTUATOR_N + QA_ACTUATOR_N - 1].clone(),
-            )
+        let kla = if self.has_sensors() {
+            x[SENSOR0 + DO_SENSOR_N + NO_SENSOR_N + KLA_ACTUATOR_N - 1].clone()
         } else {
-            (kla_s.clone(), qa_s.clone())
+            kla_s.clone()
         };
+        let qa = qa_s.clone();
         Signals {
             e_o,
             e_n,
@@ -224,7 +221,6 @@ impl Bsm1Pi {
             z.extend(std::iter::repeat_n(so5, DO_SENSOR_N));
             z.extend(std::iter::repeat_n(sno2, NO_SENSOR_N));
             z.extend(std::iter::repeat_n(u[0], KLA_ACTUATOR_N));
-            z.extend(std::iter::repeat_n(u[1], QA_ACTUATOR_N));
         }
         z
     }
@@ -273,7 +269,6 @@ impl PlantInfo for Bsm1Pi {
             v.extend((1..=DO_SENSOR_N).map(|i| format!("SO5_sensor{i}")));
             v.extend((1..=NO_SENSOR_N).map(|i| format!("SNO2_sensor{i}")));
             v.extend((1..=KLA_ACTUATOR_N).map(|i| format!("KLa5_actuator{i}")));
-            v.extend((1..=QA_ACTUATOR_N).map(|i| format!("Qa_actuator{i}")));
         }
         v
     }
@@ -316,8 +311,6 @@ impl Plant for Bsm1Pi {
             lag_chain(&sno2, &x[k..k + NO_SENSOR_N], NO_SENSOR_T, &mut dx);
             k += NO_SENSOR_N;
             lag_chain(&s.kla_s, &x[k..k + KLA_ACTUATOR_N], KLA_ACTUATOR_T, &mut dx);
-            k += KLA_ACTUATOR_N;
-            lag_chain(&s.qa_s, &x[k..k + QA_ACTUATOR_N], QA_ACTUATOR_T, &mut dx);
         }
         dx
     }
@@ -370,6 +363,9 @@ impl PiTrajectory {
 pub struct PiSimulation<'a> {
     pi: &'a Bsm1Pi,
     sim: crate::simulate::Simulator<'a>,
+    /// Hold each influent sample over its sampling interval instead of interpolating linearly
+    /// (the IWA MATLAB files are prepared for a zero-order hold; see [`Self::run`]).
+    pub hold_influent: bool,
 }
 
 impl<'a> PiSimulation<'a> {
@@ -381,6 +377,7 @@ impl<'a> PiSimulation<'a> {
         Ok(PiSimulation {
             pi,
             sim: crate::simulate::Simulator::new(pi, options)?,
+            hold_influent: false,
         })
     }
 
@@ -389,8 +386,23 @@ impl<'a> PiSimulation<'a> {
         self.sim.stats()
     }
 
+    /// Advance the extended state `x` from `a` to `b` with set points `setpoints` held (for
+    /// loops that change them, e.g. to inject sensor noise).
+    pub fn advance(
+        &mut self,
+        x: &mut [f64],
+        setpoints: &[f64],
+        a: f64,
+        b: f64,
+        influent: &super::influent::Influent,
+    ) -> Result<(), crate::ModelError> {
+        self.sim.advance(x, setpoints, a, b, influent)
+    }
+
     /// Run from `x0` (extended state) over [t0, t1] with `influent`, sampling every `dt` d (and at
-    /// t1). The influent must cover the run ([`super::influent::Influent::check_covers`]).
+    /// t1). The influent must cover the run ([`super::influent::Influent::check_covers`]). With
+    /// `hold_influent`, each interval [t_k, t_k + dt] sees the influent at t_k, constant (exact
+    /// zero-order hold when dt is the file's sampling interval and the samples align).
     pub fn run(
         &mut self,
         x0: &[f64],
@@ -425,7 +437,12 @@ impl<'a> PiSimulation<'a> {
         for k in 0..n {
             let a = t0 + k as f64 * dt;
             let b = (t0 + (k + 1) as f64 * dt).min(t1);
-            self.sim.advance(&mut x, &u, a, b, influent)?;
+            if self.hold_influent {
+                let held = crate::simulate::ConstantDisturbance(influent.at(a).to_vec());
+                self.sim.advance(&mut x, &u, a, b, &held)?;
+            } else {
+                self.sim.advance(&mut x, &u, a, b, influent)?;
+            }
             record(b, &x, &mut traj);
         }
         traj.x_end = x;
