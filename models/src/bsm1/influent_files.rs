@@ -12,7 +12,8 @@
 //! dot as thousands separator (`21.477` = 21 477 m3/d, `30.044.50` = 30 044.50 m3/d), its times are
 //! rounded to 0.01 d (restored to k/96 d after checking each lies within 0.005 d of it) and its
 //! concentrations to 0.01 g/m3 (accepted: at most 0.005 g/m3). No storm file ships with the
-//! package: `storm` is an error that asks for a FILE.
+//! package: `storm` is an error that asks for a FILE, e.g. the IWA `storminfluent.ascii` of the
+//! MATLAB benchmark distribution, read in its 10-column layout ([`IWA_ASCII_COLUMNS`]).
 //!
 //! A series covers `[t_0, t_last + dt]`: the last sample stands for its 15-min interval, so the
 //! 14-day files (last sample at 13.9896 d) cover a run to 14 d ([`Influent::check_covers`]).
@@ -50,6 +51,69 @@ pub const BSM2_PYTHON_COLUMNS: [(&str, usize); 15] = [
     ("S_ALK", 13),
     ("Q0", 15),
 ];
+/// Number of columns of the IWA/COST ASCII influent files (`dryinfluent.ascii`,
+/// `raininfluent.ascii`, `storminfluent.ascii`).
+pub const IWA_ASCII_NCOLS: usize = 10;
+
+/// The IWA/COST ASCII layout: t, S_S, X_BH, X_S, X_I, S_NH, S_I, S_ND, X_ND, Q; the components it
+/// omits are zero (S_O, S_NO, X_BA, X_P) and S_ALK = 7 mol/m3. Entry k gives the ASCII column of
+/// project influent column k (`None` for an omitted component). The layout was confirmed by the
+/// first rows of the IWA `storminfluent.ascii` (MATLAB benchmark distribution), which begin like
+/// the dry-weather file: row 1 equals row 1 of the shipped dryinfluent.csv column by column, to
+/// its printed digits.
+pub const IWA_ASCII_COLUMNS: [(&str, Option<usize>); 15] = [
+    ("t", Some(0)),
+    ("S_I", Some(6)),
+    ("S_S", Some(1)),
+    ("X_I", Some(4)),
+    ("X_S", Some(3)),
+    ("X_BH", Some(2)),
+    ("X_BA", None),
+    ("X_P", None),
+    ("S_O", None),
+    ("S_NO", None),
+    ("S_NH", Some(5)),
+    ("S_ND", Some(7)),
+    ("X_ND", Some(8)),
+    ("S_ALK", None),
+    ("Q0", Some(9)),
+];
+const IWA_ASCII_SALK: f64 = 7.0;
+
+/// Parse a file in the IWA/COST ASCII layout ([`IWA_ASCII_COLUMNS`]).
+pub fn parse_iwa_ascii(text: &str, origin: &str) -> Result<Influent, ModelError> {
+    let mut rows = String::with_capacity(text.len() * 2);
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+            continue;
+        }
+        let f: Vec<&str> = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty())
+            .collect();
+        if f.len() != IWA_ASCII_NCOLS {
+            return Err(ModelError::Input(format!(
+                "{origin}:{}: {} columns, expected {IWA_ASCII_NCOLS} (IWA ASCII layout: t, S_S, X_BH, X_S, X_I, S_NH, S_I, S_ND, X_ND, Q)",
+                n + 1,
+                f.len()
+            )));
+        }
+        let cols: Vec<String> = IWA_ASCII_COLUMNS
+            .iter()
+            .map(|&(name, col)| match col {
+                Some(c) => f[c].to_string(),
+                None if name == "S_ALK" => IWA_ASCII_SALK.to_string(),
+                None => "0".to_string(),
+            })
+            .collect();
+        rows.push_str(&cols.join(" "));
+        rows.push('\n');
+    }
+    // The reordered rows go through the 15-column parser (numbers, finiteness, time order).
+    Influent::parse(&rows, origin)
+}
+
 /// bsm2-python columns the project drops after checking them: TSS, temperature, dummies.
 const TSS_COL: usize = 14;
 const TEMP_COL: usize = 16;
@@ -84,7 +148,8 @@ impl Influent {
         }
     }
 
-    /// A file in the project's 15-column order or in bsm2-python's 22-column layout.
+    /// A file in the project's 15-column order, bsm2-python's 22-column layout or the 10-column
+    /// layout of the IWA/COST ASCII files ([`IWA_ASCII_COLUMNS`]).
     pub fn from_any_file(path: &Path) -> Result<Self, ModelError> {
         let text = std::fs::read_to_string(path).map_err(|e| {
             ModelError::Input(format!(
@@ -104,6 +169,7 @@ impl Influent {
             });
         match ncols {
             Some(BSM2_PYTHON_NCOLS) => parse_bsm2_python(&text, &origin, Bsm2PythonFormat::Plain),
+            Some(IWA_ASCII_NCOLS) => parse_iwa_ascii(&text, &origin),
             _ => Self::parse(&text, &origin),
         }
     }
@@ -408,6 +474,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("non-finite"), "{e}");
+    }
+
+    /// The IWA ASCII layout: row 1 of the dry-weather file written in that layout (values of
+    /// dryinfluent.csv row 1) converts to the same project row as the shipped file.
+    #[test]
+    fn iwa_ascii_layout_converts_to_the_project_order() {
+        let text = "0\t63.63455\t31.425\t224.352\t58.476\t30.24762\t30\t6.36346\t11.814\t21477\n\
+                    0.010416666\t61.67313\t31.42\t224.324\t58.459\t30.21283\t30\t6.16731\t11.812\t21474\n";
+        let ascii = parse_iwa_ascii(text, "ascii").unwrap();
+        let dry = Influent::named("dry").unwrap();
+        let ((ta, da), (td, dd)) = (series(&ascii), series(&dry));
+        assert_eq!(ta, &td[..2]);
+        assert_eq!(da, &dd[..2]);
+        let e = parse_iwa_ascii("0 1 2", "f").unwrap_err().to_string();
+        assert!(e.contains("3 columns, expected 10"), "{e}");
     }
 
     #[test]
