@@ -133,9 +133,9 @@ pub enum Bsm2PythonFormat {
 }
 
 impl Influent {
-    /// A named scenario (`constant`, `dry`, `rain`) or, for any other argument, a file: a 15-column
-    /// file in the project's order or a 22-column bsm2-python file (recognised by its column
-    /// count). `storm` is refused: bsm2-python 0.0.16 ships no storm file.
+    /// A named scenario (`constant`, `dry`, `rain`) or, for any other argument, a file
+    /// ([`Influent::from_any_file`]: project, bsm2-python or IWA ASCII layout by column count). `storm` is refused: bsm2-python 0.0.16 ships no storm file. Names take precedence
+    /// over files: a file called `dry` is given as `./dry`.
     pub fn named(arg: &str) -> Result<Self, ModelError> {
         match arg {
             "constant" => Ok(Influent::Constant(CONSTANT_INFLUENT)),

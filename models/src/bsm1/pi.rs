@@ -15,7 +15,12 @@
 //! controller together ([`Bsm1Pi`] is a [`Plant`]); there is no control interval to choose and no
 //! sample-and-hold error. The saturation is a kink that the step control resolves. The inputs
 //! of [`Bsm1Pi`] are the two set points (S_O5, S_NO2); its outputs are the 41 BSM1 outputs
-//! followed by the applied KLa5 and Qa.
+//! followed by the applied KLa5 and Qa. The choice does not move the indices: on the dry-weather
+//! protocol (days 7-14) the continuous loop gives EQ 6087.5, OCI 16365.0; the sampled route
+//! [`run_sampled`] gives EQ 6088.4 / OCI 16365.0 with a 1-min control interval and 6087.7 /
+//! 16364.9 with 15 s; tightening the integrator to rtol = atol = 1e-8 leaves EQ and OCI unchanged
+//! to 0.1 (measured 2026-12-17 with `cargo run --release --example bsm1_pi -- dry`, adding
+//! `--sampled-minutes 1`, `--sampled-minutes 0.25` or `--rtol 1e-8 --atol 1e-8`).
 //!
 //! **Sensors and actuators.** Ideal by default. [`SensorModel::Benchmark`] adds the benchmark's
 //! dynamics as chains of equal first-order lags, 1/(T s + 1)^n, as in the IWA MATLAB
@@ -25,6 +30,25 @@
 //! modelled. Sensor noise is not part of the ODE: the benchmark's default run adds it to the
 //! measurements (std 0.025 of the range), which [`PiSimulation::advance`] allows through the set
 //! points (e = (r - n) - y is the same as e = r - (y + n)).
+//!
+//! **Against the published figures** of the default strategy on dry weather (days 7-14, 2008
+//! criteria: EQ 6123 kg PU/d, OCI 16382, N_tot > 18 for 18.3 % and S_NH > 4 for 17.1 % of the
+//! time), measured 2026-12-17 with `cargo run --release --example bsm1_pi -- dry [options]`:
+//!
+//! | setting | EQ | OCI | N_tot > 18 | S_NH > 4 |
+//! |---|---|---|---|---|
+//! | ideal sensors (default) | 6087.5 (-0.58 %) | 16365.0 (-0.10 %) | 17.26 % | 16.82 % |
+//! | `--sensors` (lags) | 6094.8 (-0.46 %) | 16364.9 (-0.10 %) | 17.56 % | 16.82 % |
+//! | `--sensors --noise 1` | 6083.8 (-0.64 %) | 16364.7 (-0.10 %) | 17.26 % | 16.82 % |
+//! | `--hold` (influent zero-order hold) | 6087.1 | 16375.0 | 17.26 % | 16.96 % |
+//! | `--kla-max 240` | 6087.5 | 16365.0 | 17.26 % | 16.82 % |
+//!
+//! EQ and OCI are within 1 %. Settings that differ from the benchmark's MATLAB run: the
+//! first-order hydraulic delay on reactor 1's inlet is not modelled (bsm1.md §12.11), the noise
+//! is a seeded random stream rather than the official noise file, and the assessment integrates
+//! by the trapezoid rule where the MATLAB script sums left samples. KLa5 peaks at 237.7 1/d on
+//! dry weather without noise, so the [0, 240] box changes nothing there (with noise it peaks at
+//! 253.5).
 use super::{Bsm1, CONSTANT_INFLUENT, KLA5_DEFAULT, NX, NY, QA_DEFAULT, QA_MAX};
 use crate::plant::{OperatingPoint, Plant, PlantInfo};
 use crate::scalar::Scalar;
