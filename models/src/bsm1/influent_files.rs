@@ -8,8 +8,8 @@
 //! TSS must equal 0.75 (X_I + X_S + X_BH + X_BA + X_P), the temperature must be BSM1's 15 °C and
 //! the five dummy columns zero.
 //!
-//! The rain file of 0.0.16 is repaired on load ([`repair_rain`]): its flow column is printed with a
-//! dot as thousands separator (`21.477` = 21 477 m3/d, `30.044.50` = 30 044.50 m3/d), its times are
+//! The rain file of 0.0.16 is repaired on load ([`repair_rain_flow`], [`repair_rain_time`]): its
+//! flow column is printed with a dot as thousands separator (`21.477` = 21 477 m3/d, `30.044.50` = 30 044.50 m3/d), its times are
 //! rounded to 0.01 d (restored to k/96 d after checking each lies within 0.005 d of it) and its
 //! concentrations to 0.01 g/m3 (accepted: at most 0.005 g/m3). No storm file ships with the
 //! package: `storm` is an error that asks for a FILE, e.g. the IWA `storminfluent.ascii` of the
