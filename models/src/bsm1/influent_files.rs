@@ -9,11 +9,12 @@
 //! the five dummy columns zero.
 //!
 //! The rain file of 0.0.16 is repaired on load ([`repair_rain_flow`], [`repair_rain_time`]): its
-//! flow column is printed with a dot as thousands separator (`21.477` = 21 477 m3/d, `30.044.50` = 30 044.50 m3/d), its times are
-//! rounded to 0.01 d (restored to k/96 d after checking each lies within 0.005 d of it) and its
-//! concentrations to 0.01 g/m3 (accepted: at most 0.005 g/m3). No storm file ships with the
-//! package: `storm` is an error that asks for a FILE, e.g. the IWA `storminfluent.ascii` of the
-//! MATLAB benchmark distribution, read in its 10-column layout ([`IWA_ASCII_COLUMNS`]).
+//! flow column is printed with a dot as thousands separator (`21.477` = 21 477 m3/d, `30.044.50` =
+//! 30 044.50 m3/d), its times are rounded to 0.01 d (restored to k/96 d after checking each lies
+//! within 0.005 d of it) and its concentrations to 0.01 g/m3 (accepted: at most 0.005 g/m3). No
+//! storm file ships with the package: `storm` is an error that asks for a FILE, e.g. the IWA
+//! `storminfluent.ascii` of the MATLAB benchmark distribution, read in its 10-column layout
+//! ([`IWA_ASCII_COLUMNS`]).
 //!
 //! A series covers `[t_0, t_last + dt]`: the last sample stands for its 15-min interval, so the
 //! 14-day files (last sample at 13.9896 d) cover a run to 14 d ([`Influent::check_covers`]).
@@ -134,8 +135,9 @@ pub enum Bsm2PythonFormat {
 
 impl Influent {
     /// A named scenario (`constant`, `dry`, `rain`) or, for any other argument, a file
-    /// ([`Influent::from_any_file`]: project, bsm2-python or IWA ASCII layout by column count). `storm` is refused: bsm2-python 0.0.16 ships no storm file. Names take precedence
-    /// over files: a file called `dry` is given as `./dry`.
+    /// ([`Influent::from_any_file`]: project, bsm2-python or IWA ASCII layout by column count).
+    /// `storm` is refused: bsm2-python 0.0.16 ships no storm file. Names take precedence over
+    /// files: a file called `dry` is given as `./dry`.
     pub fn named(arg: &str) -> Result<Self, ModelError> {
         match arg {
             "constant" => Ok(Influent::Constant(CONSTANT_INFLUENT)),
