@@ -11,6 +11,7 @@ pub mod crosscheck;
 pub mod data;
 pub mod io;
 pub mod nlp;
+pub mod numfmt;
 pub mod pipeline;
 pub mod report;
 pub mod reproduce;
