@@ -561,3 +561,72 @@ fn jit_gives_the_same_closed_loop() {
         "error: --jit applies to the casadi backend only"
     );
 }
+
+#[test]
+fn every_command_help_shows_an_example() {
+    for cmd in [
+        "simulate",
+        "identify",
+        "open-loop",
+        "solve",
+        "reproduce",
+        "bench",
+        "crosscheck",
+        "nlp-solve",
+        "info",
+    ] {
+        let (code, out, err) = run(&[cmd, "--help"]);
+        assert_eq!(code, 0, "{cmd}: {err}");
+        let examples = out
+            .split_once("Example")
+            .unwrap_or_else(|| panic!("{cmd} --help has no example:\n{out}"))
+            .1;
+        assert!(
+            examples.contains(&format!("mpc-compare {cmd}")),
+            "{cmd}: the example does not run the command:\n{out}"
+        );
+    }
+}
+
+/// A value of 1e300 is echoed as "1e300", not as its 301 decimal digits (hand-checked forms:
+/// Rust's `{:e}` of the parsed value).
+#[test]
+fn absurd_values_are_echoed_compactly() {
+    let (code, _, err) = run(&["simulate", "--plant", "bsm1", "--days=-1e300"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: --days must be a positive number, got -1e300"
+    );
+    // A tiny but valid duration runs; its summary gives the duration as 6e-299 s (1e-300 min).
+    let (code, out, err) = run(&["simulate", "--plant", "alkylation", "--minutes", "1e-300"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.starts_with("alkylation: 6e-299 s simulated"), "{out}");
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("u.txt");
+    std::fs::write(&p, "0 0 0 0 0 1e300 0 0\n").unwrap();
+    let (code, _, err) = run(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "2",
+        "--input-file",
+        p.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(
+        line.ends_with("u.txt:1: input 5 = 1e300 outside its bounds [-1, 1]"),
+        "{line}"
+    );
+    let f = dir.path().join("x.json");
+    std::fs::write(&f, "{}").unwrap();
+    let f = f.to_str().unwrap();
+    let (code, _, err) = run(&["crosscheck", f, f, "--tol-x=-1e300"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: --tol-x must be a non-negative number, got -1e300"
+    );
+}

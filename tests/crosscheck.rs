@@ -233,3 +233,133 @@ fn closed_loop_on_debian_ipopt_matches_casadi() {
         }
     }
 }
+
+/// `mpc-compare crosscheck` on two closed-loop run files (`solve --out`): the same alkylation
+/// EMPC loop on the two IPOPT builds (the wheel's 3.14 through CasADi, Debian's 3.11 from Rust)
+/// agrees with the closed-loop default tolerances (accumulated objective 1e-6 relative, applied
+/// inputs 1e-6 scaled, same status every step; measured 7.0e-8 and 1.0e-8 apart); the same file with one applied input moved by 1e-3
+/// disagrees (exit 1, the inputs named); a run against an NLP result is a one-line error.
+#[test]
+fn closed_loop_runs_compare_across_backends() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut files = Vec::new();
+    for backend in ["casadi", "ipopt-debian"] {
+        let out = dir.path().join(format!("run-{backend}.json"));
+        let o = bin()
+            .args(["solve", "--plant", "alkylation", "--controller", "empc"])
+            .args(["--steps", "3", "--horizon", "5", "--backend", backend])
+            .arg("--out-dir")
+            .arg(dir.path())
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        files.push(out);
+    }
+    let (code, out) = crosscheck(&files[0], &files[1]);
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("| A (casadi) | B (ipopt-debian) |"), "{out}");
+    assert!(
+        out.contains("| status per step | 3 Solve_Succeeded | 3 Solve_Succeeded | same |"),
+        "{out}"
+    );
+    assert!(
+        out.contains("alkylation original empc: ") && out.ends_with(" agree\n"),
+        "{out}"
+    );
+
+    // One applied input moved by 1e-3: the inputs disagree at that step and input.
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&files[1]).unwrap()).unwrap();
+    let u = &mut doc["result"]["steps"][1]["u"][0];
+    *u = (u.as_f64().unwrap() + 1e-3).into();
+    let moved = dir.path().join("moved.json");
+    std::fs::write(&moved, doc.to_string()).unwrap();
+    let (code, out) = crosscheck(&files[0], &moved);
+    assert_eq!(code, 1, "{out}");
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("| applied inputs u |"))
+        .unwrap();
+    assert!(
+        line.contains("step 1 input 1") && line.ends_with("| DISAGREE |"),
+        "{line}"
+    );
+    assert!(out.ends_with(" disagree\n"), "{out}");
+    // The same tolerance flag as for NLP results: with --tol-x 1e-2 the 1e-3 move is accepted.
+    let o = bin()
+        .arg("crosscheck")
+        .arg(&files[0])
+        .arg(&moved)
+        .args(["--tol-x", "1e-2"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+
+    // A closed-loop run against an NLP result: one line naming both kinds.
+    let nlp = dir.path().join("nlp.json");
+    let o = bin()
+        .args(["solve", "--plant", "alkylation", "--controller", "empc"])
+        .args(["--steps", "1", "--horizon", "5", "--export"])
+        .arg(dir.path().join("export"))
+        .arg("--out-dir")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::copy(dir.path().join("export/step0.result.json"), &nlp).unwrap();
+    let o = bin()
+        .arg("crosscheck")
+        .arg(&files[0])
+        .arg(&nlp)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("is a closed-loop run but") && err.contains("is an NLP result"),
+        "{err}"
+    );
+}
+
+/// A file that is neither an NLP result nor a closed-loop run: one line naming both schemas.
+#[test]
+fn crosscheck_names_both_accepted_schemas() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("sim.json");
+    std::fs::write(&f, "{\"schema\": \"mpc-compare/simulation/v1\"}").unwrap();
+    let o = bin().arg("crosscheck").arg(&f).arg(&f).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("not an NLP result or a closed-loop run")
+            && err.contains("mpc-compare/nlp-result/v1")
+            && err.contains("mpc-compare/closed-loop/v1"),
+        "{err}"
+    );
+    // A closed-loop run with a malformed step is one line too, naming the file.
+    let g = dir.path().join("broken.json");
+    std::fs::write(
+        &g,
+        "{\"schema\": \"mpc-compare/closed-loop/v1\", \"plant\": \"alkylation\", \"model\": \
+         \"original\", \"controller\": \"empc\", \"result\": {\"steps\": [{\"k\": 0}], \
+         \"accumulated_objective\": 1.0}}",
+    )
+    .unwrap();
+    let o = bin().arg("crosscheck").arg(&g).arg(&g).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("broken.json: malformed closed-loop run"),
+        "{err}"
+    );
+}

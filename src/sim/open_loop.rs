@@ -1,6 +1,7 @@
 //! Open-loop simulation of a plant with piecewise-constant inputs, sampled on a regular grid.
 use std::path::Path;
 
+use crate::numfmt::Compact;
 use anyhow::{bail, Context, Result};
 use models::bsm1::indices::{Performance, Sample};
 use models::bsm1::influent::Influent;
@@ -83,7 +84,7 @@ impl InputSignal {
                         "{}:{}: time {} is not increasing",
                         path.display(),
                         n + 1,
-                        nums[0]
+                        Compact(nums[0])
                     );
                 }
             }
@@ -91,12 +92,13 @@ impl InputSignal {
                 let v = nums[i + 1];
                 if v < bounds.0[i] || v > bounds.1[i] {
                     bail!(
-                        "{}:{}: input {} = {v} outside its bounds [{}, {}]",
+                        "{}:{}: input {} = {} outside its bounds [{}, {}]",
                         path.display(),
                         n + 1,
                         i + 1,
-                        bounds.0[i],
-                        bounds.1[i]
+                        Compact(v),
+                        Compact(bounds.0[i]),
+                        Compact(bounds.1[i])
                     );
                 }
             }
@@ -141,10 +143,13 @@ pub fn run(
     mut progress: impl FnMut(f64),
 ) -> Result<Trajectory> {
     if spec.duration <= 0.0 || !spec.duration.is_finite() {
-        bail!("duration must be positive, got {}", spec.duration);
+        bail!("duration must be positive, got {}", Compact(spec.duration));
     }
     if spec.sample <= 0.0 || !spec.sample.is_finite() {
-        bail!("sampling period must be positive, got {}", spec.sample);
+        bail!(
+            "sampling period must be positive, got {}",
+            Compact(spec.sample)
+        );
     }
     let started = std::time::Instant::now();
     let mut sim = Simulator::new(plant, spec.options)?;

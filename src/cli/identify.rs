@@ -1,0 +1,55 @@
+//! `mpc-compare identify`: fit one surrogate on the plant's training data.
+use anyhow::{bail, Result};
+use mpc_compare::surrogate::{ModelSpec, SURROGATE_NAMES};
+
+use super::options::CacheArgs;
+use super::{prepare_out_dir, study_data};
+
+const EXAMPLES: &str = "Examples:
+  mpc-compare identify --plant alkylation --model subspace
+  mpc-compare identify --plant bsm1 --model pod-tpwl-1 --out-dir results --force";
+
+/// Fit one surrogate on the plant's training data (generated and cached on first use).
+#[derive(clap::Args)]
+#[command(after_help = EXAMPLES)]
+pub struct Args {
+    /// Plant: alkylation or bsm1.
+    #[arg(long)]
+    plant: String,
+    /// Model: tpwl-<S>, pod-tpwl-<S>, subspace, nn, nn-sigmoid, nn-swish.
+    #[arg(long)]
+    model: String,
+    #[command(flatten)]
+    cache: CacheArgs,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let plant = models::plant_by_name(&a.plant)?;
+    let spec = ModelSpec::parse(&a.model)?;
+    if spec == ModelSpec::Original {
+        bail!("'original' is the plant itself; choose a surrogate ({SURROGATE_NAMES})");
+    }
+    let dir = &a.cache.out_dir;
+    prepare_out_dir(dir)?;
+    let train = study_data(plant.as_ref(), dir, false, a.cache.force)?;
+    let (s, secs, cached) = mpc_compare::pipeline::ensure_surrogate(
+        plant.as_ref(),
+        &train,
+        &a.model,
+        dir,
+        a.cache.force,
+        |m| eprintln!("  {m}"),
+    )?;
+    let path = mpc_compare::pipeline::surrogate_path(dir, plant.as_ref(), &a.model, &train)?;
+    println!(
+        "{} {}: order {}, {} in {secs:.2} s; {}",
+        plant.name(),
+        s.name(),
+        s.order()
+            .map(|o| o.to_string())
+            .unwrap_or_else(|| "-".into()),
+        if cached { "cached, fitted" } else { "fitted" },
+        path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,51 @@
+//! `mpc-compare reproduce`: the whole study, tables, figures and report.
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use mpc_compare::reproduce::{Options, CONTROLLERS, PLANTS};
+
+const EXAMPLES: &str = "Examples:
+  mpc-compare reproduce --quick
+  mpc-compare reproduce --plant alkylation --out results/reproduce";
+
+/// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
+/// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
+#[derive(clap::Args)]
+#[command(after_help = EXAMPLES)]
+pub struct Args {
+    /// Plant: alkylation, bsm1 or all.
+    #[arg(long, default_value = "all")]
+    plant: String,
+    /// Short closed loops (alkylation 4 steps, BSM1 3 steps): the whole run in a few minutes.
+    #[arg(long)]
+    quick: bool,
+    /// Output directory (tables, figures, report.md, manifest.json; cache/ inside).
+    #[arg(long, default_value = "results/reproduce")]
+    out: PathBuf,
+    /// Regenerate the data and refit every surrogate even when cached.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let plants: Vec<String> = match a.plant.as_str() {
+        "all" => PLANTS.iter().map(|s| s.to_string()).collect(),
+        p if PLANTS.contains(&p) => vec![p.to_string()],
+        other => bail!("unknown plant '{other}'; valid: {}, all", PLANTS.join(", ")),
+    };
+    let opts = Options {
+        plants,
+        quick: a.quick,
+        out: a.out,
+        force: a.force,
+    };
+    let results = mpc_compare::reproduce::run(&opts)?;
+    for p in &results {
+        for ctrl in CONTROLLERS {
+            let md = std::fs::read_to_string(opts.out.join(format!("{ctrl}-{}.md", p.plant)))?;
+            println!("{md}");
+        }
+    }
+    println!("report: {}", opts.out.join("report.md").display());
+    Ok(())
+}
