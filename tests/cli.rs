@@ -598,6 +598,14 @@ fn absurd_values_are_echoed_compactly() {
         one_line_error(&err),
         "error: --days must be a positive number, got -1e300"
     );
+    // An absurd duration is refused before the run, not simulated for ever.
+    let (code, _, err) = run(&["simulate", "--plant", "bsm1", "--days", "1e300"]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: --days 1e300 at a sampling period of 15 min is 9.6e301 output samples; at most \
+         1e6 (shorten the run or lengthen --sample-minutes)"
+    );
     // A tiny but valid duration runs; its summary gives the duration as 6e-299 s (1e-300 min).
     let (code, out, err) = run(&["simulate", "--plant", "alkylation", "--minutes", "1e-300"]);
     assert_eq!(code, 0, "{err}");

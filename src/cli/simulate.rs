@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use models::integrator::OdeOptions;
 use mpc_compare::io::{write_atomic, write_json, Provenance};
+use mpc_compare::numfmt::Compact;
 use mpc_compare::sim::open_loop::{self, InputSignal, OpenLoopSpec};
 use mpc_compare::units::minutes_to_model;
 
@@ -13,6 +14,10 @@ use super::positive;
 const EXAMPLES: &str = "Examples:
   mpc-compare simulate --plant bsm1 --days 14 --start nominal --out bsm1.csv
   mpc-compare simulate --plant alkylation --hours 1 --input-file steps.txt --out alk.json";
+
+/// The most output samples a run may have: every sample keeps the state (145 values for BSM1),
+/// so 1e6 samples hold about 1.2 GB; one year of BSM1 at 1 min is 5.3e5.
+const MAX_SAMPLES: f64 = 1e6;
 
 /// Simulate a plant open loop with the stiff integrator (piecewise-constant inputs).
 #[derive(clap::Args)]
@@ -57,14 +62,23 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let plant = models::plant_by_name(&a.plant)?;
     let unit = plant.time_unit();
-    let minutes = match (a.days, a.hours, a.minutes) {
-        (Some(d), _, _) => positive("days", d)? * 1440.0,
-        (_, Some(h), _) => positive("hours", h)? * 60.0,
-        (_, _, Some(m)) => positive("minutes", m)?,
+    let (flag, given, minutes) = match (a.days, a.hours, a.minutes) {
+        (Some(d), _, _) => ("days", d, positive("days", d)? * 1440.0),
+        (_, Some(h), _) => ("hours", h, positive("hours", h)? * 60.0),
+        (_, _, Some(m)) => ("minutes", m, positive("minutes", m)?),
         _ => bail!("give the duration with --days, --hours or --minutes"),
     };
     let default_sample = if plant.name() == "bsm1" { 15.0 } else { 2.0 };
     let sample_min = positive("sample-minutes", a.sample_minutes.unwrap_or(default_sample))?;
+    let samples = minutes / sample_min;
+    if samples > MAX_SAMPLES {
+        bail!(
+            "--{flag} {} at a sampling period of {} min is {samples:.1e} output samples; at most \
+             {MAX_SAMPLES:e} (shorten the run or lengthen --sample-minutes)",
+            Compact(given),
+            Compact(sample_min)
+        );
+    }
     let duration = minutes_to_model(minutes, unit)?;
     let sample = minutes_to_model(sample_min, unit)?.min(duration);
     positive("rtol", a.rtol)?;
