@@ -338,6 +338,23 @@ pub struct Check {
     pub ok: bool,
 }
 
+/// Objectives `a` and `b` within `tol` relative to |b| (equal values always agree, also 0 and 0).
+pub(crate) fn objective_check(what: &str, a: f64, b: f64, tol: f64) -> Check {
+    let rel = if a == b {
+        0.0
+    } else {
+        (a - b).abs() / b.abs().max(1e-300)
+    };
+    Check {
+        what: what.into(),
+        a: format!("{a:.12e}"),
+        b: format!("{b:.12e}"),
+        difference: format!("{rel:.2e} (relative)"),
+        tolerance: format!("{tol:.0e}"),
+        ok: rel <= tol,
+    }
+}
+
 /// Compare two results; every check with its verdict.
 pub fn compare(a: &NlpResult, b: &NlpResult, tol: &Tolerances) -> Vec<Check> {
     let mut out = Vec::new();
@@ -354,15 +371,12 @@ pub fn compare(a: &NlpResult, b: &NlpResult, tol: &Tolerances) -> Vec<Check> {
         tolerance: "same".into(),
         ok: a.status == b.status,
     });
-    let rel = (a.objective - b.objective).abs() / b.objective.abs().max(1e-300);
-    out.push(Check {
-        what: "objective".into(),
-        a: format!("{:.12e}", a.objective),
-        b: format!("{:.12e}", b.objective),
-        difference: format!("{rel:.2e} (relative)"),
-        tolerance: format!("{:.0e}", tol.objective),
-        ok: rel <= tol.objective || (a.objective == b.objective),
-    });
+    out.push(objective_check(
+        "objective",
+        a.objective,
+        b.objective,
+        tol.objective,
+    ));
     let (dx, ok_len) = if a.x.len() == b.x.len() {
         (
             a.x.iter()

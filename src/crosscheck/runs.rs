@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use serde::Deserialize;
 
-use super::{Check, NlpResult, Tolerances, CLOSED_LOOP_SCHEMA, RESULT_SCHEMA};
+use super::{objective_check, Check, NlpResult, Tolerances, CLOSED_LOOP_SCHEMA, RESULT_SCHEMA};
 use crate::io::read_json;
 
 /// One step of a closed-loop run, as far as a cross-check compares it.
@@ -135,15 +135,6 @@ pub fn load_run(path: &Path) -> Result<ClosedLoopRun> {
     }
 }
 
-/// Relative difference |a - b| / |b| (0 when equal, also for a = b = 0).
-fn relative(a: f64, b: f64) -> f64 {
-    if a == b {
-        0.0
-    } else {
-        (a - b).abs() / b.abs().max(1e-300)
-    }
-}
-
 /// Compare two closed-loop runs step by step: the same plant, model and controller and number
 /// of steps; per step the same IPOPT status (and fallback); the applied inputs within
 /// `tol.solution` (max over steps and inputs of |u_a - u_b| / max(1, |u_b|)); the accumulated
@@ -233,15 +224,12 @@ pub fn compare_runs(a: &ClosedLoopRun, b: &ClosedLoopRun, tol: &Tolerances) -> V
         ok: lengths_ok && du <= tol.solution,
     });
 
-    let rel = relative(a.accumulated_objective, b.accumulated_objective);
-    out.push(Check {
-        what: "accumulated objective".into(),
-        a: format!("{:.12e}", a.accumulated_objective),
-        b: format!("{:.12e}", b.accumulated_objective),
-        difference: format!("{rel:.2e} (relative)"),
-        tolerance: format!("{:.0e}", tol.objective),
-        ok: rel <= tol.objective,
-    });
+    out.push(objective_check(
+        "accumulated objective",
+        a.accumulated_objective,
+        b.accumulated_objective,
+        tol.objective,
+    ));
 
     let total = |r: &ClosedLoopRun| r.steps.iter().map(|s| s.iterations).sum::<i64>();
     let di = pairs
