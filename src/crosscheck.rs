@@ -314,14 +314,18 @@ impl Default for Tolerances {
 
 impl Tolerances {
     /// The defaults for two closed-loop runs ([`compare_runs`]): applied inputs as
-    /// [`Tolerances::default`]'s solution (1e-6), the accumulated objective to 1e-6 relative.
-    /// Each step's NLP agrees to IPOPT's tolerance (inputs ~1e-8 apart), and the loop sums stage
-    /// costs of a plant driven by those inputs: measured 2026-12-17 on alkylation EMPC, 3 steps,
-    /// horizon 5, casadi vs ipopt-debian (`solve ... --out`, then `crosscheck`), inputs 1.0e-8
-    /// and accumulated objective 7.0e-8 relative apart, beyond the NLP default of 1e-8.
+    /// [`Tolerances::default`]'s solution (1e-6 scaled), the accumulated objective to 1e-5
+    /// relative. Each step's NLP agrees to IPOPT's tolerance (inputs ~1e-8 apart, mostly
+    /// inputs at a bound pushed inside by different amounts), and the loop then drives the plant
+    /// with those inputs and sums economic stage costs, differences of large terms. Measured
+    /// 2026-12-17, casadi vs ipopt-debian, EMPC on alkylation (`solve --plant alkylation
+    /// --controller empc --out ...` on each backend, then `crosscheck`): the original model,
+    /// 3 steps, horizon 5: inputs 1.0e-8, accumulated objective 7.0e-8 relative apart; the
+    /// subspace model, 4 steps: inputs 1.0e-8, accumulated objective 1.2e-6 (its steps 2 and 3
+    /// differ by 5.5e-4 and 2.8e-4 in stage costs of 129 and 44).
     pub fn closed_loop() -> Self {
         Tolerances {
-            objective: 1e-6,
+            objective: 1e-5,
             ..Tolerances::default()
         }
     }

@@ -12,7 +12,7 @@ const EXAMPLES: &str = "Examples:
   mpc-compare crosscheck nlp/step0.result.json nlp/python.json
   mpc-compare solve --plant alkylation --controller empc --steps 3 --out casadi.json
   mpc-compare solve --plant alkylation --controller empc --steps 3 --backend ipopt-debian --out debian.json
-  mpc-compare crosscheck casadi.json debian.json --tol-x 1e-6";
+  mpc-compare crosscheck casadi.json debian.json";
 
 /// Compare two NLP result files (any backend writing the schema), or two closed-loop runs
 /// (`solve --out`: applied inputs, statuses per step, accumulated objective); exit code 1 when
@@ -25,17 +25,17 @@ pub struct Args {
     a: PathBuf,
     /// File B (the reference), of the same kind as A.
     b: PathBuf,
-    /// Relative tolerance on the objective [default: 1e-8; closed-loop runs: 1e-6 on the
-    /// accumulated objective].
+    /// Relative tolerance on the objective (closed-loop runs: the accumulated objective)
+    /// [default: 1e-8; closed-loop runs: 1e-5].
     #[arg(long)]
     tol_objective: Option<f64>,
-    /// Tolerance on max |x_a - x_b| / max(1, |x_b|) [default: 1e-6; closed-loop runs: on the
-    /// applied inputs u over all steps, 1e-6].
+    /// Tolerance on max |x_a - x_b| / max(1, |x_b|) (closed-loop runs: on the applied inputs u
+    /// over all steps) [default: 1e-6].
     #[arg(long)]
     tol_x: Option<f64>,
     /// Allowed constraint violation of each result (default: IPOPT's own constr_viol_tol,
     /// the feasibility it accepts as converged). NLP results only.
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value = "1e-4")]
     tol_violation: f64,
     /// Allowed difference in IPOPT iterations (closed loops: per step; default: reported only).
     #[arg(long)]

@@ -50,10 +50,10 @@ pub struct Args {
     #[arg(long)]
     influent: Option<PathBuf>,
     /// Integrator relative tolerance.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value = "1e-6")]
     rtol: f64,
     /// Integrator absolute tolerance.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value = "1e-6")]
     atol: f64,
     #[command(flatten)]
     output: OutFileArgs,
