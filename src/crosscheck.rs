@@ -7,7 +7,10 @@
 //! - an **NLP result** (`mpc-compare/nlp-result/v1`): which backend solved which instance,
 //!   status, objective, solution, multipliers, constraint violation, iterations, times.
 //!
-//! [`compare`] turns two results into a verdict (`mpc-compare crosscheck A B`).
+//! [`compare`] turns two results into a verdict (`mpc-compare crosscheck A B`). The same
+//! command compares two **closed-loop runs** (`mpc-compare/closed-loop/v1`, written by
+//! `solve --out`), step by step: [`compare_runs`] on the applied inputs, the solver statuses
+//! and the accumulated objective (e.g. the same loop on the two IPOPT backends).
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -19,6 +22,11 @@ use crate::nlp::backend::{Backend, Solver};
 
 pub const INSTANCE_SCHEMA: &str = "mpc-compare/nlp-instance/v1";
 pub const RESULT_SCHEMA: &str = "mpc-compare/nlp-result/v1";
+/// The schema of a closed-loop run file (`solve --out`).
+pub const CLOSED_LOOP_SCHEMA: &str = "mpc-compare/closed-loop/v1";
+
+mod runs;
+pub use runs::{compare_runs, load_comparable, load_run, ClosedLoopRun, Comparable, RunStep};
 
 /// A self-contained NLP: min f(x, p) s.t. lbg <= g(x, p) <= ubg, lbx <= x <= ubx.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -304,6 +312,25 @@ impl Default for Tolerances {
     }
 }
 
+impl Tolerances {
+    /// The defaults for two closed-loop runs ([`compare_runs`]): applied inputs as
+    /// [`Tolerances::default`]'s solution (1e-6 scaled), the accumulated objective to 1e-5
+    /// relative. Each step's NLP agrees to IPOPT's tolerance (inputs ~1e-8 apart, mostly
+    /// inputs at a bound pushed inside by different amounts), and the loop then drives the plant
+    /// with those inputs and sums economic stage costs, differences of large terms. Measured
+    /// 2026-12-17, casadi vs ipopt-debian, EMPC on alkylation (`solve --plant alkylation
+    /// --controller empc --out ...` on each backend, then `crosscheck`): the original model,
+    /// 3 steps, horizon 5: inputs 1.0e-8, accumulated objective 7.0e-8 relative apart; the
+    /// subspace model, 4 steps: inputs 1.0e-8, accumulated objective 1.2e-6 (its steps 2 and 3
+    /// differ by 5.5e-4 and 2.8e-4 in stage costs of 129 and 44).
+    pub fn closed_loop() -> Self {
+        Tolerances {
+            objective: 1e-5,
+            ..Tolerances::default()
+        }
+    }
+}
+
 /// One line of the verdict.
 #[derive(Debug, Clone, Serialize)]
 pub struct Check {
@@ -313,6 +340,23 @@ pub struct Check {
     pub difference: String,
     pub tolerance: String,
     pub ok: bool,
+}
+
+/// Objectives `a` and `b` within `tol` relative to |b| (equal values always agree, also 0 and 0).
+pub(crate) fn objective_check(what: &str, a: f64, b: f64, tol: f64) -> Check {
+    let rel = if a == b {
+        0.0
+    } else {
+        (a - b).abs() / b.abs().max(1e-300)
+    };
+    Check {
+        what: what.into(),
+        a: format!("{a:.12e}"),
+        b: format!("{b:.12e}"),
+        difference: format!("{rel:.2e} (relative)"),
+        tolerance: format!("{tol:.0e}"),
+        ok: rel <= tol,
+    }
 }
 
 /// Compare two results; every check with its verdict.
@@ -331,15 +375,12 @@ pub fn compare(a: &NlpResult, b: &NlpResult, tol: &Tolerances) -> Vec<Check> {
         tolerance: "same".into(),
         ok: a.status == b.status,
     });
-    let rel = (a.objective - b.objective).abs() / b.objective.abs().max(1e-300);
-    out.push(Check {
-        what: "objective".into(),
-        a: format!("{:.12e}", a.objective),
-        b: format!("{:.12e}", b.objective),
-        difference: format!("{rel:.2e} (relative)"),
-        tolerance: format!("{:.0e}", tol.objective),
-        ok: rel <= tol.objective || (a.objective == b.objective),
-    });
+    out.push(objective_check(
+        "objective",
+        a.objective,
+        b.objective,
+        tol.objective,
+    ));
     let (dx, ok_len) = if a.x.len() == b.x.len() {
         (
             a.x.iter()
