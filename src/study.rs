@@ -18,7 +18,8 @@ use crate::data::DataSet;
 use crate::nlp::controller::{ControllerOptions, Objective};
 use crate::nlp::horizon::{NlpModel, PredictionModel};
 use crate::nlp::steady_state::{economic_steady_state, SteadyState};
-use crate::sim::closed_loop::{ClosedLoopSetup, InitMap, KalmanFilter};
+use crate::sim::closed_loop::ClosedLoopSetup;
+use crate::surrogate::estimator::{Estimator, FullState};
 use crate::surrogate::{ModelSpec, Surrogate};
 
 /// Sampling time (model units), horizon and default closed-loop length per plant.
@@ -143,13 +144,13 @@ pub fn setup<'a>(
     let spec = ModelSpec::parse(model)?;
     let x0 = closed_loop_start(plant);
     let nominal = plant.nominal();
-    let (pred, init, x_guess) = if spec == ModelSpec::Original {
+    let (pred, init, x_guess): (_, Box<dyn Estimator>, _) = if spec == ModelSpec::Original {
         (
             PredictionModel::Continuous {
                 model: nlp_plant(plant.name())?,
                 bounded: true,
             },
-            InitMap::FullState,
+            Box::new(FullState),
             ss.x.clone(),
         )
     } else {
@@ -158,49 +159,33 @@ pub fn setup<'a>(
             None => bail!("model '{model}' needs the training data"),
         };
         let (s, _, _) = crate::pipeline::ensure_surrogate(plant, data, model, dir, false, |_| {})?;
+        let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
+        let init = s.estimator(&nominal.u, &y0)?;
         match s {
-            Surrogate::Tpwl(t) => {
-                let g = ss.x.clone();
-                (
-                    PredictionModel::Continuous {
-                        model: Box::new(t),
-                        bounded: false,
-                    },
-                    InitMap::FullState,
-                    g,
-                )
-            }
+            Surrogate::Tpwl(t) => (
+                PredictionModel::Continuous {
+                    model: Box::new(t),
+                    bounded: false,
+                },
+                init,
+                ss.x.clone(),
+            ),
             Surrogate::PodTpwl(p) => {
                 let g = p.basis.project(&ss.x);
-                let basis = p.basis.clone();
                 (
                     PredictionModel::Continuous {
                         model: Box::new(p),
                         bounded: false,
                     },
-                    InitMap::Pod(basis),
+                    init,
                     g,
                 )
             }
             Surrogate::Subspace(m) => {
-                let kf = KalmanFilter::new(&m.model)?;
                 let n = m.model.lti.order();
-                (
-                    PredictionModel::Lti(m),
-                    InitMap::Kalman(Box::new(kf)),
-                    vec![0.0; n],
-                )
+                (PredictionModel::Lti(m), init, vec![0.0; n])
             }
-            Surrogate::Nn(m) => {
-                let n_past = m.model.window.n_past;
-                let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
-                let init = InitMap::Window {
-                    n_past,
-                    u_hist: vec![nominal.u.clone(); n_past],
-                    y_hist: vec![y0; n_past],
-                };
-                (PredictionModel::Nn(m), init, vec![])
-            }
+            Surrogate::Nn(m) => (PredictionModel::Nn(m), init, vec![]),
         }
     };
     Ok(ClosedLoopSetup {

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Command;
 
 use mpc_compare::data::rng::Stream;
-use mpc_compare::surrogate::linalg::Matrix;
+use mpc_compare::surrogate::linalg::{from_rows, Mat};
 use mpc_compare::surrogate::subspace::{identify, Lti};
 
 fn reference(input: &serde_json::Value) -> serde_json::Value {
@@ -27,9 +27,9 @@ fn reference(input: &serde_json::Value) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(&o).unwrap()).unwrap()
 }
 
-fn matrix(v: &serde_json::Value) -> Matrix {
-    Matrix::from(
-        v.as_array()
+fn matrix(v: &serde_json::Value) -> Mat {
+    from_rows(
+        &v.as_array()
             .unwrap()
             .iter()
             .map(|r| {
@@ -41,6 +41,7 @@ fn matrix(v: &serde_json::Value) -> Matrix {
             })
             .collect::<Vec<Vec<f64>>>(),
     )
+    .unwrap()
 }
 
 /// A known stable 3-state system, noise-free data: ours and nfoursid recover the same Markov
@@ -48,14 +49,15 @@ fn matrix(v: &serde_json::Value) -> Matrix {
 #[test]
 fn subspace_markov_parameters_match_nfoursid() {
     let truth = Lti {
-        a: Matrix::from(vec![
+        a: from_rows(&[
             vec![0.7, 0.2, 0.0],
             vec![-0.1, 0.6, 0.15],
             vec![0.05, 0.0, 0.5],
-        ]),
-        b: Matrix::from(vec![vec![1.0, 0.0], vec![0.3, -0.7], vec![0.0, 0.5]]),
-        c: Matrix::from(vec![vec![1.0, 0.5, -0.2], vec![0.0, 1.0, 0.8]]),
-        d: Matrix::from(vec![vec![0.1, 0.0], vec![0.0, -0.2]]),
+        ])
+        .unwrap(),
+        b: from_rows(&[vec![1.0, 0.0], vec![0.3, -0.7], vec![0.0, 0.5]]).unwrap(),
+        c: from_rows(&[vec![1.0, 0.5, -0.2], vec![0.0, 1.0, 0.8]]).unwrap(),
+        d: from_rows(&[vec![0.1, 0.0], vec![0.0, -0.2]]).unwrap(),
         singular_values: vec![],
         stabilized: false,
     };
@@ -72,10 +74,10 @@ fn subspace_markov_parameters_match_nfoursid() {
     for k in 0..10 {
         let mr = matrix(&r["markov"][k]);
         assert!(
-            mt[k].max_abs_diff(&mr) < 1e-6,
+            (&mt[k] - &mr).amax() < 1e-6,
             "nfoursid vs truth, Markov {k}"
         );
-        worst = worst.max(mo[k].max_abs_diff(&mr));
+        worst = worst.max((&mo[k] - &mr).amax());
     }
     eprintln!("subspace ID vs nfoursid, 10 Markov parameters: max |difference| {worst:.2e}");
     assert!(worst < 1e-6, "{worst}");

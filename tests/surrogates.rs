@@ -2,6 +2,7 @@
 use casadi_ffi::{Expr, Sx};
 use models::{Alkylation, DynPlant, PlantFunctions};
 use mpc_compare::data::{DataSet, DataSpec};
+use mpc_compare::surrogate::linalg::mul_vec;
 use mpc_compare::surrogate::linearize::Linearizer;
 use mpc_compare::surrogate::pod::{PodOrder, PodTpwl};
 use mpc_compare::surrogate::tpwl::Tpwl;
@@ -47,7 +48,7 @@ fn tpwl_with_one_point_is_the_linearisation_there() {
     for i in 0..25 {
         for j in 0..25 {
             assert!(
-                (dense[i][j] - lin.a.get(i, j)).abs() <= 1e-12 * lin.a.get(i, j).abs().max(1e-12),
+                (dense[i][j] - lin.a[(i, j)]).abs() <= 1e-12 * lin.a[(i, j)].abs().max(1e-12),
                 "A[{i}][{j}]"
             );
         }
@@ -58,8 +59,8 @@ fn tpwl_with_one_point_is_the_linearisation_there() {
     let f = tpwl.rhs_f64(&x, &u, &[]).unwrap();
     let dx: Vec<f64> = (0..25).map(|k| x[k] - p.x[k]).collect();
     let du: Vec<f64> = (0..7).map(|k| u[k] - p.u[k]).collect();
-    let ax = lin.a.mul_vec(&dx);
-    let bu = lin.b.mul_vec(&du);
+    let ax = mul_vec(&lin.a, &dx);
+    let bu = mul_vec(&lin.b, &du);
     for i in 0..25 {
         let want = lin.f[i] + ax[i] + bu[i];
         assert!(
@@ -92,7 +93,7 @@ fn pod_with_full_order_reproduces_tpwl() {
         let fx = tpwl.rhs_f64(x, u, &[]).unwrap();
         // dx/dt = S U dz/dt
         let back: Vec<f64> = {
-            let v = pod.basis.u.mul_vec(&fz);
+            let v = mul_vec(&pod.basis.u, &fz);
             (0..25).map(|i| pod.basis.scale[i] * v[i]).collect()
         };
         for i in 0..25 {
@@ -249,12 +250,11 @@ fn transcriptions_of_tpwl_horizons_agree() {
                     .collect();
                 if let Some(l) = &h.lift {
                     for xk in &x {
-                        let rho: Vec<f64> =
-                            l.l.mul_vec(xk)
-                                .iter()
-                                .zip(&l.l0)
-                                .map(|(a, b)| a + b)
-                                .collect();
+                        let rho: Vec<f64> = mul_vec(&l.l, xk)
+                            .iter()
+                            .zip(&l.l0)
+                            .map(|(a, b)| a + b)
+                            .collect();
                         let w = mpc_compare::surrogate::tpwl::weights_of(&rho, 3, l.sharpness);
                         mixed += w.iter().filter(|v| **v > 0.05 && **v < 0.95).count().min(1);
                     }

@@ -26,7 +26,7 @@ use models::{DynPlant, PlantFunctions};
 
 use super::collocation::derivative_matrix;
 use super::state_scale;
-use crate::surrogate::linalg::Matrix;
+use crate::surrogate::linalg::{mul_vec, Mat};
 use crate::surrogate::tpwl::AffinePieces;
 use crate::surrogate::{NnSurrogate, SubspaceSurrogate};
 
@@ -62,7 +62,7 @@ impl NlpModel for crate::surrogate::pod::PodTpwl {
 /// the softmax weights of rho after them.
 #[derive(Debug, Clone)]
 pub struct Lift {
-    pub l: Matrix,
+    pub l: Mat,
     pub l0: Vec<f64>,
     pub sharpness: f64,
     pub weights: bool,
@@ -91,7 +91,7 @@ impl Lift {
 
     /// The w entries of the lifted values at state x: sharpness * (L x + l0), then the weights.
     fn values(&self, x: &[f64]) -> Vec<f64> {
-        let lx = self.l.mul_vec(x);
+        let lx = mul_vec(&self.l, x);
         let rho: Vec<f64> = (0..self.pieces()).map(|i| lx[i] + self.l0[i]).collect();
         let mut v: Vec<f64> = rho.iter().map(|r| self.sharpness * r).collect();
         if self.weights {
@@ -107,7 +107,7 @@ impl Lift {
     /// (L, l0) as constants of the expression type `E`.
     fn constants<E: Expr>(&self) -> Result<(E, E)> {
         Ok((
-            E::from_dense(self.l.rows, self.l.cols, &self.l.col_major())?,
+            E::from_dense(self.l.nrows(), self.l.ncols(), self.l.as_slice())?,
             E::column(&self.l0),
         ))
     }
@@ -249,7 +249,7 @@ impl Horizon {
                 let use_mx = |p: &AffinePieces| match forms.transcription {
                     Transcription::Auto => {
                         p.density() >= MX_DENSITY
-                            && p.len() * p.a[0].rows * p.a[0].rows >= MX_MIN_ENTRIES
+                            && p.len() * p.a[0].nrows() * p.a[0].nrows() >= MX_MIN_ENTRIES
                     }
                     Transcription::Sx => false,
                     Transcription::Mx => true,
@@ -548,8 +548,8 @@ impl Horizon {
         for _ in 0..self.n {
             w.extend((0..u.len()).map(|j| u[j] / self.u_scale[j]));
             if self.states_per_block > 0 {
-                let ax = lti.a.mul_vec(&x);
-                let bu = lti.b.mul_vec(&us);
+                let ax = mul_vec(&lti.a, &x);
+                let bu = mul_vec(&lti.b, &us);
                 x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
                 w.extend_from_slice(&x);
             }
@@ -589,10 +589,10 @@ fn lti_symbolic<E: Expr>(
     let w = E::sym("w", n * block, 1)?;
     let p = E::sym("x0", nx, 1)?;
     let usc = E::column(u_scale);
-    let a = E::from_dense(nx, nx, &lti.a.col_major())?;
-    let b = E::from_dense(nx, nu, &lti.b.col_major())?;
-    let cm = E::from_dense(lti.c.rows, nx, &lti.c.col_major())?;
-    let dm = E::from_dense(lti.d.rows, nu, &lti.d.col_major())?;
+    let a = E::from_dense(nx, nx, lti.a.as_slice())?;
+    let b = E::from_dense(nx, nu, lti.b.as_slice())?;
+    let cm = E::from_dense(lti.c.nrows(), nx, lti.c.as_slice())?;
+    let dm = E::from_dense(lti.d.nrows(), nu, lti.d.as_slice())?;
     let uref = E::column(&model.u_ref);
     let uinv = E::column(&model.u_scale.iter().map(|v| 1.0 / v).collect::<Vec<_>>());
     let yref = E::column(&model.y_ref);
@@ -627,11 +627,10 @@ fn lti_symbolic<E: Expr>(
 }
 
 /// Pieces stacked vertically as one dense MX constant.
-fn stacked(ms: &[crate::surrogate::linalg::Matrix]) -> Result<Mx> {
-    let (r, c) = (ms[0].rows, ms[0].cols);
-    let m =
-        crate::surrogate::linalg::Matrix::from_fn(ms.len() * r, c, |i, j| ms[i / r].get(i % r, j));
-    Ok(Mx::from_dense(m.rows, m.cols, &m.col_major())?)
+fn stacked(ms: &[Mat]) -> Result<Mx> {
+    let (r, c) = (ms[0].nrows(), ms[0].ncols());
+    let m = Mat::from_fn(ms.len() * r, c, |i, j| ms[i / r][(i % r, j)]);
+    Ok(Mx::from_dense(m.nrows(), m.ncols(), m.as_slice())?)
 }
 
 /// Softmax weights w = exp(-c (l - min l)) / sum(...) in MX.
@@ -678,7 +677,7 @@ fn affine_horizon(
     let (cm, dm) = (stacked(&pc.c)?, stacked(&pc.d)?);
     let e = Mx::column(&pc.e.concat());
     let h = Mx::column(&pc.h.concat());
-    let ny = pc.c[0].rows;
+    let ny = pc.c[0].nrows();
     // (L, l0) for the inline weights; the lifted form has them already.
     let inline_lift;
     let distances = match &lift {

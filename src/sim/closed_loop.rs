@@ -2,148 +2,18 @@
 //! model's initial condition, the controller solves, the first move is applied to the ORIGINAL
 //! plant (exact model, stiff integrator), and the next solve is warm-started.
 //!
-//! Initial-condition maps: the full state (original, TPWL); its POD projection (POD-TPWL); a
-//! steady-state Kalman filter on the identified model driven by the measured outputs and
-//! applied inputs (subspace; Q = I, R = 0.01 I in the model's scaled coordinates, started at
-//! x = 0); the last N_past measured samples (NN; before the start the plant is taken to have
-//! been at its initial state with the nominal input).
+//! The model's initial condition comes from the estimator the model provides
+//! ([`Estimator`]: full state, POD projection, Kalman filter, past window); the loop only calls
+//! `estimate` before each solve and `advance` after applying the input.
 use anyhow::{bail, Context, Result};
-use models::integrator::{DenseLu, OdeOptions};
+use models::integrator::OdeOptions;
 use models::simulate::{Disturbance, Simulator};
 use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
 use crate::nlp::horizon::{Forms, Horizon, PredictionModel};
-use crate::surrogate::linalg::Matrix;
-use crate::surrogate::pod::PodBasis;
-use crate::surrogate::subspace::SubspaceModel;
-
-/// How the plant measurement becomes the controller's parameter vector.
-pub enum InitMap {
-    FullState,
-    Pod(PodBasis),
-    Kalman(Box<KalmanFilter>),
-    Window {
-        n_past: usize,
-        u_hist: Vec<Vec<f64>>,
-        y_hist: Vec<Vec<f64>>,
-    },
-}
-
-/// Steady-state Kalman filter for the scaled LTI model.
-pub struct KalmanFilter {
-    model: SubspaceModel,
-    gain: Matrix,
-    x_pred: Vec<f64>,
-}
-
-impl KalmanFilter {
-    pub fn new(model: &SubspaceModel) -> Result<Self> {
-        let (a, c) = (&model.lti.a, &model.lti.c);
-        let (n, l) = (a.rows, c.rows);
-        let mut p = Matrix::identity(n);
-        let mut gain = Matrix::zeros(n, l);
-        for _ in 0..400 {
-            // S = C P C^T + R, K = P C^T S^-1, P+ = A (P - K C P) A^T + Q
-            let pct = p.matmul(&c.transpose());
-            let mut s = c.matmul(&pct);
-            for i in 0..l {
-                s.set(i, i, s.get(i, i) + 1e-2);
-            }
-            let mut lu = DenseLu::default();
-            if !lu.factor(l, &s.data) {
-                bail!("Kalman filter: singular innovation covariance");
-            }
-            // K^T = S^-1 (P C^T)^T, column by column of (P C^T)^T.
-            let pct_t = pct.transpose();
-            let mut kt = Matrix::zeros(l, n);
-            for j in 0..n {
-                let mut col: Vec<f64> = (0..l).map(|i| pct_t.get(i, j)).collect();
-                lu.solve(&mut col);
-                for i in 0..l {
-                    kt.set(i, j, col[i]);
-                }
-            }
-            gain = kt.transpose();
-            let kcp = gain.matmul(c).matmul(&p);
-            let mut post = p.clone();
-            for z in 0..post.data.len() {
-                post.data[z] -= kcp.data[z];
-            }
-            let mut next = a.matmul(&post).matmul(&a.transpose());
-            for i in 0..n {
-                next.set(i, i, next.get(i, i) + 1.0);
-            }
-            p = next;
-        }
-        Ok(KalmanFilter {
-            model: model.clone(),
-            gain,
-            x_pred: vec![0.0; n],
-        })
-    }
-
-    /// Measurement update with the physical output y; returns the filtered state.
-    pub fn update(&mut self, y: &[f64]) -> Vec<f64> {
-        let m = &self.model;
-        let cx = m.lti.c.mul_vec(&self.x_pred);
-        let innov: Vec<f64> = (0..y.len())
-            .map(|j| (y[j] - m.y_ref[j]) / m.y_scale[j] - cx[j])
-            .collect();
-        let corr = self.gain.mul_vec(&innov);
-        (0..self.x_pred.len())
-            .map(|i| self.x_pred[i] + corr[i])
-            .collect()
-    }
-
-    /// Time update with the filtered state and the applied physical input.
-    pub fn predict(&mut self, x_filt: &[f64], u: &[f64]) {
-        let m = &self.model;
-        let us: Vec<f64> = (0..u.len())
-            .map(|j| (u[j] - m.u_ref[j]) / m.u_scale[j])
-            .collect();
-        let ax = m.lti.a.mul_vec(x_filt);
-        let bu = m.lti.b.mul_vec(&us);
-        self.x_pred = (0..ax.len()).map(|i| ax[i] + bu[i]).collect();
-    }
-}
-
-impl InitMap {
-    /// The controller parameters for the measured state x and output y.
-    fn params(&mut self, x: &[f64], y: &[f64]) -> Vec<f64> {
-        match self {
-            InitMap::FullState => x.to_vec(),
-            InitMap::Pod(b) => b.project(x),
-            InitMap::Kalman(k) => k.update(y),
-            InitMap::Window {
-                n_past,
-                u_hist,
-                y_hist,
-            } => {
-                let mut p = Vec::new();
-                let len = u_hist.len();
-                for t in len + 1 - *n_past..len {
-                    p.extend(&u_hist[t]);
-                    p.extend(&y_hist[t]);
-                }
-                p.extend(y);
-                p
-            }
-        }
-    }
-    /// Record the applied input (and the measured output) after a step.
-    fn after_step(&mut self, params: &[f64], y: &[f64], u: &[f64]) {
-        match self {
-            InitMap::Kalman(k) => k.predict(params, u),
-            InitMap::Window { u_hist, y_hist, .. } => {
-                u_hist.push(u.to_vec());
-                y_hist.push(y.to_vec());
-            }
-            _ => {}
-        }
-    }
-}
+use crate::surrogate::estimator::Estimator;
 
 /// Per-step record.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -185,7 +55,8 @@ pub struct ClosedLoopSetup<'a> {
     pub plant: &'a dyn DynPlant,
     pub dist: &'a dyn Disturbance,
     pub model: PredictionModel,
-    pub init: InitMap,
+    /// The model's initial-condition map / state estimator.
+    pub init: Box<dyn Estimator>,
     pub objective: Objective,
     pub options: ControllerOptions,
     pub ts: f64,
@@ -250,7 +121,7 @@ pub fn run(
     for k in 0..steps {
         let t = k as f64 * ts;
         let y = plant.output_f64(&x, &u_prev, &dist.at(t))?;
-        let p = init.params(&x, &y);
+        let p = init.estimate(&x, &y);
         if k == 0 {
             // Cold start from the model simulated from its initial condition when it can be.
             if let PredictionModel::Continuous { model: m, .. } = &model {
@@ -289,7 +160,7 @@ pub fn run(
         let stage_cost = objective.stage_cost(plant, &y, &u)?;
         sim.advance(&mut x, &u, t, t + ts, dist)
             .with_context(|| format!("plant at step {k}"))?;
-        init.after_step(&p, &y, &u);
+        init.advance(&p, &y, &u);
         progress(k + 1, steps, &outcome);
         records.push(StepRecord {
             k,

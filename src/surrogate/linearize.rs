@@ -6,7 +6,7 @@ use casadi_ffi::{Expr, Function, Sx};
 use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
-use super::linalg::Matrix;
+use super::linalg::{self, Mat};
 
 /// One linearisation point.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -16,10 +16,14 @@ pub struct LinPoint {
     pub d: Vec<f64>,
     pub f: Vec<f64>,
     pub g: Vec<f64>,
-    pub a: Matrix,
-    pub b: Matrix,
-    pub c: Matrix,
-    pub dm: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub a: Mat,
+    #[serde(with = "linalg::rows")]
+    pub b: Mat,
+    #[serde(with = "linalg::rows")]
+    pub c: Mat,
+    #[serde(with = "linalg::rows")]
+    pub dm: Mat,
 }
 
 /// Builds the Jacobian Function once; evaluates it at any point.
@@ -62,11 +66,11 @@ impl Linearizer {
 
     pub fn at(&self, x: &[f64], u: &[f64], d: &[f64]) -> Result<LinPoint> {
         let res = self.fun.eval(&[x, u, d])?;
-        let dense = |k: usize, rows: usize, cols: usize| -> Result<Matrix> {
+        let dense = |k: usize, rows: usize, cols: usize| -> Result<Mat> {
             let sp = self.fun.sparsity_out(k)?;
-            let mut m = Matrix::zeros(rows, cols);
+            let mut m = Mat::zeros(rows, cols);
             for (n, (i, j)) in sp.triplets().into_iter().enumerate() {
-                m.set(i, j, res[k][n]);
+                m[(i, j)] = res[k][n];
             }
             Ok(m)
         };
@@ -74,8 +78,8 @@ impl Linearizer {
             x: x.to_vec(),
             u: u.to_vec(),
             d: d.to_vec(),
-            f: dense(0, self.nx, 1)?.data,
-            g: dense(1, self.ny, 1)?.data,
+            f: dense(0, self.nx, 1)?.data.into(),
+            g: dense(1, self.ny, 1)?.data.into(),
             a: dense(2, self.nx, self.nx)?,
             b: dense(3, self.nx, self.nu)?,
             c: dense(4, self.ny, self.nx)?,

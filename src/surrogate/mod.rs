@@ -5,6 +5,8 @@
 //! Model names: `tpwl-S`, `pod-tpwl-S` (S linearisation points), `subspace`, `nn` (= `nn-swish`),
 //! `nn-sigmoid`, `nn-swish`. Orders follow the study: POD 15 (alkylation) / 47 (BSM1), subspace
 //! 2 / 48.
+pub mod estimator;
+pub mod kalman;
 pub mod linalg;
 pub mod linearize;
 pub mod nn;
@@ -176,6 +178,22 @@ impl Surrogate {
             Surrogate::Subspace(m) => Some(m.model.lti.order()),
             Surrogate::Nn(_) => None,
         }
+    }
+
+    /// The model's estimator: the full state (TPWL), the POD projection (POD-TPWL), the
+    /// steady-state Kalman filter (subspace) or the past window (NN; before the start the plant
+    /// is taken to have been at rest with input `u0` and output `y0`).
+    pub fn estimator(&self, u0: &[f64], y0: &[f64]) -> Result<Box<dyn estimator::Estimator>> {
+        Ok(match self {
+            Surrogate::Tpwl(_) => Box::new(estimator::FullState),
+            Surrogate::PodTpwl(m) => Box::new(m.basis.clone()),
+            Surrogate::Subspace(m) => Box::new(kalman::SteadyKalmanFilter::new(&m.model)?),
+            Surrogate::Nn(m) => Box::new(estimator::PastWindow::new(
+                m.model.window.n_past,
+                u0.to_vec(),
+                y0.to_vec(),
+            )),
+        })
     }
 
     /// Fit the named model on the training data with the study's settings.

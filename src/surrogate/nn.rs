@@ -18,7 +18,7 @@ use casadi_ffi::Expr;
 use models::Scalar;
 use serde::{Deserialize, Serialize};
 
-use super::linalg::Matrix;
+use super::linalg::{self, Mat};
 use crate::data::rng::Stream;
 
 /// Hidden-layer activation.
@@ -126,10 +126,11 @@ pub struct TrainOptions {
     pub holdout: f64,
 }
 
-/// A dense layer: z = W x + b (W row-major, out x in).
+/// A dense layer: z = W x + b (W out x in; serialised as its rows).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Layer {
-    pub w: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub w: Mat,
     pub b: Vec<f64>,
 }
 
@@ -183,7 +184,7 @@ fn forward_cache(layers: &[Layer], act: Activation, x: &[f64]) -> (Vec<Vec<f64>>
     let mut pre = Vec::with_capacity(layers.len());
     for (li, layer) in layers.iter().enumerate() {
         let a = acts.last().expect("input");
-        let z: Vec<f64> = (0..layer.w.rows)
+        let z: Vec<f64> = (0..layer.w.nrows())
             .map(|o| {
                 layer.b[o]
                     + layer
@@ -257,7 +258,7 @@ impl NnPredictor {
                 // Xavier/Glorot uniform initialisation.
                 let lim = (6.0 / (w[0] + w[1]) as f64).sqrt();
                 Layer {
-                    w: Matrix::from_fn(w[1], w[0], |_, _| 0.0),
+                    w: Mat::from_fn(w[1], w[0], |_, _| 0.0),
                     b: vec![0.0; w[1]],
                 }
                 .with_weights(|| (2.0 * rng.uniform() - 1.0) * lim)
@@ -266,7 +267,7 @@ impl NnPredictor {
         // Adam state.
         let mut m: Vec<(Vec<f64>, Vec<f64>)> = layers
             .iter()
-            .map(|l| (vec![0.0; l.w.data.len()], vec![0.0; l.b.len()]))
+            .map(|l| (vec![0.0; l.w.len()], vec![0.0; l.b.len()]))
             .collect();
         let mut v = m.clone();
         let (b1, b2, eps): (f64, f64, f64) = (0.9, 0.999, 1e-8);
@@ -299,7 +300,7 @@ impl NnPredictor {
             for batch in order.chunks(opts.batch.max(1)) {
                 let mut gw: Vec<(Vec<f64>, Vec<f64>)> = layers
                     .iter()
-                    .map(|l| (vec![0.0; l.w.data.len()], vec![0.0; l.b.len()]))
+                    .map(|l| (vec![0.0; l.w.len()], vec![0.0; l.b.len()]))
                     .collect();
                 for &s in batch {
                     let (pre, acts) = forward_cache(&layers, opts.activation, &xs[s]);
@@ -315,19 +316,20 @@ impl NnPredictor {
                         let a_in = &acts[li];
                         let layer = &layers[li];
                         let (gwl, gbl) = &mut gw[li];
-                        for o in 0..layer.w.rows {
+                        // gwl has W's (column-major) layout: entry (o, j) at j * rows + o.
+                        let rows = layer.w.nrows();
+                        for o in 0..rows {
                             let d = delta[o];
                             if d != 0.0 {
                                 gbl[o] += d;
-                                let row = &mut gwl[o * layer.w.cols..(o + 1) * layer.w.cols];
-                                for (g, a) in row.iter_mut().zip(a_in) {
-                                    *g += d * a;
+                                for (j, a) in a_in.iter().enumerate() {
+                                    gwl[j * rows + o] += d * a;
                                 }
                             }
                         }
                         if li > 0 {
-                            let mut next = vec![0.0; layer.w.cols];
-                            for o in 0..layer.w.rows {
+                            let mut next = vec![0.0; layer.w.ncols()];
+                            for o in 0..layer.w.nrows() {
                                 let d = delta[o];
                                 if d != 0.0 {
                                     for (nv, w) in next.iter_mut().zip(layer.w.row(o)) {
@@ -355,7 +357,7 @@ impl NnPredictor {
                     };
                     let (mw, mb) = &mut m[li];
                     let (vw, vb) = &mut v[li];
-                    update(&mut layers[li].w.data, gwl, mw, vw);
+                    update(layers[li].w.as_mut_slice(), gwl, mw, vw);
                     update(&mut layers[li].b, gbl, mb, vb);
                 }
             }
@@ -440,7 +442,7 @@ impl NnPredictor {
         }
         let mut a = (features.clone() - E::column(&self.in_min)) * E::column(&k) + E::column(&m);
         for (li, layer) in self.layers.iter().enumerate() {
-            let w = E::from_dense(layer.w.rows, layer.w.cols, &layer.w.col_major())?;
+            let w = E::from_dense(layer.w.nrows(), layer.w.ncols(), layer.w.as_slice())?;
             let z = w.mtimes(&a)? + E::column(&layer.b);
             a = if li + 1 < self.layers.len() {
                 self.activation.expr(&z)
@@ -553,8 +555,11 @@ impl NnPredictor {
 
 impl Layer {
     fn with_weights(mut self, mut draw: impl FnMut() -> f64) -> Self {
-        for v in self.w.data.iter_mut() {
-            *v = draw();
+        // Drawn row by row.
+        for i in 0..self.w.nrows() {
+            for j in 0..self.w.ncols() {
+                self.w[(i, j)] = draw();
+            }
         }
         self
     }

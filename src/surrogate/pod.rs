@@ -1,7 +1,7 @@
 //! Proper orthogonal decomposition and the POD-projected TPWL model.
 //!
 //! Snapshots are scaled deviations from the nominal state, X = [S^-1 (x_k - x_ref)]_k with
-//! S = diag(s) the TPWL state scale; X = U Sigma V^T (thin SVD, faer), x ~ x_ref + S U_k z.
+//! S = diag(s) the TPWL state scale; X = U Sigma V^T (thin SVD), x ~ x_ref + S U_k z.
 //! The reduced model precomputes, for every TPWL point i (a_i = S^-1 (x_ref - x_i)):
 //!
 //! ```text
@@ -20,7 +20,8 @@ use anyhow::{bail, Result};
 use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
 
-use super::linalg::{thin_svd, Matrix};
+use super::estimator::Estimator;
+use super::linalg::{self, mul_vec, thin_svd, Mat};
 use super::tpwl::{mat_vec, weighted_sum, weights_of, AffinePieces, Signature, Tpwl, BETA};
 use crate::data::DataSet;
 
@@ -28,7 +29,8 @@ use crate::data::DataSet;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PodBasis {
     /// n x k, orthonormal columns.
-    pub u: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub u: Mat,
     pub singular_values: Vec<f64>,
     pub x_ref: Vec<f64>,
     pub scale: Vec<f64>,
@@ -45,7 +47,7 @@ pub enum PodOrder {
 impl PodBasis {
     pub fn fit(data: &DataSet, x_ref: &[f64], scale: &[f64], order: PodOrder) -> Result<Self> {
         let n = x_ref.len();
-        let snaps = Matrix::from_fn(n, data.len(), |i, k| (data.x[k][i] - x_ref[i]) / scale[i]);
+        let snaps = Mat::from_fn(n, data.len(), |i, k| (data.x[k][i] - x_ref[i]) / scale[i]);
         let (u, s, _) = thin_svd(&snaps)?;
         let k = match order {
             PodOrder::Fixed(k) => k,
@@ -67,7 +69,7 @@ impl PodBasis {
             bail!("POD order must be in 1..={n}, got {k}");
         }
         Ok(PodBasis {
-            u: u.cols_range(0, k),
+            u: u.columns(0, k).into_owned(),
             singular_values: s,
             x_ref: x_ref.to_vec(),
             scale: scale.to_vec(),
@@ -75,7 +77,7 @@ impl PodBasis {
     }
 
     pub fn order(&self) -> usize {
-        self.u.cols
+        self.u.ncols()
     }
 
     /// z = U^T S^-1 (x - x_ref).
@@ -83,26 +85,38 @@ impl PodBasis {
         let e: Vec<f64> = (0..x.len())
             .map(|i| (x[i] - self.x_ref[i]) / self.scale[i])
             .collect();
-        self.u.transpose().mul_vec(&e)
+        mul_vec(&self.u.transpose(), &e)
     }
 
     /// x = x_ref + S U z.
     pub fn lift(&self, z: &[f64]) -> Vec<f64> {
-        let v = self.u.mul_vec(z);
+        let v = mul_vec(&self.u, z);
         (0..v.len())
             .map(|i| self.x_ref[i] + self.scale[i] * v[i])
             .collect()
     }
 }
 
+/// The POD-TPWL model's initial condition: the projection of the measured state.
+impl Estimator for PodBasis {
+    fn estimate(&mut self, x: &[f64], _y: &[f64]) -> Vec<f64> {
+        self.project(x)
+    }
+    fn advance(&mut self, _estimate: &[f64], _y: &[f64], _u: &[f64]) {}
+}
+
 /// The reduced matrices of one TPWL point.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReducedPoint {
-    pub a: Matrix,
-    pub b: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub a: Mat,
+    #[serde(with = "linalg::rows")]
+    pub b: Mat,
     pub c_vec: Vec<f64>,
-    pub c: Matrix,
-    pub dm: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub c: Mat,
+    #[serde(with = "linalg::rows")]
+    pub dm: Mat,
     pub g: Vec<f64>,
     pub u: Vec<f64>,
     pub p: Vec<f64>,
@@ -128,9 +142,9 @@ impl PodTpwl {
         let n = tpwl.nx;
         let k = basis.order();
         let s = &tpwl.scale;
-        let su = Matrix::from_fn(n, k, |i, j| s[i] * basis.u.get(i, j));
+        let su = Mat::from_fn(n, k, |i, j| s[i] * basis.u[(i, j)]);
         let ut = basis.u.transpose();
-        let ut_sinv = Matrix::from_fn(k, n, |i, j| ut.get(i, j) / s[j]);
+        let ut_sinv = Mat::from_fn(k, n, |i, j| ut[(i, j)] / s[j]);
         let points = tpwl
             .points
             .iter()
@@ -139,17 +153,17 @@ impl PodTpwl {
                     .map(|j| (tpwl.x_nominal[j] - p.x[j]) / s[j])
                     .collect();
                 let s_a: Vec<f64> = (0..n).map(|j| s[j] * a_i[j]).collect();
-                let a_sa = p.a.mul_vec(&s_a);
+                let a_sa = mul_vec(&p.a, &s_a);
                 let fc: Vec<f64> = (0..n).map(|j| p.f[j] + a_sa[j]).collect();
-                let pp = ut.mul_vec(&a_i);
+                let pp = mul_vec(&ut, &a_i);
                 let r =
                     a_i.iter().map(|v| v * v).sum::<f64>() - pp.iter().map(|v| v * v).sum::<f64>();
-                let c_sa = p.c.mul_vec(&s_a);
+                let c_sa = mul_vec(&p.c, &s_a);
                 ReducedPoint {
-                    a: ut_sinv.matmul(&p.a).matmul(&su),
-                    b: ut_sinv.matmul(&p.b),
-                    c_vec: ut_sinv.mul_vec(&fc),
-                    c: p.c.matmul(&su),
+                    a: &ut_sinv * &p.a * &su,
+                    b: &ut_sinv * &p.b,
+                    c_vec: mul_vec(&ut_sinv, &fc),
+                    c: &p.c * &su,
                     dm: p.dm.clone(),
                     g: (0..p.g.len()).map(|j| p.g[j] + c_sa[j]).collect(),
                     u: p.u.clone(),
@@ -192,8 +206,8 @@ impl PodTpwl {
         let k = self.nx();
         let mut out = AffinePieces::new(vec![1.0; k], self.nx_full as f64, BETA / self.spacing);
         for p in &self.points {
-            let bu = p.b.mul_vec(&p.u);
-            let du = p.dm.mul_vec(&p.u);
+            let bu = mul_vec(&p.b, &p.u);
+            let du = mul_vec(&p.dm, &p.u);
             out.push(
                 (&p.a, &p.b, (0..k).map(|j| p.c_vec[j] - bu[j]).collect()),
                 (

@@ -18,15 +18,19 @@
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 
-use super::linalg::{lstsq, sequential, thin_svd, Matrix};
+use super::linalg::{self, lstsq, mul_vec, thin_svd, Mat};
 
 /// Identified (A, B, C, D) and the singular values that chose the order.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Lti {
-    pub a: Matrix,
-    pub b: Matrix,
-    pub c: Matrix,
-    pub d: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub a: Mat,
+    #[serde(with = "linalg::rows")]
+    pub b: Mat,
+    #[serde(with = "linalg::rows")]
+    pub c: Mat,
+    #[serde(with = "linalg::rows")]
+    pub d: Mat,
     pub singular_values: Vec<f64>,
     /// True when A came from Maciejowski's stabilised shift equation (the plain one was unstable).
     pub stabilized: bool,
@@ -34,15 +38,15 @@ pub struct Lti {
 
 impl Lti {
     pub fn order(&self) -> usize {
-        self.a.rows
+        self.a.nrows()
     }
     /// Markov parameters D, CB, CAB, ..., CA^{k-2}B (k matrices).
-    pub fn markov(&self, k: usize) -> Vec<Matrix> {
+    pub fn markov(&self, k: usize) -> Vec<Mat> {
         let mut out = vec![self.d.clone()];
         let mut ab = self.b.clone();
         for _ in 1..k {
-            out.push(self.c.matmul(&ab));
-            ab = self.a.matmul(&ab);
+            out.push(&self.c * &ab);
+            ab = &self.a * &ab;
         }
         out
     }
@@ -51,11 +55,11 @@ impl Lti {
         let mut x = x0.to_vec();
         let mut ys = Vec::with_capacity(u.len());
         for uk in u {
-            let cx = self.c.mul_vec(&x);
-            let du = self.d.mul_vec(uk);
+            let cx = mul_vec(&self.c, &x);
+            let du = mul_vec(&self.d, uk);
             ys.push(cx.iter().zip(&du).map(|(a, b)| a + b).collect());
-            let ax = self.a.mul_vec(&x);
-            let bu = self.b.mul_vec(uk);
+            let ax = mul_vec(&self.a, &x);
+            let bu = mul_vec(&self.b, uk);
             x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
         }
         ys
@@ -66,12 +70,12 @@ impl Lti {
         let mut p = self.a.clone();
         let mut log_c = 0.0;
         for _ in 0..8 {
-            p = p.matmul(&p);
-            let nu = p.data.iter().map(|v| v * v).sum::<f64>().sqrt();
+            p = &p * &p;
+            let nu = p.iter().map(|v| v * v).sum::<f64>().sqrt();
             if nu == 0.0 || !nu.is_finite() {
                 return if nu == 0.0 { 0.0 } else { f64::INFINITY };
             }
-            p.data.iter_mut().for_each(|v| *v /= nu);
+            p /= nu;
             log_c = 2.0 * log_c + nu.ln();
         }
         (log_c / 256.0).exp()
@@ -80,9 +84,9 @@ impl Lti {
 
 /// Block Hankel matrix of `rows` block rows starting at sample `start`, `cols` columns,
 /// from the signal w (samples x channels): block (r, j) = w[start + r + j].
-fn hankel(w: &[Vec<f64>], start: usize, rows: usize, cols: usize) -> Matrix {
+fn hankel(w: &[Vec<f64>], start: usize, rows: usize, cols: usize) -> Mat {
     let ch = w[0].len();
-    Matrix::from_fn(rows * ch, cols, |r, j| w[start + r / ch + j][r % ch])
+    Mat::from_fn(rows * ch, cols, |r, j| w[start + r / ch + j][r % ch])
 }
 
 /// Identify an LTI model of order `order` (or chosen at the largest gap of the singular values
@@ -94,7 +98,6 @@ pub fn identify(
     order: Option<usize>,
     max_order: usize,
 ) -> Result<Lti> {
-    sequential();
     let n_samples = u.len();
     if y.len() != n_samples || n_samples == 0 {
         bail!(
@@ -122,38 +125,37 @@ pub fn identify(
     let yf = hankel(y, i, i, j);
     // H^T = [U_f; U_p; Y_p; Y_f]^T (j x rows); QR gives H = R^T Q^T, L = R^T.
     let (rm, rw, ry) = (i * m, i * (m + l), i * l);
-    let ht = faer::Mat::<f64>::from_fn(j, rows, |c, r| {
+    let ht = Mat::from_fn(j, rows, |c, r| {
         let s = 1.0 / (j as f64).sqrt();
         if r < rm {
-            uf.get(r, c) * s
+            uf[(r, c)] * s
         } else if r < rm + i * m {
-            up.get(r - rm, c) * s
+            up[(r - rm, c)] * s
         } else if r < rm + rw {
-            yp.get(r - rm - i * m, c) * s
+            yp[(r - rm - i * m, c)] * s
         } else {
-            yf.get(r - rm - rw, c) * s
+            yf[(r - rm - rw, c)] * s
         }
     });
-    let qr = ht.qr();
-    let r_upper = qr.thin_R();
-    let lmat = Matrix::from_fn(rows, rows, |a, b| {
+    let r_upper = linalg::qr_r(ht);
+    let lmat = Mat::from_fn(rows, rows, |a, b| {
         if b < r_upper.nrows() && a < r_upper.ncols() {
             r_upper[(b, a)]
         } else {
             0.0
         }
     });
-    let l11 = Matrix::from_fn(rm, rm, |a, b| lmat.get(a, b));
-    let l31 = Matrix::from_fn(ry, rm, |a, b| lmat.get(rm + rw + a, b));
-    let l32 = Matrix::from_fn(ry, rw, |a, b| lmat.get(rm + rw + a, rm + b));
+    let l11 = Mat::from_fn(rm, rm, |a, b| lmat[(a, b)]);
+    let l31 = Mat::from_fn(ry, rm, |a, b| lmat[(rm + rw + a, b)]);
+    let l32 = Mat::from_fn(ry, rw, |a, b| lmat[(rm + rw + a, rm + b)]);
 
     // Full left singular basis of L32 (ry x ry) for Gamma and Gamma^perp.
     let (u32_thin, s32, _) = thin_svd(&l32)?;
-    if u32_thin.cols < ry {
+    if u32_thin.ncols() < ry {
         bail!(
             "subspace ID: L32 has rank-deficient shape {}x{}",
-            l32.rows,
-            l32.cols
+            l32.nrows(),
+            l32.ncols()
         );
     }
     let n = match order {
@@ -177,15 +179,18 @@ pub fn identify(
             ry
         );
     }
-    let gamma = Matrix::from_fn(ry, n, |a, b| u32_thin.get(a, b) * s32[b].sqrt());
-    let c = gamma.rows_range(0, l);
-    let mut a = lstsq(&gamma.rows_range(0, ry - l), &gamma.rows_range(l, ry));
+    let gamma = Mat::from_fn(ry, n, |a, b| u32_thin[(a, b)] * s32[b].sqrt());
+    let c = gamma.rows(0, l).into_owned();
+    let mut a = lstsq(
+        &gamma.rows(0, ry - l).into_owned(),
+        &gamma.rows(l, ry - l).into_owned(),
+    )?;
     let mut stabilized = false;
     if (Lti {
         a: a.clone(),
-        b: Matrix::zeros(n, m),
+        b: Mat::zeros(n, m),
         c: c.clone(),
-        d: Matrix::zeros(l, m),
+        d: Mat::zeros(l, m),
         singular_values: vec![],
         stabilized: false,
     })
@@ -194,65 +199,59 @@ pub fn identify(
     {
         // Maciejowski (1995): solve Gamma_i A = [Gamma_down; 0] instead, which guarantees
         // |eig(A)| < 1 at the price of a small bias. Used only when the plain estimate is unstable.
-        let target = Matrix::from_fn(
+        let target = Mat::from_fn(
             ry,
             n,
-            |r, k| if r < ry - l { gamma.get(l + r, k) } else { 0.0 },
+            |r, k| if r < ry - l { gamma[(l + r, k)] } else { 0.0 },
         );
-        a = lstsq(&gamma, &target);
+        a = lstsq(&gamma, &target)?;
         stabilized = true;
     }
     // Gamma^perp = U_2^T ((ry - n) x ry).
     let p = ry - n;
-    let gperp = Matrix::from_fn(p, ry, |a_, b_| u32_thin.get(b_, n + a_));
+    let gperp = Mat::from_fn(p, ry, |a_, b_| u32_thin[(b_, n + a_)]);
     // M = Gamma^perp L31 L11^{-1}: solve L11^T M^T = (Gamma^perp L31)^T (L11 lower triangular).
-    let gl31 = gperp.matmul(&l31);
+    let gl31 = &gperp * &l31;
     let mt = {
-        let l11t = l11.transpose().to_faer();
-        let mut rhs = gl31.transpose().to_faer();
-        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
-            l11t.as_ref(),
-            rhs.as_mut(),
-            faer::Par::Seq,
-        );
-        Matrix::from_faer(rhs.as_ref())
+        match l11.transpose().solve_upper_triangular(&gl31.transpose()) {
+            Some(mt) => mt,
+            None => bail!("subspace ID: the input block L11 is singular (inputs not exciting)"),
+        }
     };
     let mmat = mt.transpose(); // p x (i m)
                                // Unknown X = [D; B] ((l + n) x m). Column block c of Gamma^perp H_i: G_c D + K_c B = M_c,
                                // K_c = sum_{r > c} G_r C A^{r-c-1}.
-    let g_blocks: Vec<Matrix> = (0..i)
-        .map(|r| Matrix::from_fn(p, l, |a_, b_| gperp.get(a_, r * l + b_)))
+    let g_blocks: Vec<Mat> = (0..i)
+        .map(|r| Mat::from_fn(p, l, |a_, b_| gperp[(a_, r * l + b_)]))
         .collect();
     let mut ca_pows = vec![c.clone()];
     for k in 1..i {
-        let next = ca_pows[k - 1].matmul(&a);
+        let next = &ca_pows[k - 1] * &a;
         ca_pows.push(next);
     }
-    let mut coef = Matrix::zeros(i * p, l + n);
-    let mut rhs = Matrix::zeros(i * p, m);
+    let mut coef = Mat::zeros(i * p, l + n);
+    let mut rhs = Mat::zeros(i * p, m);
     for cb in 0..i {
-        let mut k_c = Matrix::zeros(p, n);
+        let mut k_c = Mat::zeros(p, n);
         for r in cb + 1..i {
-            let t = g_blocks[r].matmul(&ca_pows[r - cb - 1]);
-            for z in 0..k_c.data.len() {
-                k_c.data[z] += t.data[z];
-            }
+            let t = &g_blocks[r] * &ca_pows[r - cb - 1];
+            k_c += t;
         }
         for row in 0..p {
             for col in 0..l {
-                coef.set(cb * p + row, col, g_blocks[cb].get(row, col));
+                coef[(cb * p + row, col)] = g_blocks[cb][(row, col)];
             }
             for col in 0..n {
-                coef.set(cb * p + row, l + col, k_c.get(row, col));
+                coef[(cb * p + row, l + col)] = k_c[(row, col)];
             }
             for col in 0..m {
-                rhs.set(cb * p + row, col, mmat.get(row, cb * m + col));
+                rhs[(cb * p + row, col)] = mmat[(row, cb * m + col)];
             }
         }
     }
-    let x = lstsq(&coef, &rhs);
-    let d = x.rows_range(0, l);
-    let b = x.rows_range(l, l + n);
+    let x = lstsq(&coef, &rhs)?;
+    let d = x.rows(0, l).into_owned();
+    let b = x.rows(l, n).into_owned();
     Ok(Lti {
         a,
         b,
@@ -267,18 +266,20 @@ pub fn identify(
 mod tests {
     use super::*;
     use crate::data::rng::Stream;
+    use crate::surrogate::linalg::from_rows;
 
     #[test]
     fn recovers_markov_parameters_of_a_known_system() {
         // A random stable 3-state, 2-input, 2-output system (eigenvalues inside 0.4..0.9).
-        let a = Matrix::from(vec![
+        let a = from_rows(&[
             vec![0.7, 0.2, 0.0],
             vec![-0.1, 0.6, 0.15],
             vec![0.05, 0.0, 0.5],
-        ]);
-        let b = Matrix::from(vec![vec![1.0, 0.0], vec![0.3, -0.7], vec![0.0, 0.5]]);
-        let c = Matrix::from(vec![vec![1.0, 0.5, -0.2], vec![0.0, 1.0, 0.8]]);
-        let d = Matrix::from(vec![vec![0.1, 0.0], vec![0.0, -0.2]]);
+        ])
+        .unwrap();
+        let b = from_rows(&[vec![1.0, 0.0], vec![0.3, -0.7], vec![0.0, 0.5]]).unwrap();
+        let c = from_rows(&[vec![1.0, 0.5, -0.2], vec![0.0, 1.0, 0.8]]).unwrap();
+        let d = from_rows(&[vec![0.1, 0.0], vec![0.0, -0.2]]).unwrap();
         let truth = Lti {
             a,
             b,
@@ -302,7 +303,7 @@ mod tests {
         let mt = truth.markov(12);
         let me = est.markov(12);
         for (k, (t, e)) in mt.iter().zip(&me).enumerate() {
-            let diff = t.max_abs_diff(e);
+            let diff = (t - e).amax();
             assert!(diff < 1e-6, "Markov parameter {k} differs by {diff:e}");
         }
     }

@@ -33,7 +33,7 @@ use anyhow::{bail, Result};
 use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
 
-use super::linalg::Matrix;
+use super::linalg::{mul_vec, Mat};
 use super::linearize::{LinPoint, Linearizer};
 use crate::data::DataSet;
 
@@ -304,16 +304,16 @@ pub fn weighted_sum<S: Scalar>(weights: Vec<S>, terms: impl Iterator<Item = Vec<
 }
 
 /// A x + B u + e (generic scalar, skipping structural zeros).
-fn affine<S: Scalar>(a: &Matrix, b: &Matrix, e: &[f64], x: &[S], u: &[S]) -> Vec<S> {
+fn affine<S: Scalar>(a: &Mat, b: &Mat, e: &[f64], x: &[S], u: &[S]) -> Vec<S> {
     let (ax, bu) = (mat_vec(a, x), mat_vec(b, u));
-    (0..a.rows)
+    (0..a.nrows())
         .map(|k| ax[k].clone() + bu[k].clone() + e[k])
         .collect()
 }
 
 /// sum_j M_ij v_j skipping structural zeros (M row-major).
-pub fn mat_vec<S: Scalar>(m: &Matrix, v: &[S]) -> Vec<S> {
-    (0..m.rows)
+pub fn mat_vec<S: Scalar>(m: &Mat, v: &[S]) -> Vec<S> {
+    (0..m.nrows())
         .map(|i| {
             let mut acc: Option<S> = None;
             for (j, &a) in m.row(i).iter().enumerate() {
@@ -403,11 +403,11 @@ impl Plant for Tpwl {
 /// derivatives of those horizons cheap to build and evaluate.
 #[derive(Debug, Clone)]
 pub struct AffinePieces {
-    pub a: Vec<Matrix>,
-    pub b: Vec<Matrix>,
+    pub a: Vec<Mat>,
+    pub b: Vec<Mat>,
     pub e: Vec<Vec<f64>>,
-    pub c: Vec<Matrix>,
-    pub d: Vec<Matrix>,
+    pub c: Vec<Mat>,
+    pub d: Vec<Mat>,
     pub h: Vec<Vec<f64>>,
     pub q: Vec<f64>,
     pub o: Vec<Vec<f64>>,
@@ -444,8 +444,8 @@ impl AffinePieces {
     /// Add the piece A x + B u + e, C x + D u + h with distance offset o and constant r.
     pub fn push(
         &mut self,
-        (a, b, e): (&Matrix, &Matrix, Vec<f64>),
-        (c, d, h): (&Matrix, &Matrix, Vec<f64>),
+        (a, b, e): (&Mat, &Mat, Vec<f64>),
+        (c, d, h): (&Mat, &Mat, Vec<f64>),
         o: Vec<f64>,
         r: f64,
     ) {
@@ -462,8 +462,8 @@ impl AffinePieces {
     /// The relative distances rho(x) = L x + l0: delta_i(x) without the term |q .* x|^2 / n
     /// common to every piece, which the softmax ignores; row i of L is 2 o_i .* q / n and
     /// l0_i = (|o_i|^2 + r_i) / n.
-    pub fn relative_distances(&self) -> (Matrix, Vec<f64>) {
-        let l = Matrix::from_fn(self.len(), self.q.len(), |i, k| {
+    pub fn relative_distances(&self) -> (Mat, Vec<f64>) {
+        let l = Mat::from_fn(self.len(), self.q.len(), |i, k| {
             2.0 * self.o[i][k] * self.q[k] / self.n
         });
         let l0 = (0..self.len())
@@ -501,10 +501,7 @@ impl AffinePieces {
     /// Fraction of non-zero entries in the state matrices A_i.
     pub fn density(&self) -> f64 {
         let (nnz, total) = self.a.iter().fold((0usize, 0usize), |(z, t), m| {
-            (
-                z + m.data.iter().filter(|v| **v != 0.0).count(),
-                t + m.data.len(),
-            )
+            (z + m.iter().filter(|v| **v != 0.0).count(), t + m.len())
         });
         nnz as f64 / total.max(1) as f64
     }
@@ -517,10 +514,10 @@ impl Tpwl {
         let q: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
         let mut out = AffinePieces::new(q.clone(), n as f64, BETA / self.spacing);
         for p in &self.points {
-            let ax = p.a.mul_vec(&p.x);
-            let bu = p.b.mul_vec(&p.u);
-            let cx = p.c.mul_vec(&p.x);
-            let du = p.dm.mul_vec(&p.u);
+            let ax = mul_vec(&p.a, &p.x);
+            let bu = mul_vec(&p.b, &p.u);
+            let cx = mul_vec(&p.c, &p.x);
+            let du = mul_vec(&p.dm, &p.u);
             out.push(
                 (&p.a, &p.b, (0..n).map(|k| p.f[k] - ax[k] - bu[k]).collect()),
                 (

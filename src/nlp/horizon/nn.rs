@@ -29,7 +29,7 @@ pub(super) fn horizon(
         .map(|l| l.b.len())
         .collect();
     let lifted = !hidden.is_empty() && forms.nn.lifts(hidden[hidden.len() - 1], n * block);
-    let weights: usize = m.model.layers.iter().map(|l| l.w.data.len()).sum();
+    let weights: usize = m.model.layers.iter().map(|l| l.w.len()).sum();
     let mx = match forms.transcription {
         Transcription::Auto => !lifted && weights >= NN_MX_MIN_WEIGHTS,
         Transcription::Sx => false,
