@@ -20,7 +20,7 @@ use crate::nlp::horizon::{NlpModel, PredictionModel};
 use crate::nlp::steady_state::{economic_steady_state, SteadyState};
 use crate::sim::closed_loop::ClosedLoopSetup;
 use crate::surrogate::estimator::{Estimator, FullState};
-use crate::surrogate::{ModelSpec, Surrogate};
+use crate::surrogate::ModelSpec;
 
 /// Sampling time (model units), horizon and default closed-loop length per plant.
 pub fn timing(plant: &str) -> Result<(f64, usize, usize)> {
@@ -161,32 +161,8 @@ pub fn setup<'a>(
         let (s, _, _) = crate::pipeline::ensure_surrogate(plant, data, model, dir, false, |_| {})?;
         let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
         let init = s.estimator(&nominal.u, &y0)?;
-        match s {
-            Surrogate::Tpwl(t) => (
-                PredictionModel::Continuous {
-                    model: Box::new(t),
-                    bounded: false,
-                },
-                init,
-                ss.x.clone(),
-            ),
-            Surrogate::PodTpwl(p) => {
-                let g = p.basis.project(&ss.x);
-                (
-                    PredictionModel::Continuous {
-                        model: Box::new(p),
-                        bounded: false,
-                    },
-                    init,
-                    g,
-                )
-            }
-            Surrogate::Subspace(m) => {
-                let n = m.model.lti.order();
-                (PredictionModel::Lti(m), init, vec![0.0; n])
-            }
-            Surrogate::Nn(m) => (PredictionModel::Nn(m), init, vec![]),
-        }
+        let x_guess = s.state_guess(&ss.x);
+        (PredictionModel::from(s), init, x_guess)
     };
     Ok(ClosedLoopSetup {
         plant,

@@ -131,6 +131,26 @@ pub enum PredictionModel {
     Nn(NnSurrogate),
 }
 
+/// The prediction model of a fitted surrogate: TPWL and POD-TPWL continuous (unbounded
+/// states), the subspace model LTI, the NN multi-step.
+impl From<crate::surrogate::Surrogate> for PredictionModel {
+    fn from(s: crate::surrogate::Surrogate) -> Self {
+        use crate::surrogate::Surrogate;
+        match s {
+            Surrogate::Tpwl(t) => PredictionModel::Continuous {
+                model: Box::new(t),
+                bounded: false,
+            },
+            Surrogate::PodTpwl(p) => PredictionModel::Continuous {
+                model: Box::new(p),
+                bounded: false,
+            },
+            Surrogate::Subspace(m) => PredictionModel::Lti(m),
+            Surrogate::Nn(m) => PredictionModel::Nn(m),
+        }
+    }
+}
+
 impl PredictionModel {
     pub fn name(&self) -> String {
         match self {
@@ -504,6 +524,40 @@ impl Horizon {
     pub fn blocked_lengths(&self) -> (usize, usize) {
         let g = if self.nn_lift.is_some() { 0 } else { self.ng };
         (self.n * self.block, g)
+    }
+
+    /// The first (cold) solve's start point from the model's initial condition `x0` and the
+    /// input `u`, with its description: a continuous model simulated ([`Self::simulated_guess`]),
+    /// the LTI model's guess ([`Self::lti_guess`]); `None` (keep the steady guess) for the NN
+    /// or when the simulation fails.
+    pub fn cold_guess(
+        &self,
+        model: &PredictionModel,
+        x0: &[f64],
+        u: &[f64],
+        ts: f64,
+        degree: usize,
+    ) -> (Option<Vec<f64>>, String) {
+        match model {
+            PredictionModel::Continuous { model: m, .. } => {
+                match self.simulated_guess(m.as_ref(), x0, u, ts, degree) {
+                    Ok(g) => (Some(g), "model simulated from x0".into()),
+                    Err(e) => (
+                        None,
+                        format!("steady state repeated (simulating the model failed: {e})"),
+                    ),
+                }
+            }
+            PredictionModel::Lti(m) => {
+                let kind = if self.states_per_block > 0 {
+                    "model simulated from the state estimate"
+                } else {
+                    "steady input repeated (condensed LTI: no state variables)"
+                };
+                (Some(self.lti_guess(&m.model, x0, u)), kind.into())
+            }
+            PredictionModel::Nn(_) => (None, "steady state repeated".into()),
+        }
     }
 
     /// An initial guess for a continuous model: the model simulated from `x0` (model

@@ -124,29 +124,13 @@ pub fn run(
         let p = init.estimate(&x, &y);
         if k == 0 {
             // Cold start from the model simulated from its initial condition when it can be.
-            if let PredictionModel::Continuous { model: m, .. } = &model {
-                match ctrl
-                    .horizon
-                    .simulated_guess(m.as_ref(), &p, &u_guess, ts, options.degree)
-                {
-                    Ok(g) => {
-                        guess = g;
-                        guess_kind = "model simulated from x0".into();
-                    }
-                    Err(e) => {
-                        guess_kind =
-                            format!("steady state repeated (simulating the model failed: {e})")
-                    }
-                }
+            let (g, kind) = ctrl
+                .horizon
+                .cold_guess(&model, &p, &u_guess, ts, options.degree);
+            if let Some(g) = g {
+                guess = g;
             }
-            if let PredictionModel::Lti(m) = &model {
-                guess = ctrl.horizon.lti_guess(&m.model, &p, &u_guess);
-                guess_kind = if ctrl.horizon.states_per_block > 0 {
-                    "model simulated from the state estimate".into()
-                } else {
-                    "steady input repeated (condensed LTI: no state variables)".into()
-                };
-            }
+            guess_kind = kind;
         }
         let outcome = ctrl
             .step(&p, &guess, &u_prev)

@@ -196,6 +196,18 @@ impl Surrogate {
         })
     }
 
+    /// The initial guess of the model's state for the state `x_s` of the plant (the first, cold
+    /// solve): x_s itself (TPWL), its POD projection, the LTI model's origin (its nominal
+    /// steady state), nothing for the NN.
+    pub fn state_guess(&self, x_s: &[f64]) -> Vec<f64> {
+        match self {
+            Surrogate::Tpwl(_) => x_s.to_vec(),
+            Surrogate::PodTpwl(m) => m.basis.project(x_s),
+            Surrogate::Subspace(m) => vec![0.0; m.model.lti.order()],
+            Surrogate::Nn(_) => vec![],
+        }
+    }
+
     /// Fit the named model on the training data with the study's settings.
     pub fn fit(
         plant: &dyn DynPlant,
