@@ -178,18 +178,32 @@ fn minmax(rows: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
     (lo, hi)
 }
 
-/// Forward pass of one scaled sample, keeping pre-activations (for backprop).
-fn forward_cache(layers: &[Layer], act: Activation, x: &[f64]) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+/// Each layer's weights row by row (W^T in column-major order), so the training loops read
+/// contiguous rows.
+fn weight_rows(layers: &[Layer]) -> Vec<Vec<f64>> {
+    layers
+        .iter()
+        .map(|l| l.w.transpose().as_slice().to_vec())
+        .collect()
+}
+
+/// Forward pass of one scaled sample, keeping pre-activations (for backprop); `w_rows` from
+/// [`weight_rows`].
+fn forward_cache(
+    layers: &[Layer],
+    w_rows: &[Vec<f64>],
+    act: Activation,
+    x: &[f64],
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let mut acts = vec![x.to_vec()];
     let mut pre = Vec::with_capacity(layers.len());
     for (li, layer) in layers.iter().enumerate() {
         let a = acts.last().expect("input");
+        let cols = layer.w.ncols();
         let z: Vec<f64> = (0..layer.w.nrows())
             .map(|o| {
                 layer.b[o]
-                    + layer
-                        .w
-                        .row(o)
+                    + w_rows[li][o * cols..(o + 1) * cols]
                         .iter()
                         .zip(a)
                         .map(|(w, v)| w * v)
@@ -273,10 +287,11 @@ impl NnPredictor {
         let (b1, b2, eps): (f64, f64, f64) = (0.9, 0.999, 1e-8);
         let mut step = 0i32;
         let loss = |layers: &[Layer], range: std::ops::Range<usize>| -> f64 {
+            let w_rows = weight_rows(layers);
             let n = range.len().max(1) as f64;
             range
                 .map(|s| {
-                    let (_, acts) = forward_cache(layers, opts.activation, &xs[s]);
+                    let (_, acts) = forward_cache(layers, &w_rows, opts.activation, &xs[s]);
                     let out = acts.last().expect("output");
                     out.iter()
                         .zip(&ts[s])
@@ -302,8 +317,9 @@ impl NnPredictor {
                     .iter()
                     .map(|l| (vec![0.0; l.w.len()], vec![0.0; l.b.len()]))
                     .collect();
+                let w_rows = weight_rows(&layers);
                 for &s in batch {
-                    let (pre, acts) = forward_cache(&layers, opts.activation, &xs[s]);
+                    let (pre, acts) = forward_cache(&layers, &w_rows, opts.activation, &xs[s]);
                     let nl = layers.len();
                     let out = &acts[nl];
                     let scale = 2.0 / (out.len() as f64 * batch.len() as f64);
@@ -316,14 +332,15 @@ impl NnPredictor {
                         let a_in = &acts[li];
                         let layer = &layers[li];
                         let (gwl, gbl) = &mut gw[li];
-                        // gwl has W's (column-major) layout: entry (o, j) at j * rows + o.
-                        let rows = layer.w.nrows();
-                        for o in 0..rows {
+                        // gwl row by row, like w_rows.
+                        let cols = layer.w.ncols();
+                        for o in 0..layer.w.nrows() {
                             let d = delta[o];
                             if d != 0.0 {
                                 gbl[o] += d;
-                                for (j, a) in a_in.iter().enumerate() {
-                                    gwl[j * rows + o] += d * a;
+                                let row = &mut gwl[o * cols..(o + 1) * cols];
+                                for (g, a) in row.iter_mut().zip(a_in) {
+                                    *g += d * a;
                                 }
                             }
                         }
@@ -332,7 +349,8 @@ impl NnPredictor {
                             for o in 0..layer.w.nrows() {
                                 let d = delta[o];
                                 if d != 0.0 {
-                                    for (nv, w) in next.iter_mut().zip(layer.w.row(o)) {
+                                    let w_row = &w_rows[li][o * cols..(o + 1) * cols];
+                                    for (nv, w) in next.iter_mut().zip(w_row) {
                                         *nv += d * w;
                                     }
                                 }
@@ -357,7 +375,13 @@ impl NnPredictor {
                     };
                     let (mw, mb) = &mut m[li];
                     let (vw, vb) = &mut v[li];
-                    update(layers[li].w.as_mut_slice(), gwl, mw, vw);
+                    // The gradient in W's (column-major) layout, as the Adam state.
+                    let rows = layers[li].w.nrows();
+                    let cols = layers[li].w.ncols();
+                    let g_cols: Vec<f64> = (0..rows * cols)
+                        .map(|z| gwl[(z % rows) * cols + z / rows])
+                        .collect();
+                    update(layers[li].w.as_mut_slice(), &g_cols, mw, vw);
                     update(&mut layers[li].b, gbl, mb, vb);
                 }
             }
@@ -396,7 +420,12 @@ impl NnPredictor {
         let x: Vec<f64> = (0..features.len())
             .map(|j| to_unit(features[j], self.in_min[j], self.in_max[j]))
             .collect();
-        let (_, acts) = forward_cache(&self.layers, self.activation, &x);
+        let (_, acts) = forward_cache(
+            &self.layers,
+            &weight_rows(&self.layers),
+            self.activation,
+            &x,
+        );
         let out = acts.last().expect("output");
         (0..out.len())
             .map(|j| self.unscale_out(j, out[j]))

@@ -311,7 +311,7 @@ fn affine<S: Scalar>(a: &Mat, b: &Mat, e: &[f64], x: &[S], u: &[S]) -> Vec<S> {
         .collect()
 }
 
-/// sum_j M_ij v_j skipping structural zeros (M row-major).
+/// sum_j M_ij v_j skipping structural zeros, summed in j order.
 pub fn mat_vec<S: Scalar>(m: &Mat, v: &[S]) -> Vec<S> {
     (0..m.nrows())
         .map(|i| {
