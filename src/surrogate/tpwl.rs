@@ -311,22 +311,24 @@ fn affine<S: Scalar>(a: &Mat, b: &Mat, e: &[f64], x: &[S], u: &[S]) -> Vec<S> {
         .collect()
 }
 
-/// sum_j M_ij v_j skipping structural zeros, summed in j order.
+/// sum_j M_ij v_j skipping structural zeros, each row summed in j order (M is read column by
+/// column, its storage order).
 pub fn mat_vec<S: Scalar>(m: &Mat, v: &[S]) -> Vec<S> {
-    (0..m.nrows())
-        .map(|i| {
-            let mut acc: Option<S> = None;
-            for (j, &a) in m.row(i).iter().enumerate() {
-                if a != 0.0 {
-                    let t = v[j].clone() * a;
-                    acc = Some(match acc {
-                        None => t,
-                        Some(s) => s + t,
-                    });
-                }
+    let rows = m.nrows();
+    let mut acc: Vec<Option<S>> = (0..rows).map(|_| None).collect();
+    for (j, col) in m.as_slice().chunks_exact(rows.max(1)).enumerate() {
+        for (slot, &a) in acc.iter_mut().zip(col) {
+            if a != 0.0 {
+                let t = v[j].clone() * a;
+                *slot = Some(match slot.take() {
+                    None => t,
+                    Some(s) => s + t,
+                });
             }
-            acc.unwrap_or_else(|| S::c(0.0))
-        })
+        }
+    }
+    acc.into_iter()
+        .map(|s| s.unwrap_or_else(|| S::c(0.0)))
         .collect()
 }
 
