@@ -20,19 +20,26 @@
 //! [`super::state_scale`]. Every w has the same block structure (a block per interval, then the
 //! lifted NN's variables if any), which the closed loop uses to shift the previous solution for
 //! the warm start ([`Horizon::blocked_lengths`], [`Horizon::complete`]).
+//!
+//! Layout: this file holds the [`Horizon`] and its assembly; `horizon/continuous.rs` the
+//! collocation of continuous models (scalar and blended-affine), `horizon/lti.rs` the LTI
+//! horizon, `horizon/nn.rs` the NN horizon, `horizon/forms.rs` the transcription choices.
 use anyhow::{bail, Result};
 use casadi_ffi::{Expr, Mx, Sx};
 use models::{DynPlant, PlantFunctions};
 
-use super::collocation::derivative_matrix;
 use super::state_scale;
-use crate::surrogate::linalg::Matrix;
+use crate::surrogate::linalg::{mul_vec, Mat};
 use crate::surrogate::tpwl::AffinePieces;
 use crate::surrogate::{NnSurrogate, SubspaceSurrogate};
 
+mod continuous;
 mod forms;
+mod lti;
 mod nn;
+use continuous::{affine_horizon, collocation_horizon, collocation_symbolic, state_lower_bounds};
 pub use forms::*;
+use lti::lti_symbolic;
 
 /// A continuous-time model as the NLP sees it.
 pub trait NlpModel: DynPlant {
@@ -62,7 +69,7 @@ impl NlpModel for crate::surrogate::pod::PodTpwl {
 /// the softmax weights of rho after them.
 #[derive(Debug, Clone)]
 pub struct Lift {
-    pub l: Matrix,
+    pub l: Mat,
     pub l0: Vec<f64>,
     pub sharpness: f64,
     pub weights: bool,
@@ -91,7 +98,7 @@ impl Lift {
 
     /// The w entries of the lifted values at state x: sharpness * (L x + l0), then the weights.
     fn values(&self, x: &[f64]) -> Vec<f64> {
-        let lx = self.l.mul_vec(x);
+        let lx = mul_vec(&self.l, x);
         let rho: Vec<f64> = (0..self.pieces()).map(|i| lx[i] + self.l0[i]).collect();
         let mut v: Vec<f64> = rho.iter().map(|r| self.sharpness * r).collect();
         if self.weights {
@@ -107,7 +114,7 @@ impl Lift {
     /// (L, l0) as constants of the expression type `E`.
     fn constants<E: Expr>(&self) -> Result<(E, E)> {
         Ok((
-            E::from_dense(self.l.rows, self.l.cols, &self.l.col_major())?,
+            E::from_dense(self.l.nrows(), self.l.ncols(), self.l.as_slice())?,
             E::column(&self.l0),
         ))
     }
@@ -122,6 +129,26 @@ pub enum PredictionModel {
     },
     Lti(SubspaceSurrogate),
     Nn(NnSurrogate),
+}
+
+/// The prediction model of a fitted surrogate: TPWL and POD-TPWL continuous (unbounded
+/// states), the subspace model LTI, the NN multi-step.
+impl From<crate::surrogate::Surrogate> for PredictionModel {
+    fn from(s: crate::surrogate::Surrogate) -> Self {
+        use crate::surrogate::Surrogate;
+        match s {
+            Surrogate::Tpwl(t) => PredictionModel::Continuous {
+                model: Box::new(t),
+                bounded: false,
+            },
+            Surrogate::PodTpwl(p) => PredictionModel::Continuous {
+                model: Box::new(p),
+                bounded: false,
+            },
+            Surrogate::Subspace(m) => PredictionModel::Lti(m),
+            Surrogate::Nn(m) => PredictionModel::Nn(m),
+        }
+    }
 }
 
 impl PredictionModel {
@@ -249,7 +276,7 @@ impl Horizon {
                 let use_mx = |p: &AffinePieces| match forms.transcription {
                     Transcription::Auto => {
                         p.density() >= MX_DENSITY
-                            && p.len() * p.a[0].rows * p.a[0].rows >= MX_MIN_ENTRIES
+                            && p.len() * p.a[0].nrows() * p.a[0].nrows() >= MX_MIN_ENTRIES
                     }
                     Transcription::Sx => false,
                     Transcription::Mx => true,
@@ -499,6 +526,40 @@ impl Horizon {
         (self.n * self.block, g)
     }
 
+    /// The first (cold) solve's start point from the model's initial condition `x0` and the
+    /// input `u`, with its description: a continuous model simulated ([`Self::simulated_guess`]),
+    /// the LTI model's guess ([`Self::lti_guess`]); `None` (keep the steady guess) for the NN
+    /// or when the simulation fails.
+    pub fn cold_guess(
+        &self,
+        model: &PredictionModel,
+        x0: &[f64],
+        u: &[f64],
+        ts: f64,
+        degree: usize,
+    ) -> (Option<Vec<f64>>, String) {
+        match model {
+            PredictionModel::Continuous { model: m, .. } => {
+                match self.simulated_guess(m.as_ref(), x0, u, ts, degree) {
+                    Ok(g) => (Some(g), "model simulated from x0".into()),
+                    Err(e) => (
+                        None,
+                        format!("steady state repeated (simulating the model failed: {e})"),
+                    ),
+                }
+            }
+            PredictionModel::Lti(m) => {
+                let kind = if self.states_per_block > 0 {
+                    "model simulated from the state estimate"
+                } else {
+                    "steady input repeated (condensed LTI: no state variables)"
+                };
+                (Some(self.lti_guess(&m.model, x0, u)), kind.into())
+            }
+            PredictionModel::Nn(_) => (None, "steady state repeated".into()),
+        }
+    }
+
     /// An initial guess for a continuous model: the model simulated from `x0` (model
     /// coordinates) with the constant input `u`, sampled at every collocation point.
     pub fn simulated_guess(
@@ -548,8 +609,8 @@ impl Horizon {
         for _ in 0..self.n {
             w.extend((0..u.len()).map(|j| u[j] / self.u_scale[j]));
             if self.states_per_block > 0 {
-                let ax = lti.a.mul_vec(&x);
-                let bu = lti.b.mul_vec(&us);
+                let ax = mul_vec(&lti.a, &x);
+                let bu = mul_vec(&lti.b, &us);
                 x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
                 w.extend_from_slice(&x);
             }
@@ -570,313 +631,5 @@ impl Horizon {
         (0..self.u_scale.len())
             .map(|j| w[j] * self.u_scale[j])
             .collect()
-    }
-}
-
-/// The LTI horizon, y_k = y_ref + y_scale .* (C x_k + D us_k), us = (u - u_ref) / u_scale:
-/// sparse, w blocks [u~_k, x_{k+1}] with x_{k+1} = A x_k + B us_k as constraints; condensed,
-/// w blocks [u~_k] and x_{k+1} = A x_k + B us_k substituted (no constraints).
-fn lti_symbolic<E: Expr>(
-    model: &crate::surrogate::subspace::SubspaceModel,
-    n: usize,
-    u_scale: &[f64],
-    condensed: bool,
-) -> Result<Symbolic<E>> {
-    let lti = &model.lti;
-    let nx = lti.order();
-    let nu = u_scale.len();
-    let block = if condensed { nu } else { nu + nx };
-    let w = E::sym("w", n * block, 1)?;
-    let p = E::sym("x0", nx, 1)?;
-    let usc = E::column(u_scale);
-    let a = E::from_dense(nx, nx, &lti.a.col_major())?;
-    let b = E::from_dense(nx, nu, &lti.b.col_major())?;
-    let cm = E::from_dense(lti.c.rows, nx, &lti.c.col_major())?;
-    let dm = E::from_dense(lti.d.rows, nu, &lti.d.col_major())?;
-    let uref = E::column(&model.u_ref);
-    let uinv = E::column(&model.u_scale.iter().map(|v| 1.0 / v).collect::<Vec<_>>());
-    let yref = E::column(&model.y_ref);
-    let ysc = E::column(&model.y_scale);
-    let mut xk = p.clone();
-    let (mut u, mut y, mut g) = (vec![], vec![], vec![]);
-    let mut us_last = None;
-    for k in 0..n {
-        let base = k * block;
-        let uk = w.rows_range(base..base + nu)? * usc.clone();
-        let us = (uk.clone() - uref.clone()) * uinv.clone();
-        y.push(yref.clone() + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc.clone());
-        let dynamics = a.mtimes(&xk)? + b.mtimes(&us)?;
-        xk = if condensed {
-            dynamics
-        } else {
-            let next = w.rows_range(base + nu..base + block)?;
-            g.push(next.clone() - dynamics);
-            next
-        };
-        us_last = Some(us);
-        u.push(uk);
-    }
-    let us = us_last.expect("n >= 1");
-    y.push(yref + (cm.mtimes(&xk)? + dm.mtimes(&us)?) * ysc);
-    let g = if g.is_empty() {
-        E::zeros(0, 1)?
-    } else {
-        E::vertcat(&g)?
-    };
-    Ok(Symbolic { w, p, u, y, g })
-}
-
-/// Pieces stacked vertically as one dense MX constant.
-fn stacked(ms: &[crate::surrogate::linalg::Matrix]) -> Result<Mx> {
-    let (r, c) = (ms[0].rows, ms[0].cols);
-    let m =
-        crate::surrogate::linalg::Matrix::from_fn(ms.len() * r, c, |i, j| ms[i / r].get(i % r, j));
-    Ok(Mx::from_dense(m.rows, m.cols, &m.col_major())?)
-}
-
-/// Softmax weights w = exp(-c (l - min l)) / sum(...) in MX.
-fn softmax_mx(l: &Mx, c: f64) -> Result<Mx> {
-    let el = l.elements()?;
-    let m = el.iter().skip(1).fold(el[0].clone(), |a, b| a.fmin(b));
-    let e = ((l - &m) * -c).exp();
-    let total = e.sum();
-    Ok(e / total)
-}
-
-/// Lower bounds of the predicted states: 0 for states that are non-negative at the nominal
-/// point when `bounded` (the original plants' concentrations), none otherwise.
-fn state_lower_bounds(x_nominal: &[f64], bounded: bool) -> Vec<f64> {
-    x_nominal
-        .iter()
-        .map(|&v| {
-            if bounded && v >= 0.0 {
-                0.0
-            } else {
-                f64::NEG_INFINITY
-            }
-        })
-        .collect()
-}
-
-/// The horizon of a blended-affine model (TPWL, POD-TPWL) in MX, with the same layout and
-/// constraints as the SX collocation of [`Horizon::build`].
-#[allow(clippy::too_many_arguments)]
-fn affine_horizon(
-    model: &dyn NlpModel,
-    pc: &AffinePieces,
-    lift: Option<Lift>,
-    bounded: bool,
-    n: usize,
-    ts: f64,
-    degree: usize,
-    u_scale: Vec<f64>,
-    (u_lo, u_hi): (&[f64], &[f64]),
-) -> Result<Horizon> {
-    let nx = model.nx();
-    let s = pc.len();
-    let (a, b) = (stacked(&pc.a)?, stacked(&pc.b)?);
-    let (cm, dm) = (stacked(&pc.c)?, stacked(&pc.d)?);
-    let e = Mx::column(&pc.e.concat());
-    let h = Mx::column(&pc.h.concat());
-    let ny = pc.c[0].rows;
-    // (L, l0) for the inline weights; the lifted form has them already.
-    let inline_lift;
-    let distances = match &lift {
-        Some(l) => l,
-        None => {
-            inline_lift = Lift::of(pc, false);
-            &inline_lift
-        }
-    };
-    let (rho_l, rho_0) = distances.constants::<Mx>()?;
-    // sum_i w_i v_i for v stacked as [v_1; ..; v_s] (one piece: v itself), the weights lifted
-    // (`lifted` holds them), from the lifted distances (`lifted` holds rho) or, inline, from x.
-    let blend = |v: Mx, rows: usize, x: &Mx, lifted: &Mx| -> Result<Mx> {
-        if s == 1 {
-            return Ok(v);
-        }
-        let w = match &lift {
-            Some(l) if l.weights => lifted.clone(),
-            Some(_) => softmax_mx(lifted, pc.sharpness)?,
-            None => softmax_mx(&(rho_l.mtimes(x)? + &rho_0), pc.sharpness)?,
-        };
-        Ok(v.reshape(rows, s)?.mtimes(&w)?)
-    };
-    let rhs = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
-        blend(a.mtimes(x)? + b.mtimes(u)? + &e, nx, x, rho)
-    };
-    let out = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
-        blend(cm.mtimes(x)? + dm.mtimes(u)? + &h, ny, x, rho)
-    };
-    let op = model.nominal();
-    let sx_scale = state_scale(&op.x);
-    let sym = collocation_symbolic::<Mx>(
-        nx,
-        n,
-        ts,
-        degree,
-        (&sx_scale, &u_scale),
-        lift.as_ref(),
-        rhs,
-        out,
-        |rho| softmax_mx(rho, pc.sharpness),
-    )?;
-    Ok(collocation_horizon(
-        HorizonExpr::Mx(sym),
-        sx_scale,
-        u_scale,
-        (u_lo, u_hi),
-        state_lower_bounds(&op.x, bounded),
-        lift,
-        n,
-        degree,
-    ))
-}
-
-/// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u, v) and
-/// y = g(x, u, v) in the expression type `E`: w blocks [u~_k, P_k1..P_kd] (inputs scaled by
-/// `u_scale`), each collocation point P = [Z~, V] its state scaled by `state_scale` and, with a
-/// `lift`, V = sharpness * rho, the lifted relative distances, constrained to
-/// rho = L Z + l0, followed with lifted weights by W = softmax(rho) (`softmax`); v is W when
-/// the weights are lifted, rho otherwise, empty without a lift. p = x_0 (v at x_0 computed
-/// from it), x_{k+1} = Z_kd; g: the scaled collocation residuals of every point, then the lift
-/// residuals sharpness * (rho - L Z - l0) and W - softmax(rho), interval by interval.
-#[allow(clippy::too_many_arguments)]
-fn collocation_symbolic<E: Expr>(
-    nx: usize,
-    n: usize,
-    ts: f64,
-    degree: usize,
-    (state_scale, u_scale): (&[f64], &[f64]),
-    lift: Option<&Lift>,
-    f: impl Fn(&E, &E, &E) -> Result<E>,
-    g: impl Fn(&E, &E, &E) -> Result<E>,
-    softmax: impl Fn(&E) -> Result<E>,
-) -> Result<Symbolic<E>> {
-    let nu = u_scale.len();
-    let nl = lift.map_or(0, Lift::len);
-    let pieces = lift.map_or(0, Lift::pieces);
-    let weights = lift.is_some_and(|l| l.weights);
-    let point = nx + nl;
-    let block = nu + degree * point;
-    let inv: Vec<f64> = state_scale.iter().map(|v| 1.0 / v).collect();
-    let w = E::sym("w", n * block, 1)?;
-    let p = E::sym("x0", nx, 1)?;
-    let c = derivative_matrix(degree);
-    let scale_col = E::column(state_scale);
-    let inv_col = E::column(&inv);
-    let usc = E::column(u_scale);
-    let consts = lift.map(Lift::constants::<E>).transpose()?;
-    let sharpness = lift.map_or(1.0, |l| l.sharpness);
-    // rho as an expression of a state (the initial state, a parameter).
-    let rho_of = |x: &E| -> Result<E> {
-        match &consts {
-            Some((l, l0)) => Ok(l.mtimes(x)? + l0.clone()),
-            None => Ok(E::zeros(0, 1)?),
-        }
-    };
-    let mut u = Vec::with_capacity(n);
-    let mut y = Vec::with_capacity(n + 1);
-    let mut res = Vec::with_capacity(n * degree * 2);
-    let mut xk = p.clone();
-    let mut rk = if weights {
-        softmax(&rho_of(&p)?)?
-    } else {
-        rho_of(&p)?
-    };
-    for k in 0..n {
-        let base = k * block;
-        let uk = w.rows_range(base..base + nu)? * usc.clone();
-        y.push(g(&xk, &uk, &rk)?);
-        let mut z = Vec::with_capacity(degree);
-        let mut rho = Vec::with_capacity(degree);
-        let mut v = Vec::with_capacity(degree);
-        for j in 0..degree {
-            let at = base + nu + j * point;
-            z.push(w.rows_range(at..at + nx)? * scale_col.clone());
-            if nl == 0 {
-                rho.push(E::zeros(0, 1)?);
-            } else {
-                rho.push(w.rows_range(at + nx..at + nx + pieces)? / sharpness);
-            }
-            v.push(if weights {
-                w.rows_range(at + nx + pieces..at + point)?
-            } else {
-                rho[j].clone()
-            });
-        }
-        let mut dynamics = Vec::with_capacity(degree);
-        for j in 0..degree {
-            let mut lhs = xk.clone() * c[0][j];
-            for r in 1..=degree {
-                lhs = lhs + z[r - 1].clone() * c[r][j];
-            }
-            dynamics.push((lhs - f(&z[j], &uk, &v[j])? * ts) * inv_col.clone());
-        }
-        res.extend(dynamics);
-        if let Some((l, l0)) = &consts {
-            for j in 0..degree {
-                res.push((rho[j].clone() - l.mtimes(&z[j])? - l0.clone()) * sharpness);
-            }
-            if weights {
-                for j in 0..degree {
-                    res.push(v[j].clone() - softmax(&rho[j])?);
-                }
-            }
-        }
-        xk = z[degree - 1].clone();
-        rk = v[degree - 1].clone();
-        u.push(uk);
-    }
-    y.push(g(&xk, &u[n - 1], &rk)?);
-    let g = E::vertcat(&res)?;
-    Ok(Symbolic { w, p, u, y, g })
-}
-
-/// `u_bounds` (scaled), states above `x_lower` (physical; scaled here).
-fn collocation_horizon(
-    expr: HorizonExpr,
-    state_scale: Vec<f64>,
-    u_scale: Vec<f64>,
-    (u_lo, u_hi): (&[f64], &[f64]),
-    x_lower: Vec<f64>,
-    lift: Option<Lift>,
-    n: usize,
-    degree: usize,
-) -> Horizon {
-    let (nx, nu) = (state_scale.len(), u_scale.len());
-    let nl = lift.as_ref().map_or(0, Lift::len);
-    let block = nu + degree * (nx + nl);
-    let (mut lbw, mut ubw) = (Vec::with_capacity(n * block), Vec::with_capacity(n * block));
-    for _ in 0..n {
-        lbw.extend(u_lo);
-        ubw.extend(u_hi);
-        for _ in 0..degree {
-            lbw.extend(&x_lower);
-            ubw.extend(vec![f64::INFINITY; nx]);
-            lbw.extend(vec![f64::NEG_INFINITY; nl]);
-            ubw.extend(vec![f64::INFINITY; nl]);
-        }
-    }
-    let (ng, ny) = match &expr {
-        HorizonExpr::Sx(s) => (s.g.rows(), s.y[0].rows()),
-        HorizonExpr::Mx(s) => (s.g.rows(), s.y[0].rows()),
-    };
-    Horizon {
-        nw: n * block,
-        ng,
-        ny,
-        expr,
-        lbw,
-        ubw,
-        block,
-        n,
-        u_scale,
-        state_scale,
-        states_per_block: degree * (nx + nl),
-        np: nx,
-        affine: false,
-        lift,
-        nn_lift: None,
     }
 }

@@ -5,6 +5,8 @@
 //! Model names: `tpwl-S`, `pod-tpwl-S` (S linearisation points), `subspace`, `nn` (= `nn-swish`),
 //! `nn-sigmoid`, `nn-swish`. Orders follow the study: POD 15 (alkylation) / 47 (BSM1), subspace
 //! 2 / 48.
+pub mod estimator;
+pub mod kalman;
 pub mod linalg;
 pub mod linearize;
 pub mod nn;
@@ -175,6 +177,34 @@ impl Surrogate {
             Surrogate::PodTpwl(m) => Some(m.basis.order()),
             Surrogate::Subspace(m) => Some(m.model.lti.order()),
             Surrogate::Nn(_) => None,
+        }
+    }
+
+    /// The model's estimator: the full state (TPWL), the POD projection (POD-TPWL), the
+    /// steady-state Kalman filter (subspace) or the past window (NN; before the start the plant
+    /// is taken to have been at rest with input `u0` and output `y0`).
+    pub fn estimator(&self, u0: &[f64], y0: &[f64]) -> Result<Box<dyn estimator::Estimator>> {
+        Ok(match self {
+            Surrogate::Tpwl(_) => Box::new(estimator::FullState),
+            Surrogate::PodTpwl(m) => Box::new(m.basis.clone()),
+            Surrogate::Subspace(m) => Box::new(kalman::SteadyKalmanFilter::new(&m.model)?),
+            Surrogate::Nn(m) => Box::new(estimator::PastWindow::new(
+                m.model.window.n_past,
+                u0.to_vec(),
+                y0.to_vec(),
+            )),
+        })
+    }
+
+    /// The initial guess of the model's state for the state `x_s` of the plant (the first, cold
+    /// solve): x_s itself (TPWL), its POD projection, the LTI model's origin (its nominal
+    /// steady state), nothing for the NN.
+    pub fn state_guess(&self, x_s: &[f64]) -> Vec<f64> {
+        match self {
+            Surrogate::Tpwl(_) => x_s.to_vec(),
+            Surrogate::PodTpwl(m) => m.basis.project(x_s),
+            Surrogate::Subspace(m) => vec![0.0; m.model.lti.order()],
+            Surrogate::Nn(_) => vec![],
         }
     }
 

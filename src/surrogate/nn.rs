@@ -18,7 +18,7 @@ use casadi_ffi::Expr;
 use models::Scalar;
 use serde::{Deserialize, Serialize};
 
-use super::linalg::Matrix;
+use super::linalg::{self, Mat};
 use crate::data::rng::Stream;
 
 /// Hidden-layer activation.
@@ -126,10 +126,11 @@ pub struct TrainOptions {
     pub holdout: f64,
 }
 
-/// A dense layer: z = W x + b (W row-major, out x in).
+/// A dense layer: z = W x + b (W out x in; serialised as its rows).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Layer {
-    pub w: Matrix,
+    #[serde(with = "linalg::rows")]
+    pub w: Mat,
     pub b: Vec<f64>,
 }
 
@@ -177,18 +178,32 @@ fn minmax(rows: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
     (lo, hi)
 }
 
-/// Forward pass of one scaled sample, keeping pre-activations (for backprop).
-fn forward_cache(layers: &[Layer], act: Activation, x: &[f64]) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+/// Each layer's weights row by row (W^T in column-major order), so the training loops read
+/// contiguous rows.
+fn weight_rows(layers: &[Layer]) -> Vec<Vec<f64>> {
+    layers
+        .iter()
+        .map(|l| l.w.transpose().as_slice().to_vec())
+        .collect()
+}
+
+/// Forward pass of one scaled sample, keeping pre-activations (for backprop); `w_rows` from
+/// [`weight_rows`].
+fn forward_cache(
+    layers: &[Layer],
+    w_rows: &[Vec<f64>],
+    act: Activation,
+    x: &[f64],
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let mut acts = vec![x.to_vec()];
     let mut pre = Vec::with_capacity(layers.len());
     for (li, layer) in layers.iter().enumerate() {
         let a = acts.last().expect("input");
-        let z: Vec<f64> = (0..layer.w.rows)
+        let cols = layer.w.ncols();
+        let z: Vec<f64> = (0..layer.w.nrows())
             .map(|o| {
                 layer.b[o]
-                    + layer
-                        .w
-                        .row(o)
+                    + w_rows[li][o * cols..(o + 1) * cols]
                         .iter()
                         .zip(a)
                         .map(|(w, v)| w * v)
@@ -257,7 +272,7 @@ impl NnPredictor {
                 // Xavier/Glorot uniform initialisation.
                 let lim = (6.0 / (w[0] + w[1]) as f64).sqrt();
                 Layer {
-                    w: Matrix::from_fn(w[1], w[0], |_, _| 0.0),
+                    w: Mat::from_fn(w[1], w[0], |_, _| 0.0),
                     b: vec![0.0; w[1]],
                 }
                 .with_weights(|| (2.0 * rng.uniform() - 1.0) * lim)
@@ -266,16 +281,17 @@ impl NnPredictor {
         // Adam state.
         let mut m: Vec<(Vec<f64>, Vec<f64>)> = layers
             .iter()
-            .map(|l| (vec![0.0; l.w.data.len()], vec![0.0; l.b.len()]))
+            .map(|l| (vec![0.0; l.w.len()], vec![0.0; l.b.len()]))
             .collect();
         let mut v = m.clone();
         let (b1, b2, eps): (f64, f64, f64) = (0.9, 0.999, 1e-8);
         let mut step = 0i32;
         let loss = |layers: &[Layer], range: std::ops::Range<usize>| -> f64 {
+            let w_rows = weight_rows(layers);
             let n = range.len().max(1) as f64;
             range
                 .map(|s| {
-                    let (_, acts) = forward_cache(layers, opts.activation, &xs[s]);
+                    let (_, acts) = forward_cache(layers, &w_rows, opts.activation, &xs[s]);
                     let out = acts.last().expect("output");
                     out.iter()
                         .zip(&ts[s])
@@ -299,10 +315,11 @@ impl NnPredictor {
             for batch in order.chunks(opts.batch.max(1)) {
                 let mut gw: Vec<(Vec<f64>, Vec<f64>)> = layers
                     .iter()
-                    .map(|l| (vec![0.0; l.w.data.len()], vec![0.0; l.b.len()]))
+                    .map(|l| (vec![0.0; l.w.len()], vec![0.0; l.b.len()]))
                     .collect();
+                let w_rows = weight_rows(&layers);
                 for &s in batch {
-                    let (pre, acts) = forward_cache(&layers, opts.activation, &xs[s]);
+                    let (pre, acts) = forward_cache(&layers, &w_rows, opts.activation, &xs[s]);
                     let nl = layers.len();
                     let out = &acts[nl];
                     let scale = 2.0 / (out.len() as f64 * batch.len() as f64);
@@ -315,22 +332,25 @@ impl NnPredictor {
                         let a_in = &acts[li];
                         let layer = &layers[li];
                         let (gwl, gbl) = &mut gw[li];
-                        for o in 0..layer.w.rows {
+                        // gwl row by row, like w_rows.
+                        let cols = layer.w.ncols();
+                        for o in 0..layer.w.nrows() {
                             let d = delta[o];
                             if d != 0.0 {
                                 gbl[o] += d;
-                                let row = &mut gwl[o * layer.w.cols..(o + 1) * layer.w.cols];
+                                let row = &mut gwl[o * cols..(o + 1) * cols];
                                 for (g, a) in row.iter_mut().zip(a_in) {
                                     *g += d * a;
                                 }
                             }
                         }
                         if li > 0 {
-                            let mut next = vec![0.0; layer.w.cols];
-                            for o in 0..layer.w.rows {
+                            let mut next = vec![0.0; layer.w.ncols()];
+                            for o in 0..layer.w.nrows() {
                                 let d = delta[o];
                                 if d != 0.0 {
-                                    for (nv, w) in next.iter_mut().zip(layer.w.row(o)) {
+                                    let w_row = &w_rows[li][o * cols..(o + 1) * cols];
+                                    for (nv, w) in next.iter_mut().zip(w_row) {
                                         *nv += d * w;
                                     }
                                 }
@@ -355,7 +375,13 @@ impl NnPredictor {
                     };
                     let (mw, mb) = &mut m[li];
                     let (vw, vb) = &mut v[li];
-                    update(&mut layers[li].w.data, gwl, mw, vw);
+                    // The gradient in W's (column-major) layout, as the Adam state.
+                    let rows = layers[li].w.nrows();
+                    let cols = layers[li].w.ncols();
+                    let g_cols: Vec<f64> = (0..rows * cols)
+                        .map(|z| gwl[(z % rows) * cols + z / rows])
+                        .collect();
+                    update(layers[li].w.as_mut_slice(), &g_cols, mw, vw);
                     update(&mut layers[li].b, gbl, mb, vb);
                 }
             }
@@ -394,7 +420,12 @@ impl NnPredictor {
         let x: Vec<f64> = (0..features.len())
             .map(|j| to_unit(features[j], self.in_min[j], self.in_max[j]))
             .collect();
-        let (_, acts) = forward_cache(&self.layers, self.activation, &x);
+        let (_, acts) = forward_cache(
+            &self.layers,
+            &weight_rows(&self.layers),
+            self.activation,
+            &x,
+        );
         let out = acts.last().expect("output");
         (0..out.len())
             .map(|j| self.unscale_out(j, out[j]))
@@ -440,7 +471,7 @@ impl NnPredictor {
         }
         let mut a = (features.clone() - E::column(&self.in_min)) * E::column(&k) + E::column(&m);
         for (li, layer) in self.layers.iter().enumerate() {
-            let w = E::from_dense(layer.w.rows, layer.w.cols, &layer.w.col_major())?;
+            let w = E::from_dense(layer.w.nrows(), layer.w.ncols(), layer.w.as_slice())?;
             let z = w.mtimes(&a)? + E::column(&layer.b);
             a = if li + 1 < self.layers.len() {
                 self.activation.expr(&z)
@@ -553,8 +584,11 @@ impl NnPredictor {
 
 impl Layer {
     fn with_weights(mut self, mut draw: impl FnMut() -> f64) -> Self {
-        for v in self.w.data.iter_mut() {
-            *v = draw();
+        // Drawn row by row.
+        for i in 0..self.w.nrows() {
+            for j in 0..self.w.ncols() {
+                self.w[(i, j)] = draw();
+            }
         }
         self
     }
