@@ -78,9 +78,12 @@ fn sixty_minutes_from_steady_state_stay_put() {
                 .fold(0.0, f64::max),
         );
     }
+    eprintln!("60 min hold: max relative deviation {worst:e}");
+    // Spec §7: an independent LSODA run (rtol 1e-10) stays within 5.1e-11 of x_s over 60 min;
+    // ours runs at rtol 1e-10 too, so its own error budget adds up to 1e-10.
     assert!(
-        worst < 1e-8,
-        "max relative deviation over 60 min: {worst:e}"
+        worst < 5.1e-11 + 1e-10,
+        "max relative deviation over 60 min: {worst:e} (spec: 5.1e-11)"
     );
 }
 
@@ -106,8 +109,11 @@ fn init_point_converges_to_steady_state() {
         .zip(&xs)
         .map(|(a, b)| rel(*a, *b))
         .fold(0.0, f64::max);
+    eprintln!("InitPoint after 1 h: max relative deviation {worst:e}");
+    // The spec prints 3.0e-7 (two digits: +-0.05e-7); our rtol 1e-9 and the spec run's
+    // integrator each add at most about 1e-9 relative to the states.
     assert!(
-        worst < 6e-7 && worst > 5e-8,
+        (worst - 3.0e-7).abs() <= 0.05e-7 + 2e-9,
         "max relative deviation after 1 h: {worst:e} (spec: 3.0e-7)"
     );
 }

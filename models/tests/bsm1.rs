@@ -32,71 +32,118 @@ fn open_loop_200_days_matches_iwa_reference() {
     let u = plant.nominal().u;
     let y = plant.output_f64(&x, &u, &CONSTANT_INFLUENT).unwrap();
 
-    // Effluent (15-digit MATLAB values at 200 d): within 1e-4 relative (spec §12.8 allows 1e-6).
+    // Tolerances (bsm1.md §11-§12.8): the effluent and settler TSS are 15-digit MATLAB values
+    // at 200 d, which the independent simulation matches to 7.1e-9 and 8e-12; a test can
+    // honestly assert 1e-6 (the simulator's rtol = atol = 1e-6 sets our transient's accuracy).
+    let mut worst_effluent: f64 = 0.0;
     let eff = Bsm1::effluent(&x);
     for (c, name) in asm1::NAMES.iter().enumerate() {
         let want = r["effluent"][*name].as_f64().unwrap();
         let e = rel(eff[c], want);
+        worst_effluent = worst_effluent.max(e);
         assert!(
-            e < 1e-4,
+            e < 1e-6,
             "effluent {name}: {} vs {want} (rel {e:e})",
             eff[c]
         );
     }
-    assert!(rel(y[18], r["effluent"]["TSS"].as_f64().unwrap()) < 1e-4);
-    // Settler TSS profile.
+    let e = rel(y[18], r["effluent"]["TSS"].as_f64().unwrap());
+    worst_effluent = worst_effluent.max(e);
+    assert!(e < 1e-6, "effluent TSS rel {e:e}");
+    // Settler TSS profile (15 digits).
     let tss = vec_f64(&r["settler_TSS_top_to_bottom"]);
+    let mut worst_settler: f64 = 0.0;
     for i in 0..10 {
         let e = rel(y[18 + i], tss[i]);
+        worst_settler = worst_settler.max(e);
         assert!(
-            e < 1e-4,
+            e < 1e-6,
             "settler layer {}: {} vs {} (rel {e:e})",
             i + 1,
             y[18 + i],
             tss[i]
         );
     }
-    // Every reactor state (5-digit reference; rounding alone gives up to 3.6e-5).
+    // Every reactor state: 5-significant-digit reference, whose rounding alone is up to 3.6e-5
+    // (bsm1.md §11): 5e-5, the figure §12.8 gives. The reactor TSS have 8 digits (the
+    // independent simulation: <= 2.3e-8): 1e-6 as for the effluent.
+    let (mut worst_reactor, mut worst_reactor_tss): (f64, f64) = (0.0, 0.0);
     for k in 1..=5 {
         let rk = &r["reactors"][format!("R{k}")];
         for (c, name) in asm1::NAMES.iter().enumerate() {
             let want = rk[*name].as_f64().unwrap();
             let got = x[Bsm1::reactor_index(k, c)];
             let e = rel(got, want);
-            assert!(e < 1e-4, "reactor {k} {name}: {got} vs {want} (rel {e:e})");
+            worst_reactor = worst_reactor.max(e);
+            assert!(e < 5e-5, "reactor {k} {name}: {got} vs {want} (rel {e:e})");
         }
         let e = rel(y[13 + k - 1], rk["TSS"].as_f64().unwrap());
-        assert!(e < 1e-4, "reactor {k} TSS rel {e:e}");
+        worst_reactor_tss = worst_reactor_tss.max(e);
+        assert!(e < 1e-6, "reactor {k} TSS rel {e:e}");
     }
+    eprintln!(
+        "max relative difference: effluent {worst_effluent:.1e}, settler TSS {worst_settler:.1e}, \
+         reactors {worst_reactor:.1e}, reactor TSS {worst_reactor_tss:.1e}"
+    );
 
-    // Performance indices at the steady state (BSM1 2008 formulas; bsm1.md §9, SIM values).
+    // Performance indices at the steady state (BSM1 2008 formulas; bsm1.md §9).
     let p = Performance::evaluate(&[Sample {
         t: 0.0,
         y: &y,
         u: &u,
         qe: CONSTANT_INFLUENT[13] - QW,
     }]);
-    for (name, got, want) in [
-        ("EQ", p.eq, 5254.3),
-        ("AE", p.ae, 3341.39),
-        ("PE", p.pe, 388.17),
-        ("ME", p.me, 240.0),
-        ("SP", p.sp, 2461.7),
-        ("OCI", p.oci, 16278.0),
+    // The published values (bsm1.md §9, SIM) are printed to the digits shown: each must hold
+    // to half a unit of its last digit.
+    for (name, got, want, half_unit) in [
+        ("EQ", p.eq, 5254.3, 0.05),
+        ("AE", p.ae, 3341.39, 0.005),
+        ("PE", p.pe, 388.17, 0.005),
+        ("ME", p.me, 240.0, 0.05),
+        ("SP", p.sp, 2461.7, 0.05),
+        ("OCI", p.oci, 16278.0, 0.5),
     ] {
-        assert!(rel(got, want) < 1e-3, "{name} = {got}, reference {want}");
+        assert!(
+            (got - want).abs() <= half_unit,
+            "{name} = {got}, reference {want} +- {half_unit}"
+        );
     }
-    // Tighter against the independent simulation's values.
+    // Against the independent values to many digits (bsm1.json,
+    // steady_state_performance_indices_independent_check). AE, PE and ME depend on the inputs
+    // only and equal bsm2-python's evaluation_ss.csv exactly: 1e-12 (rounding). EQ and SP
+    // depend on the simulated effluent and underflow: 1e-6, as the concentrations; OCI too.
     let ind = &d["steady_state_performance_indices_independent_check"];
-    assert!(
-        rel(
+    let value = |key: &str| ind[key].as_f64().unwrap_or_else(|| panic!("{key}"));
+    let mut worst_index: f64 = 0.0;
+    for (name, got, key, tol) in [
+        (
+            "AE",
+            p.ae,
+            "AE_kWh_per_d (BSM1 2008: SO_sat/1800*sum V KLa)",
+            1e-12,
+        ),
+        ("PE", p.pe, "PE_kWh_per_d (0.004Qa+0.008Qr+0.05Qw)", 1e-12),
+        ("ME", p.me, "ME_kWh_per_d", 1e-12),
+        (
+            "EQ",
             p.eq,
-            ind["EQ_kgPU_per_d (B: SS2 COD1 NKj30 NO10 BOD5_2)"]
-                .as_f64()
-                .unwrap()
-        ) < 1e-5
-    );
-    assert!(rel(p.oci, ind["OCI (AE+PE+5SP+3EC+ME, EC=0)"].as_f64().unwrap()) < 1e-5);
+            "EQ_kgPU_per_d (B: SS2 COD1 NKj30 NO10 BOD5_2)",
+            1e-6,
+        ),
+        (
+            "SP",
+            p.sp,
+            "SP_kg_per_d (= TSS_u*Qw/1000 at steady state)",
+            1e-6,
+        ),
+        ("OCI", p.oci, "OCI (AE+PE+5SP+3EC+ME, EC=0)", 1e-6),
+    ] {
+        let want = value(key);
+        let e = rel(got, want);
+        worst_index = worst_index.max(e);
+        assert!(e < tol, "{name} = {got}, independent {want} (rel {e:e})");
+    }
+    eprintln!("max relative difference of the indices: {worst_index:.1e}");
 }
 
 #[test]

@@ -25,18 +25,32 @@ fn open_loop_error(res: &PlantResult, model: &str) -> Option<f64> {
         .map(|r| r.error)
 }
 
-/// Spearman rank correlation of paired values (NaN-free input).
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    fn ranks(v: &[f64]) -> Vec<f64> {
-        let mut idx: Vec<usize> = (0..v.len()).collect();
-        idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
-        let mut r = vec![0.0; v.len()];
-        for (rank, &i) in idx.iter().enumerate() {
-            r[i] = rank as f64;
+/// Ranks 0..n-1 of `v` in ascending order; tied values share the average of the ranks they
+/// occupy (e.g. [1, 2, 2, 3] -> [0, 1.5, 1.5, 3]).
+fn average_ranks(v: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..v.len()).collect();
+    idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+    let mut r = vec![0.0; v.len()];
+    let mut start = 0;
+    while start < idx.len() {
+        let mut end = start + 1;
+        while end < idx.len() && v[idx[end]] == v[idx[start]] {
+            end += 1;
         }
-        r
+        // Positions start..end hold one tied value: each gets their mean, (start + end - 1) / 2.
+        let mean = (start + end - 1) as f64 / 2.0;
+        for &i in &idx[start..end] {
+            r[i] = mean;
+        }
+        start = end;
     }
-    let (ra, rb) = (ranks(a), ranks(b));
+    r
+}
+
+/// Spearman rank correlation of paired values (NaN-free input): the Pearson correlation of
+/// their average ranks, so ties are handled; 0 when either side is constant.
+fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let (ra, rb) = (average_ranks(a), average_ranks(b));
     let n = a.len() as f64;
     let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
     let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
@@ -345,4 +359,251 @@ pub fn verdicts(results: &[PlantResult]) -> Vec<Verdict> {
         });
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::OpenLoopRow;
+
+    fn run(plant: &str, model: &str, ctrl: &str, secs: f64, iters: f64, obj: f64) -> RunRow {
+        RunRow {
+            plant: plant.into(),
+            model: model.into(),
+            controller: ctrl.into(),
+            order: None,
+            steps: 3,
+            mean_solve_seconds: secs,
+            median_solve_seconds: secs,
+            max_solve_seconds: secs,
+            mean_iterations: iters,
+            objective: obj,
+            failures: 0,
+            build_seconds: 0.0,
+            wall_seconds: 0.0,
+            paper_seconds: None,
+            paper_objective: None,
+            final_offset: None,
+            error: None,
+        }
+    }
+
+    fn open(model: &str, error: f64) -> OpenLoopRow {
+        OpenLoopRow {
+            model: model.into(),
+            order: None,
+            error,
+            paper: None,
+            fit_seconds: 0.0,
+            predict_seconds: 0.0,
+        }
+    }
+
+    fn plant(name: &str, open_loop: Vec<OpenLoopRow>, runs: Vec<RunRow>) -> PlantResult {
+        PlantResult {
+            plant: name.into(),
+            steps: 3,
+            open_loop,
+            runs,
+            data_specs: vec![],
+            steady_state_u: vec![],
+            steady_state_y0: 0.0,
+            wall_seconds: 0.0,
+        }
+    }
+
+    fn verdict_of(v: &[Verdict], number: &str) -> String {
+        v.iter()
+            .find(|x| x.conclusion.starts_with(number))
+            .unwrap_or_else(|| panic!("no verdict {number}"))
+            .verdict
+            .clone()
+    }
+
+    /// Hand computation: ranks of [1, 2, 2, 3] are [0, 1.5, 1.5, 3]; three equal values share
+    /// rank 1 = (0 + 1 + 2) / 3.
+    #[test]
+    fn ties_share_the_average_rank() {
+        assert_eq!(
+            average_ranks(&[1.0, 2.0, 2.0, 3.0]),
+            vec![0.0, 1.5, 1.5, 3.0]
+        );
+        assert_eq!(average_ranks(&[5.0, 5.0, 5.0]), vec![1.0, 1.0, 1.0]);
+        assert_eq!(average_ranks(&[3.0, 1.0, 2.0]), vec![2.0, 0.0, 1.0]);
+    }
+
+    /// Without ties: rho = 1 - 6 sum d^2 / (n (n^2 - 1)); for ranks (0,1,2,3) vs (1,0,3,2),
+    /// sum d^2 = 4, rho = 1 - 24/60 = 0.6. With ties (hand computation of the Pearson
+    /// correlation of average ranks): a = [1, 2, 2, 3] -> [0, 1.5, 1.5, 3], b = [1, 2, 3, 4]
+    /// -> [0, 1, 2, 3]: cov = 4.5, var_a = 4.5, var_b = 5, rho = 4.5 / sqrt(22.5) = 0.9487.
+    /// Ranking ties by position instead gives [0, 1, 2, 3] and rho = 1.
+    #[test]
+    fn spearman_matches_hand_computations() {
+        let rho = spearman(&[1.0, 2.0, 3.0, 4.0], &[2.0, 1.0, 4.0, 3.0]);
+        assert!((rho - 0.6).abs() < 1e-12, "{rho}");
+        let rho = spearman(&[1.0, 2.0, 2.0, 3.0], &[1.0, 2.0, 3.0, 4.0]);
+        assert!((rho - 4.5 / 22.5f64.sqrt()).abs() < 1e-12, "{rho}");
+        let rho = spearman(&[1.0, 2.0, 3.0], &[30.0, 20.0, 10.0]);
+        assert!((rho + 1.0).abs() < 1e-12, "{rho}");
+        // A constant side has no ranking: 0, not NaN.
+        assert_eq!(spearman(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]), 0.0);
+    }
+
+    /// Conclusion 1: a surrogate row no faster than the original confirms it; all faster refutes.
+    #[test]
+    fn conclusion_1_follows_the_solve_times() {
+        let slow = plant(
+            "alkylation",
+            vec![],
+            vec![
+                run("alkylation", "original", "mpc", 0.10, 10.0, 0.0),
+                run("alkylation", "tpwl-3", "mpc", 0.20, 30.0, 0.0),
+                run("alkylation", "nn", "mpc", 0.05, 5.0, 0.0),
+            ],
+        );
+        let v = verdicts(&[slow]);
+        assert_eq!(verdict_of(&v, "1."), "confirmed");
+        assert!(
+            v[0].why.starts_with("1 of 2 surrogate rows"),
+            "{}",
+            v[0].why
+        );
+        assert!(
+            v[0].why.contains("1 of them need more iterations"),
+            "{}",
+            v[0].why
+        );
+        let fast = plant(
+            "alkylation",
+            vec![],
+            vec![
+                run("alkylation", "original", "mpc", 0.10, 10.0, 0.0),
+                run("alkylation", "tpwl-3", "mpc", 0.05, 30.0, 0.0),
+            ],
+        );
+        assert_eq!(verdict_of(&verdicts(&[fast]), "1."), "refuted");
+    }
+
+    /// Conclusion 2 from the open-loop errors of both plants.
+    #[test]
+    fn conclusion_2_compares_the_plants() {
+        let with = |a3: f64, a5: f64, b1: f64, b5: f64| {
+            let a = plant(
+                "alkylation",
+                vec![open("pod-tpwl-3", a3), open("pod-tpwl-5", a5)],
+                vec![],
+            );
+            let b = plant(
+                "bsm1",
+                vec![open("pod-tpwl-1", b1), open("pod-tpwl-5", b5)],
+                vec![],
+            );
+            verdict_of(&verdicts(&[a, b]), "2.")
+        };
+        assert_eq!(with(0.02, 0.01, 0.1, 0.2), "confirmed");
+        assert_eq!(with(0.02, 0.01, 0.2, 0.1), "refuted");
+        assert_eq!(with(0.01, 0.02, 0.2, 0.1), "inverted");
+        // Equal errors do not count as helping (strictly smaller is required).
+        assert_eq!(with(0.01, 0.01, 0.1, 0.1), "refuted");
+        let alone = plant("alkylation", vec![], vec![]);
+        assert_eq!(verdict_of(&verdicts(&[alone]), "2."), "not tested");
+    }
+
+    /// Conclusion 4 with tied open-loop errors: errors [0.1, 0.2, 0.2, 0.4] against losses
+    /// [1, 3, 2, 4]: average ranks [0, 1.5, 1.5, 3] vs [0, 2, 1, 3], rho = 4.5 / sqrt(22.5)
+    /// = 0.9487 > 0.3 (confirmed). Reversed losses give -0.9487 (not supported).
+    #[test]
+    fn conclusion_4_ranks_with_ties() {
+        let table = |losses: [f64; 4]| {
+            let models = ["tpwl-3", "tpwl-5", "pod-tpwl-3", "nn"];
+            let errors = [0.1, 0.2, 0.2, 0.4];
+            let mut runs = vec![run("alkylation", "original", "empc", 0.1, 10.0, -100.0)];
+            for (m, l) in models.iter().zip(losses) {
+                runs.push(run("alkylation", m, "empc", 0.1, 10.0, -100.0 + l));
+            }
+            let open_loop = models.iter().zip(errors).map(|(m, e)| open(m, e)).collect();
+            verdicts(&[plant("alkylation", open_loop, runs)])
+        };
+        let v = table([1.0, 3.0, 2.0, 4.0]);
+        assert_eq!(verdict_of(&v, "4."), "confirmed");
+        assert!(
+            v[3].why.contains("= 0.95 over 4 surrogates"),
+            "{}",
+            v[3].why
+        );
+        let v = table([4.0, 2.0, 3.0, 1.0]);
+        assert_eq!(verdict_of(&v, "4."), "not supported");
+        assert!(
+            v[3].why.contains("= -0.95 over 4 surrogates"),
+            "{}",
+            v[3].why
+        );
+    }
+
+    /// Conclusion 3: a surrogate's final offset over 10x the original's supports it.
+    #[test]
+    fn conclusion_3_compares_offsets() {
+        let with = |orig: f64, sur: f64| {
+            let mut o = run("alkylation", "original", "mpc", 0.1, 10.0, 0.0);
+            o.final_offset = Some(orig);
+            let mut s = run("alkylation", "subspace", "mpc", 0.1, 10.0, 0.0);
+            s.final_offset = Some(sur);
+            verdict_of(&verdicts(&[plant("alkylation", vec![], vec![o, s])]), "3.")
+        };
+        assert_eq!(with(1e-4, 2e-3), "confirmed");
+        assert_eq!(
+            with(1e-4, 1e-3),
+            "not supported",
+            "exactly 10x is not over 10x"
+        );
+        assert_eq!(verdict_of(&verdicts(&[]), "3."), "not tested");
+    }
+
+    /// Conclusion 6: NN iterations above the median of the other models (ties at the median
+    /// do not count) or NN failures.
+    #[test]
+    fn conclusion_6_uses_the_median() {
+        let with = |nn_iters: f64, nn_failures: usize| {
+            let mut nn = run("alkylation", "nn", "mpc", 0.1, nn_iters, 0.0);
+            nn.failures = nn_failures;
+            let runs = vec![
+                run("alkylation", "original", "mpc", 0.1, 10.0, 0.0),
+                run("alkylation", "tpwl-3", "mpc", 0.1, 20.0, 0.0),
+                run("alkylation", "subspace", "mpc", 0.1, 40.0, 0.0),
+                nn,
+            ];
+            let open_loop = vec![open("nn", 0.01), open("tpwl-3", 0.02)];
+            verdicts(&[plant("alkylation", open_loop, runs)])
+        };
+        // Median of 10, 20, 40 is 20.
+        assert_eq!(verdict_of(&with(21.0, 0), "6."), "confirmed");
+        assert_eq!(verdict_of(&with(20.0, 0), "6."), "refuted");
+        assert_eq!(verdict_of(&with(5.0, 1), "6."), "confirmed");
+        let v = with(5.0, 0);
+        assert!(
+            v[5].why.contains("median open-loop error on 1 of 1"),
+            "{}",
+            v[5].why
+        );
+    }
+    /// Conclusion 5 between the first and last POD-TPWL model of the plant (alkylation:
+    /// pod-tpwl-3 and pod-tpwl-5).
+    #[test]
+    fn conclusion_5_compares_first_and_last_pod() {
+        let with = |secs5: f64, obj5: f64| {
+            let runs = vec![
+                run("alkylation", "pod-tpwl-3", "mpc", 0.1, 10.0, 5.0),
+                run("alkylation", "pod-tpwl-5", "mpc", secs5, 10.0, obj5),
+            ];
+            verdict_of(&verdicts(&[plant("alkylation", vec![], runs)]), "5.")
+        };
+        assert_eq!(with(0.2, 5.0), "confirmed", "slower, equal objective");
+        assert_eq!(with(0.2, 4.0), "partly confirmed", "slower and better");
+        assert_eq!(with(0.05, 4.0), "refuted", "faster and better");
+        assert_eq!(
+            with(0.1, 5.0),
+            "partly confirmed",
+            "equal time is not growth"
+        );
+    }
 }

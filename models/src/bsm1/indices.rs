@@ -158,3 +158,119 @@ impl Performance {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bsm1::{out, NY};
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs()
+    }
+
+    /// Outputs with only the settler's top and bottom layers and the reactor TSS set: the
+    /// effluent composition is zero, so eq = 2 TSS_top Qe / 1000 (the B_SS term alone).
+    fn outputs(top: f64, bottom: f64, reactor_tss: f64) -> Vec<f64> {
+        let mut y = vec![0.0; NY];
+        y[out::SETTLER_TSS] = top;
+        y[out::SETTLER_TSS + 9] = bottom;
+        for k in 0..5 {
+            y[out::REACTOR_TSS + k] = reactor_tss;
+        }
+        y
+    }
+
+    /// Three samples at t = 0, 1, 3 d (unequal intervals, so each interval's weight matters),
+    /// KLa5 = 84, 84, 10 (ME's switch flips in the second interval), Qa = 55338, 30000, 92230,
+    /// Qe = 18000, 18000, 20000, TSS_top = 12, 14, 10, TSS_bottom = 6000, 6400, 7000, reactor
+    /// TSS 3000, 3000, 3100. Hand computation, trapezoid over T = 3 d:
+    /// - AE: ae(k) = 8/1800 (2*1333*240 + 1333 k) = 3341.38667, 3341.38667, 2902.97778;
+    ///   (3341.38667 + (3341.38667 + 2902.97778)) / 3 = 8/1800 (3*639840 + 1333*178) / 3 = 3195.25037
+    /// - PE: 0.004 Qa + 0.008*18446 + 0.05*385 = 388.17, 286.818, 535.738;
+    ///   (337.494 + 822.556) / 3 = 386.68333
+    /// - ME: 240 (reactors 1, 2 at KLa 0) + 159.96 when KLa5 < 20: 240, 240, 399.96;
+    ///   (240 + 639.96) / 3 = 293.32
+    /// - SP: TSS_u Qw / 1000 = 2310, 2464, 2695 -> (2387 + 5159) / 3 = 2515.33333, plus the
+    ///   sludge-mass change (100 * 5999 m^3 + (7010 - 6012) * 1500 m^2 * 0.4 m) / 1000 =
+    ///   1198.7 kg over 3 d = 399.56667: SP = 2914.9
+    /// - EQ: 2 TSS_top Qe / 1000 = 432, 504, 400 -> (468 + 904) / 3 = 457.33333
+    /// - OCI = AE + PE + 5 SP + ME = 18449.75370
+    #[test]
+    fn run_averages_match_hand_computed_integrals() {
+        let ys = [
+            outputs(12.0, 6000.0, 3000.0),
+            outputs(14.0, 6400.0, 3000.0),
+            outputs(10.0, 7000.0, 3100.0),
+        ];
+        let us = [[84.0, 55338.0], [84.0, 30000.0], [10.0, 92230.0]];
+        let (ts, qe) = ([0.0, 1.0, 3.0], [18000.0, 18000.0, 20000.0]);
+        let samples: Vec<Sample<'_>> = (0..3)
+            .map(|i| Sample {
+                t: ts[i],
+                y: &ys[i],
+                u: &us[i],
+                qe: qe[i],
+            })
+            .collect();
+        let p = Performance::evaluate(&samples);
+        assert_eq!(p.period, 3.0);
+        for (name, got, want) in [
+            (
+                "AE",
+                p.ae,
+                8.0 / 1800.0 * (3.0 * 639840.0 + 1333.0 * 178.0) / 3.0,
+            ),
+            ("PE", p.pe, 386.683_333_333_333_4),
+            ("ME", p.me, 293.32),
+            ("SP", p.sp, 2914.9),
+            ("SP (terms)", p.sp, 7546.0 / 3.0 + 1198.7 / 3.0),
+            ("EQ", p.eq, 1372.0 / 3.0),
+            ("OCI", p.oci, 18_449.753_703_703_7),
+        ] {
+            assert!(rel(got, want) < 1e-13, "{name} = {got}, hand value {want}");
+        }
+        // The same series without the sludge-mass change would give SP = 2515.33 (a wrong
+        // sign or a missing term is 16 % off).
+        assert!(rel(p.sp - 1198.7 / 3.0, 7546.0 / 3.0) < 1e-13);
+    }
+
+    /// A single sample is the instantaneous rate (steady state, no mass term, period 0).
+    #[test]
+    fn one_sample_gives_the_rates() {
+        let y = outputs(12.0, 6000.0, 3000.0);
+        let u = [84.0, 55338.0];
+        let p = Performance::evaluate(&[Sample {
+            t: 5.0,
+            y: &y,
+            u: &u,
+            qe: 18000.0,
+        }]);
+        assert_eq!(p.period, 0.0);
+        assert!(rel(p.sp, 2310.0) < 1e-14, "{}", p.sp);
+        assert!(rel(p.eq, 432.0) < 1e-14, "{}", p.eq);
+        assert!(rel(p.pe, 388.17) < 1e-14, "{}", p.pe);
+    }
+
+    /// The smooth ME switch, w = (1 - tanh((KLa5 - 20) / 1)) / 2 on reactor 5's 159.96 kWh/d:
+    /// 319.98 at KLa5 = 20, 240 + 159.96 (1 - tanh 1) / 2 = 259.06770 at 21 and 380.89230 at 19;
+    /// beyond +-20 1/d from the switch it equals the exact indicator to 1e-12.
+    #[test]
+    fn smooth_me_switch_matches_hand_values() {
+        for (k, want) in [
+            (20.0, 319.98),
+            (21.0, 259.067_699_406_657_9),
+            (19.0, 380.892_300_593_342),
+        ] {
+            let got = me_rate(&k, true);
+            assert!(rel(got, want) < 1e-13, "ME({k}) = {got}, hand value {want}");
+        }
+        for k in [0.0, 5.0, 19.99, 20.0, 40.0, 84.0, 240.0] {
+            let exact = me_rate(&k, false);
+            let want = if k < 20.0 { 399.96 } else { 240.0 };
+            assert!(rel(exact, want) < 1e-14, "exact ME({k}) = {exact}");
+            if (k - 20.0f64).abs() >= 20.0 {
+                assert!((me_rate(&k, true) - exact).abs() < 1e-12, "ME({k})");
+            }
+        }
+    }
+}
