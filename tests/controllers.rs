@@ -188,6 +188,31 @@ fn floor_resolves_the_last_step_at_its_optimum() {
     );
 }
 
+/// Applied inputs of two closed loops of the same NLP from different starting points, step by
+/// step: IPOPT stops at a scaled KKT error below tol = 1e-8, and on these (locally unique)
+/// optima that moves the first input by far less than 1e-6 of its range (inputs are scaled to
+/// [-1, 1]); the largest difference is printed.
+fn assert_same_inputs(
+    what: &str,
+    a: &closed_loop::ClosedLoopResult,
+    b: &closed_loop::ClosedLoopResult,
+) {
+    assert_eq!(a.steps.len(), b.steps.len());
+    let mut worst: f64 = 0.0;
+    for (k, (x, y)) in a.steps.iter().zip(&b.steps).enumerate() {
+        assert_eq!(x.u.len(), y.u.len());
+        for (p, q) in x.u.iter().zip(&y.u) {
+            let d = (p - q).abs();
+            worst = worst.max(d);
+            assert!(d < 1e-6, "{what}, step {k}: inputs {:?} vs {:?}", x.u, y.u);
+        }
+    }
+    eprintln!(
+        "{what}: max |u_a - u_b| over {} steps = {worst:.1e}",
+        a.steps.len()
+    );
+}
+
 #[test]
 fn warm_start_cuts_iterations() {
     let plant = Alkylation;
@@ -196,17 +221,67 @@ fn warm_start_cuts_iterations() {
     let mut cold_setup = setup(&plant, &dist, "empc", 4, 15);
     cold_setup.options.warm_start = false;
     let cold = closed_loop::run(cold_setup, |_, _, _| {}).unwrap();
+    assert_eq!(warm.failures + cold.failures, 0);
     let warm_iters: i64 = warm.steps[1..].iter().map(|s| s.outcome.iterations).sum();
     let cold_iters: i64 = cold.steps[1..].iter().map(|s| s.outcome.iterations).sum();
     assert!(
         warm_iters < cold_iters,
         "steps 2-4: warm-started {warm_iters} iterations, cold {cold_iters}"
     );
-    // Both reach the same closed loop (to the NLP tolerance).
-    assert!(
-        (warm.accumulated_objective - cold.accumulated_objective).abs()
-            < 1e-3 * cold.accumulated_objective.abs()
+    // Both reach the same closed loop: the same applied input at every step.
+    assert_same_inputs("EMPC warm vs cold", &warm, &cold);
+}
+
+/// `--warm primal` (warm_start with warm_duals off): steps after the first start from the
+/// shifted primal solution with IPOPT's default dual initialisation and the cold solver's
+/// options. Checked on the exported step-1 instance (its x0 is the shift of step 0's
+/// solution, it carries no multipliers and no warm-start options) and on the applied inputs,
+/// which must equal a cold closed loop's.
+#[test]
+fn warm_primal_starts_from_the_shifted_primal_only() {
+    use mpc_compare::nlp::horizon::Horizon;
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let dir = tempfile::tempdir().unwrap();
+    let primal = |export_at: usize| {
+        let mut s = setup(&plant, &dist, "empc", 3, 5);
+        s.options.warm_duals = false;
+        s.export = Some((dir.path().join(format!("at{export_at}")), export_at));
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let (first, second) = (primal(0), primal(1));
+    assert_same_inputs("EMPC warm primal, two runs", &first, &second);
+    let s = setup(&plant, &dist, "empc", 1, 5);
+    let h = Horizon::build(&s.model, 5, s.ts, s.options.degree, &plant.input_bounds()).unwrap();
+    let read = |p: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let numbers = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let sol0 = numbers(&read(dir.path().join("at0/step0.result.json"))["x"]);
+    let inst1 = read(dir.path().join("at1/step1.json"));
+    let x0 = numbers(&inst1["x0"]);
+    assert_eq!(
+        &x0[..h.nw],
+        &h.shift(&sol0[..h.nw])[..],
+        "x0 = shifted plan"
     );
+    assert!(
+        inst1["lam_x0"].is_null() && inst1["lam_g0"].is_null(),
+        "no duals"
+    );
+    let options = inst1["options"].to_string();
+    assert!(!options.contains("warm_start_init_point"), "{options}");
+    let mut cold = setup(&plant, &dist, "empc", 3, 5);
+    cold.options.warm_start = false;
+    let cold = closed_loop::run(cold, |_, _, _| {}).unwrap();
+    assert_eq!(first.failures + cold.failures + first.retries, 0);
+    assert_same_inputs("EMPC warm primal vs cold", &first, &cold);
 }
 
 #[test]
@@ -225,6 +300,93 @@ fn forced_solver_failures_apply_the_fallback_and_the_run_continues() {
     // The first fallback holds the steady-state input (no previous plan).
     let ss = study::steady_state("alkylation").unwrap();
     assert_eq!(res.steps[0].u, ss.u);
+}
+
+/// A failure after a successful step applies the shifted plan: step 0 (cold) succeeds, every
+/// warm solve and its retry hit a CPU-time limit of 1e-9 s (set on warm solves only), so step
+/// 1 applies the second input block of step 0's solution and step 2 (whose warm start is the
+/// shifted plan kept after the failure) the third.
+#[test]
+fn failure_after_a_solved_step_applies_the_shifted_plan() {
+    use mpc_compare::nlp::horizon::Horizon;
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = setup(&plant, &dist, "mpc", 3, 5);
+    s.options.ipopt_warm.insert("ipopt.max_cpu_time", 1e-9);
+    s.export = Some((dir.path().to_path_buf(), 0));
+    let h = Horizon::build(&s.model, 5, s.ts, s.options.degree, &plant.input_bounds()).unwrap();
+    let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+    assert!(res.steps[0].outcome.status.is_success() && !res.steps[0].outcome.fallback);
+    assert_eq!(res.failures, 2);
+    let plan: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("step0.result.json")).unwrap(),
+    )
+    .unwrap();
+    let x: Vec<f64> = plan["x"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let nu = h.u_scale.len();
+    assert_eq!(nu, 7);
+    // Block k of the plan starts at k * block with the scaled input u~_k = u_k / u_scale.
+    let block_input =
+        |k: usize| -> Vec<f64> { (0..nu).map(|j| x[k * h.block + j] * h.u_scale[j]).collect() };
+    assert_eq!(res.steps[0].u, block_input(0));
+    for k in 1..3 {
+        let st = &res.steps[k];
+        assert!(st.outcome.fallback, "step {k}");
+        assert_eq!(
+            st.outcome.status.as_str(),
+            "Maximum_CpuTime_Exceeded",
+            "step {k}"
+        );
+        assert_eq!(
+            st.outcome.retried_after.as_ref().map(|s| s.as_str()),
+            Some("Maximum_CpuTime_Exceeded".to_string()),
+            "step {k}: the warm solve failed and so did its retry"
+        );
+        assert_eq!(st.u, block_input(k), "step {k} applies plan block {k}");
+        assert_ne!(st.u, res.steps[k - 1].u, "step {k}: not a held input");
+    }
+}
+
+/// The shifts of the warm start on a known vector w_i = i: the primal shift drops block 0 and
+/// repeats block n-1 (so entry i of the first n-1 blocks becomes i + block, the last block and
+/// the tail after n blocks keep their values); the multiplier shift does the same on a head of
+/// n blocks and leaves a head that is not a multiple of n unchanged.
+#[test]
+fn warm_start_shifts_move_whole_blocks() {
+    use mpc_compare::nlp::controller::shift_multipliers;
+    use mpc_compare::nlp::horizon::Horizon;
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let s = setup(&plant, &dist, "mpc", 1, 3);
+    let h = Horizon::build(&s.model, 3, s.ts, 3, &plant.input_bounds()).unwrap();
+    // Collocation blocks [u~_k (7), three collocation states (3 x 25)].
+    assert_eq!((h.n, h.block), (3, 7 + 3 * 25));
+    let w: Vec<f64> = (0..h.nw).map(|i| i as f64).collect();
+    let shifted = h.shift(&w);
+    assert_eq!(shifted.len(), h.nw);
+    for (i, v) in shifted.iter().enumerate() {
+        let want = if i < (h.n - 1) * h.block {
+            i + h.block
+        } else {
+            i
+        };
+        assert_eq!(*v, want as f64, "entry {i}");
+    }
+    // Multipliers: 3 blocks of 4 in a head of 12, then 3 trailing entries.
+    let lam: Vec<f64> = (0..15).map(|i| i as f64).collect();
+    let want: Vec<f64> = [4, 5, 6, 7, 8, 9, 10, 11, 8, 9, 10, 11, 12, 13, 14]
+        .iter()
+        .map(|&v| v as f64)
+        .collect();
+    assert_eq!(shift_multipliers(&lam, 12, 3), want);
+    assert_eq!(shift_multipliers(&lam, 13, 3), lam, "13 is not 3 blocks");
+    assert_eq!(shift_multipliers(&lam, 0, 3), lam);
 }
 
 /// A warm solve that fails (here: an iteration limit of 1 on warm solves only) is re-solved
@@ -252,8 +414,9 @@ fn failed_warm_solves_are_retried() {
 
 /// Regression: the first three closed-loop steps of tracking and economic MPC (horizon 5) with
 /// the original model and three surrogates (pod-tpwl-3, subspace, nn; fitted on the study's
-/// training data) against tests/data/regression_alkylation.json (generated by this code;
-/// regenerate deliberately with MPC_COMPARE_BLESS=1 after an intended change).
+/// training data) against tests/data/regression_alkylation.json (generated by this code and
+/// checked independently, see tests/data/SOURCES.md; regenerate deliberately with
+/// MPC_COMPARE_BLESS=1 after an intended change).
 #[test]
 fn closed_loop_steps_match_stored_reference() {
     let plant = Alkylation;
@@ -274,9 +437,23 @@ fn closed_loop_steps_match_stored_reference() {
             got.insert(format!("{model}/{ctrl}"), serde_json::json!({ "u": u, "objective": obj, "accumulated": res.accumulated_objective }));
         }
     }
-    if std::env::var("MPC_COMPARE_BLESS").is_ok() {
+    // Blessing takes an explicit MPC_COMPARE_BLESS=1 (any other value checks), never passes
+    // (the blessed run prints what it wrote and fails, so it cannot be mistaken for a check),
+    // and is refused under CI. See tests/data/SOURCES.md for the independent check a blessed
+    // file must pass.
+    let bless = std::env::var("MPC_COMPARE_BLESS").ok();
+    if bless.as_deref() == Some("1") {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "MPC_COMPARE_BLESS=1 refused: CI is set; bless locally and commit the file"
+        );
         std::fs::write(&path, serde_json::to_string_pretty(&got).unwrap()).unwrap();
-        return;
+        panic!(
+            "blessed: wrote {} ({} closed loops); check it independently (tests/data/SOURCES.md) \
+             and rerun without MPC_COMPARE_BLESS",
+            path.display(),
+            got.len()
+        );
     }
     let want: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();

@@ -1,5 +1,4 @@
 //! Cross-checks of the TPWL/POD family: two routes that must agree.
-use casadi_ffi::{Expr, Sx};
 use models::{Alkylation, DynPlant, PlantFunctions};
 use mpc_compare::data::{DataSet, DataSpec};
 use mpc_compare::surrogate::linearize::Linearizer;
@@ -107,12 +106,142 @@ fn pod_with_full_order_reproduces_tpwl() {
         let yx = tpwl.output_f64(x, u, &[]).unwrap();
         assert!((yz[0] - yx[0]).abs() <= 1e-9 * yx[0].abs());
     }
-    // Weights are symbolic-smooth: the Hessian of the weighted model exists (CasADi builds it).
-    let z = Sx::sym("z", 25, 1).unwrap();
-    let u = Sx::sym("u", 7, 1).unwrap();
-    let f = pod.rhs_sx(&z, &u, &Sx::zeros(0, 1).unwrap()).unwrap();
-    let h = f.at(0).unwrap().hessian(&z).unwrap();
-    assert_eq!(h.dims().0, 25);
+}
+
+/// The TPWL weights along straight paths x(s) = x_a + s (x_b - x_a), s in [0, 1], between the
+/// linearisation points: they sum to 1 (1e-14), lie in [0, 1], the nearest point dominates at
+/// each end, and they are continuous with bounded derivatives. The relative distances rho_j
+/// are affine in x (module docs), so d rho_j / ds = d_j is constant and the softmax gives
+/// dw_i/ds = -c w_i (d_i - sum_k w_k d_k), |dw_i/ds| <= c (max d - min d) with
+/// c = BETA / spacing; every difference quotient on a 400-interval grid must respect it, and
+/// the central difference must equal the formula (1e-6 relative to the bound).
+#[test]
+fn tpwl_weights_are_a_smooth_partition_of_unity() {
+    use mpc_compare::surrogate::tpwl::BETA;
+    let data = short_data();
+    let tpwl = Tpwl::fit(&Alkylation, &data, 3).unwrap();
+    let c = BETA / tpwl.spacing;
+    let n = 400;
+    for (a, b) in [(0, 1), (1, 2), (0, 2)] {
+        let (xa, xb) = (&tpwl.points[a].x, &tpwl.points[b].x);
+        let at = |s: f64| -> Vec<f64> { (0..25).map(|k| xa[k] + s * (xb[k] - xa[k])).collect() };
+        let d: Vec<f64> = {
+            let (r0, r1) = (
+                tpwl.relative_deltas::<f64>(&at(0.0)),
+                tpwl.relative_deltas::<f64>(&at(1.0)),
+            );
+            r0.iter().zip(&r1).map(|(p, q)| q - p).collect()
+        };
+        let spread =
+            d.iter().fold(f64::MIN, |m, v| m.max(*v)) - d.iter().fold(f64::MAX, |m, v| m.min(*v));
+        let bound = c * spread;
+        let h = 1.0 / n as f64;
+        let mut prev: Option<Vec<f64>> = None;
+        for step in 0..=n {
+            let s = step as f64 * h;
+            let w = tpwl.weights::<f64>(&at(s));
+            assert_eq!(w.len(), 3);
+            let sum: f64 = w.iter().sum();
+            assert!(
+                (sum - 1.0).abs() < 1e-14,
+                "path {a}-{b}, s = {s}: sum {sum}"
+            );
+            assert!(
+                w.iter().all(|v| (0.0..=1.0).contains(v)),
+                "path {a}-{b}, s = {s}: {w:?}"
+            );
+            if let Some(p) = &prev {
+                for i in 0..3 {
+                    let q = (w[i] - p[i]).abs() / h;
+                    assert!(
+                        q <= bound * (1.0 + 1e-9),
+                        "path {a}-{b}, s = {s}: |dw_{i}/ds| >= {q} > {bound}"
+                    );
+                }
+            }
+            // The derivative formula against a central difference.
+            if step > 0 && step < n {
+                let (wm, wp) = (
+                    tpwl.weights::<f64>(&at(s - 1e-6)),
+                    tpwl.weights::<f64>(&at(s + 1e-6)),
+                );
+                let mean: f64 = (0..3).map(|k| w[k] * d[k]).sum();
+                for i in 0..3 {
+                    let fd = (wp[i] - wm[i]) / 2e-6;
+                    let exact = -c * w[i] * (d[i] - mean);
+                    assert!(
+                        (fd - exact).abs() <= 1e-6 * bound.max(1.0),
+                        "path {a}-{b}, s = {s}, w_{i}: {fd} vs {exact}"
+                    );
+                }
+            }
+            prev = Some(w);
+        }
+        let (w0, w1) = (tpwl.weights::<f64>(xa), tpwl.weights::<f64>(xb));
+        assert!(w0[a] > 0.5 && w1[b] > 0.5, "path {a}-{b}: {w0:?} {w1:?}");
+    }
+}
+
+/// POD with a truncated basis (k = 3 of 25) on the short training set: the basis is
+/// orthonormal (U^T U = I to 1e-12), the singular values are sorted, the squared
+/// reconstruction error of the scaled snapshots equals the discarded energy
+/// sum_{i>k} sigma_i^2 (Eckart-Young; 1e-9 of the total energy), and the energy-based order
+/// is the smallest k whose leading singular values hold the asked fraction.
+#[test]
+fn truncated_pod_discards_exactly_the_trailing_energy() {
+    use mpc_compare::surrogate::pod::PodBasis;
+    let data = short_data();
+    let tpwl = Tpwl::fit(&Alkylation, &data, 1).unwrap();
+    let (x_ref, scale) = (&tpwl.x_nominal, &tpwl.scale);
+    let k = 3;
+    let basis = PodBasis::fit(&data, x_ref, scale, PodOrder::Fixed(k)).unwrap();
+    assert_eq!(basis.order(), k);
+    // project(lift(z)) = U^T S^-1 (S U z) = U^T U z: column j of U^T U from the unit vector e_j.
+    for j in 0..k {
+        let mut e = vec![0.0; k];
+        e[j] = 1.0;
+        let col = basis.project(&basis.lift(&e));
+        for (i, dot) in col.iter().enumerate() {
+            let want = if i == j { 1.0 } else { 0.0 };
+            assert!((dot - want).abs() < 1e-12, "U^T U [{i}][{j}] = {dot}");
+        }
+    }
+    let sv = &basis.singular_values;
+    assert_eq!(sv.len(), 25);
+    assert!(sv.windows(2).all(|p| p[0] >= p[1]), "{sv:?}");
+    let energy: Vec<f64> = sv.iter().map(|v| v * v).collect();
+    let total: f64 = energy.iter().sum();
+    let discarded: f64 = energy[k..].iter().sum();
+    assert!(
+        discarded > 1e-6 * total,
+        "k = {k} must discard something: {sv:?}"
+    );
+    let mut error = 0.0;
+    for x in &data.x {
+        let back = basis.lift(&basis.project(x));
+        error += (0..25)
+            .map(|i| ((x[i] - back[i]) / scale[i]).powi(2))
+            .sum::<f64>();
+    }
+    assert!(
+        (error - discarded).abs() <= 1e-9 * total,
+        "reconstruction error {error} vs discarded energy {discarded} (total {total})"
+    );
+    // Energy order: fractions just above and at the cumulative energy of the first j values.
+    let cumulative = |j: usize| energy[..j].iter().sum::<f64>() / total;
+    for j in 1..5 {
+        let just_above = cumulative(j) + 0.5 * (cumulative(j + 1) - cumulative(j));
+        let b = PodBasis::fit(&data, x_ref, scale, PodOrder::Energy(just_above)).unwrap();
+        assert_eq!(b.order(), j + 1, "fraction {just_above}");
+        let b = PodBasis::fit(
+            &data,
+            x_ref,
+            scale,
+            PodOrder::Energy(cumulative(j) * (1.0 - 1e-12)),
+        )
+        .unwrap();
+        assert_eq!(b.order(), j, "fraction {}", cumulative(j));
+    }
 }
 
 #[test]

@@ -408,18 +408,9 @@ impl Controller {
         Ok(outcome)
     }
 
-    /// Shift the block-structured head (length `head`) of a multiplier vector; the rest
-    /// (slack bounds, output constraints) is kept as is.
+    /// [`shift_multipliers`] with this controller's horizon length.
     fn shift_multipliers(&self, lam: &[f64], head: usize) -> Vec<f64> {
-        let n = self.horizon.n;
-        if head == 0 || !head.is_multiple_of(n) {
-            return lam.to_vec();
-        }
-        let b = head / n;
-        let mut out = lam[b..head].to_vec();
-        out.extend_from_slice(&lam[head - b..head]);
-        out.extend_from_slice(&lam[head..]);
-        out
+        shift_multipliers(lam, head, self.horizon.n)
     }
 
     /// The last step's NLP solved again by the warm solver from that step's own primal and
@@ -489,6 +480,21 @@ impl Controller {
             }
         }
     }
+}
+
+/// Shift the block-structured head (length `head`, `n` blocks) of a multiplier vector by one
+/// block (drop block 0, repeat the last); the rest (slack bounds, output constraints) is kept
+/// as is. A head that is empty or not a multiple of `n` is returned unchanged.
+#[doc(hidden)]
+pub fn shift_multipliers(lam: &[f64], head: usize, n: usize) -> Vec<f64> {
+    if head == 0 || !head.is_multiple_of(n) {
+        return lam.to_vec();
+    }
+    let b = head / n;
+    let mut out = lam[b..head].to_vec();
+    out.extend_from_slice(&lam[head - b..head]);
+    out.extend_from_slice(&lam[head..]);
+    out
 }
 
 /// IPOPT's `jac_c_constant`, `jac_d_constant` and `hessian_constant` where they hold by
