@@ -21,10 +21,13 @@ if [ "$started" -ne "$finished" ]; then
     exit 1
 fi
 echo "ci: all $finished test binaries reported a result"
-# Every cross-check (four NLP routes, simulator, identification) in its short form:
+# The NLP cross-checks (four routes) in their short form (the simulator and identification
+# cross-checks are test binaries, run above):
 bash scripts/crosscheck.sh --short --out target/ci-crosscheck
 # The README's main command in its quick form (output under target/ so the tree stays clean),
-# checked for every table and figure, and the BSM1 reference simulation:
+# checked for every table and figure and for its numbers against stored values, and the BSM1
+# reference simulation checked against tests/data/bsm1.json:
 cargo run --release -- reproduce --quick --out target/ci-reproduce
 python3 scripts/check_reproduce.py target/ci-reproduce
 cargo run --release -- simulate --plant bsm1 --days 200 --out target/ci-bsm1.json
+python3 scripts/check_bsm1_simulation.py target/ci-bsm1.json

@@ -7,8 +7,9 @@
 #         (nlp-solve --backend ipopt-debian) and CasADi's Python interface
 #         (scripts/crosscheck_casadi.py) -- and compared by `mpc-compare crosscheck`
 #         (objective 1e-8 relative, solution 1e-6, same status).
-#   Simulator: our TR-BDF2 against CasADi's CVODES on both plants (1e-6 relative).
-#   Identification: subspace ID against nfoursid, POD against numpy's SVD.
+#   Simulator (our TR-BDF2 against CasADi's CVODES) and identification (subspace ID against
+#   nfoursid, POD against numpy's SVD): the test binaries tests/simulator_crosscheck.rs and
+#   tests/ident_crosscheck.rs, run by `cargo test`, not repeated here.
 #
 # Usage: scripts/crosscheck.sh [--short] [--out DIR]
 #   --short   original models only, short horizons (what CI runs; about a minute)
@@ -101,22 +102,10 @@ for spec in "${cases[@]}"; do
   compare "$case" "$out/$case/in-loop.json" "$out/$case/ipopt-debian.json" "$mode"
 done
 
-echo "== simulator and identification cross-checks"
-if cargo test --release --quiet --test simulator_crosscheck --test ident_crosscheck -- \
-     --nocapture > "$out/sim-ident.log" 2>&1; then
-  verdict=agree
-else
-  verdict=FAILED
-  failures=$((failures + 1))
-fi
-{
-  echo
-  echo "| cross-check | figure | verdict |"
-  echo "|---|---|---|"
-  grep -E "max relative difference|max \|difference\||max difference" "$out/sim-ident.log" \
-    | sed -E 's/^\.+//; s/max \|difference\|/max abs difference/' \
-    | sed -E 's/^(.*): (max .*)$/| \1 | \2 | '"$verdict"' |/'
-} >> "$summary"
+# The simulator (TR-BDF2 vs CVODES) and identification (subspace ID vs nfoursid, POD vs numpy)
+# cross-checks are the test binaries simulator_crosscheck and ident_crosscheck, which
+# `cargo test` (and so CI) already runs: `cargo test --release --test simulator_crosscheck
+# --test ident_crosscheck -- --nocapture` prints their figures.
 
 cat "$summary"
 if [ "$failures" -gt 0 ]; then
