@@ -7,6 +7,7 @@ Checks: each table as Markdown (header + one row per model), CSV (same column co
 line) and JSON (columns/rows); each figure as SVG (parses as XML, has a polyline per series)
 and PNG (signature); report.md names every conclusion and embeds every figure; manifest.json
 lists the versions and the seeds; every closed-loop row completed (no "error:" cells).
+Numbers (manifest.json) against stored values, each with its tolerance and source (NUMBERS).
 Exit code 1 with one line per problem.
 """
 import csv
@@ -21,6 +22,55 @@ MODELS = {
 }
 VARS = {"alkylation": ["cc4", "uq5"], "bsm1": ["xs1", "qa", "kla5", "eq"]}
 problems = []
+
+# Numbers of the quick reproduction (`reproduce --quick`: 4 closed-loop steps on alkylation,
+# the study's horizon 15) checked against stored values: (plant, what, stored, tolerance, source).
+NUMBERS = [
+    # The economic steady state: the spec's independent optimum u* = (1, 1, 1, -1, -0.8624, 1, 1)
+    # (shared/models/alkylation.md §6, printed to 4 decimals: +-5e-5, plus IPOPT's tol 1e-8).
+    ("alkylation", "steady_state_u", [1.0, 1.0, 1.0, -1.0, -0.8624, 1.0, 1.0], 5e-5 + 1e-8,
+     "alkylation.md §6"),
+    # The original model's accumulated objectives over the 4 quick steps, measured 2026-12-17 with
+    # `mpc-compare solve --plant alkylation --model original --controller {mpc,empc} --steps 4`
+    # (casadi backend, the same code path as the reproduction) and checked independently with
+    # `--backend ipopt-debian` (Debian's Ipopt 3.11.9): MPC 9549.077382498 (2.9e-10 relative),
+    # EMPC -314.194767160 (1.7e-7 relative), same iterations. Tolerance 1e-6 relative, the
+    # regression test's (tests/controllers.rs::closed_loop_steps_match_stored_reference).
+    ("alkylation", "original/mpc objective", 9549.077379730084, 1e-6, "solve, casadi vs ipopt-debian"),
+    ("alkylation", "original/empc objective", -314.19482052832245, 1e-6, "solve, casadi vs ipopt-debian"),
+]
+
+
+def check_numbers(manifest):
+    """The NUMBERS against a quick reproduction's manifest."""
+    if not manifest.get("quick"):
+        print("check_reproduce: not a --quick reproduction; stored numbers are for the quick lengths, skipped")
+        return
+    plants = {p["plant"]: p for p in manifest["plants"]}
+    for plant, what, want, tol, source in NUMBERS:
+        p = plants.get(plant)
+        if p is None:
+            continue
+        if what == "steady_state_u":
+            got = p["steady_state_u"]
+            if len(got) != len(want) or any(abs(a - b) > tol for a, b in zip(got, want)):
+                bad(f"{plant} {what} = {got}, stored {want} +- {tol:g} ({source})")
+            continue
+        run, _ = what.split(" ")
+        model, ctrl = run.split("/")
+        rows = [r for r in p["runs"] if r["model"] == model and r["controller"] == ctrl]
+        if len(rows) != 1:
+            bad(f"{plant} {run}: {len(rows)} rows in manifest.json")
+            continue
+        r = rows[0]
+        if r.get("error") or r["failures"] != 0 or r["steps"] != 4:
+            bad(f"{plant} {run}: {r['steps']} steps, {r['failures']} failures, error {r.get('error')}")
+            continue
+        e = abs(r["objective"] - want) / max(abs(want), 1.0)
+        if not e <= tol:
+            bad(f"{plant} {what} = {r['objective']!r}, stored {want!r} (relative {e:.1e} > {tol:g}; {source})")
+        else:
+            print(f"check_reproduce: {plant} {what} {r['objective']:.6f} matches the stored value (relative {e:.1e})")
 
 
 def bad(msg):
@@ -109,6 +159,7 @@ def main():
         for p in m["plants"]:
             if not p["data"] or any("seed" not in s for s in p["data"]):
                 bad(f"manifest.json: seeds missing for {p['plant']}")
+        check_numbers(m)
     except Exception as e:  # noqa: BLE001
         bad(f"manifest.json: {e}")
     for msg in problems:

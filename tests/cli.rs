@@ -221,12 +221,47 @@ fn alkylation_open_loop_meets_paper_errors() {
     )
     .unwrap();
     let rows = doc["rows"].as_array().unwrap();
-    for (row, paper) in rows.iter().zip([0.008, 0.002, 0.005]) {
-        let ours: f64 = row[2].as_str().unwrap().parse().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r[0].as_str().unwrap()).collect();
+    assert_eq!(names, ["tpwl-3", "pod-tpwl-5", "subspace"]);
+    // The table rounds to 4 decimals; the unrounded errors come from the library on the same
+    // cached data and surrogates, and the table must show exactly their rounding.
+    let plant = models::Alkylation;
+    let nod = models::simulate::ConstantDisturbance(vec![]);
+    let data = |validation| {
+        let spec = mpc_compare::data::DataSpec::study(&plant, validation).unwrap();
+        mpc_compare::pipeline::ensure_data(&plant, &nod, &spec, dir.path(), false, |_, _| {})
+            .unwrap()
+            .0
+    };
+    let (train, val) = (data(false), data(true));
+    let elsewhere = tempfile::tempdir().unwrap();
+    let list: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+    let (_, exact) = mpc_compare::pipeline::open_loop_study(
+        &plant,
+        &train,
+        &val,
+        &list,
+        dir.path(),
+        elsewhere.path(),
+        false,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(exact.len(), 3);
+    // Paper NRMSE (STUDY.md, open-loop table): TPWL-3 0.008, POD-TPWL-5 0.002, subspace 0.005.
+    for ((row, e), paper) in rows.iter().zip(&exact).zip([0.008, 0.002, 0.005]) {
+        assert_eq!(row[0].as_str().unwrap(), e.model);
+        assert_eq!(
+            row[2].as_str().unwrap(),
+            format!("{:.4}", e.error),
+            "{}",
+            e.model
+        );
         assert!(
-            ours <= paper,
-            "{} NRMSE {ours} above the paper's {paper}",
-            row[0]
+            e.error <= paper,
+            "{} NRMSE {} above the paper's {paper}",
+            e.model,
+            e.error
         );
     }
     for ext in ["md", "csv", "svg", "png"] {
@@ -393,9 +428,31 @@ fn bench_measures_a_row_against_casadi_python() {
     )
     .unwrap();
     assert_eq!(py["repeats"].as_u64(), Some(3));
-    assert!(row["median_seconds"].as_f64().unwrap() > 0.0);
-    let share = row["function_share"].as_f64().unwrap();
-    assert!((0.0..=1.0).contains(&share), "{share}");
+    let secs = |k: &str| row[k].as_f64().unwrap_or_else(|| panic!("{k}: {row}"));
+    assert!(
+        0.0 < secs("min_seconds")
+            && secs("min_seconds") <= secs("median_seconds")
+            && secs("median_seconds") <= secs("max_seconds"),
+        "{row}"
+    );
+    // Function evaluations are a part of the solve time, neither none of it nor all of it.
+    let share = secs("function_share");
+    assert!(share > 0.0 && share < 1.0, "{share}");
+    // CasADi-Python solves the exported step-0 NLP from the same start with the same options
+    // and the same Ipopt 3.14 build: the same iterations as our in-loop step 0.
+    let ours: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            dir.path()
+                .join("nlp/alkylation-subspace-empc/step0.result.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        row["baseline_iterations"].as_i64(),
+        ours["iterations"].as_i64(),
+        "{row}"
+    );
     // Unknown baseline: one line, non-zero exit.
     let (code, _, err) = run(&[
         "bench",

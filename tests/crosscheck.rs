@@ -6,8 +6,13 @@
 use std::path::Path;
 use std::process::Command;
 
-use casadi_ffi::{ipopt_quiet_options, Expr, Nlp, NlpInput, NlpSolver, Sx};
+use casadi_ffi::{ipopt_quiet_options, Nlp, NlpSolver};
 use mpc_compare::crosscheck::{export_instance, load_result, nlp_function, result_from_solution};
+
+/// HS071, shared with casadi-ffi's NLP tests.
+#[path = "../casadi-ffi/tests/common/mod.rs"]
+mod hs071_problem;
+use hs071_problem::{hs071, F_STAR};
 
 fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_mpc-compare"));
@@ -99,15 +104,7 @@ fn check_four_ways(dir: &Path, instance: &Path, ours: &Path) {
 #[test]
 fn hs071_agrees_across_backends() {
     let dir = tempfile::tempdir().unwrap();
-    let x = Sx::sym("x", 4, 1).unwrap();
-    let p = Sx::sym("p", 0, 1).unwrap();
-    let e = x.elements().unwrap();
-    let f = &e[0] * &e[3] * (&e[0] + &e[1] + &e[2]) + &e[2];
-    let g = Sx::vertcat(&[
-        &e[0] * &e[1] * &e[2] * &e[3],
-        e[0].sq() + e[1].sq() + e[2].sq() + e[3].sq(),
-    ])
-    .unwrap();
+    let (x, p, f, g, input) = hs071();
     let opts = ipopt_quiet_options().set("ipopt.tol", 1e-10);
     let solver = NlpSolver::new(
         "hs071",
@@ -121,19 +118,9 @@ fn hs071_agrees_across_backends() {
         &opts,
     )
     .unwrap();
-    let input = NlpInput {
-        x0: vec![1.0, 5.0, 5.0, 1.0],
-        p: vec![],
-        lbx: vec![1.0; 4],
-        ubx: vec![5.0; 4],
-        lbg: vec![25.0, 40.0],
-        ubg: vec![f64::INFINITY, 40.0],
-        lam_x0: None,
-        lam_g0: None,
-    };
     let sol = solver.solve(&input).unwrap();
-    // HS071's published optimum.
-    assert!((sol.f - 17.014017).abs() < 1e-5, "{}", sol.f);
+    // HS071's published optimum (printed to 7 decimals).
+    assert!((sol.f - F_STAR).abs() < 1e-6, "{}", sol.f);
     let fun = nlp_function(&x, &p, &f, &g).unwrap();
     let inst = export_instance(dir.path(), "hs071", &fun, "SX", &input, solver.options()).unwrap();
     let ours = dir.path().join("ours.json");

@@ -43,8 +43,9 @@ fn matrix(v: &serde_json::Value) -> Matrix {
     )
 }
 
-/// A known stable 3-state system, noise-free data: ours and nfoursid recover the same Markov
-/// parameters (both to the truth within 1e-6).
+/// A known stable 3-state, 2-input, 2-output system (eigenvalues inside 0.4..0.9), noise-free
+/// data: the order chosen at the singular-value gap is 3, and ours and nfoursid recover the
+/// same Markov parameters (each to the truth within 1e-6).
 #[test]
 fn subspace_markov_parameters_match_nfoursid() {
     let truth = Lti {
@@ -65,6 +66,13 @@ fn subspace_markov_parameters_match_nfoursid() {
         .collect();
     let y = truth.simulate(&[0.0; 3], &u);
     let ours = identify(&u, &y, 8, Some(3), 10).unwrap();
+    let chosen = identify(&u, &y, 8, None, 10).unwrap();
+    assert_eq!(
+        chosen.order(),
+        3,
+        "order chosen at the singular-value gap: {:?}",
+        &chosen.singular_values[..6]
+    );
     let r =
         reference(&serde_json::json!({"u": u, "y": y, "order": 3, "block_rows": 8, "markov": 10}));
     let (mt, mo) = (truth.markov(10), ours.markov(10));
@@ -74,6 +82,10 @@ fn subspace_markov_parameters_match_nfoursid() {
         assert!(
             mt[k].max_abs_diff(&mr) < 1e-6,
             "nfoursid vs truth, Markov {k}"
+        );
+        assert!(
+            mt[k].max_abs_diff(&mo[k]) < 1e-6,
+            "ours vs truth, Markov {k}"
         );
         worst = worst.max(mo[k].max_abs_diff(&mr));
     }

@@ -3,35 +3,13 @@
 //! same problem, keep IPOPT's verdict as data, and contain panics and NaNs in callbacks.
 use std::rc::Rc;
 
+mod common;
+use common::{hs071, F_STAR};
+
 use casadi_ffi::debian_ipopt::{self, Callback, DebianSolver, Derivatives, Fault};
 use casadi_ffi::{
     ipopt_quiet_options, Error, Expr, Nlp, NlpInput, NlpSolver, Options, SolveStatus, Sx,
 };
-
-/// HS071 (Hock & Schittkowski problem 71; Ipopt's own C example): f* = 17.0140173.
-fn hs071() -> (Sx, Sx, Sx, Sx, NlpInput) {
-    let x = Sx::sym("x", 4, 1).unwrap();
-    let p = Sx::sym("p", 1, 1).unwrap();
-    let e = x.elements().unwrap();
-    let f = e[0].clone() * e[3].clone() * (e[0].clone() + e[1].clone() + e[2].clone())
-        + e[2].clone() * p.clone();
-    let g = Sx::vertcat(&[
-        e[0].clone() * e[1].clone() * e[2].clone() * e[3].clone(),
-        e[0].sq() + e[1].sq() + e[2].sq() + e[3].sq(),
-    ])
-    .unwrap();
-    let input = NlpInput {
-        x0: vec![1.0, 5.0, 5.0, 1.0],
-        p: vec![1.0],
-        lbx: vec![1.0; 4],
-        ubx: vec![5.0; 4],
-        lbg: vec![25.0, 40.0],
-        ubg: vec![f64::INFINITY, 40.0],
-        lam_x0: None,
-        lam_g0: None,
-    };
-    (x, p, f, g, input)
-}
 
 fn options() -> Options {
     ipopt_quiet_options().set("ipopt.tol", 1e-10)
@@ -64,8 +42,8 @@ fn hs071_matches_casadi_nlpsol() {
         .unwrap();
     assert_eq!(ours.status, SolveStatus::SolveSucceeded);
     assert_eq!(reference.status, SolveStatus::SolveSucceeded);
-    // Published optimum of HS071 (Ipopt's documentation): 17.0140173.
-    assert!((ours.f - 17.0140173).abs() < 1e-6, "{}", ours.f);
+    // Published optimum of HS071 (Ipopt's documentation; printed to 7 decimals).
+    assert!((ours.f - F_STAR).abs() < 1e-6, "{}", ours.f);
     assert!(
         (ours.f - reference.f).abs() <= 1e-10 * reference.f.abs(),
         "{} vs {}",
@@ -91,7 +69,16 @@ fn hs071_matches_casadi_nlpsol() {
             reference.lam_x
         );
     }
-    assert!(ours.iterations > 0 && ours.t_wall_functions() > 0.0);
+    // Debian's Ipopt 3.11 and the wheel's 3.14 take the same path on HS071 (Ipopt's own
+    // example: 8 iterations in its documentation's output with these settings).
+    assert_eq!(ours.iterations, reference.iterations);
+    // The callbacks' time is part of the solve's: 0 < t_functions <= t_total.
+    let t_functions = ours.t_wall_functions();
+    assert!(
+        t_functions > 0.0 && t_functions <= ours.t_wall_total,
+        "functions {t_functions} s of a {} s solve",
+        ours.t_wall_total
+    );
     assert!(ours.n_call.get("nlp_hess_l").copied().unwrap_or(0) > 0);
 }
 

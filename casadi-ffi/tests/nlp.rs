@@ -4,20 +4,18 @@ use casadi_ffi::{
     ipopt_quiet_options, Expr, Mx, Nlp, NlpInput, NlpSolver, Options, SolveStatus, Sx,
 };
 
+mod common;
+use common::{hs071, F_STAR, X_STAR};
+
 /// Deterministic, quiet IPOPT (single-threaded MUMPS through OMP_NUM_THREADS=1 in CI).
 fn opts() -> Options {
     ipopt_quiet_options().set("ipopt.tol", 1e-10)
 }
 
-/// Hock–Schittkowski problem 71, IPOPT's own example (Ipopt docs, "The Hock & Schittkowski 71"):
-/// min x1 x4 (x1 + x2 + x3) + x3  s.t. x1 x2 x3 x4 >= 25, sum x_i^2 = 40, 1 <= x <= 5, x0 = (1,5,5,1).
-/// Published optimum f* = 17.0140173, x* = (1, 4.7429994, 3.8211503, 1.3794082).
+/// HS071 (tests/common) reaches its published optimum (f*, x* to 1e-6, the printed digits).
 #[test]
 fn hs071_reaches_published_optimum() {
-    let x = Sx::sym("x", 4, 1).unwrap();
-    let e = x.elements().unwrap();
-    let f = &e[0] * &e[3] * (&e[0] + &e[1] + &e[2]) + &e[2];
-    let g = Sx::vertcat(&[&e[0] * &e[1] * &e[2] * &e[3], x.sq().sum()]).unwrap();
+    let (x, p, f, g, input) = hs071();
     let solver = NlpSolver::new(
         "hs071",
         "ipopt",
@@ -25,25 +23,16 @@ fn hs071_reaches_published_optimum() {
             x: &x,
             f: &f,
             g: Some(&g),
-            p: None,
+            p: Some(&p),
         },
         &opts(),
     )
     .unwrap();
-    let sol = solver
-        .solve(&NlpInput {
-            x0: vec![1.0, 5.0, 5.0, 1.0],
-            lbx: vec![1.0; 4],
-            ubx: vec![5.0; 4],
-            lbg: vec![25.0, 40.0],
-            ubg: vec![f64::INFINITY, 40.0],
-            ..Default::default()
-        })
-        .unwrap();
+    let sol = solver.solve(&input).unwrap();
     assert_eq!(sol.status, SolveStatus::SolveSucceeded);
-    assert!((sol.f - 17.0140173).abs() < 1e-6, "f = {}", sol.f);
-    let xs = [1.0, 4.7429994, 3.8211503, 1.3794082];
-    for (a, b) in sol.x.iter().zip(xs) {
+    // The published optimum is printed to 7 decimals: 1e-6.
+    assert!((sol.f - F_STAR).abs() < 1e-6, "f = {}", sol.f);
+    for (a, b) in sol.x.iter().zip(X_STAR) {
         assert!((a - b).abs() < 1e-6, "x = {:?}", sol.x);
     }
     assert!(
@@ -51,7 +40,14 @@ fn hs071_reaches_published_optimum() {
         "iterations {}",
         sol.iterations
     );
-    assert!(sol.t_wall_total > 0.0);
+    // The functions' time is part of the solve's: 0 < t_functions <= t_total.
+    let t_functions = sol.t_wall_functions();
+    assert!(
+        t_functions > 0.0 && t_functions <= sol.t_wall_total,
+        "functions {t_functions} s of a {} s solve ({:?})",
+        sol.t_wall_total,
+        sol.t_wall
+    );
     assert!(
         sol.n_call.get("nlp_hess_l").copied().unwrap_or(0) > 0,
         "exact Hessian used: {:?}",

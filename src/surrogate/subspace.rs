@@ -263,51 +263,6 @@ pub fn identify(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::data::rng::Stream;
-
-    #[test]
-    fn recovers_markov_parameters_of_a_known_system() {
-        // A random stable 3-state, 2-input, 2-output system (eigenvalues inside 0.4..0.9).
-        let a = Matrix::from(vec![
-            vec![0.7, 0.2, 0.0],
-            vec![-0.1, 0.6, 0.15],
-            vec![0.05, 0.0, 0.5],
-        ]);
-        let b = Matrix::from(vec![vec![1.0, 0.0], vec![0.3, -0.7], vec![0.0, 0.5]]);
-        let c = Matrix::from(vec![vec![1.0, 0.5, -0.2], vec![0.0, 1.0, 0.8]]);
-        let d = Matrix::from(vec![vec![0.1, 0.0], vec![0.0, -0.2]]);
-        let truth = Lti {
-            a,
-            b,
-            c,
-            d,
-            singular_values: vec![],
-            stabilized: false,
-        };
-        let mut rng = Stream::new(42);
-        let u: Vec<Vec<f64>> = (0..3000)
-            .map(|_| vec![rng.normal(), rng.normal()])
-            .collect();
-        let y = truth.simulate(&[0.0; 3], &u);
-        let est = identify(&u, &y, 8, None, 10).unwrap();
-        assert_eq!(
-            est.order(),
-            3,
-            "order chosen at the singular-value gap: {:?}",
-            &est.singular_values[..6]
-        );
-        let mt = truth.markov(12);
-        let me = est.markov(12);
-        for (k, (t, e)) in mt.iter().zip(&me).enumerate() {
-            let diff = t.max_abs_diff(e);
-            assert!(diff < 1e-6, "Markov parameter {k} differs by {diff:e}");
-        }
-    }
-}
-
 /// The `subspace` surrogate: an identified LTI model for physical inputs/outputs around the
 /// nominal operating point (u_ref, y_ref), with per-channel scales:
 /// u_s = (u - u_ref) / u_scale, y = y_ref + y_scale (C x + D u_s), x+ = A x + B u_s, x0 = 0 at the
