@@ -11,12 +11,11 @@
 //! err = (I - d h J)^-1 h [(w - (1-w)/3) f1 + (w - (3w+1)/3) f2 + (d - d/3) f3]
 //! ```
 //!
-//! Both implicit stages share the iteration matrix I - d h J, solved by nalgebra's dense LU with
-//! partial pivoting; J is the exact Jacobian supplied by the system (CasADi for the plants) and is
+//! Both implicit stages share the iteration matrix I - d h J, solved by a dense LU with partial
+//! pivoting; J is the exact Jacobian supplied by the system (CasADi for the plants) and is
 //! reused across steps until a Newton iteration converges slowly or fails. The error estimate is
 //! filtered through the same LU (Shampine's device), which keeps it bounded on stiff components.
 //! Steps are accepted when the weighted RMS of err with weights `atol + rtol |y|` is <= 1.
-use nalgebra::{DMatrix, DVectorViewMut, Dyn, LU};
 use serde::{Deserialize, Serialize};
 
 /// The system dy/dt = f(t, y).
@@ -102,6 +101,90 @@ const E2: f64 = W - (3.0 * W + 1.0) / 3.0;
 const E3: f64 = D - D / 3.0;
 const NEWTON_MAX: usize = 8;
 
+/// Dense LU factorisation with partial pivoting (row-major, in place).
+///
+/// Kept in place of nalgebra's `LU` (the matrix type of the root crate): the elimination skips
+/// rows whose multiplier is zero, and the plants' iteration matrices I - d h J are sparse, so on
+/// BSM1 (145 states) this factorisation is far cheaper than a dense one. nalgebra's LU, which
+/// always eliminates the full trailing block, made `simulate --plant bsm1 --days 200` about
+/// 2x slower with the same results (docs/performance.md, P23).
+#[derive(Debug, Clone, Default)]
+pub struct DenseLu {
+    n: usize,
+    a: Vec<f64>,
+    piv: Vec<usize>,
+}
+
+impl DenseLu {
+    /// Factor the n x n row-major matrix `m`; `false` if it is numerically singular.
+    pub fn factor(&mut self, n: usize, m: &[f64]) -> bool {
+        self.n = n;
+        self.a.clear();
+        self.a.extend_from_slice(m);
+        self.piv.resize(n, 0);
+        let a = &mut self.a;
+        for k in 0..n {
+            let mut p = k;
+            let mut best = a[k * n + k].abs();
+            for i in k + 1..n {
+                let v = a[i * n + k].abs();
+                if v > best {
+                    best = v;
+                    p = i;
+                }
+            }
+            if best == 0.0 || !best.is_finite() {
+                return false;
+            }
+            self.piv[k] = p;
+            if p != k {
+                for j in 0..n {
+                    a.swap(k * n + j, p * n + j);
+                }
+            }
+            let inv = 1.0 / a[k * n + k];
+            for i in k + 1..n {
+                let l = a[i * n + k] * inv;
+                if l != 0.0 {
+                    a[i * n + k] = l;
+                    let (top, bottom) = a.split_at_mut(i * n);
+                    let row_k = &top[k * n + k + 1..k * n + n];
+                    let row_i = &mut bottom[k + 1..n];
+                    for (x, y) in row_i.iter_mut().zip(row_k) {
+                        *x -= l * y;
+                    }
+                } else {
+                    a[i * n + k] = 0.0;
+                }
+            }
+        }
+        true
+    }
+
+    /// Solve A x = b in place.
+    pub fn solve(&self, b: &mut [f64]) {
+        let n = self.n;
+        let a = &self.a;
+        for k in 0..n {
+            b.swap(k, self.piv[k]);
+        }
+        for i in 0..n {
+            let mut s = b[i];
+            for j in 0..i {
+                s -= a[i * n + j] * b[j];
+            }
+            b[i] = s;
+        }
+        for i in (0..n).rev() {
+            let mut s = b[i];
+            for j in i + 1..n {
+                s -= a[i * n + j] * b[j];
+            }
+            b[i] = s / a[i * n + i];
+        }
+    }
+}
+
 /// TR-BDF2 integrator; keeps its step size and Jacobian between calls (useful in closed loop).
 #[derive(Debug, Clone)]
 pub struct TrBdf2 {
@@ -112,8 +195,7 @@ pub struct TrBdf2 {
     jac: Vec<f64>,
     jac_fresh: bool,
     jac_valid: bool,
-    /// LU factors of the iteration matrix I - d h J (`None` before the first factorisation).
-    lu: Option<LU<f64, Dyn, Dyn>>,
+    lu: DenseLu,
     lu_h: f64,
     lu_valid: bool,
     // work vectors
@@ -124,6 +206,7 @@ pub struct TrBdf2 {
     z3: Vec<f64>,
     res: Vec<f64>,
     err: Vec<f64>,
+    mat: Vec<f64>,
 }
 
 impl TrBdf2 {
@@ -136,7 +219,7 @@ impl TrBdf2 {
             jac: vec![],
             jac_fresh: false,
             jac_valid: false,
-            lu: None,
+            lu: DenseLu::default(),
             lu_h: 0.0,
             lu_valid: false,
             f1: vec![],
@@ -146,6 +229,7 @@ impl TrBdf2 {
             z3: vec![],
             res: vec![],
             err: vec![],
+            mat: vec![],
         }
     }
 
@@ -182,6 +266,7 @@ impl TrBdf2 {
                 v.resize(n, 0.0);
             }
             self.jac.resize(n * n, 0.0);
+            self.mat.resize(n * n, 0.0);
             self.jac_valid = false;
             self.lu_valid = false;
         }
@@ -219,38 +304,19 @@ impl TrBdf2 {
     fn factor(&mut self, t: f64, h: f64) -> Result<(), OdeError> {
         let n = self.n;
         let dh = D * h;
-        // The Jacobian is row-major (`jac[i * n + j]`), nalgebra column-major: build the
-        // iteration matrix element by element; the LU then factors it in place.
-        let jac = &self.jac;
-        let mat = DMatrix::from_fn(n, n, |i, j| {
-            let m = -dh * jac[i * n + j];
-            if i == j {
-                m + 1.0
-            } else {
-                m
+        for i in 0..n {
+            for j in 0..n {
+                self.mat[i * n + j] = -dh * self.jac[i * n + j];
             }
-        });
+            self.mat[i * n + i] += 1.0;
+        }
         self.stats.lu_factorizations += 1;
-        self.lu_valid = false;
-        if mat.iter().any(|v| !v.is_finite()) {
+        if !self.lu.factor(n, &self.mat) {
             return Err(OdeError::Singular { t, h });
         }
-        let lu = LU::new(mat);
-        if !lu.is_invertible() {
-            return Err(OdeError::Singular { t, h });
-        }
-        self.lu = Some(lu);
         self.lu_h = h;
         self.lu_valid = true;
         Ok(())
-    }
-
-    /// Solve (I - d h J) x = b in place with the current factors.
-    fn solve(&self, b: &mut [f64]) {
-        let lu = self.lu.as_ref().expect("solve called before factor");
-        let n = b.len();
-        // Cannot fail: `factor` only keeps factors whose U has a non-zero diagonal.
-        let _ = lu.solve_mut(&mut DVectorViewMut::from_slice(b, n));
     }
 
     /// Solve z = base + d h f(t, z) by simplified Newton from the guess in `z`.
@@ -281,7 +347,7 @@ impl TrBdf2 {
                 return Ok(false);
             }
             let mut delta = std::mem::take(&mut self.res);
-            self.solve(&mut delta);
+            self.lu.solve(&mut delta);
             for i in 0..n {
                 z[i] += delta[i];
             }
@@ -418,7 +484,7 @@ impl TrBdf2 {
                 for i in 0..n {
                     err[i] = hs * (E1 * f1[i] + E2 * f2[i] + E3 * f3[i]);
                 }
-                self.solve(&mut err);
+                self.lu.solve(&mut err);
                 let en = self.wrms(&err, y, &z3);
                 self.err = err;
                 if !en.is_finite() {
@@ -581,7 +647,7 @@ mod tests {
         ig.jac = vec![0.0, 2.0, 0.0, 0.0, 0.0, 1.0, 3.0, 0.0, 0.0];
         ig.factor(0.0, 1.0 / D).unwrap();
         let mut b = [-3.0, 1.0, -2.0];
-        ig.solve(&mut b);
+        ig.lu.solve(&mut b);
         for (got, want) in b.iter().zip([1.0, 2.0, 1.0]) {
             assert!((got - want).abs() < 1e-14, "{b:?}");
         }
@@ -593,5 +659,22 @@ mod tests {
             ig.factor(0.0, 1.0 / D),
             Err(OdeError::Singular { .. })
         ));
+    }
+
+    #[test]
+    fn lu_solves_pivoting_system() {
+        let m = [0.0, 2.0, 1.0, 1.0, 1.0, 1.0, 2.0, 1.0, 3.0];
+        let mut lu = DenseLu::default();
+        assert!(lu.factor(3, &m));
+        let mut b = [5.0, 6.0, 13.0]; // x = (1, 2, 1)... check: 0+4+1=5, 1+2+1=4? use computed b
+        let x = [1.0, 2.0, 1.0];
+        for i in 0..3 {
+            b[i] = (0..3).map(|j| m[i * 3 + j] * x[j]).sum();
+        }
+        lu.solve(&mut b);
+        for i in 0..3 {
+            assert!((b[i] - x[i]).abs() < 1e-14);
+        }
+        assert!(!lu.factor(2, &[1.0, 2.0, 2.0, 4.0]));
     }
 }
