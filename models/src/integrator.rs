@@ -106,8 +106,8 @@ const NEWTON_MAX: usize = 8;
 /// Kept in place of nalgebra's `LU` (the matrix type of the root crate): the elimination skips
 /// rows whose multiplier is zero, and the plants' iteration matrices I - d h J are sparse, so on
 /// BSM1 (145 states) this factorisation is far cheaper than a dense one. nalgebra's LU, which
-/// always eliminates the full trailing block, made `simulate --plant bsm1 --days 200` about
-/// 2x slower with the same results (docs/performance.md, P23).
+/// always eliminates the full trailing block, made `simulate --plant bsm1 --days 200` 1.4-2.1x
+/// slower with the same results (docs/performance.md, P23).
 #[derive(Debug, Clone, Default)]
 pub struct DenseLu {
     n: usize,
