@@ -102,6 +102,12 @@ const E3: f64 = D - D / 3.0;
 const NEWTON_MAX: usize = 8;
 
 /// Dense LU factorisation with partial pivoting (row-major, in place).
+///
+/// Kept in place of nalgebra's `LU` (the matrix type of the root crate): the elimination skips
+/// rows whose multiplier is zero, and the plants' iteration matrices I - d h J are sparse, so on
+/// BSM1 (145 states) this factorisation is far cheaper than a dense one. nalgebra's LU, which
+/// always eliminates the full trailing block, made `simulate --plant bsm1 --days 200` 1.4-2.1x
+/// slower with the same results (docs/performance.md, P23).
 #[derive(Debug, Clone, Default)]
 pub struct DenseLu {
     n: usize,
@@ -628,6 +634,31 @@ mod tests {
             (y.iter().sum::<f64>() - 1.0).abs() < 1e-10,
             "mass conservation"
         );
+    }
+
+    #[test]
+    fn iteration_matrix_solve_matches_hand_computation() {
+        // d h J with h = 1 / D (so d h = 1) and a non-symmetric row-major J: the iteration
+        // matrix I - J = [[1, -2, 0], [0, 1, -1], [-3, 0, 1]] (determinant 1 - 6 = -5) has the
+        // largest entry of its first column below the diagonal, which forces a row exchange.
+        // x = (1, 2, 1) gives b = (1 - 4, 2 - 1, -3 + 1) = (-3, 1, -2).
+        let mut ig = TrBdf2::new(OdeOptions::default());
+        ig.ensure_dim(3);
+        ig.jac = vec![0.0, 2.0, 0.0, 0.0, 0.0, 1.0, 3.0, 0.0, 0.0];
+        ig.factor(0.0, 1.0 / D).unwrap();
+        let mut b = [-3.0, 1.0, -2.0];
+        ig.lu.solve(&mut b);
+        for (got, want) in b.iter().zip([1.0, 2.0, 1.0]) {
+            assert!((got - want).abs() < 1e-14, "{b:?}");
+        }
+        // J = 1 / (d h): I - d h J = 0 is singular.
+        let mut ig = TrBdf2::new(OdeOptions::default());
+        ig.ensure_dim(1);
+        ig.jac = vec![1.0];
+        assert!(matches!(
+            ig.factor(0.0, 1.0 / D),
+            Err(OdeError::Singular { .. })
+        ));
     }
 
     #[test]
