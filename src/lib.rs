@@ -18,4 +18,5 @@ pub mod reproduce;
 pub mod sim;
 pub mod study;
 pub mod surrogate;
+pub mod sweep;
 pub mod units;

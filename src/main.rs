@@ -37,6 +37,7 @@ enum Command {
     Crosscheck(cli::crosscheck::Args),
     NlpSolve(cli::nlp_solve::Args),
     Info(cli::info::Args),
+    Sweep(cli::sweep::Args),
 }
 
 fn main() -> ExitCode {
@@ -87,5 +88,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Crosscheck(a) => cli::crosscheck::run(a),
         Command::NlpSolve(a) => cli::nlp_solve::run(a),
         Command::Info(a) => cli::info::run(a),
+        Command::Sweep(a) => cli::sweep::run(a),
     }
 }

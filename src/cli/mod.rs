@@ -23,6 +23,7 @@ pub mod options;
 pub mod reproduce;
 pub mod simulate;
 pub mod solve;
+pub mod sweep;
 
 /// `v` when it is a positive finite number, else the error `--<name> must be a positive
 /// number, got <v>` (the value in compact form).

@@ -1,5 +1,5 @@
 //! Minimal SVG plots (no dependencies): one panel, several labelled series drawn as sampled
-//! lines or as zero-order-hold steps, axis labels with units, labelled horizontal levels
+//! lines, as zero-order-hold steps or as unjoined markers (a scatter plot), axis labels with units, labelled horizontal levels
 //! (set-points and limits).
 use std::fmt::Write;
 
@@ -13,6 +13,9 @@ pub enum Draw {
     /// piecewise-constant input. With one more x than y, the last value holds until the last x
     /// (the end of its interval); with as many, the last value is a point at its x.
     Step,
+    /// One circle per sample, nothing joining them: a scatter plot (one marker per run of a
+    /// sweep). Non-finite samples are not drawn.
+    Marker,
 }
 
 pub struct Series {
@@ -71,7 +74,8 @@ pub struct Plot {
 
 /// The SVG path data of one series in pixel coordinates (`px`, `py` map data to pixels).
 /// [`Draw::Line`]: `M x0,y0 L x1,y1 ...`; [`Draw::Step`]: `M x0,y0 H x1 V y1 H x2 ...`, each
-/// value held over its interval. A non-finite sample breaks the path (the next finite one
+/// value held over its interval; [`Draw::Marker`]: empty (the markers are circles, see
+/// [`Plot::to_svg`]). A non-finite sample breaks the path (the next finite one
 /// starts a new `M`).
 pub fn series_path(ser: &Series, px: impl Fn(f64) -> f64, py: impl Fn(f64) -> f64) -> String {
     let mut d = String::new();
@@ -94,6 +98,7 @@ pub fn series_path(ser: &Series, px: impl Fn(f64) -> f64, py: impl Fn(f64) -> f6
                 open = true;
             }
         }
+        Draw::Marker => {}
         Draw::Step => {
             for (k, y) in ser.y.iter().enumerate() {
                 let Some(&x) = ser.x.get(k) else { break };
@@ -296,12 +301,33 @@ impl Plot {
         }
         for (k, ser) in self.series.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
+            let ly = t + 20.0 + 20.0 * k as f64;
+            if ser.draw == Draw::Marker {
+                for (x, y) in ser.x.iter().zip(&ser.y) {
+                    if x.is_finite() && y.is_finite() {
+                        let _ = writeln!(
+                            s,
+                            r#"<circle cx="{:.2}" cy="{:.2}" r="4" fill="{color}" fill-opacity="0.75"/>"#,
+                            px(*x),
+                            py(*y)
+                        );
+                    }
+                }
+                let _ = writeln!(
+                    s,
+                    r#"<circle cx="{}" cy="{ly}" r="4" fill="{color}"/><text x="{}" y="{}">{}</text>"#,
+                    w - r + 22.0,
+                    w - r + 40.0,
+                    ly + 4.0,
+                    esc(&ser.label)
+                );
+                continue;
+            }
             let _ = writeln!(
                 s,
                 r#"<path fill="none" stroke="{color}" stroke-width="1.5" stroke-linejoin="round" d="{}"/>"#,
                 series_path(ser, px, py)
             );
-            let ly = t + 20.0 + 20.0 * k as f64;
             let _ = writeln!(
                 s,
                 r#"<line x1="{}" y1="{ly}" x2="{}" y2="{ly}" stroke="{color}" stroke-width="2"/><text x="{}" y="{}">{}</text>"#,

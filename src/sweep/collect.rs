@@ -1,0 +1,282 @@
+//! `sweep collect`: one table of every unit of a manifest (settings, solve times, iterations,
+//! failures, accumulated objective, economic loss against the original model) and, per plant
+//! and controller, a scatter figure of mean solve time against that loss with the Pareto front.
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::Result;
+use serde::Serialize;
+
+use super::{result_path, Manifest, Unit};
+use crate::report::svg::{Draw, Plot, Series};
+use crate::report::table::Table;
+
+/// The measured figures of one unit with a result.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct UnitResult {
+    pub mean_solve_seconds: f64,
+    pub median_solve_seconds: f64,
+    pub mean_iterations: f64,
+    pub failures: usize,
+    pub accumulated_objective: f64,
+}
+
+/// Read the result of a unit (`None` when it has none or it does not parse).
+pub fn unit_result(dir: &Path, unit: &Unit) -> Option<UnitResult> {
+    let text = std::fs::read_to_string(result_path(dir, &unit.hash)).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let r = v.get("result")?;
+    let mut times: Vec<f64> = r
+        .get("steps")?
+        .as_array()?
+        .iter()
+        .filter_map(|s| s.get("outcome")?.get("solve_seconds")?.as_f64())
+        .collect();
+    Some(UnitResult {
+        mean_solve_seconds: r.get("mean_solve_seconds")?.as_f64()?,
+        median_solve_seconds: median(&mut times),
+        mean_iterations: r.get("mean_iterations")?.as_f64()?,
+        failures: r.get("failures")?.as_u64()? as usize,
+        accumulated_objective: r.get("accumulated_objective")?.as_f64()?,
+    })
+}
+
+/// Median of `v` (NaN when empty).
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Economic loss of objective `j` against the original model's `j_ref`, in percent of
+/// `|j_ref|` (both accumulated stage costs, lower is better, so a positive loss is worse).
+pub fn loss_percent(j: f64, j_ref: f64) -> f64 {
+    100.0 * (j - j_ref) / j_ref.abs()
+}
+
+/// The points of `pts` (time, loss) not dominated by another (lower or equal in both and
+/// lower in one), sorted by time: the Pareto front of fast and good.
+pub fn pareto_front(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut p: Vec<(f64, f64)> = pts
+        .iter()
+        .copied()
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .collect();
+    p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut front: Vec<(f64, f64)> = Vec::new();
+    for q in p {
+        if front.last().is_none_or(|l| q.1 < l.1) {
+            front.push(q);
+        }
+    }
+    front
+}
+
+/// The model family of a model name: `tpwl-3` -> `tpwl`, `nn-sigmoid` -> `nn-sigmoid`.
+fn family(model: &str) -> String {
+    match model.rsplit_once('-') {
+        Some((f, n)) if n.parse::<usize>().is_ok() => f.to_string(),
+        _ => model.to_string(),
+    }
+}
+
+/// (model family, mean solve time, loss) of one unit in a figure.
+type Point = (String, f64, f64);
+
+/// What `collect` wrote.
+pub struct Collected {
+    pub table: Table,
+    /// Stems of the figures written (one per plant and controller with results).
+    pub figures: Vec<String>,
+    /// Notes of the figure writer (a PNG not made).
+    pub notes: Vec<String>,
+    pub missing: usize,
+}
+
+/// Collect the results of the manifest in `dir` into `out` (`sweep.{md,csv,json}` and
+/// `tradeoff-<plant>-<controller>.{svg,png}`).
+pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected> {
+    std::fs::create_dir_all(out)?;
+    let results: Vec<Option<UnitResult>> =
+        manifest.units.iter().map(|u| unit_result(dir, u)).collect();
+    let by_hash: BTreeMap<&str, &Option<UnitResult>> = manifest
+        .units
+        .iter()
+        .zip(&results)
+        .map(|(u, r)| (u.hash.as_str(), r))
+        .collect();
+    let reference = |u: &Unit| -> Option<f64> {
+        let mut s = u.settings.clone();
+        s.model = "original".into();
+        by_hash
+            .get(s.hash().as_str())
+            .and_then(|r| r.as_ref())
+            .map(|r| r.accumulated_objective)
+    };
+    let mut rows = Vec::new();
+    let mut points: BTreeMap<(String, String), Vec<Point>> = BTreeMap::new();
+    let mut missing = 0;
+    for (u, r) in manifest.units.iter().zip(&results) {
+        let s = &u.settings;
+        let mut row = vec![
+            u.hash.clone(),
+            s.plant.clone(),
+            s.model.clone(),
+            s.controller.clone(),
+            s.horizon.to_string(),
+            s.steps.to_string(),
+            s.degree
+                .map(|d| d.to_string())
+                .unwrap_or_else(|| "study".into()),
+            s.max_iter
+                .map(|d| d.to_string())
+                .unwrap_or_else(|| "-".into()),
+            s.warm.clone(),
+            if s.ipopt.is_empty() {
+                "-".into()
+            } else {
+                s.ipopt.join(" ")
+            },
+            s.backend.clone(),
+            s.data_seed.to_string(),
+        ];
+        match r {
+            None => {
+                missing += 1;
+                row.push("missing".into());
+                row.extend(std::iter::repeat_n("-".to_string(), 6));
+            }
+            Some(r) => {
+                let loss = reference(u).map(|j| loss_percent(r.accumulated_objective, j));
+                row.extend([
+                    "done".into(),
+                    format!("{:.4}", r.mean_solve_seconds),
+                    format!("{:.4}", r.median_solve_seconds),
+                    format!("{:.1}", r.mean_iterations),
+                    r.failures.to_string(),
+                    format!("{:.4}", r.accumulated_objective),
+                    loss.map(|l| format!("{l:.3}"))
+                        .unwrap_or_else(|| "-".into()),
+                ]);
+                if let Some(l) = loss {
+                    points
+                        .entry((s.plant.clone(), s.controller.clone()))
+                        .or_default()
+                        .push((family(&s.model), r.mean_solve_seconds, l));
+                }
+            }
+        }
+        rows.push(row);
+    }
+    let table = Table {
+        title: format!(
+            "Sweep {} ({} units, {} with results)",
+            manifest.name.as_deref().unwrap_or("(unnamed)"),
+            manifest.units.len(),
+            manifest.units.len() - missing
+        ),
+        columns: Table::headers(&[
+            "unit",
+            "plant",
+            "model",
+            "controller",
+            "horizon",
+            "steps",
+            "degree",
+            "max_iter",
+            "warm",
+            "ipopt",
+            "backend",
+            "data seed",
+            "status",
+            "mean solve (s)",
+            "median solve (s)",
+            "mean iterations",
+            "failures",
+            "objective",
+            "loss vs original (%)",
+        ]),
+        rows,
+        notes: vec![
+            "objective: the accumulated stage cost of the closed loop on the plant (lower is better). \
+             loss vs original: (objective - objective of the unit with the original model and otherwise \
+             equal settings) / |that objective|, in percent; '-' when that unit is not in the sweep or has no result."
+                .into(),
+        ],
+    };
+    table.write(out, "sweep")?;
+    let mut figures = Vec::new();
+    let mut notes = Vec::new();
+    for ((plant, controller), pts) in &points {
+        let mut by_family: BTreeMap<&str, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+        for (f, t, l) in pts {
+            let e = by_family.entry(f.as_str()).or_default();
+            e.0.push(*t);
+            e.1.push(*l);
+        }
+        let mut series: Vec<Series> = by_family
+            .into_iter()
+            .map(|(f, (x, y))| Series {
+                label: f.to_string(),
+                x,
+                y,
+                draw: Draw::Marker,
+            })
+            .collect();
+        let xy: Vec<(f64, f64)> = pts.iter().map(|(_, t, l)| (*t, *l)).collect();
+        let front = pareto_front(&xy);
+        series.push(Series {
+            label: "Pareto front".into(),
+            x: front.iter().map(|p| p.0).collect(),
+            y: front.iter().map(|p| p.1).collect(),
+            draw: Draw::Line,
+        });
+        let plot = Plot {
+            title: format!("Solve time vs economic loss, {plant}, {controller}"),
+            x_label: "mean solve time per step [s]".into(),
+            y_label: "loss vs original model [%]".into(),
+            series,
+            references: vec![],
+        };
+        let stem = format!("tradeoff-{plant}-{controller}");
+        if let Some(n) = crate::report::svg::write_figure(out, &stem, &plot)? {
+            notes.push(n);
+        }
+        figures.push(stem);
+    }
+    Ok(Collected {
+        table,
+        figures,
+        notes,
+        missing,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hand-checked: (1,5) (2,3) (3,4) (4,1): (3,4) is dominated by (2,3).
+    #[test]
+    fn pareto_front_drops_dominated_points() {
+        let f = pareto_front(&[(3.0, 4.0), (1.0, 5.0), (4.0, 1.0), (2.0, 3.0)]);
+        assert_eq!(f, vec![(1.0, 5.0), (2.0, 3.0), (4.0, 1.0)]);
+    }
+
+    #[test]
+    fn median_and_loss_by_hand() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 2.5);
+        // -6000 against -6200: 200 worse out of 6200 = 3.2258 %.
+        assert!((loss_percent(-6000.0, -6200.0) - 3.225806).abs() < 1e-5);
+        assert_eq!(family("pod-tpwl-3"), "pod-tpwl");
+        assert_eq!(family("nn-sigmoid"), "nn-sigmoid");
+    }
+}

@@ -1,0 +1,618 @@
+//! Sweeps: a grid of closed loops (`mpc-compare solve` runs) over the study's open choices,
+//! planned from a spec file into a manifest of run units, run by worker processes
+//! ([`run`]) and collected into one table and trade-off figures ([`collect`]).
+//!
+//! # The sweep file
+//!
+//! TOML (`.toml`) or JSON (`.json`) with three parts:
+//!
+//! ```toml
+//! name = "alkylation-tpwl-points"          # optional, recorded in the manifest
+//!
+//! [axes]                                   # every key a non-empty list of values
+//! plant = ["alkylation"]
+//! model = ["original", "tpwl", "pod-tpwl"] # families "tpwl"/"pod-tpwl" take tpwl_points
+//! tpwl_points = [1, 2, 3]
+//! controller = ["mpc", "empc"]
+//!
+//! [fixed]                                  # every key a single value
+//! steps = 5
+//! horizon = 15
+//!
+//! [[exclude]]                              # optional: drop units matching every key
+//! model = "original"
+//! controller = "empc"
+//! ```
+//!
+//! A setting is either an axis or fixed, not both. The settings (the same keys in both parts):
+//!
+//! | key | values | default |
+//! |---|---|---|
+//! | `plant` | `alkylation`, `bsm1` | required |
+//! | `model` | `original`, `tpwl-<S>`, `pod-tpwl-<S>`, `subspace`, `nn`, `nn-sigmoid`, `nn-swish`, or the families `tpwl`, `pod-tpwl` (combined with `tpwl_points`) | `original` |
+//! | `tpwl_points` | integer 1..=50, the number of TPWL linearisation points of the families | - |
+//! | `controller` | `mpc`, `empc` | required |
+//! | `horizon` | integer >= 1 | the study's (15 / 10) |
+//! | `steps` | integer >= 1, closed-loop steps | the study's (20 / 48) |
+//! | `degree` | Radau collocation degree 1..=4 | the study's (2 / 1) |
+//! | `max_iter` | IPOPT iteration limit >= 1 | IPOPT's |
+//! | `warm` | `full`, `primal`, `off` | `full` |
+//! | `ipopt` | list of `KEY=VALUE` IPOPT/CasADi options (as an axis: a list of such lists) | `[]` |
+//! | `backend` | `casadi`, `ipopt-debian` | `casadi` |
+//! | `data_seed` | seed of the training data | 1 |
+//! | `pod_order`, `subspace_order`, `nn_hidden` | the surrogate settings | the study's |
+//!
+//! `data_seed`, `pod_order`, `subspace_order` and `nn_hidden` are fixed by the study's surrogate
+//! settings ([`crate::surrogate::StudySettings`]) and the study's training data: a sweep
+//! accepts only their study values (recorded in every unit) and rejects any other value
+//! with an error saying that the setting is not configurable yet.
+//!
+//! # Expansion and validation
+//!
+//! The units are the Cartesian product of the axes (axes in key order, the last key varying
+//! fastest), with the fixed settings added; `tpwl_points` applies to the families only, so a
+//! unit of another model drops it and equal units are merged. Units matching an `exclude`
+//! entry are dropped. Before anything runs, a spec is rejected (one line naming the axis) for:
+//! an unknown key, an empty axis, a value of the wrong type or out of range, an unknown plant,
+//! model or controller, a family without `tpwl_points` or `tpwl_points` without a family,
+//! and a spec that expands to zero units.
+//!
+//! # The manifest
+//!
+//! `DIR/manifest.json` (schema [`MANIFEST_SCHEMA`]) lists the units, each with its full
+//! settings (defaults resolved) and the content hash of those settings ([`UnitSettings::hash`]);
+//! a unit's result is `DIR/units/<hash>.json` (a `solve --out` file), its log
+//! `DIR/logs/<hash>.log`, and the data and surrogates of all units are cached in `DIR/cache`.
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::surrogate::{ModelSpec, StudySettings};
+
+pub mod collect;
+pub mod run;
+
+/// Schema tag of `manifest.json`.
+pub const MANIFEST_SCHEMA: &str = "mpc-compare/sweep-manifest/1";
+
+/// The keys a sweep file may set.
+pub const KEYS: &[&str] = &[
+    "plant",
+    "model",
+    "tpwl_points",
+    "controller",
+    "horizon",
+    "steps",
+    "degree",
+    "max_iter",
+    "warm",
+    "ipopt",
+    "backend",
+    "data_seed",
+    "pod_order",
+    "subspace_order",
+    "nn_hidden",
+];
+
+/// The model families that take `tpwl_points`.
+const FAMILIES: &[&str] = &["tpwl", "pod-tpwl"];
+
+/// A sweep file as read.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub axes: BTreeMap<String, Value>,
+    #[serde(default)]
+    pub fixed: BTreeMap<String, Value>,
+    #[serde(default)]
+    pub exclude: Vec<BTreeMap<String, Value>>,
+}
+
+/// The full settings of one closed loop, defaults resolved.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct UnitSettings {
+    pub plant: String,
+    pub model: String,
+    pub controller: String,
+    pub horizon: usize,
+    pub steps: usize,
+    /// `None`: the study's degree for the plant.
+    pub degree: Option<usize>,
+    /// `None`: IPOPT's default limit.
+    pub max_iter: Option<u32>,
+    pub warm: String,
+    pub ipopt: Vec<String>,
+    pub backend: String,
+    pub data_seed: u64,
+    pub pod_order: usize,
+    pub subspace_order: usize,
+    pub nn_hidden: Vec<usize>,
+}
+
+impl UnitSettings {
+    /// Content hash of the settings and the surrogate fit version: 16 hex digits of SHA-256
+    /// over their JSON text.
+    pub fn hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let text = serde_json::to_string(&(self, crate::pipeline::FIT_VERSION))
+            .expect("settings serialize");
+        Sha256::digest(text.as_bytes())
+            .iter()
+            .take(8)
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    }
+
+    /// The `mpc-compare` arguments that run this unit, writing its result to `out` and
+    /// caching data and surrogates in `cache`.
+    pub fn solve_args(&self, out: &Path, cache: &Path) -> Vec<String> {
+        let mut a: Vec<String> = vec![
+            "solve".into(),
+            "--plant".into(),
+            self.plant.clone(),
+            "--model".into(),
+            self.model.clone(),
+            "--controller".into(),
+            self.controller.clone(),
+            "--steps".into(),
+            self.steps.to_string(),
+            "--horizon".into(),
+            self.horizon.to_string(),
+            "--warm".into(),
+            self.warm.clone(),
+            "--backend".into(),
+            self.backend.clone(),
+        ];
+        if let Some(d) = self.degree {
+            a.extend(["--degree".into(), d.to_string()]);
+        }
+        if let Some(m) = self.max_iter {
+            a.extend(["--max-iter".into(), m.to_string()]);
+        }
+        for kv in &self.ipopt {
+            a.extend(["--ipopt".into(), kv.clone()]);
+        }
+        a.extend([
+            "--out-dir".into(),
+            cache.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ]);
+        a
+    }
+
+    /// The value of setting `key` as shown in tables and matched by `exclude`.
+    pub fn value(&self, key: &str) -> Value {
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.get(key).cloned())
+            .unwrap_or(Value::Null)
+    }
+}
+
+/// One unit of a manifest.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Unit {
+    pub hash: String,
+    pub settings: UnitSettings,
+}
+
+/// `DIR/manifest.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub schema: String,
+    pub name: Option<String>,
+    pub spec: SweepSpec,
+    pub units: Vec<Unit>,
+}
+
+/// Where a unit's files are.
+pub fn result_path(dir: &Path, hash: &str) -> PathBuf {
+    dir.join("units").join(format!("{hash}.json"))
+}
+pub fn log_path(dir: &Path, hash: &str) -> PathBuf {
+    dir.join("logs").join(format!("{hash}.log"))
+}
+pub fn cache_dir(dir: &Path) -> PathBuf {
+    dir.join("cache")
+}
+pub fn manifest_path(dir: &Path) -> PathBuf {
+    dir.join("manifest.json")
+}
+
+impl SweepSpec {
+    /// Read a sweep file (`.toml` or `.json`); errors name the file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read sweep file {}", path.display()))?;
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        match ext {
+            "toml" => Self::from_toml(&text)
+                .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), one_line(&e))),
+            "json" => serde_json::from_str(&text).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: line {} column {}: {e}",
+                    path.display(),
+                    e.line(),
+                    e.column()
+                )
+            }),
+            _ => bail!(
+                "sweep file {}: use a .toml or .json file name",
+                path.display()
+            ),
+        }
+    }
+
+    /// Parse TOML text.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let v: toml::Value = toml::from_str(text)?;
+        let json = serde_json::to_value(v)?;
+        Ok(serde_json::from_value(json)?)
+    }
+
+    /// Validate and expand into units (see the module documentation).
+    pub fn expand(&self) -> Result<Vec<Unit>> {
+        for (part, map) in [("axis", &self.axes), ("fixed setting", &self.fixed)] {
+            for k in map.keys() {
+                if !KEYS.contains(&k.as_str()) {
+                    bail!("unknown {part} '{k}'; valid settings: {}", KEYS.join(", "));
+                }
+            }
+        }
+        for k in self.axes.keys() {
+            if self.fixed.contains_key(k) {
+                bail!("axis '{k}' is also a fixed setting; give it in one place");
+            }
+        }
+        // Every axis a non-empty list of valid values.
+        let mut axes: Vec<(&str, Vec<Value>)> = Vec::new();
+        for (k, v) in &self.axes {
+            let Value::Array(values) = v else {
+                bail!("axis '{k}': expected a list of values, got {v}");
+            };
+            if values.is_empty() {
+                bail!("axis '{k}' is empty");
+            }
+            for x in values {
+                check_value(k, x).map_err(|e| anyhow::anyhow!("axis '{k}': {e}"))?;
+            }
+            axes.push((k.as_str(), values.clone()));
+        }
+        for (k, x) in &self.fixed {
+            check_value(k, x).map_err(|e| anyhow::anyhow!("fixed setting '{k}': {e}"))?;
+        }
+        for (i, ex) in self.exclude.iter().enumerate() {
+            for k in ex.keys() {
+                if !KEYS.contains(&k.as_str()) {
+                    bail!(
+                        "exclude entry {}: unknown setting '{k}'; valid settings: {}",
+                        i + 1,
+                        KEYS.join(", ")
+                    );
+                }
+            }
+        }
+        for required in ["plant", "controller"] {
+            if !self.axes.contains_key(required) && !self.fixed.contains_key(required) {
+                bail!("the sweep sets no '{required}' (give it as an axis or a fixed setting)");
+            }
+        }
+        // Families and tpwl_points must come together.
+        let models: Vec<String> = self
+            .axes
+            .get("model")
+            .or(self.fixed.get("model"))
+            .map(|v| match v {
+                Value::Array(a) => a
+                    .iter()
+                    .filter_map(|x| x.as_str())
+                    .map(String::from)
+                    .collect(),
+                Value::String(s) => vec![s.clone()],
+                _ => vec![],
+            })
+            .unwrap_or_else(|| vec!["original".into()]);
+        let has_points =
+            self.axes.contains_key("tpwl_points") || self.fixed.contains_key("tpwl_points");
+        let has_family = models.iter().any(|m| FAMILIES.contains(&m.as_str()));
+        if has_family && !has_points {
+            bail!("axis 'model': the families tpwl and pod-tpwl need the setting 'tpwl_points'");
+        }
+        if has_points && !has_family {
+            bail!("axis 'tpwl_points': no model of the sweep takes TPWL points (use the model families tpwl or pod-tpwl)");
+        }
+        // Cartesian product.
+        let mut combos: Vec<BTreeMap<&str, Value>> = vec![self
+            .fixed
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.clone()))
+            .collect()];
+        for (k, values) in &axes {
+            let mut next = Vec::with_capacity(combos.len() * values.len());
+            for c in &combos {
+                for v in values {
+                    let mut c = c.clone();
+                    c.insert(k, v.clone());
+                    next.push(c);
+                }
+            }
+            combos = next;
+        }
+        let mut units = Vec::new();
+        let mut seen = BTreeSet::new();
+        for c in combos {
+            let s = resolve(&c)?;
+            let excluded = self
+                .exclude
+                .iter()
+                .any(|ex| ex.iter().all(|(k, v)| excl_matches(&s, &c, k, v)));
+            if excluded {
+                continue;
+            }
+            let hash = s.hash();
+            if seen.insert(hash.clone()) {
+                units.push(Unit { hash, settings: s });
+            }
+        }
+        if units.is_empty() {
+            bail!("the sweep expands to zero units (every combination is excluded)");
+        }
+        Ok(units)
+    }
+
+    /// Expand and write `DIR/manifest.json`; returns the manifest.
+    pub fn plan(&self, dir: &Path) -> Result<Manifest> {
+        let units = self.expand()?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create sweep directory {}", dir.display()))?;
+        let m = Manifest {
+            schema: MANIFEST_SCHEMA.into(),
+            name: self.name.clone(),
+            spec: self.clone(),
+            units,
+        };
+        crate::io::write_json(&manifest_path(dir), &m)?;
+        Ok(m)
+    }
+}
+
+impl Manifest {
+    /// Read `DIR/manifest.json`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let path = manifest_path(dir);
+        if !path.exists() {
+            bail!(
+                "{} has no manifest.json; run `mpc-compare sweep plan SPEC --out {}` first",
+                dir.display(),
+                dir.display()
+            );
+        }
+        let v = crate::io::read_json(&path, "sweep manifest")?;
+        let m: Manifest = serde_json::from_value(v)
+            .with_context(|| format!("{}: not a sweep manifest", path.display()))?;
+        if m.schema != MANIFEST_SCHEMA {
+            bail!(
+                "{}: schema '{}', expected '{MANIFEST_SCHEMA}'",
+                path.display(),
+                m.schema
+            );
+        }
+        Ok(m)
+    }
+}
+
+/// Whether an exclude entry's `key = v` matches the unit: the resolved setting, or for
+/// `model`, also the family name given in the combination.
+fn excl_matches(s: &UnitSettings, combo: &BTreeMap<&str, Value>, key: &str, v: &Value) -> bool {
+    &s.value(key) == v || combo.get(key) == Some(v)
+}
+
+fn one_line(e: &anyhow::Error) -> String {
+    format!("{e:#}")
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn as_count(v: &Value, min: u64, max: u64) -> Result<u64> {
+    match v.as_u64() {
+        Some(n) if (min..=max).contains(&n) => Ok(n),
+        Some(n) => bail!("value {n} out of range {min}..={max}"),
+        None => bail!("expected an integer in {min}..={max}, got {v}"),
+    }
+}
+
+fn as_str(v: &Value) -> Result<&str> {
+    v.as_str()
+        .with_context(|| format!("expected a string, got {v}"))
+}
+
+fn one_of(v: &Value, valid: &[&str]) -> Result<()> {
+    let s = as_str(v)?;
+    if !valid.contains(&s) {
+        bail!("unknown value '{s}'; valid: {}", valid.join(", "));
+    }
+    Ok(())
+}
+
+fn ipopt_list(v: &Value) -> Result<Vec<String>> {
+    let Value::Array(a) = v else {
+        bail!("expected a list of KEY=VALUE strings, got {v}");
+    };
+    a.iter()
+        .map(|x| {
+            let s = as_str(x)?;
+            if !s.contains('=') || s.starts_with('=') {
+                bail!("'{s}': expected KEY=VALUE");
+            }
+            Ok(s.to_string())
+        })
+        .collect()
+}
+
+/// Check one value of setting `key` on its own (the plant-dependent checks are in [`resolve`]).
+fn check_value(key: &str, v: &Value) -> Result<()> {
+    match key {
+        "plant" => {
+            models::plant_by_name(as_str(v)?)?;
+        }
+        "model" => {
+            let s = as_str(v)?;
+            if !FAMILIES.contains(&s) {
+                ModelSpec::parse(s)?;
+            }
+        }
+        "tpwl_points" => {
+            as_count(v, 1, 50)?;
+        }
+        "controller" => one_of(v, &crate::nlp::controller::Objective::NAMES)?,
+        "horizon" | "steps" => {
+            as_count(v, 1, 100_000)?;
+        }
+        "degree" => {
+            as_count(v, 1, 4)?;
+        }
+        "max_iter" => {
+            as_count(v, 1, u32::MAX as u64)?;
+        }
+        "warm" => one_of(v, &["full", "primal", "off"])?,
+        "ipopt" => {
+            ipopt_list(v)?;
+        }
+        "backend" => one_of(v, &["casadi", "ipopt-debian"])?,
+        "data_seed" | "pod_order" | "subspace_order" => {
+            as_count(v, 0, u64::MAX)?;
+        }
+        "nn_hidden" => {
+            let ok = v.as_array().is_some_and(|a| {
+                !a.is_empty() && a.iter().all(|x| x.as_u64().is_some_and(|n| n >= 1))
+            });
+            if !ok {
+                bail!("expected a non-empty list of positive layer sizes, got {v}");
+            }
+        }
+        _ => unreachable!("keys are checked before values"),
+    }
+    Ok(())
+}
+
+/// The full settings of one combination of values (each already checked).
+fn resolve(c: &BTreeMap<&str, Value>) -> Result<UnitSettings> {
+    let get_str = |k: &str, default: &str| -> String {
+        c.get(k)
+            .and_then(|v| v.as_str())
+            .unwrap_or(default)
+            .to_string()
+    };
+    let get_u = |k: &str| c.get(k).and_then(|v| v.as_u64());
+    let plant_name = get_str("plant", "");
+    let plant = models::plant_by_name(&plant_name)?;
+    let (_, study_horizon, study_steps) = crate::study::timing(plant.name())?;
+    let settings = StudySettings::for_plant(plant.as_ref())?;
+    let mut model = get_str("model", "original");
+    if FAMILIES.contains(&model.as_str()) {
+        let n = get_u("tpwl_points").expect("checked: families come with tpwl_points");
+        model = format!("{model}-{n}");
+    }
+    let fixed_by_study = |key: &str, given: Option<&Value>, study: Value| -> Result<()> {
+        match given {
+            Some(v) if *v != study => bail!(
+                "axis '{key}': {v} for {plant_name} is not supported yet (the surrogate settings fix it at {study}; only that value is accepted)"
+            ),
+            _ => Ok(()),
+        }
+    };
+    fixed_by_study("pod_order", c.get("pod_order"), settings.pod_order.into())?;
+    fixed_by_study(
+        "subspace_order",
+        c.get("subspace_order"),
+        settings.subspace_order.into(),
+    )?;
+    fixed_by_study(
+        "nn_hidden",
+        c.get("nn_hidden"),
+        serde_json::to_value(&settings.nn_hidden)?,
+    )?;
+    fixed_by_study("data_seed", c.get("data_seed"), 1.into())?;
+    Ok(UnitSettings {
+        plant: plant.name().to_string(),
+        model,
+        controller: get_str("controller", ""),
+        horizon: get_u("horizon")
+            .map(|v| v as usize)
+            .unwrap_or(study_horizon),
+        steps: get_u("steps").map(|v| v as usize).unwrap_or(study_steps),
+        degree: get_u("degree").map(|v| v as usize),
+        max_iter: get_u("max_iter").map(|v| v as u32),
+        warm: get_str("warm", "full"),
+        ipopt: c
+            .get("ipopt")
+            .map(ipopt_list)
+            .transpose()?
+            .unwrap_or_default(),
+        backend: get_str("backend", "casadi"),
+        data_seed: 1,
+        pod_order: settings.pod_order,
+        subspace_order: settings.subspace_order,
+        nn_hidden: settings.nn_hidden.clone(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(text: &str) -> SweepSpec {
+        SweepSpec::from_toml(text).unwrap()
+    }
+
+    /// 1 plant x (original + 2 families x 3 points) x 2 controllers = 14 units, counted by hand.
+    #[test]
+    fn expands_families_with_points() {
+        let s = spec(
+            r#"
+            [axes]
+            plant = ["alkylation"]
+            model = ["original", "tpwl", "pod-tpwl"]
+            tpwl_points = [1, 2, 3]
+            controller = ["mpc", "empc"]
+            [fixed]
+            steps = 3
+            "#,
+        );
+        let units = s.expand().unwrap();
+        assert_eq!(units.len(), 14);
+        assert!(units
+            .iter()
+            .all(|u| u.settings.steps == 3 && u.settings.horizon == 15));
+        assert!(units.iter().any(|u| u.settings.model == "pod-tpwl-3"));
+        let hashes: BTreeSet<_> = units.iter().map(|u| &u.hash).collect();
+        assert_eq!(hashes.len(), 14);
+    }
+
+    #[test]
+    fn rejects_bad_axes_naming_them() {
+        let err = |t: &str| format!("{:#}", spec(t).expand().unwrap_err());
+        let base = "plant = [\"alkylation\"]\ncontroller = [\"mpc\"]\n";
+        assert!(err(&format!("[axes]\n{base}horizon = []")).contains("axis 'horizon' is empty"));
+        assert!(err(&format!("[axes]\n{base}model = [\"foo\"]")).contains("axis 'model'"));
+        assert!(err(&format!("[axes]\n{base}degree = [7]"))
+            .contains("axis 'degree': value 7 out of range"));
+        assert!(err(&format!("[axes]\n{base}colour = [1]")).contains("unknown axis 'colour'"));
+        assert!(err(&format!("[axes]\n{base}pod_order = [5]")).contains("not supported yet"));
+        assert!(err(&format!("[axes]\n{base}tpwl_points = [2]")).contains("axis 'tpwl_points'"));
+        assert!(err(&format!(
+            "[axes]\n{base}[[exclude]]\nplant = \"alkylation\""
+        ))
+        .contains("zero units"));
+    }
+}
