@@ -599,6 +599,21 @@ mod tests {
         assert_eq!(hashes.len(), 14);
     }
 
+    /// The shipped example: (original + 6 tpwl + 6 pod-tpwl + subspace) x 2 controllers = 28.
+    #[test]
+    fn shipped_example_plans_28_units() {
+        let s = SweepSpec::load(Path::new("examples/sweep_alkylation_tpwl.toml")).unwrap();
+        let units = s.expand().unwrap();
+        assert_eq!(units.len(), 28);
+        assert_eq!(
+            units
+                .iter()
+                .filter(|u| u.settings.model.starts_with("pod-tpwl-"))
+                .count(),
+            12
+        );
+    }
+
     #[test]
     fn rejects_bad_axes_naming_them() {
         let err = |t: &str| format!("{:#}", spec(t).expand().unwrap_err());
