@@ -290,3 +290,21 @@ fn collect_tabulates_the_result_files_and_draws_one_marker_per_unit() {
     // Two unit markers and two legend markers.
     assert_eq!(svg.matches("<circle").count(), 4, "{svg}");
 }
+
+#[test]
+fn sweep_help_shows_an_example_of_each_subcommand() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = mpc(&["sweep", "--help"], dir.path());
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for sub in ["plan", "run", "collect"] {
+        assert!(out.contains(&format!("mpc-compare sweep {sub}")), "{out}");
+    }
+    let o = mpc(&["sweep", "run", "x", "--executor", "pbs"], dir.path());
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("unknown --executor 'pbs'"),
+        "{}",
+        stderr(&o)
+    );
+}
