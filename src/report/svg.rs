@@ -218,6 +218,14 @@ impl Plot {
         ymin -= pad;
         ymax += pad;
         let xmax = if xmax > xmin { xmax } else { xmin + 1.0 };
+        // Markers keep clear of the frame: a scatter plot gets the same 5 % margin in x as
+        // every plot has in y.
+        let (xmin, xmax) = if self.series.iter().any(|s| s.draw == Draw::Marker) {
+            let pad = 0.05 * (xmax - xmin);
+            (xmin - pad, xmax + pad)
+        } else {
+            (xmin, xmax)
+        };
         let px = |x: f64| l + (x - xmin) / (xmax - xmin) * (w - l - r);
         let py = |y: f64| h - b - (y - ymin) / (ymax - ymin) * (h - t - b);
         let mut s = String::new();
