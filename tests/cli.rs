@@ -22,28 +22,29 @@ fn one_line_error(stderr: &str) -> &str {
     lines[0]
 }
 
+/// Runs the command, expects exit code 1 and returns its one error line.
+fn refused(args: &[&str]) -> String {
+    let (code, _, err) = run(args);
+    assert_eq!(code, 1, "{args:?}: {err}");
+    one_line_error(&err).to_string()
+}
+
 #[test]
 fn unknown_plant_lists_valid_names() {
-    let (code, _, err) = run(&["simulate", "--plant", "reactor9", "--days", "1"]);
-    assert_eq!(code, 1);
+    let line = refused(&["simulate", "--plant", "reactor9", "--days", "1"]);
     assert_eq!(
-        one_line_error(&err),
+        line,
         "error: unknown plant 'reactor9'; valid plants: alkylation, bsm1"
     );
 }
 
 #[test]
 fn bad_durations_and_starts_are_rejected() {
-    let (code, _, err) = run(&["simulate", "--plant", "bsm1", "--days=-3"]);
-    assert_eq!(code, 1);
-    assert_eq!(
-        one_line_error(&err),
-        "error: --days must be a positive number, got -3"
-    );
-    let (code, _, err) = run(&["simulate", "--plant", "bsm1"]);
-    assert_eq!(code, 1);
-    assert!(one_line_error(&err).contains("--days, --hours or --minutes"));
-    let (code, _, err) = run(&[
+    let line = refused(&["simulate", "--plant", "bsm1", "--days=-3"]);
+    assert_eq!(line, "error: --days must be a positive number, got -3");
+    let line = refused(&["simulate", "--plant", "bsm1"]);
+    assert!(line.contains("--days, --hours or --minutes"));
+    let line = refused(&[
         "simulate",
         "--plant",
         "alkylation",
@@ -52,19 +53,17 @@ fn bad_durations_and_starts_are_rejected() {
         "--start",
         "hot",
     ]);
-    assert_eq!(code, 1);
     assert_eq!(
-        one_line_error(&err),
+        line,
         "error: unknown start 'hot'; valid starts: nominal, generic"
     );
-    let (code, _, err) = run(&["simulate", "--plant", "alkylation", "--minutes", "0"]);
-    assert_eq!(code, 1);
-    assert!(one_line_error(&err).contains("positive"));
+    let line = refused(&["simulate", "--plant", "alkylation", "--minutes", "0"]);
+    assert!(line.contains("positive"));
 }
 
 #[test]
 fn unwritable_or_missing_output_directory_is_an_error() {
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "simulate",
         "--plant",
         "alkylation",
@@ -73,9 +72,8 @@ fn unwritable_or_missing_output_directory_is_an_error() {
         "--out",
         "/nonexistent-dir/x.json",
     ]);
-    assert_eq!(code, 1);
-    assert!(one_line_error(&err).contains("does not exist"), "{err}");
-    let (code, _, err) = run(&[
+    assert!(line.contains("does not exist"), "{line}");
+    let line = refused(&[
         "simulate",
         "--plant",
         "alkylation",
@@ -84,8 +82,7 @@ fn unwritable_or_missing_output_directory_is_an_error() {
         "--out",
         "x.txt",
     ]);
-    assert_eq!(code, 1);
-    assert!(one_line_error(&err).contains(".json or .csv"), "{err}");
+    assert!(line.contains(".json or .csv"), "{line}");
 }
 
 #[test]
@@ -97,7 +94,7 @@ fn malformed_input_file_names_file_and_line() {
         "t uQ1 uQ2 uQ3 uQ4 uQ5 uF4 uF6\n0 0 0 0 0 0 0 0\n60 0 0 0 0 2 0 0\n",
     )
     .unwrap();
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "simulate",
         "--plant",
         "alkylation",
@@ -106,8 +103,6 @@ fn malformed_input_file_names_file_and_line() {
         "--input-file",
         p.to_str().unwrap(),
     ]);
-    assert_eq!(code, 1);
-    let line = one_line_error(&err);
     assert!(
         line.contains("u.txt:3: input 5 = 2 outside its bounds [-1, 1]"),
         "{line}"
@@ -181,22 +176,18 @@ fn bsm1_csv_with_input_steps() {
 
 #[test]
 fn unknown_model_and_activation_are_one_line_errors() {
-    let (code, _, err) = run(&["identify", "--plant", "alkylation", "--model", "pod-3"]);
-    assert_eq!(code, 1);
-    let line = one_line_error(&err);
+    let line = refused(&["identify", "--plant", "alkylation", "--model", "pod-3"]);
     assert!(
         line.starts_with("error: unknown model 'pod-3'; valid models: original, tpwl-<S>"),
         "{line}"
     );
-    let (code, _, err) = run(&["identify", "--plant", "alkylation", "--model", "nn-relu"]);
-    assert_eq!(code, 1);
+    let line = refused(&["identify", "--plant", "alkylation", "--model", "nn-relu"]);
     assert_eq!(
-        one_line_error(&err),
+        line,
         "error: unknown activation 'relu' in model 'nn-relu'; valid activations: sigmoid, swish"
     );
-    let (code, _, err) = run(&["identify", "--plant", "alkylation", "--model", "tpwl-0"]);
-    assert_eq!(code, 1);
-    assert!(one_line_error(&err).contains("integer in 1..=50"));
+    let line = refused(&["identify", "--plant", "alkylation", "--model", "tpwl-0"]);
+    assert!(line.contains("integer in 1..=50"));
 }
 
 /// The open-loop table for alkylation (study signal, 5000 samples): every error at or below the
@@ -289,15 +280,14 @@ fn alkylation_open_loop_meets_paper_errors() {
 
 #[test]
 fn solve_rejects_unknown_controller_and_bad_counts() {
-    let (code, _, err) = run(&["solve", "--plant", "alkylation", "--controller", "lqr"]);
-    assert_eq!(code, 1);
+    let line = refused(&["solve", "--plant", "alkylation", "--controller", "lqr"]);
     assert_eq!(
-        one_line_error(&err),
+        line,
         "error: unknown controller 'lqr'; valid controllers: mpc, empc"
     );
     // `solve --plant alkylation --controller mpc` with one bad option: exit 1, one-line error.
     let rejects = |option: &str, value: &str| {
-        let (code, _, err) = run(&[
+        refused(&[
             "solve",
             "--plant",
             "alkylation",
@@ -305,9 +295,7 @@ fn solve_rejects_unknown_controller_and_bad_counts() {
             "mpc",
             option,
             value,
-        ]);
-        assert_eq!(code, 1, "{option} {value}: {err}");
-        one_line_error(&err).to_string()
+        ])
     };
     assert_eq!(rejects("--steps", "0"), "error: --steps must be at least 1");
     assert_eq!(
@@ -365,16 +353,14 @@ fn solve_original_tracking_few_steps() {
 
 #[test]
 fn reproduce_rejects_unknown_plant_and_unwritable_output() {
-    let (code, _, err) = run(&["reproduce", "--plant", "steam", "--quick"]);
-    assert_eq!(code, 1);
-    let line = one_line_error(&err);
+    let line = refused(&["reproduce", "--plant", "steam", "--quick"]);
     assert!(
         line.contains("unknown plant 'steam'") && line.contains("alkylation, bsm1, all"),
         "{line}"
     );
     // A regular file where the output directory should be.
     let f = tempfile::NamedTempFile::new().unwrap();
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "reproduce",
         "--plant",
         "alkylation",
@@ -382,11 +368,7 @@ fn reproduce_rejects_unknown_plant_and_unwritable_output() {
         "--out",
         f.path().to_str().unwrap(),
     ]);
-    assert_eq!(code, 1);
-    assert!(
-        one_line_error(&err).contains("cannot create output directory"),
-        "{err}"
-    );
+    assert!(line.contains("cannot create output directory"), "{line}");
 }
 
 #[test]
@@ -454,7 +436,7 @@ fn bench_measures_a_row_against_casadi_python() {
         "{row}"
     );
     // Unknown baseline: one line, non-zero exit.
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "bench",
         "--plant",
         "alkylation",
@@ -463,11 +445,7 @@ fn bench_measures_a_row_against_casadi_python() {
         "--out",
         dir.path().to_str().unwrap(),
     ]);
-    assert_eq!(code, 1);
-    assert!(
-        one_line_error(&err).contains("unknown baseline 'julia'"),
-        "{err}"
-    );
+    assert!(line.contains("unknown baseline 'julia'"), "{line}");
 }
 
 /// The same command twice gives the same closed loop: identical IPOPT iteration counts and
@@ -521,7 +499,7 @@ fn closed_loops_are_reproducible_across_runs() {
 #[test]
 fn unknown_backend_lists_valid_names() {
     let expected = "error: unknown backend 'knitro'; valid backends: casadi, ipopt-debian";
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "solve",
         "--plant",
         "alkylation",
@@ -530,13 +508,12 @@ fn unknown_backend_lists_valid_names() {
         "--backend",
         "knitro",
     ]);
-    assert_eq!(code, 1);
-    assert_eq!(one_line_error(&err), expected);
+    assert_eq!(line, expected);
     let dir = tempfile::tempdir().unwrap();
     let inst = dir.path().join("i.json");
     std::fs::write(&inst, "{}").unwrap();
     let out = dir.path().join("r.json");
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "nlp-solve",
         inst.to_str().unwrap(),
         "--backend",
@@ -544,8 +521,7 @@ fn unknown_backend_lists_valid_names() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, 1);
-    assert_eq!(one_line_error(&err), expected);
+    assert_eq!(line, expected);
 }
 
 /// `solve --jit` evaluates the NLP functions from compiled C code and gives the same closed
@@ -602,7 +578,7 @@ fn jit_gives_the_same_closed_loop() {
             "{objectives:?}"
         );
     }
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "solve",
         "--plant",
         "alkylation",
@@ -612,11 +588,7 @@ fn jit_gives_the_same_closed_loop() {
         "--backend",
         "ipopt-debian",
     ]);
-    assert_eq!(code, 1);
-    assert_eq!(
-        one_line_error(&err),
-        "error: --jit applies to the casadi backend only"
-    );
+    assert_eq!(line, "error: --jit applies to the casadi backend only");
 }
 
 #[test]
@@ -649,17 +621,12 @@ fn every_command_help_shows_an_example() {
 /// Rust's `{:e}` of the parsed value).
 #[test]
 fn absurd_values_are_echoed_compactly() {
-    let (code, _, err) = run(&["simulate", "--plant", "bsm1", "--days=-1e300"]);
-    assert_eq!(code, 1);
-    assert_eq!(
-        one_line_error(&err),
-        "error: --days must be a positive number, got -1e300"
-    );
+    let line = refused(&["simulate", "--plant", "bsm1", "--days=-1e300"]);
+    assert_eq!(line, "error: --days must be a positive number, got -1e300");
     // An absurd duration is refused before the run, not simulated for ever.
-    let (code, _, err) = run(&["simulate", "--plant", "bsm1", "--days", "1e300"]);
-    assert_eq!(code, 1);
+    let line = refused(&["simulate", "--plant", "bsm1", "--days", "1e300"]);
     assert_eq!(
-        one_line_error(&err),
+        line,
         "error: --days 1e300 at a sampling period of 15 min is 9.6e301 output samples; at most \
          1e6 (shorten the run or lengthen --sample-minutes)"
     );
@@ -670,7 +637,7 @@ fn absurd_values_are_echoed_compactly() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("u.txt");
     std::fs::write(&p, "0 0 0 0 0 1e300 0 0\n").unwrap();
-    let (code, _, err) = run(&[
+    let line = refused(&[
         "simulate",
         "--plant",
         "alkylation",
@@ -679,8 +646,6 @@ fn absurd_values_are_echoed_compactly() {
         "--input-file",
         p.to_str().unwrap(),
     ]);
-    assert_eq!(code, 1);
-    let line = one_line_error(&err);
     assert!(
         line.ends_with("u.txt:1: input 5 = 1e300 outside its bounds [-1, 1]"),
         "{line}"
@@ -688,10 +653,9 @@ fn absurd_values_are_echoed_compactly() {
     let f = dir.path().join("x.json");
     std::fs::write(&f, "{}").unwrap();
     let f = f.to_str().unwrap();
-    let (code, _, err) = run(&["crosscheck", f, f, "--tol-x=-1e300"]);
-    assert_eq!(code, 1);
+    let line = refused(&["crosscheck", f, f, "--tol-x=-1e300"]);
     assert_eq!(
-        one_line_error(&err),
+        line,
         "error: --tol-x must be a non-negative number, got -1e300"
     );
 }
