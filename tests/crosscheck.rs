@@ -45,6 +45,15 @@ fn crosscheck(a: &Path, b: &Path) -> (i32, String) {
     )
 }
 
+/// `mpc-compare crosscheck a b` that must fail: exit 1 and one line on stderr, returned.
+fn crosscheck_refused(a: &Path, b: &Path) -> String {
+    let o = bin().arg("crosscheck").arg(a).arg(b).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    err
+}
+
 /// `mpc-compare nlp-solve instance --backend B --out dir/<B>.json`; returns the result path.
 fn nlp_solve(dir: &Path, instance: &Path, backend: &str) -> std::path::PathBuf {
     let out = dir.join(format!("{backend}.json"));
@@ -288,15 +297,7 @@ fn closed_loop_runs_compare_across_backends() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::copy(dir.path().join("export/step0.result.json"), &nlp).unwrap();
-    let o = bin()
-        .arg("crosscheck")
-        .arg(&files[0])
-        .arg(&nlp)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(err.lines().count(), 1, "{err}");
+    let err = crosscheck_refused(&files[0], &nlp);
     assert!(
         err.contains("is a closed-loop run but") && err.contains("is an NLP result"),
         "{err}"
@@ -309,10 +310,7 @@ fn crosscheck_names_both_accepted_schemas() {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("sim.json");
     std::fs::write(&f, "{\"schema\": \"mpc-compare/simulation/v1\"}").unwrap();
-    let o = bin().arg("crosscheck").arg(&f).arg(&f).output().unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(err.lines().count(), 1, "{err}");
+    let err = crosscheck_refused(&f, &f);
     assert!(
         err.contains("not an NLP result or a closed-loop run")
             && err.contains("mpc-compare/nlp-result/v1")
@@ -328,10 +326,7 @@ fn crosscheck_names_both_accepted_schemas() {
          \"accumulated_objective\": 1.0}}",
     )
     .unwrap();
-    let o = bin().arg("crosscheck").arg(&g).arg(&g).output().unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(err.lines().count(), 1, "{err}");
+    let err = crosscheck_refused(&g, &g);
     assert!(
         err.contains("broken.json: malformed closed-loop run"),
         "{err}"
