@@ -323,12 +323,7 @@ fn failure_after_a_solved_step_applies_the_shifted_plan() {
         &std::fs::read_to_string(dir.path().join("step0.result.json")).unwrap(),
     )
     .unwrap();
-    let x: Vec<f64> = plan["x"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let x: Vec<f64> = serde_json::from_value(plan["x"].clone()).unwrap();
     let nu = h.u_scale.len();
     assert_eq!(nu, 7);
     // Block k of the plan starts at k * block with the scaled input u~_k = u_k / u_scale.

@@ -123,12 +123,7 @@ fn pod_singular_values_match_numpy() {
     let r = reference(&serde_json::json!({
         "u": data.u, "y": data.y, "order": 2, "block_rows": 10, "markov": 2, "snapshots": snaps,
     }));
-    let sv: Vec<f64> = r["singular_values"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
+    let sv: Vec<f64> = serde_json::from_value(r["singular_values"].clone()).unwrap();
     let top = sv[0];
     let mut worst: f64 = 0.0;
     for (a, b) in basis.singular_values.iter().zip(&sv) {
