@@ -412,6 +412,10 @@ mod tests {
         }
     }
 
+    fn assert_why(v: &Verdict, part: &str) {
+        assert!(v.why.contains(part), "{}", v.why);
+    }
+
     fn verdict_of(v: &[Verdict], number: &str) -> String {
         v.iter()
             .find(|x| x.conclusion.starts_with(number))
@@ -468,11 +472,7 @@ mod tests {
             "{}",
             v[0].why
         );
-        assert!(
-            v[0].why.contains("1 of them need more iterations"),
-            "{}",
-            v[0].why
-        );
+        assert_why(&v[0], "1 of them need more iterations");
         let fast = plant(
             "alkylation",
             vec![],
@@ -526,18 +526,10 @@ mod tests {
         };
         let v = table([1.0, 3.0, 2.0, 4.0]);
         assert_eq!(verdict_of(&v, "4."), "confirmed");
-        assert!(
-            v[3].why.contains("= 0.95 over 4 surrogates"),
-            "{}",
-            v[3].why
-        );
+        assert_why(&v[3], "= 0.95 over 4 surrogates");
         let v = table([4.0, 2.0, 3.0, 1.0]);
         assert_eq!(verdict_of(&v, "4."), "not supported");
-        assert!(
-            v[3].why.contains("= -0.95 over 4 surrogates"),
-            "{}",
-            v[3].why
-        );
+        assert_why(&v[3], "= -0.95 over 4 surrogates");
     }
 
     /// Conclusion 3: a surrogate's final offset over 10x the original's supports it.
@@ -580,11 +572,7 @@ mod tests {
         assert_eq!(verdict_of(&with(20.0, 0), "6."), "refuted");
         assert_eq!(verdict_of(&with(5.0, 1), "6."), "confirmed");
         let v = with(5.0, 0);
-        assert!(
-            v[5].why.contains("median open-loop error on 1 of 1"),
-            "{}",
-            v[5].why
-        );
+        assert_why(&v[5], "median open-loop error on 1 of 1");
     }
     /// Conclusion 5 between the first and last POD-TPWL model of the plant (alkylation:
     /// pod-tpwl-3 and pod-tpwl-5).
