@@ -46,12 +46,7 @@ impl Influent {
 
     /// Parse a series file (see the module docs). Errors name the file and line.
     pub fn from_file(path: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            ModelError::Input(format!(
-                "{}: cannot read influent file: {e}",
-                path.display()
-            ))
-        })?;
+        let text = read_text(path)?;
         Self::parse(&text, &path.display().to_string())
     }
 
@@ -59,15 +54,10 @@ impl Influent {
         let mut ts = Vec::new();
         let mut ds = Vec::new();
         for (lineno, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+            let Some(fields) = data_fields(line) else {
                 continue;
-            }
-            let vals: Result<Vec<f64>, _> = line
-                .split(|c: char| c == ',' || c.is_whitespace())
-                .filter(|s| !s.is_empty())
-                .map(str::parse::<f64>)
-                .collect();
+            };
+            let vals: Result<Vec<f64>, _> = fields.into_iter().map(str::parse::<f64>).collect();
             let vals = vals.map_err(|e| {
                 ModelError::Input(format!("{origin}:{}: not a number ({e})", lineno + 1))
             })?;
@@ -103,4 +93,28 @@ impl Influent {
         }
         Ok(Influent::Series { t: ts, d: ds })
     }
+}
+
+/// The text of an influent file; the error names the file.
+pub(super) fn read_text(path: &Path) -> Result<String, ModelError> {
+    std::fs::read_to_string(path).map_err(|e| {
+        ModelError::Input(format!(
+            "{}: cannot read influent file: {e}",
+            path.display()
+        ))
+    })
+}
+
+/// The fields of a data line of an influent file (split at commas and white space), or `None`
+/// for a blank line or a comment (`#` or `%`).
+pub(super) fn data_fields(line: &str) -> Option<Vec<&str>> {
+    let line = line.trim();
+    if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+        return None;
+    }
+    Some(
+        line.split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty())
+            .collect(),
+    )
 }

@@ -20,7 +20,7 @@
 //! 14-day files (last sample at 13.9896 d) cover a run to 14 d ([`Influent::check_covers`]).
 use std::path::Path;
 
-use super::influent::Influent;
+use super::influent::{data_fields, read_text, Influent};
 use super::CONSTANT_INFLUENT;
 use crate::ModelError;
 
@@ -85,14 +85,9 @@ const IWA_ASCII_SALK: f64 = 7.0;
 pub fn parse_iwa_ascii(text: &str, origin: &str) -> Result<Influent, ModelError> {
     let mut rows = String::with_capacity(text.len() * 2);
     for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+        let Some(f) = data_fields(line) else {
             continue;
-        }
-        let f: Vec<&str> = line
-            .split(|c: char| c == ',' || c.is_whitespace())
-            .filter(|s| !s.is_empty())
-            .collect();
+        };
         if f.len() != IWA_ASCII_NCOLS {
             return Err(ModelError::Input(format!(
                 "{origin}:{}: {} columns, expected {IWA_ASCII_NCOLS} (IWA ASCII layout: t, S_S, X_BH, X_S, X_I, S_NH, S_I, S_ND, X_ND, Q)",
@@ -153,22 +148,9 @@ impl Influent {
     /// A file in the project's 15-column order, bsm2-python's 22-column layout or the 10-column
     /// layout of the IWA/COST ASCII files ([`IWA_ASCII_COLUMNS`]).
     pub fn from_any_file(path: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            ModelError::Input(format!(
-                "{}: cannot read influent file: {e}",
-                path.display()
-            ))
-        })?;
+        let text = read_text(path)?;
         let origin = path.display().to_string();
-        let ncols = text
-            .lines()
-            .map(str::trim)
-            .find(|l| !l.is_empty() && !l.starts_with('#') && !l.starts_with('%'))
-            .map(|l| {
-                l.split(|c: char| c == ',' || c.is_whitespace())
-                    .filter(|s| !s.is_empty())
-                    .count()
-            });
+        let ncols = text.lines().find_map(data_fields).map(|f| f.len());
         match ncols {
             Some(BSM2_PYTHON_NCOLS) => parse_bsm2_python(&text, &origin, Bsm2PythonFormat::Plain),
             Some(IWA_ASCII_NCOLS) => parse_iwa_ascii(&text, &origin),
@@ -270,14 +252,9 @@ pub fn parse_bsm2_python(
     let mut ds: Vec<[f64; 14]> = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let lineno = n + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') || line.starts_with('%') {
+        let Some(fields) = data_fields(line) else {
             continue;
-        }
-        let fields: Vec<&str> = line
-            .split(|c: char| c == ',' || c.is_whitespace())
-            .filter(|s| !s.is_empty())
-            .collect();
+        };
         if fields.len() != BSM2_PYTHON_NCOLS {
             return Err(err(
                 lineno,
