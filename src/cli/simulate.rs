@@ -177,25 +177,14 @@ fn write_trajectory(
     performance: serde_json::Value,
 ) -> Result<()> {
     if out.extension().and_then(|e| e.to_str()) == Some("csv") {
-        let mut text = String::new();
-        let mut header = vec![format!("t_{}", traj.time_unit)];
-        header.extend(plant.input_names());
-        header.extend(plant.output_names());
-        header.extend(plant.state_names());
-        text += &header.join(",");
-        text.push('\n');
-        for k in 0..traj.t.len() {
-            let mut row = vec![format!("{:.17e}", traj.t[k])];
-            row.extend(
-                traj.u[k]
-                    .iter()
-                    .chain(&traj.y[k])
-                    .chain(&traj.x[k])
-                    .map(|v| format!("{v:.17e}")),
-            );
-            text += &row.join(",");
-            text.push('\n');
-        }
+        let text = mpc_compare::data::csv_table(
+            &format!("t_{}", traj.time_unit),
+            plant,
+            &traj.t,
+            &traj.u,
+            &traj.y,
+            &traj.x,
+        );
         return write_atomic(out, text.as_bytes());
     }
     let doc = serde_json::json!({

@@ -33,6 +33,37 @@ pub struct DataSpec {
     pub integrator: OdeOptions,
 }
 
+/// A CSV table with a header row: the time column `time_header`, then the plant's inputs,
+/// outputs and states; one row a sample, every number as `{:.17e}` (exact round trip).
+pub fn csv_table(
+    time_header: &str,
+    plant: &dyn DynPlant,
+    t: &[f64],
+    u: &[Vec<f64>],
+    y: &[Vec<f64>],
+    x: &[Vec<f64>],
+) -> String {
+    let mut text = String::new();
+    let mut header = vec![time_header.to_string()];
+    header.extend(plant.input_names());
+    header.extend(plant.output_names());
+    header.extend(plant.state_names());
+    text += &header.join(",");
+    text.push('\n');
+    for k in 0..t.len() {
+        let mut row = vec![format!("{:.17e}", t[k])];
+        row.extend(
+            u[k].iter()
+                .chain(&y[k])
+                .chain(&x[k])
+                .map(|v| format!("{v:.17e}")),
+        );
+        text += &row.join(",");
+        text.push('\n');
+    }
+    text
+}
+
 impl DataSpec {
     /// The study's training data for `plant` (seed 1) or its validation data (seed 2).
     pub fn study(plant: &dyn DynPlant, validation: bool) -> Result<Self> {
@@ -183,25 +214,8 @@ impl DataSet {
     /// Write `<stem>.csv` (t, inputs, outputs, states) and `<stem>.json` (spec, names, provenance,
     /// statistics, and the data itself for exact reloading).
     pub fn save(&self, dir: &Path, stem: &str, plant: &dyn DynPlant) -> Result<()> {
-        let mut text = String::new();
-        let mut header = vec!["t".to_string()];
-        header.extend(plant.input_names());
-        header.extend(plant.output_names());
-        header.extend(plant.state_names());
-        text += &header.join(",");
-        text.push('\n');
-        for k in 0..self.len() {
-            let mut row = vec![format!("{:.17e}", k as f64 * self.spec.ts)];
-            row.extend(
-                self.u[k]
-                    .iter()
-                    .chain(&self.y[k])
-                    .chain(&self.x[k])
-                    .map(|v| format!("{v:.17e}")),
-            );
-            text += &row.join(",");
-            text.push('\n');
-        }
+        let t: Vec<f64> = (0..self.len()).map(|k| k as f64 * self.spec.ts).collect();
+        let text = csv_table("t", plant, &t, &self.u, &self.y, &self.x);
         write_atomic(&dir.join(format!("{stem}.csv")), text.as_bytes())?;
         let doc = serde_json::json!({
             "schema": "mpc-compare/dataset/v1",
