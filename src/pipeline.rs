@@ -57,6 +57,17 @@ fn ensure_dir(p: &Path) -> Result<()> {
     std::fs::create_dir_all(p).with_context(|| format!("cannot create directory {}", p.display()))
 }
 
+/// The one-line report after [`ensure_data`]: plant, kind of data, samples, seed, whether it
+/// came from the cache, and the seconds it took.
+pub fn data_summary(plant: &str, kind: &str, ds: &DataSet, cached: bool, seconds: f64) -> String {
+    format!(
+        "{plant} {kind} data: {} samples, seed {}, {} ({seconds:.1} s)",
+        ds.len(),
+        ds.spec.seed,
+        if cached { "cached" } else { "simulated" },
+    )
+}
+
 /// Load the cached data set for `spec` or generate and save it.
 pub fn ensure_data(
     plant: &dyn DynPlant,

@@ -67,12 +67,14 @@ pub fn study_data(
         })?;
     bar.finish_and_clear();
     eprintln!(
-        "{} {which} data: {} samples, seed {}, {} ({:.1} s)",
-        plant.name(),
-        ds.len(),
-        ds.spec.seed,
-        if cached { "cached" } else { "simulated" },
-        started.elapsed().as_secs_f64()
+        "{}",
+        mpc_compare::pipeline::data_summary(
+            plant.name(),
+            which,
+            &ds,
+            cached,
+            started.elapsed().as_secs_f64()
+        )
     );
     Ok(ds)
 }

@@ -175,13 +175,12 @@ pub(crate) fn study_data(
         bar.set_position(k as u64)
     })?;
     bar.finish_and_clear();
-    progress.line(&format!(
-        "{} {kind} data: {} samples, seed {}, {} ({:.1} s)",
+    progress.line(&pipeline::data_summary(
         plant.name(),
-        ds.len(),
-        ds.spec.seed,
-        if cached { "cached" } else { "simulated" },
-        t.elapsed().as_secs_f64()
+        kind,
+        &ds,
+        cached,
+        t.elapsed().as_secs_f64(),
     ));
     Ok(ds)
 }
