@@ -29,6 +29,22 @@ fn refused(args: &[&str]) -> String {
     one_line_error(&err).to_string()
 }
 
+/// The one error line of a 2-minute alkylation simulation refused for its input file `u.txt`.
+fn refused_input_file(contents: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("u.txt");
+    std::fs::write(&p, contents).unwrap();
+    refused(&[
+        "simulate",
+        "--plant",
+        "alkylation",
+        "--minutes",
+        "2",
+        "--input-file",
+        p.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn unknown_plant_lists_valid_names() {
     let line = refused(&["simulate", "--plant", "reactor9", "--days", "1"]);
@@ -87,22 +103,8 @@ fn unwritable_or_missing_output_directory_is_an_error() {
 
 #[test]
 fn malformed_input_file_names_file_and_line() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = dir.path().join("u.txt");
-    std::fs::write(
-        &p,
-        "t uQ1 uQ2 uQ3 uQ4 uQ5 uF4 uF6\n0 0 0 0 0 0 0 0\n60 0 0 0 0 2 0 0\n",
-    )
-    .unwrap();
-    let line = refused(&[
-        "simulate",
-        "--plant",
-        "alkylation",
-        "--minutes",
-        "2",
-        "--input-file",
-        p.to_str().unwrap(),
-    ]);
+    let line =
+        refused_input_file("t uQ1 uQ2 uQ3 uQ4 uQ5 uF4 uF6\n0 0 0 0 0 0 0 0\n60 0 0 0 0 2 0 0\n");
     assert!(
         line.contains("u.txt:3: input 5 = 2 outside its bounds [-1, 1]"),
         "{line}"
@@ -634,22 +636,12 @@ fn absurd_values_are_echoed_compactly() {
     let (code, out, err) = run(&["simulate", "--plant", "alkylation", "--minutes", "1e-300"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.starts_with("alkylation: 6e-299 s simulated"), "{out}");
-    let dir = tempfile::tempdir().unwrap();
-    let p = dir.path().join("u.txt");
-    std::fs::write(&p, "0 0 0 0 0 1e300 0 0\n").unwrap();
-    let line = refused(&[
-        "simulate",
-        "--plant",
-        "alkylation",
-        "--minutes",
-        "2",
-        "--input-file",
-        p.to_str().unwrap(),
-    ]);
+    let line = refused_input_file("0 0 0 0 0 1e300 0 0\n");
     assert!(
         line.ends_with("u.txt:1: input 5 = 1e300 outside its bounds [-1, 1]"),
         "{line}"
     );
+    let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("x.json");
     std::fs::write(&f, "{}").unwrap();
     let f = f.to_str().unwrap();

@@ -10,6 +10,7 @@ use serde::Serialize;
 use super::{result_path, Manifest, Unit};
 use crate::report::svg::{Draw, Plot, Series};
 use crate::report::table::Table;
+use crate::reproduce::median;
 
 /// The measured figures of one unit with a result.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -26,7 +27,7 @@ pub fn unit_result(dir: &Path, unit: &Unit) -> Option<UnitResult> {
     let text = std::fs::read_to_string(result_path(dir, &unit.hash)).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     let r = v.get("result")?;
-    let mut times: Vec<f64> = r
+    let times: Vec<f64> = r
         .get("steps")?
         .as_array()?
         .iter()
@@ -34,25 +35,11 @@ pub fn unit_result(dir: &Path, unit: &Unit) -> Option<UnitResult> {
         .collect();
     Some(UnitResult {
         mean_solve_seconds: r.get("mean_solve_seconds")?.as_f64()?,
-        median_solve_seconds: median(&mut times),
+        median_solve_seconds: median(times),
         mean_iterations: r.get("mean_iterations")?.as_f64()?,
         failures: r.get("failures")?.as_u64()? as usize,
         accumulated_objective: r.get("accumulated_objective")?.as_f64()?,
     })
-}
-
-/// Median of `v` (NaN when empty).
-pub fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// Economic loss of objective `j` against the original model's `j_ref`, in percent of
@@ -272,8 +259,8 @@ mod tests {
 
     #[test]
     fn median_and_loss_by_hand() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
         // -6000 against -6200: 200 worse out of 6200 = 3.2258 %.
         assert!((loss_percent(-6000.0, -6200.0) - 3.225806).abs() < 1e-5);
         assert_eq!(family("pod-tpwl-3"), "pod-tpwl");

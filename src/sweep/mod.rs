@@ -152,38 +152,24 @@ impl UnitSettings {
     /// The `mpc-compare` arguments that run this unit, writing its result to `out` and
     /// caching data and surrogates in `cache`.
     pub fn solve_args(&self, out: &Path, cache: &Path) -> Vec<String> {
-        let mut a: Vec<String> = vec![
-            "solve".into(),
-            "--plant".into(),
-            self.plant.clone(),
-            "--model".into(),
-            self.model.clone(),
-            "--controller".into(),
-            self.controller.clone(),
-            "--steps".into(),
-            self.steps.to_string(),
-            "--horizon".into(),
-            self.horizon.to_string(),
-            "--warm".into(),
-            self.warm.clone(),
-            "--backend".into(),
-            self.backend.clone(),
+        let mut flags: Vec<(&str, String)> = vec![
+            ("--plant", self.plant.clone()),
+            ("--model", self.model.clone()),
+            ("--controller", self.controller.clone()),
+            ("--steps", self.steps.to_string()),
+            ("--horizon", self.horizon.to_string()),
+            ("--warm", self.warm.clone()),
+            ("--backend", self.backend.clone()),
         ];
-        if let Some(d) = self.degree {
-            a.extend(["--degree".into(), d.to_string()]);
+        flags.extend(self.degree.map(|d| ("--degree", d.to_string())));
+        flags.extend(self.max_iter.map(|m| ("--max-iter", m.to_string())));
+        flags.extend(self.ipopt.iter().map(|kv| ("--ipopt", kv.clone())));
+        flags.push(("--out-dir", cache.display().to_string()));
+        flags.push(("--out", out.display().to_string()));
+        let mut a = vec!["solve".to_string()];
+        for (flag, value) in flags {
+            a.extend([flag.to_string(), value]);
         }
-        if let Some(m) = self.max_iter {
-            a.extend(["--max-iter".into(), m.to_string()]);
-        }
-        for kv in &self.ipopt {
-            a.extend(["--ipopt".into(), kv.clone()]);
-        }
-        a.extend([
-            "--out-dir".into(),
-            cache.display().to_string(),
-            "--out".into(),
-            out.display().to_string(),
-        ]);
         a
     }
 
