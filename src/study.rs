@@ -66,6 +66,57 @@ pub fn nlp_plant(plant: &str) -> Result<Box<dyn NlpModel>> {
     }
 }
 
+/// Default weight of the exact l1 penalty on the effluent limits of BSM1's economic MPC (per
+/// g/m3 of violation and stage, on l_e in kg PU/d + OCI units); chosen by the measurement in
+/// docs/performance.md ("BSM1 EMPC with effluent limits").
+pub const LIMIT_PENALTY: f64 = 1e4;
+
+/// The study's output-limit penalty: [`LIMIT_PENALTY`] for economic MPC on a plant with output
+/// limits (BSM1), none otherwise (tracking MPC, alkylation).
+pub fn default_limit_penalty(plant: &dyn DynPlant, controller: &str) -> Result<Option<f64>> {
+    let has_limits = !plant.output_limits_f64(&vec![0.0; plant.ny()])?.is_empty();
+    Ok((controller == "empc" && has_limits).then_some(LIMIT_PENALTY))
+}
+
+/// The IWA assessment of a BSM1 closed loop over the whole run (constant influent): one sample
+/// per step (the plant's outputs at t_k with the input applied on [t_k, t_k + ts)) and the final
+/// state's outputs at the end, Qe = Q0 - Qw of the constant influent. `None` for other plants.
+pub fn assessment(
+    plant: &dyn DynPlant,
+    res: &crate::sim::closed_loop::ClosedLoopResult,
+) -> Result<Option<models::bsm1::assessment::Assessment>> {
+    use models::bsm1::{indices::Sample, CONSTANT_INFLUENT, NY, QW};
+    if plant.name() != "bsm1" || res.steps.is_empty() {
+        return Ok(None);
+    }
+    let (ts, _, _) = timing(plant.name())?;
+    let last = res.steps.last().expect("non-empty");
+    let x_end = res.x.last().expect("final state");
+    let d = plant.nominal().d;
+    let y_end = plant.output_f64(x_end, &last.u, &d)?;
+    let qe = CONSTANT_INFLUENT[13] - QW;
+    let mut samples: Vec<Sample<'_>> = res
+        .steps
+        .iter()
+        .map(|r| Sample {
+            t: r.t,
+            y: &r.y[..NY],
+            u: &r.u,
+            qe,
+        })
+        .collect();
+    let t_end = last.t + ts;
+    samples.push(Sample {
+        t: t_end,
+        y: &y_end[..NY],
+        u: &last.u,
+        qe,
+    });
+    Ok(Some(models::bsm1::assessment::Assessment::evaluate(
+        &samples, 0.0, t_end,
+    )?))
+}
+
 /// The closed-loop initial state.
 pub fn closed_loop_start(plant: &dyn DynPlant) -> Vec<f64> {
     match plant.name() {
@@ -172,6 +223,7 @@ pub fn setup<'a>(
         objective,
         options: ControllerOptions {
             degree: collocation_degree(plant.name()),
+            limit_penalty: default_limit_penalty(plant, controller)?,
             ..ControllerOptions::new(horizon)
         },
         ts,

@@ -45,6 +45,11 @@ pub trait Plant: PlantInfo {
     fn output<S: Scalar>(&self, x: &[S], u: &[S], d: &[S]) -> Vec<S>;
     /// Economic stage cost l_e(y, u) per unit of model time.
     fn stage_cost<S: Scalar>(&self, y: &[S], u: &[S]) -> S;
+    /// Output limits q_i(y) <= b_i that an economic controller should respect, as pairs
+    /// (q_i(y), b_i); none by default (BSM1: the five IWA effluent limits).
+    fn output_limits<S: Scalar>(&self, _y: &[S]) -> Vec<(S, f64)> {
+        Vec::new()
+    }
 }
 
 /// Object-safe, checked evaluation of any [`Plant`] on f64 and on CasADi symbols.
@@ -59,6 +64,9 @@ pub trait DynPlant: PlantInfo {
     fn rhs_sx(&self, x: &Sx, u: &Sx, d: &Sx) -> Result<Sx, ModelError>;
     fn output_sx(&self, x: &Sx, u: &Sx, d: &Sx) -> Result<Sx, ModelError>;
     fn stage_cost_sx(&self, y: &Sx, u: &Sx) -> Result<Sx, ModelError>;
+    /// [`Plant::output_limits`] on f64 (with a length check) and on symbols.
+    fn output_limits_f64(&self, y: &[f64]) -> Result<Vec<(f64, f64)>, ModelError>;
+    fn output_limits_sx(&self, y: &Sx) -> Result<Vec<(Sx, f64)>, ModelError>;
 }
 
 fn check_len(what: &str, plant: &str, got: usize, want: usize) -> Result<(), ModelError> {
@@ -121,6 +129,15 @@ impl<P: Plant> DynPlant for P {
         check_len("y", n, ye.len(), self.ny())?;
         check_len("u", n, ue.len(), self.nu())?;
         Ok(self.stage_cost(&ye, &ue))
+    }
+    fn output_limits_f64(&self, y: &[f64]) -> Result<Vec<(f64, f64)>, ModelError> {
+        check_len("y", self.name(), y.len(), self.ny())?;
+        Ok(self.output_limits(y))
+    }
+    fn output_limits_sx(&self, y: &Sx) -> Result<Vec<(Sx, f64)>, ModelError> {
+        let ye = sx_elements(y)?;
+        check_len("y", self.name(), ye.len(), self.ny())?;
+        Ok(self.output_limits(&ye))
     }
 }
 

@@ -60,6 +60,8 @@ pub struct Args {
     #[arg(long, default_value = "auto", help_heading = "Transcription options")]
     lti: String,
     #[command(flatten)]
+    economic: Box<EconomicArgs>,
+    #[command(flatten)]
     backend: BackendArgs,
     #[command(flatten)]
     solver: SolverArgs,
@@ -71,8 +73,60 @@ pub struct Args {
     output: OutFileArgs,
 }
 
+/// The economic objective's options (boxed: they keep `Args` small).
+#[derive(clap::Args)]
+struct EconomicArgs {
+    /// Economic MPC: the plant's output limits (BSM1: the IWA effluent limits N_tot <= 18,
+    /// S_NH <= 4, COD <= 100, BOD5 <= 10, TSS <= 30 g/m3) as soft constraints, on or off.
+    #[arg(long, default_value = "on", help_heading = "Economic objective")]
+    limits: String,
+    /// Weight of the exact l1 penalty on limit violations (per g/m3 and stage; default: the
+    /// study's, 1e4).
+    #[arg(long, help_heading = "Economic objective")]
+    limit_penalty: Option<f64>,
+    /// BSM1 economic weight alpha of l_e = alpha EQ + beta OCI (default 1).
+    #[arg(long, help_heading = "Economic objective")]
+    alpha: Option<f64>,
+    /// BSM1 economic weight beta of l_e = alpha EQ + beta OCI (default 1).
+    #[arg(long, help_heading = "Economic objective")]
+    beta: Option<f64>,
+}
+
 pub fn run(a: Args) -> Result<()> {
-    let plant = models::plant_by_name(&a.plant)?;
+    let e = &a.economic;
+    let mut plant = models::plant_by_name(&a.plant)?;
+    let econ = if e.alpha.is_some() || e.beta.is_some() {
+        if a.plant != "bsm1" {
+            bail!("--alpha and --beta apply to --plant bsm1 only");
+        }
+        let w = models::bsm1::EconWeights {
+            alpha: e.alpha.unwrap_or(1.0),
+            beta: e.beta.unwrap_or(1.0),
+        };
+        if !(w.alpha.is_finite() && w.beta.is_finite() && w.alpha >= 0.0 && w.beta >= 0.0) {
+            bail!("--alpha and --beta must be finite and non-negative");
+        }
+        plant = Box::new(models::Bsm1 {
+            econ: w,
+            ..models::Bsm1::exact()
+        });
+        Some(w)
+    } else {
+        (a.plant == "bsm1").then(models::bsm1::EconWeights::default)
+    };
+    let limits_on = match e.limits.as_str() {
+        "on" => true,
+        "off" => false,
+        other => bail!("unknown --limits '{other}'; valid: on, off"),
+    };
+    if let Some(w) = e.limit_penalty {
+        if !(w.is_finite() && w > 0.0) {
+            bail!("--limit-penalty must be positive and finite, got {w}");
+        }
+        if !limits_on {
+            bail!("--limit-penalty needs --limits on");
+        }
+    }
     let spec = ModelSpec::parse(&a.model)?;
     if !Objective::NAMES.contains(&a.controller.as_str()) {
         bail!(
@@ -146,6 +200,11 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(h) = a.horizon {
         setup.options.horizon = h;
     }
+    if !limits_on {
+        setup.options.limit_penalty = None;
+    } else if let (Some(w), Some(_)) = (e.limit_penalty, setup.options.limit_penalty) {
+        setup.options.limit_penalty = Some(w);
+    }
     if let Some(m) = a.max_iter {
         setup.options.ipopt.insert("ipopt.max_iter", m as i64);
         setup.options.ipopt_warm.insert("ipopt.max_iter", m as i64);
@@ -200,6 +259,10 @@ pub fn run(a: Args) -> Result<()> {
         }
     })?;
     bar.finish_and_clear();
+    let assessment = mpc_compare::study::assessment(plant.as_ref(), &res)?;
+    let mut solve_times: Vec<f64> = res.steps.iter().map(|r| r.outcome.solve_seconds).collect();
+    solve_times.sort_by(f64::total_cmp);
+    let median_solve = solve_times[solve_times.len() / 2];
     let order = match &train {
         None => Some(plant.nx()),
         Some(train) => {
@@ -230,6 +293,25 @@ pub fn run(a: Args) -> Result<()> {
         res.failures,
         res.build_seconds
     );
+    eprintln!("median solve {median_solve:.4} s");
+    if let Some(a) = &assessment {
+        let viol: Vec<String> = a
+            .violations
+            .iter()
+            .map(|v| format!("{:?} {:.1} %", v.quantity, v.time_percent))
+            .collect();
+        let n = res.steps.len() as f64;
+        eprintln!(
+            "assessment: EQ {:.1} kg PU/d, OCI {:.1}, effluent S_NH {:.2} N_tot {:.2} g/m3; time in violation: {}; mean KLa5 {:.1} 1/d, mean Qa {:.0} m3/d",
+            a.performance.eq,
+            a.performance.oci,
+            a.effluent.s_nh,
+            a.effluent.n_tot,
+            viol.join(", "),
+            res.steps.iter().map(|r| r.u[0]).sum::<f64>() / n,
+            res.steps.iter().map(|r| r.u[1]).sum::<f64>() / n,
+        );
+    }
     if let Some(out) = &a.output.out {
         let doc = serde_json::json!({
             "schema": CLOSED_LOOP_SCHEMA,
@@ -240,6 +322,9 @@ pub fn run(a: Args) -> Result<()> {
             "horizon": horizon,
             "steady_state": ss,
             "controller_options": controller_options,
+            "economic_objective": economic_json(&a.controller, econ, limits_on, &controller_options),
+            "median_solve_seconds": median_solve,
+            "assessment": assessment,
             "training_data": train.as_ref().map(|t| serde_json::json!({ "seed": t.spec.seed, "spec_hash": t.spec.hash(), "samples": t.len() })),
             "input_names": plant.input_names(),
             "output_names": plant.output_names(),
@@ -249,4 +334,22 @@ pub fn run(a: Args) -> Result<()> {
         eprintln!("wrote {}", out.display());
     }
     Ok(())
+}
+
+/// The economic objective's choice as recorded in the JSON: weights of l_e, the limits and
+/// their penalty (null for tracking MPC and plants without weights).
+fn economic_json(
+    controller: &str,
+    econ: Option<models::bsm1::EconWeights>,
+    limits_on: bool,
+    options: &serde_json::Value,
+) -> serde_json::Value {
+    if controller != "empc" {
+        return serde_json::Value::Null;
+    }
+    serde_json::json!({
+        "weights": econ,
+        "limits": limits_on && !options["limit_penalty"].is_null(),
+        "limit_penalty": options["limit_penalty"],
+    })
 }

@@ -3,7 +3,12 @@
 //!
 //! - Tracking: sum_{j<N} |y_j - y_s|^2_Q + |u_j - u_s|^2_R + |y_N - y_s|^2_Pf over the tracked
 //!   outputs (deviations divided by `y_norm` and inputs by `u_norm`, 1 for the alkylation study).
-//! - Economic: sum_{j<N} l_e(y_j, u_j), the original plant's stage cost.
+//! - Economic: sum_{j<N} l_e(y_j, u_j), the original plant's stage cost, and, with
+//!   `limit_penalty`, the plant's output limits q_i(y_j) <= b_i (BSM1: the IWA effluent limits)
+//!   at every stage j = 0..=N softened with an exact l1 penalty (slack t >= 0 per limit and
+//!   stage, q_i(y_j) - t_ij <= b_i, weight `limit_penalty` per unit of violation and stage), so
+//!   a model that cannot meet a limit keeps a feasible NLP; the slacks are zero whenever the
+//!   limits can be met and the weight exceeds the limits' multipliers.
 //! - Both: input bounds, and y >= 0 softened with an exact l1 penalty (slack s >= 0 per output
 //!   and step, weight `penalty`), so a surrogate that predicts a negative concentration does not
 //!   make the problem infeasible; the slacks stay zero whenever y >= 0 is satisfiable.
@@ -77,6 +82,11 @@ pub struct ControllerOptions {
     pub degree: usize,
     /// Weight of the l1 penalty on y >= 0 violations.
     pub penalty: f64,
+    /// Economic objective only: weight of the exact l1 penalty on violations of the plant's
+    /// output limits ([`models::plant::Plant::output_limits`]) per unit of violation and stage;
+    /// `None`: the limits are not in the NLP. Plants without limits (alkylation) are unaffected.
+    #[serde(default)]
+    pub limit_penalty: Option<f64>,
     pub ipopt: Options,
     /// Extra options for warm-started solves (from the second step on).
     pub ipopt_warm: Options,
@@ -114,6 +124,7 @@ impl ControllerOptions {
             horizon,
             degree: 3,
             penalty: 1e4,
+            limit_penalty: None,
             ipopt: ipopt_quiet_options()
                 .set("ipopt.tol", 1e-8)
                 .set("ipopt.max_iter", 500)
@@ -209,6 +220,9 @@ pub struct Controller {
     lbg: Vec<f64>,
     ubg: Vec<f64>,
     prev: Option<NlpSolution>,
+    /// With output limits: `y_j -> q(y_j)` of one stage (to start the limit slacks
+    /// consistently) and the limits b.
+    limits: Option<(Function, Vec<f64>)>,
     warm_start: bool,
     warm_duals: bool,
     backend: Backend,
@@ -240,9 +254,28 @@ impl Controller {
         if opts.compile.is_some() && opts.backend != Backend::Casadi {
             bail!("compiled NLP functions (--jit) apply to the casadi backend only");
         }
+        let limits = match (objective, opts.limit_penalty) {
+            (Objective::Economic, Some(w)) => {
+                if !(w.is_finite() && w > 0.0) {
+                    bail!("the output-limit penalty must be positive and finite, got {w}");
+                }
+                let ys = Sx::sym("y", ny, 1)?;
+                let pairs = cost_plant.output_limits_sx(&ys)?;
+                if pairs.is_empty() {
+                    None
+                } else {
+                    let q: Vec<Sx> = pairs.iter().map(|(q, _)| q.clone()).collect();
+                    let b: Vec<f64> = pairs.iter().map(|(_, b)| *b).collect();
+                    let f =
+                        Function::new("output_limits", &[("y", &ys)], &[("q", &Sx::vertcat(&q)?)])?;
+                    Some((f, b, w))
+                }
+            }
+            _ => None,
+        };
         let (mut cold, mut warm, nlp_fun) = match &horizon.expr {
-            HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts)?,
-            HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts)?,
+            HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts, limits.as_ref())?,
+            HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts, limits.as_ref())?,
         };
         let library = match (&opts.compile, &cold) {
             (Some(settings), Solver::Casadi(interpreted)) => {
@@ -266,6 +299,14 @@ impl Controller {
         let mut ubg = vec![0.0; ng_dyn];
         lbg.extend(vec![0.0; ny * (n + 1)]);
         ubg.extend(vec![f64::INFINITY; ny * (n + 1)]);
+        if let Some((_, b, _)) = &limits {
+            lbx.extend(vec![0.0; b.len() * (n + 1)]);
+            ubx.extend(vec![f64::INFINITY; b.len() * (n + 1)]);
+            lbg.extend(vec![f64::NEG_INFINITY; b.len() * (n + 1)]);
+            for _ in 0..=n {
+                ubg.extend_from_slice(b);
+            }
+        }
         let outputs = horizon.expr.function()?;
         Ok(Controller {
             outputs,
@@ -282,6 +323,7 @@ impl Controller {
             lbg,
             ubg,
             prev: None,
+            limits: limits.map(|(f, b, _)| (f, b)),
             warm_start: opts.warm_start,
             warm_duals: opts.warm_duals,
             backend: opts.backend,
@@ -338,6 +380,13 @@ impl Controller {
         let mut x0 = w;
         x0.extend(y0.iter().map(|v| (-v).max(0.0)));
         debug_assert_eq!(y0.len(), ns);
+        // Limit slacks start where q(y) - t <= b holds: t = max(0, q(y) - b).
+        if let Some((f, b)) = &self.limits {
+            for yj in y0.chunks(self.ny) {
+                let q = f.eval(&[yj])?.remove(0);
+                x0.extend(q.iter().zip(b).map(|(q, b)| (q - b).max(0.0)));
+            }
+        }
         let (lam_x0, lam_g0) = match &lams {
             Some((lx, lg)) => (Some(lx.clone()), Some(lg.clone())),
             None => (None, None),
@@ -540,12 +589,15 @@ fn retry_options(opts: &ControllerOptions) -> Options {
     o
 }
 
-/// The cold and warm IPOPT solvers of a horizon: objective, slacks s >= 0 with y + s >= 0.
+/// The cold and warm IPOPT solvers of a horizon: objective, slacks s >= 0 with y + s >= 0,
+/// and with `limits` (the one-stage limit function, the limits b, the penalty weight) the
+/// limit slacks t >= 0 with q(y_j) - t_j <= b.
 fn solvers<E: Expr>(
     h: &Symbolic<E>,
     objective: &Objective,
     cost_plant: &dyn DynPlant,
     opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
 ) -> Result<(Solver, Solver, Function)> {
     let n = h.u.len();
     let ny = h.y[0].rows();
@@ -597,8 +649,20 @@ fn solvers<E: Expr>(
     }
     cost = cost + s.sum() * opts.penalty;
     let y_all = E::vertcat(&h.y)?;
-    let x = E::vertcat(&[h.w.clone(), s.clone()])?;
-    let g = E::vertcat(&[h.g.clone(), y_all + s.clone()])?;
+    let mut xs = vec![h.w.clone(), s.clone()];
+    let mut gs = vec![h.g.clone(), y_all + s.clone()];
+    if let Some((f, b, weight)) = limits {
+        let t = E::sym("t", b.len() * (n + 1), 1)?;
+        let mut q = Vec::with_capacity(n + 1);
+        for yj in &h.y {
+            q.push(f.call(&[yj])?.remove(0));
+        }
+        cost = cost + t.sum() * *weight;
+        gs.push(E::vertcat(&q)? - t.clone());
+        xs.push(t);
+    }
+    let x = E::vertcat(&xs)?;
+    let g = E::vertcat(&gs)?;
     let nlp = Nlp {
         x: &x,
         f: &cost,

@@ -369,6 +369,26 @@ impl Plant for Bsm1 {
         let oci = indices::oci_rate(y, u, self.smoothing.is_some());
         eq * self.econ.alpha + oci * self.econ.beta
     }
+
+    /// The five IWA effluent limits ([`assessment::LIMITS`]: N_tot, S_NH, COD, BOD5, TSS in
+    /// g/m3), each linear in the 41 outputs (effluent composition and settler top-layer TSS).
+    fn output_limits<S: Scalar>(&self, y: &[S]) -> Vec<(S, f64)> {
+        let e = &y[out::EFFLUENT..out::EFFLUENT + NC];
+        let q = indices::effluent_quality(e, &y[out::SETTLER_TSS]);
+        assessment::LIMITS
+            .iter()
+            .map(|&(quantity, limit)| {
+                let v = match quantity {
+                    assessment::Quantity::NTot => q.snkj.clone() + q.sno.clone(),
+                    assessment::Quantity::SNh => e[asm1::SNH].clone(),
+                    assessment::Quantity::Cod => q.cod.clone(),
+                    assessment::Quantity::Bod5 => q.bod5.clone(),
+                    assessment::Quantity::Tss => q.tss.clone(),
+                };
+                (v, limit)
+            })
+            .collect()
+    }
 }
 
 /// Settler flows as scalars (Q0 may be symbolic through the influent).
