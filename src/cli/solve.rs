@@ -127,6 +127,9 @@ pub fn run(a: Args) -> Result<()> {
             bail!("--limit-penalty needs --limits on");
         }
     }
+    if a.controller != "empc" && (e.limit_penalty.is_some() || e.limits != "on") {
+        bail!("--limits and --limit-penalty apply to --controller empc only");
+    }
     let spec = ModelSpec::parse(&a.model)?;
     if !Objective::NAMES.contains(&a.controller.as_str()) {
         bail!(
