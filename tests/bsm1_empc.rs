@@ -125,3 +125,39 @@ fn empc_with_limits_keeps_aeration_on_and_ammonia_within_pi_baseline() {
         nh(&a_pi).time_percent
     );
 }
+
+/// Bad economic options: a one-line error and a non-zero exit before anything is solved.
+#[test]
+fn bad_economic_options_are_one_line_errors() {
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["--controller", "empc", "--limits", "maybe"],
+            "unknown --limits 'maybe'",
+        ),
+        (
+            &["--controller", "empc", "--limit-penalty=-1"],
+            "--limit-penalty must be positive",
+        ),
+        (
+            &["--controller", "mpc", "--limit-penalty", "1e4"],
+            "apply to --controller empc only",
+        ),
+        (
+            &["--controller", "empc", "--alpha", "nan"],
+            "--alpha and --beta must be finite",
+        ),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    for (args, want) in cases {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+            .args(["solve", "--plant", "bsm1", "--out-dir"])
+            .arg(dir.path())
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    }
+}
