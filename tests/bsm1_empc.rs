@@ -161,3 +161,29 @@ fn bad_economic_options_are_one_line_errors() {
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
     }
 }
+
+/// The limits the NLP sees are the assessment's effluent quantities (second route:
+/// `Effluent::from_outputs`) with the IWA limits, at the reference steady state.
+#[test]
+fn output_limits_match_the_assessment_quantities() {
+    use models::bsm1::assessment::{Effluent, LIMITS};
+    use models::{DynPlant, PlantInfo};
+    let plant = Bsm1::exact();
+    let nominal = plant.nominal();
+    let y = plant
+        .output_f64(
+            &models::bsm1::REFERENCE_STEADY_STATE,
+            &nominal.u,
+            &nominal.d,
+        )
+        .unwrap();
+    let got = plant.output_limits_f64(&y).unwrap();
+    let eff = Effluent::from_outputs(&y);
+    assert_eq!(got.len(), LIMITS.len());
+    for ((q, b), (quantity, limit)) in got.iter().zip(LIMITS) {
+        assert_eq!(*b, limit);
+        assert!((q - eff.get(quantity)).abs() <= 1e-12 * eff.get(quantity).abs().max(1.0));
+    }
+    // BSM1 open-loop steady state (bsm1.md): S_NH,e about 1.7 g N/m3, within its limit.
+    assert!(eff.s_nh > 1.0 && eff.s_nh < 4.0, "S_NH,e {}", eff.s_nh);
+}
