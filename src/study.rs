@@ -15,10 +15,13 @@ use models::simulate::Disturbance;
 use models::{Alkylation, Bsm1, DynPlant};
 
 use crate::data::DataSet;
-use crate::nlp::controller::{ControllerOptions, Objective};
+use crate::nlp::controller::{ControllerOptions, Objective, OutputDisturbance};
 use crate::nlp::horizon::{NlpModel, PredictionModel};
-use crate::nlp::steady_state::{economic_steady_state, SteadyState};
+use crate::nlp::steady_state::{economic_steady_state, SteadyState, TargetProblem};
 use crate::sim::closed_loop::ClosedLoopSetup;
+use crate::surrogate::disturbance::{
+    ContinuousDisturbanceFilter, DisturbanceTuning, EstimatorKind, StateMap,
+};
 use crate::surrogate::estimator::{Estimator, FullState};
 use crate::surrogate::ModelSpec;
 
@@ -183,6 +186,34 @@ pub fn setup<'a>(
     train: Option<&DataSet>,
     dir: &Path,
 ) -> Result<ClosedLoopSetup<'a>> {
+    setup_with_estimator(
+        plant,
+        dist,
+        model,
+        controller,
+        steps,
+        ss,
+        train,
+        dir,
+        EstimatorKind::None,
+    )
+}
+
+/// [`setup`] with the chosen estimator. `output-disturbance`: the model's estimator replaced
+/// by its disturbance-augmented filter ([`crate::surrogate::disturbance`]), d added to the
+/// predicted outputs, and for tracking MPC the target problem recomputing u_s from d.
+#[allow(clippy::too_many_arguments)]
+pub fn setup_with_estimator<'a>(
+    plant: &'a dyn DynPlant,
+    dist: &'a dyn Disturbance,
+    model: &str,
+    controller: &str,
+    steps: Option<usize>,
+    ss: &SteadyState,
+    train: Option<&DataSet>,
+    dir: &Path,
+    estimator: EstimatorKind,
+) -> Result<ClosedLoopSetup<'a>> {
     let (ts, horizon, default_steps) = timing(plant.name())?;
     let objective = match controller {
         "mpc" => tracking_objective(plant.name(), ss)?,
@@ -195,13 +226,27 @@ pub fn setup<'a>(
     let spec = ModelSpec::parse(model)?;
     let x0 = closed_loop_start(plant);
     let nominal = plant.nominal();
+    let disturbed = estimator == EstimatorKind::OutputDisturbance;
     let (pred, init, x_guess): (_, Box<dyn Estimator>, _) = if spec == ModelSpec::Original {
+        let init: Box<dyn Estimator> = if disturbed {
+            Box::new(ContinuousDisturbanceFilter::new(
+                nlp_plant(plant.name())?,
+                StateMap::Identity,
+                ts,
+                &ss.x,
+                &ss.u,
+                &ss.u,
+                DisturbanceTuning::default(),
+            )?)
+        } else {
+            Box::new(FullState)
+        };
         (
             PredictionModel::Continuous {
                 model: nlp_plant(plant.name())?,
                 bounded: true,
             },
-            Box::new(FullState),
+            init,
             ss.x.clone(),
         )
     } else {
@@ -211,9 +256,26 @@ pub fn setup<'a>(
         };
         let (s, _, _) = crate::pipeline::ensure_surrogate(plant, data, model, dir, false, |_| {})?;
         let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
-        let init = s.estimator(&nominal.u, &y0)?;
         let x_guess = s.state_guess(&ss.x);
+        let init = if disturbed {
+            crate::surrogate::disturbance::estimator_for(&s, ts, &x_guess, &ss.u, &nominal.u, &y0)?
+        } else {
+            s.estimator(&nominal.u, &y0)?
+        };
         (PredictionModel::from(s), init, x_guess)
+    };
+    let disturbance = disturbed.then_some(OutputDisturbance {
+        first_output: usize::from(matches!(pred, PredictionModel::Nn(_))),
+    });
+    let target = match (&objective, disturbed) {
+        (Objective::Tracking { .. }, true) => Some(TargetProblem::new(
+            &pred,
+            &objective,
+            &plant.input_bounds(),
+            &x_guess,
+            &ss.y,
+        )?),
+        _ => None,
     };
     Ok(ClosedLoopSetup {
         plant,
@@ -224,6 +286,7 @@ pub fn setup<'a>(
         options: ControllerOptions {
             degree: collocation_degree(plant.name()),
             limit_penalty: default_limit_penalty(plant, controller)?,
+            disturbance,
             ..ControllerOptions::new(horizon)
         },
         ts,
@@ -233,5 +296,6 @@ pub fn setup<'a>(
         u_guess: ss.u.clone(),
         export: None,
         floor: false,
+        target,
     })
 }

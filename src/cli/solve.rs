@@ -7,6 +7,7 @@ use mpc_compare::io::{write_json, Provenance};
 use mpc_compare::nlp::backend::Backend;
 use mpc_compare::nlp::controller::Objective;
 use mpc_compare::nlp::horizon::LtiForm;
+use mpc_compare::surrogate::disturbance::EstimatorKind;
 use mpc_compare::surrogate::ModelSpec;
 
 use super::options::{BackendArgs, CacheArgs, OutFileArgs, SolverArgs, TranscriptionArgs};
@@ -59,6 +60,11 @@ pub struct Args {
     /// model has more states than inputs).
     #[arg(long, default_value = "auto", help_heading = "Transcription options")]
     lti: String,
+    /// State estimator: none (the model's own initial-condition map) or output-disturbance
+    /// (offset-free: an integrating output disturbance estimated by a steady-state Kalman
+    /// filter, added to the predicted outputs; tracking targets recomputed from it).
+    #[arg(long, default_value = "none")]
+    estimator: String,
     #[command(flatten)]
     economic: Box<EconomicArgs>,
     #[command(flatten)]
@@ -149,6 +155,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--jit applies to the casadi backend only");
     }
     let lti_form = LtiForm::parse(&a.lti)?;
+    let estimator = EstimatorKind::parse(&a.estimator)?;
     let forms = a.transcription.parse()?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
@@ -190,7 +197,7 @@ pub fn run(a: Args) -> Result<()> {
         ss.status,
         ss.iterations
     );
-    let mut setup = mpc_compare::study::setup(
+    let mut setup = mpc_compare::study::setup_with_estimator(
         plant.as_ref(),
         dist.as_ref(),
         &a.model,
@@ -199,6 +206,7 @@ pub fn run(a: Args) -> Result<()> {
         &ss,
         train.as_ref(),
         dir,
+        estimator,
     )?;
     if let Some(h) = a.horizon {
         setup.options.horizon = h;
@@ -323,6 +331,7 @@ pub fn run(a: Args) -> Result<()> {
             "model": a.model,
             "controller": a.controller,
             "horizon": horizon,
+            "estimator": estimator.name(),
             "steady_state": ss,
             "controller_options": controller_options,
             "economic_objective": economic_json(&a.controller, econ, limits_on, &controller_options),

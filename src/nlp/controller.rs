@@ -116,6 +116,20 @@ pub struct ControllerOptions {
     /// The CasADi graph of TPWL/POD-TPWL and NN horizons (by default chosen per model).
     #[serde(default)]
     pub graph: Transcription,
+    /// Offset-free prediction ([`OutputDisturbance`]); `None`: the model's outputs as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<OutputDisturbance>,
+}
+
+/// An integrating output disturbance d (one value per output, constant over the horizon) added
+/// to the predicted outputs: y_j = g(x_j, u_j) + d for j >= `first_output` (0 for state-space
+/// models; 1 for the NN, whose y_0 is the measurement itself). The controller's parameters are
+/// then p = [model initial condition; d] and, for tracking, also the input target u_s
+/// (recomputed at each step from d by the target problem,
+/// [`crate::nlp::steady_state::TargetProblem`]): p = [initial condition; d; u_s].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct OutputDisturbance {
+    pub first_output: usize,
 }
 
 impl ControllerOptions {
@@ -159,6 +173,7 @@ impl ControllerOptions {
             nn: NnForm::Auto,
             graph: Transcription::Auto,
             compile: None,
+            disturbance: None,
         }
     }
 }
@@ -220,6 +235,10 @@ pub struct Controller {
     lbg: Vec<f64>,
     ubg: Vec<f64>,
     prev: Option<NlpSolution>,
+    /// Length of the parameter vector p (the horizon's, plus d and u_s with a disturbance).
+    np: usize,
+    /// With a disturbance: its first output index (d is added to y_j, j >= it).
+    disturbance: Option<OutputDisturbance>,
     /// With output limits: `y_j -> q(y_j)` of one stage (to start the limit slacks
     /// consistently) and the limits b.
     limits: Option<(Function, Vec<f64>)>,
@@ -308,7 +327,15 @@ impl Controller {
             }
         }
         let outputs = horizon.expr.function()?;
+        let np = horizon.np
+            + match (opts.disturbance, objective) {
+                (None, _) => 0,
+                (Some(_), Objective::Tracking { u_s, .. }) => ny + u_s.len(),
+                (Some(_), Objective::Economic) => ny,
+            };
         Ok(Controller {
+            np,
+            disturbance: opts.disturbance,
             outputs,
             nlp_fun,
             nlp_kind,
@@ -339,11 +366,11 @@ impl Controller {
     /// barrier strategy; if that fails too (or a cold solve fails), the fallback is the previous plan's second
     /// input (shifted plan), or `u_hold` when there is none.
     pub fn step(&mut self, p: &[f64], guess: &[f64], u_hold: &[f64]) -> Result<StepOutcome> {
-        if p.len() != self.horizon.np {
+        if p.len() != self.np {
             bail!(
                 "controller parameters: {} values given, {} expected",
                 p.len(),
-                self.horizon.np
+                self.np
             );
         }
         let ns = self.ny * (self.horizon.n + 1);
@@ -369,14 +396,21 @@ impl Controller {
             None => (guess.to_vec(), None),
         };
         let mut w = w;
-        self.horizon.complete(&mut w, p)?;
+        self.horizon.complete(&mut w, &p[..self.horizon.np])?;
         let solver = if lams.is_some() {
             &self.warm
         } else {
             &self.cold
         };
         // Slacks start where y + s >= 0 holds: s = max(0, -y) at the starting point.
-        let y0 = self.outputs.eval(&[&w, p])?.remove(1);
+        let np_model = self.horizon.np;
+        let mut y0 = self.outputs.eval(&[&w, &p[..np_model]])?.remove(1);
+        if let Some(od) = self.disturbance {
+            let d = &p[np_model..np_model + self.ny];
+            for (i, v) in y0.iter_mut().enumerate().skip(od.first_output * self.ny) {
+                *v += d[i % self.ny];
+            }
+        }
         let mut x0 = w;
         x0.extend(y0.iter().map(|v| (-v).max(0.0)));
         debug_assert_eq!(y0.len(), ns);
@@ -607,8 +641,43 @@ fn solvers<E: Expr>(
 ) -> Result<(Solver, Solver, Function)> {
     let n = h.u.len();
     let ny = h.y[0].rows();
+    let nu = h.u[0].rows();
     let s = E::sym("s", ny * (n + 1), 1)?;
     let mut cost = E::constant(0.0);
+    // With an output disturbance: y_j + d from `first_output` on, and the tracking input target
+    // as parameters after d.
+    let (y_pred, p_all, u_target) = match opts.disturbance {
+        None => (h.y.clone(), h.p.clone(), None),
+        Some(od) => {
+            let d = E::sym("d", ny, 1)?;
+            let y: Vec<E> =
+                h.y.iter()
+                    .enumerate()
+                    .map(|(j, y)| {
+                        if j >= od.first_output {
+                            y.clone() + d.clone()
+                        } else {
+                            y.clone()
+                        }
+                    })
+                    .collect();
+            match objective {
+                Objective::Tracking { .. } => {
+                    let us = E::sym("u_s", nu, 1)?;
+                    let p = E::vertcat(&[h.p.clone(), d, us.clone()])?;
+                    (y, p, Some(us.elements()?))
+                }
+                Objective::Economic => (y, E::vertcat(&[h.p.clone(), d])?, None),
+            }
+        }
+    };
+    let h = &Symbolic {
+        w: h.w.clone(),
+        p: p_all,
+        u: h.u.clone(),
+        y: y_pred,
+        g: h.g.clone(),
+    };
     match objective {
         Objective::Tracking {
             outputs,
@@ -635,7 +704,11 @@ fn solvers<E: Expr>(
                 if j < n {
                     let uj = h.u[j].elements()?;
                     for m in 0..uj.len() {
-                        cost = cost + ((uj[m].clone() - u_s[m]) / u_norm[m]).sq() * r[m];
+                        let dev = match &u_target {
+                            Some(us) => uj[m].clone() - us[m].clone(),
+                            None => uj[m].clone() - u_s[m],
+                        };
+                        cost = cost + (dev / u_norm[m]).sq() * r[m];
                     }
                 }
             }

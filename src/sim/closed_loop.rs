@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
 use crate::nlp::horizon::{Forms, Horizon, PredictionModel};
+use crate::nlp::steady_state::TargetProblem;
 use crate::surrogate::estimator::Estimator;
 
 /// Per-step record.
@@ -24,6 +25,12 @@ pub struct StepRecord {
     pub u: Vec<f64>,
     pub stage_cost: f64,
     pub outcome: StepOutcome,
+    /// With an output-disturbance estimator: the estimate d of this step (one per output).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<Vec<f64>>,
+    /// With an output-disturbance estimator and tracking MPC: the input target u_s of this step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<Vec<f64>>,
 }
 
 /// A closed-loop run.
@@ -70,6 +77,9 @@ pub struct ClosedLoopSetup<'a> {
     pub export: Option<(std::path::PathBuf, usize)>,
     /// After the last step, re-solve its NLP from its own solution ([`Controller::floor`]).
     pub floor: bool,
+    /// Offset-free tracking: the steady-state target problem solved with each step's
+    /// disturbance estimate (with `options.disturbance` and a tracking objective).
+    pub target: Option<TargetProblem>,
 }
 
 /// Run the closed loop; `progress(k, steps, outcome)` after each step.
@@ -92,6 +102,7 @@ pub fn run(
         u_guess,
         export,
         floor,
+        mut target,
     } = setup;
     if steps == 0 {
         bail!("the closed loop needs at least one step");
@@ -121,12 +132,28 @@ pub fn run(
     for k in 0..steps {
         let t = k as f64 * ts;
         let y = plant.output_f64(&x, &u_prev, &dist.at(t))?;
-        let p = init.estimate(&x, &y);
+        let est = init.estimate(&x, &y);
+        let np = ctrl.horizon.np;
+        // With an output disturbance the estimate is [initial condition; d], and tracking adds
+        // the target u_s recomputed from d.
+        let disturbance = options
+            .disturbance
+            .map(|_| est[np..].to_vec())
+            .filter(|d| !d.is_empty());
+        let mut p = est.clone();
+        let mut u_target = None;
+        if let (Some(t), Some(d)) = (target.as_mut(), &disturbance) {
+            let us = t
+                .solve(d)
+                .with_context(|| format!("target problem at step {k}"))?;
+            p.extend(&us);
+            u_target = Some(us);
+        }
         if k == 0 {
             // Cold start from the model simulated from its initial condition when it can be.
             let (g, kind) = ctrl
                 .horizon
-                .cold_guess(&model, &p, &u_guess, ts, options.degree);
+                .cold_guess(&model, &p[..np], &u_guess, ts, options.degree);
             if let Some(g) = g {
                 guess = g;
             }
@@ -144,7 +171,7 @@ pub fn run(
         let stage_cost = objective.stage_cost(plant, &y, &u)?;
         sim.advance(&mut x, &u, t, t + ts, dist)
             .with_context(|| format!("plant at step {k}"))?;
-        init.advance(&p, &y, &u);
+        init.advance(&est, &y, &u);
         progress(k + 1, steps, &outcome);
         records.push(StepRecord {
             k,
@@ -153,6 +180,8 @@ pub fn run(
             u: u.clone(),
             stage_cost,
             outcome,
+            disturbance,
+            target: u_target,
         });
         xs.push(x.clone());
         u_prev = u;

@@ -5,6 +5,7 @@
 //! Model names: `tpwl-S`, `pod-tpwl-S` (S linearisation points), `subspace`, `nn` (= `nn-swish`),
 //! `nn-sigmoid`, `nn-swish`. Orders follow the study: POD 15 (alkylation) / 47 (BSM1), subspace
 //! 2 / 48.
+pub mod disturbance;
 pub mod estimator;
 pub mod kalman;
 pub mod linalg;

@@ -1,0 +1,459 @@
+//! Offset-free estimation: every prediction model augmented with an integrating output
+//! disturbance d (one value per output),
+//!
+//! ```text
+//! x+ = F(x, u),  d+ = d,  y = g(x, u) + d,
+//! ```
+//!
+//! estimated from the plant's measured outputs by a steady-state Kalman filter whose gain comes
+//! from the filter DARE of the augmented linear(ised) model ([`super::kalman::filter_dare`]):
+//!
+//! ```text
+//! A_aug = [A 0; 0 I],  C_aug = [C I],  Q = diag(q_x I, q_d I),  R = r I   (scaled coordinates)
+//! e_k = y_k - g(x^-_k, u_{k-1}) - d^-_k,   [x_k; d_k] = [x^-_k; d^-_k] + K e_k,
+//! x^-_{k+1} = F(x_k, u_k),  d^-_{k+1} = d_k.
+//! ```
+//!
+//! - continuous models (original, TPWL, POD-TPWL): F is the model simulated over one sampling
+//!   time (the nonlinear model, TPWL's blend), the gain is that of the model linearised at the
+//!   target steady state and discretised exactly (A = exp(A_c ts)); the measured plant state
+//!   initialises x^- at the first step (its POD projection for POD-TPWL), after which only the
+//!   measured outputs correct the estimate. This is the standard offset-free design
+//!   (Muske & Badgwell 2002, Pannocchia & Rawlings 2003: as many disturbances as measured
+//!   outputs); a model state reset to the measured plant state at every step would leave the
+//!   dynamic mismatch uncorrected and keep an offset;
+//! - the subspace LTI model: A, C themselves (the model's scaled coordinates);
+//! - the NN predictor: its state is the measured past window, so only d is estimated, from
+//!   the one-step prediction y^_{k|k-1} = NN_1(window at k-1, u_{k-1}) (A = C = I).
+//!
+//! At a steady state of the closed loop the innovation is zero, so the prediction g(x, u) + d
+//! equals the plant's output: targets computed with d ([`crate::nlp::steady_state::TargetProblem`])
+//! are reached without offset.
+use anyhow::{bail, Result};
+use models::integrator::OdeOptions;
+use models::simulate::{ConstantDisturbance, Simulator};
+use models::DynPlant;
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+
+use super::estimator::{Estimator, PastWindow};
+use super::kalman::{filter_dare, kalman_gain, DARE_TOL};
+use super::linalg::Mat;
+use super::linearize::Linearizer;
+use super::nn::NnPredictor;
+use super::pod::PodBasis;
+use super::subspace::SubspaceModel;
+
+/// Which estimator a closed loop uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorKind {
+    /// The model's own initial-condition map (full state, projection, Kalman filter, window).
+    #[default]
+    None,
+    /// The model augmented with an integrating output disturbance (this module).
+    OutputDisturbance,
+}
+
+impl EstimatorKind {
+    pub const NAMES: [&'static str; 2] = ["none", "output-disturbance"];
+
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "none" => Ok(EstimatorKind::None),
+            "output-disturbance" => Ok(EstimatorKind::OutputDisturbance),
+            other => bail!(
+                "unknown estimator '{other}'; valid estimators: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorKind::None => "none",
+            EstimatorKind::OutputDisturbance => "output-disturbance",
+        }
+    }
+}
+
+/// Noise covariances of the augmented filter, in scaled coordinates (states by
+/// [`crate::nlp::state_scale`] or the model's own scaling, outputs by their nominal magnitude).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DisturbanceTuning {
+    /// Process noise of the model states (small: trust the model's dynamics).
+    pub q_x: f64,
+    /// Random-walk intensity of the disturbance.
+    pub q_d: f64,
+    /// Measurement noise.
+    pub r: f64,
+}
+
+impl Default for DisturbanceTuning {
+    /// q_x = q_d = r = 1e-4: scalar A = C = 1 gives the disturbance gain 0.62. Chosen on the
+    /// alkylation tracking loops (`mpc-compare solve --plant alkylation --controller mpc
+    /// --estimator output-disturbance --steps 14`, TPWL-3 / NN relative output error at steps
+    /// 8..13): q_d = 1e-2 (gain 0.99) keeps them oscillating at up to 2.2e-3 / 1e-3, q_d =
+    /// 1e-4 within 8.5e-4 / 4.6e-4, q_d = 1e-5 (gain 0.27) settles TPWL-3 more slowly (8.9e-4
+    /// at step 9, 5.6e-4 at 13).
+    fn default() -> Self {
+        DisturbanceTuning {
+            q_x: 1e-4,
+            q_d: 1e-4,
+            r: 1e-4,
+        }
+    }
+}
+
+/// The steady-state filter gain K ((n + l) x l) of [A 0; 0 I], [C I] with Q = diag(q_x I,
+/// q_d I), R = r I. Needs (I - A) nonsingular (a model without an integrator) for the
+/// disturbance to be observable.
+pub fn augmented_gain(a: &Mat, c: &Mat, t: DisturbanceTuning) -> Result<Mat> {
+    let (n, l) = (a.nrows(), c.nrows());
+    if a.ncols() != n || c.ncols() != n {
+        bail!(
+            "disturbance filter: inconsistent shapes A {:?}, C {:?}",
+            a.shape(),
+            c.shape()
+        );
+    }
+    if !(t.q_x > 0.0 && t.q_d > 0.0 && t.r > 0.0) {
+        bail!("disturbance filter: the covariances must be positive");
+    }
+    let m = n + l;
+    let mut aa = Mat::zeros(m, m);
+    aa.view_mut((0, 0), (n, n)).copy_from(a);
+    aa.view_mut((n, n), (l, l)).fill_with_identity();
+    let mut ca = Mat::zeros(l, m);
+    ca.view_mut((0, 0), (l, n)).copy_from(c);
+    ca.view_mut((0, n), (l, l)).fill_with_identity();
+    let mut q = Mat::zeros(m, m);
+    for i in 0..m {
+        q[(i, i)] = if i < n { t.q_x } else { t.q_d };
+    }
+    let r = Mat::identity(l, l) * t.r;
+    let p = filter_dare(&aa, &ca, &q, &r, DARE_TOL)
+        .map_err(|e| anyhow::anyhow!("disturbance filter: {e}"))?;
+    kalman_gain(&ca, &r, &p)
+}
+
+/// Output scale: the magnitude of each nominal output, floored like the state scale.
+fn output_scale(y: &[f64]) -> Vec<f64> {
+    crate::nlp::state_scale(y)
+}
+
+/// How the measured plant state initialises a continuous model's state.
+#[derive(Debug, Clone)]
+pub enum StateMap {
+    /// The model's state is the plant's (original, TPWL).
+    Identity,
+    /// The POD projection (POD-TPWL).
+    Pod(PodBasis),
+}
+
+impl StateMap {
+    fn map(&self, x: &[f64]) -> Vec<f64> {
+        match self {
+            StateMap::Identity => x.to_vec(),
+            StateMap::Pod(b) => b.project(x),
+        }
+    }
+}
+
+/// The augmented filter of a continuous-time model (original, TPWL, POD-TPWL).
+pub struct ContinuousDisturbanceFilter {
+    model: Box<dyn DynPlant>,
+    ts: f64,
+    map: StateMap,
+    x_scale: Vec<f64>,
+    y_scale: Vec<f64>,
+    gain: Mat,
+    prior: Option<(Vec<f64>, Vec<f64>)>,
+    u_prev: Vec<f64>,
+}
+
+impl ContinuousDisturbanceFilter {
+    /// The filter of `model` (model coordinates), gain from its linearisation at
+    /// (`x_lin`, `u_lin`) discretised over `ts`; `u0` the input applied before the start.
+    pub fn new(
+        model: Box<dyn DynPlant>,
+        map: StateMap,
+        ts: f64,
+        x_lin: &[f64],
+        u_lin: &[f64],
+        u0: &[f64],
+        tuning: DisturbanceTuning,
+    ) -> Result<Self> {
+        let op = model.nominal();
+        let lin = Linearizer::new(model.as_ref())?.at(x_lin, u_lin, &op.d)?;
+        let x_scale = crate::nlp::state_scale(&op.x);
+        let y_nom = model.output_f64(x_lin, u_lin, &op.d)?;
+        let y_scale = output_scale(&y_nom);
+        let ad = (&lin.a * ts).exp();
+        if ad.iter().any(|v| !v.is_finite()) {
+            bail!("disturbance filter: exp(A ts) of the linearised model is not finite");
+        }
+        let (n, l) = (x_scale.len(), y_scale.len());
+        let a = Mat::from_fn(n, n, |i, j| ad[(i, j)] * x_scale[j] / x_scale[i]);
+        let c = Mat::from_fn(l, n, |i, j| lin.c[(i, j)] * x_scale[j] / y_scale[i]);
+        Ok(ContinuousDisturbanceFilter {
+            gain: augmented_gain(&a, &c, tuning)?,
+            model,
+            ts,
+            map,
+            x_scale,
+            y_scale,
+            prior: None,
+            u_prev: u0.to_vec(),
+        })
+    }
+}
+
+impl Estimator for ContinuousDisturbanceFilter {
+    fn estimate(&mut self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        let (n, l) = (self.x_scale.len(), self.y_scale.len());
+        let (xp, dp) = self
+            .prior
+            .clone()
+            .unwrap_or_else(|| (self.map.map(x), vec![0.0; l]));
+        let d_nom = self.model.nominal().d;
+        // A model output that cannot be evaluated leaves the prior as the estimate.
+        let Ok(g) = self.model.output_f64(&xp, &self.u_prev, &d_nom) else {
+            return [xp, dp].concat();
+        };
+        let e = DVector::from_fn(l, |i, _| (y[i] - g[i] - dp[i]) / self.y_scale[i]);
+        let corr = &self.gain * e;
+        let mut out: Vec<f64> = (0..n).map(|i| xp[i] + self.x_scale[i] * corr[i]).collect();
+        out.extend((0..l).map(|i| dp[i] + self.y_scale[i] * corr[n + i]));
+        out
+    }
+
+    fn advance(&mut self, estimate: &[f64], _y: &[f64], u: &[f64]) {
+        let n = self.x_scale.len();
+        let mut x = estimate[..n].to_vec();
+        let d = ConstantDisturbance(self.model.nominal().d);
+        let ok = Simulator::new(self.model.as_ref(), OdeOptions::default())
+            .map_err(anyhow::Error::from)
+            .and_then(|mut sim| Ok(sim.advance(&mut x, u, 0.0, self.ts, &d)?));
+        if ok.is_err() {
+            // Keep the filtered state when the model cannot be simulated from it.
+            x = estimate[..n].to_vec();
+        }
+        self.prior = Some((x, estimate[n..].to_vec()));
+        self.u_prev = u.to_vec();
+    }
+}
+
+/// The augmented filter of the subspace LTI model (its scaled coordinates; d physical).
+pub struct LtiDisturbanceFilter {
+    model: SubspaceModel,
+    gain: Mat,
+    x_pred: DVector<f64>,
+    d_pred: Vec<f64>,
+    u_prev: Vec<f64>,
+}
+
+impl LtiDisturbanceFilter {
+    /// Started at the model's origin (its nominal steady state), d = 0, input `u0` before the
+    /// start. Q_x = I, R = 0.01 I as [`super::kalman::SteadyKalmanFilter`], q_d = 1.
+    pub fn new(model: &SubspaceModel, u0: &[f64]) -> Result<Self> {
+        let tuning = DisturbanceTuning {
+            q_x: 1.0,
+            q_d: 1.0,
+            r: 1e-2,
+        };
+        Ok(LtiDisturbanceFilter {
+            gain: augmented_gain(&model.lti.a, &model.lti.c, tuning)?,
+            x_pred: DVector::zeros(model.lti.order()),
+            d_pred: vec![0.0; model.y_ref.len()],
+            u_prev: u0.to_vec(),
+            model: model.clone(),
+        })
+    }
+
+    fn scaled_u(&self, u: &[f64]) -> DVector<f64> {
+        let m = &self.model;
+        DVector::from_fn(u.len(), |j, _| (u[j] - m.u_ref[j]) / m.u_scale[j])
+    }
+}
+
+impl Estimator for LtiDisturbanceFilter {
+    fn estimate(&mut self, _x: &[f64], y: &[f64]) -> Vec<f64> {
+        let m = &self.model;
+        let (n, l) = (m.lti.order(), y.len());
+        let yhat = &m.lti.c * &self.x_pred + &m.lti.d * self.scaled_u(&self.u_prev);
+        let e = DVector::from_fn(l, |i, _| {
+            (y[i] - m.y_ref[i] - self.d_pred[i]) / m.y_scale[i] - yhat[i]
+        });
+        let corr = &self.gain * e;
+        let mut out: Vec<f64> = (0..n).map(|i| self.x_pred[i] + corr[i]).collect();
+        out.extend((0..l).map(|i| self.d_pred[i] + m.y_scale[i] * corr[n + i]));
+        out
+    }
+
+    fn advance(&mut self, estimate: &[f64], _y: &[f64], u: &[f64]) {
+        let n = self.model.lti.order();
+        let us = self.scaled_u(u);
+        self.x_pred =
+            &self.model.lti.a * DVector::from_column_slice(&estimate[..n]) + &self.model.lti.b * us;
+        self.d_pred = estimate[n..].to_vec();
+        self.u_prev = u.to_vec();
+    }
+}
+
+/// The NN predictor's past window with a disturbance estimated from its one-step prediction.
+pub struct WindowDisturbanceFilter {
+    window: PastWindow,
+    model: NnPredictor,
+    gain: Mat,
+    /// The one-step prediction of the current output made at the last step (None at the start).
+    y_pred: Option<Vec<f64>>,
+    d_pred: Vec<f64>,
+}
+
+impl WindowDisturbanceFilter {
+    pub fn new(
+        model: &NnPredictor,
+        u0: &[f64],
+        y0: &[f64],
+        tuning: DisturbanceTuning,
+    ) -> Result<Self> {
+        let l = y0.len();
+        Ok(WindowDisturbanceFilter {
+            window: PastWindow::new(model.window.n_past, u0.to_vec(), y0.to_vec()),
+            model: model.clone(),
+            gain: augmented_gain(&Mat::zeros(0, 0), &Mat::zeros(l, 0), tuning)?,
+            y_pred: None,
+            d_pred: vec![0.0; l],
+        })
+    }
+}
+
+impl Estimator for WindowDisturbanceFilter {
+    fn estimate(&mut self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        let mut p = self.window.estimate(x, y);
+        let l = y.len();
+        let d = match &self.y_pred {
+            None => self.d_pred.clone(),
+            Some(yp) => {
+                let scale = output_scale(yp);
+                let e = DVector::from_fn(l, |i, _| (y[i] - yp[i] - self.d_pred[i]) / scale[i]);
+                let corr = &self.gain * e;
+                (0..l)
+                    .map(|i| self.d_pred[i] + scale[i] * corr[i])
+                    .collect()
+            }
+        };
+        p.extend(d);
+        p
+    }
+
+    fn advance(&mut self, estimate: &[f64], y: &[f64], u: &[f64]) {
+        let l = y.len();
+        let np = estimate.len() - l;
+        // Features at this step: the window (without u_k), then u_k and the future inputs held.
+        let w = self.model.window;
+        let past = &estimate[..np];
+        let mut f = Vec::with_capacity(w.n_inputs());
+        let head = past.len() - l;
+        f.extend_from_slice(&past[..head]);
+        f.extend_from_slice(u);
+        f.extend_from_slice(&past[head..]);
+        for _ in 1..w.n_future {
+            f.extend_from_slice(u);
+        }
+        let pred = self.model.predict(&f);
+        self.y_pred = Some(pred[..l].to_vec());
+        self.d_pred = estimate[np..].to_vec();
+        self.window.advance(&estimate[..np], y, u);
+    }
+}
+
+/// The disturbance-augmented filter of a fitted surrogate: TPWL and POD-TPWL linearised at
+/// (`x_lin` in model coordinates, `u_lin`), the subspace model, the NN's window (at rest with
+/// `u0`, `y0` before the start); `u0` is the input applied before the start.
+pub fn estimator_for(
+    s: &super::Surrogate,
+    ts: f64,
+    x_lin: &[f64],
+    u_lin: &[f64],
+    u0: &[f64],
+    y0: &[f64],
+) -> Result<Box<dyn Estimator>> {
+    use super::Surrogate;
+    let t = DisturbanceTuning::default();
+    Ok(match s {
+        Surrogate::Tpwl(m) => Box::new(ContinuousDisturbanceFilter::new(
+            Box::new(m.clone()),
+            StateMap::Identity,
+            ts,
+            x_lin,
+            u_lin,
+            u0,
+            t,
+        )?),
+        Surrogate::PodTpwl(m) => Box::new(ContinuousDisturbanceFilter::new(
+            Box::new(m.clone()),
+            StateMap::Pod(m.basis.clone()),
+            ts,
+            x_lin,
+            u_lin,
+            u0,
+            t,
+        )?),
+        Surrogate::Subspace(m) => Box::new(LtiDisturbanceFilter::new(&m.model, u0)?),
+        Surrogate::Nn(m) => Box::new(WindowDisturbanceFilter::new(&m.model, u0, y0, t)?),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::surrogate::linalg::from_rows;
+
+    /// Scalar pure disturbance (n = 0, A = C = 1): P solves P^2 / (P + r) = q_d, so
+    /// P = (q_d + sqrt(q_d^2 + 4 q_d r)) / 2 and K = P / (P + r) (hand computation).
+    #[test]
+    fn pure_disturbance_gain_matches_the_closed_form() {
+        let t = DisturbanceTuning::default();
+        let k = augmented_gain(&Mat::zeros(0, 0), &Mat::zeros(1, 0), t).unwrap();
+        let p = (t.q_d + (t.q_d * t.q_d + 4.0 * t.q_d * t.r).sqrt()) / 2.0;
+        assert!((k[(0, 0)] - p / (p + t.r)).abs() < 1e-12, "{k}");
+    }
+
+    /// The filter on a known stable LTI model fed by that model plus a constant output offset
+    /// converges: d^ -> the offset and the output error -> 0 (independent route: the plant).
+    #[test]
+    fn augmented_filter_recovers_a_constant_output_offset() {
+        let a = from_rows(&[vec![0.8, 0.1], vec![0.0, 0.5]]).unwrap();
+        let c = from_rows(&[vec![1.0, 0.0]]).unwrap();
+        let k = augmented_gain(&a, &c, DisturbanceTuning::default()).unwrap();
+        // Plant: same model, true output offset 0.3; filter started at zero.
+        let (mut x, offset) = (DVector::from_vec(vec![0.4, -0.2]), 0.3);
+        let mut xa = DVector::zeros(3);
+        for _ in 0..200 {
+            let y = (&c * &x)[0] + offset;
+            let e = y - (c[(0, 0)] * xa[0] + c[(0, 1)] * xa[1] + xa[2]);
+            xa += &k * DVector::from_element(1, e);
+            // time update
+            let xf = DVector::from_vec(vec![xa[0], xa[1]]);
+            let xn = &a * xf;
+            xa = DVector::from_vec(vec![xn[0], xn[1], xa[2]]);
+            x = &a * x;
+        }
+        assert!((xa[2] - offset).abs() < 1e-9, "d^ = {}", xa[2]);
+    }
+
+    #[test]
+    fn unknown_estimator_is_a_one_line_error() {
+        let e = EstimatorKind::parse("kalman").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown estimator 'kalman'; valid estimators: none, output-disturbance"
+        );
+        assert_eq!(
+            EstimatorKind::parse("output-disturbance").unwrap(),
+            EstimatorKind::OutputDisturbance
+        );
+    }
+}
