@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod crosscheck;
 pub mod data;
+pub mod diagnose;
 pub mod io;
 pub mod nlp;
 pub mod numfmt;

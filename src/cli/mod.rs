@@ -15,6 +15,7 @@ use mpc_compare::numfmt::Compact;
 
 pub mod bench;
 pub mod crosscheck;
+pub mod diagnose;
 pub mod identify;
 pub mod info;
 pub mod nlp_solve;

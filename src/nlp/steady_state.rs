@@ -139,7 +139,6 @@ impl TargetProblem {
         y_window: &[f64],
     ) -> Result<Self> {
         use crate::nlp::controller::Objective;
-        use crate::nlp::horizon::PredictionModel;
         let Objective::Tracking {
             outputs,
             r,
@@ -153,102 +152,17 @@ impl TargetProblem {
             bail!("the target problem belongs to tracking MPC");
         };
         let nu = u_s.len();
-        let u_scale: Vec<f64> = u_bounds
-            .0
-            .iter()
-            .zip(&u_bounds.1)
-            .map(|(l, h)| l.abs().max(h.abs()).max(1e-9))
-            .collect();
-        let ut = Sx::sym("u", nu, 1)?;
-        let u = ut.clone() * Sx::column(&u_scale);
-        // (z, its start and bounds, h(z, u), y(z, u))
-        let (z, z0, zlo, zhi, h, y) = match model {
-            PredictionModel::Continuous { model, bounded } => {
-                let nx = model.nx();
-                let op = model.nominal();
-                let scale = state_scale(&op.x);
-                let fun = PlantFunctions::new(model.as_ref())?;
-                let z = Sx::sym("x", nx, 1)?;
-                let x = z.clone() * Sx::column(&scale);
-                let d = Sx::column(&op.d);
-                let xdot = fun.f.call(&[&x, &u, &d])?.remove(0);
-                let y = fun.g.call(&[&x, &u, &d])?.remove(0);
-                let inv: Vec<f64> = scale.iter().map(|s| 1.0 / s).collect();
-                let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; nx], vec![f64::INFINITY; nx]);
-                if *bounded {
-                    for i in 0..nx {
-                        if op.x[i] < 0.0 {
-                            hi[i] = 0.0;
-                        } else {
-                            lo[i] = 0.0;
-                        }
-                    }
-                }
-                let z0 = (0..nx).map(|i| x_start[i] / scale[i]).collect();
-                (z, z0, lo, hi, xdot * Sx::column(&inv), y)
-            }
-            PredictionModel::Lti(m) => {
-                let m = &m.model;
-                let n = m.lti.order();
-                let z = Sx::sym("x", n, 1)?;
-                let du: Vec<f64> = m.u_scale.iter().map(|s| 1.0 / s).collect();
-                let us = (u.clone() - Sx::column(&m.u_ref)) * Sx::column(&du);
-                let mat = |a: &crate::surrogate::linalg::Mat| {
-                    Sx::from_dense(a.nrows(), a.ncols(), a.as_slice())
-                };
-                let (a, b, c, dd) = (
-                    mat(&m.lti.a)?,
-                    mat(&m.lti.b)?,
-                    mat(&m.lti.c)?,
-                    mat(&m.lti.d)?,
-                );
-                let h = a.mtimes(&z)? + b.mtimes(&us)? - z.clone();
-                let y = (c.mtimes(&z)? + dd.mtimes(&us)?) * Sx::column(&m.y_scale)
-                    + Sx::column(&m.y_ref);
-                let z0 = if x_start.len() == n {
-                    x_start.to_vec()
-                } else {
-                    vec![0.0; n]
-                };
-                (
-                    z,
-                    z0,
-                    vec![f64::NEG_INFINITY; n],
-                    vec![f64::INFINITY; n],
-                    h,
-                    y,
-                )
-            }
-            PredictionModel::Nn(m) => {
-                let w = m.model.window;
-                if y_window.len() != w.ny {
-                    bail!(
-                        "the NN target needs {} window outputs, {} given",
-                        w.ny,
-                        y_window.len()
-                    );
-                }
-                let yw = Sx::column(y_window);
-                let mut parts = Vec::new();
-                for _ in 0..w.n_past {
-                    parts.push(u.clone());
-                    parts.push(yw.clone());
-                }
-                for _ in 1..w.n_future {
-                    parts.push(u.clone());
-                }
-                let out = m.model.predict_expr(&Sx::vertcat(&parts)?)?;
-                let y = out.rows_range(0..w.ny)?;
-                (
-                    Sx::sym("z", 0, 1)?,
-                    vec![],
-                    vec![],
-                    vec![],
-                    Sx::sym("h", 0, 1)?,
-                    y,
-                )
-            }
-        };
+        let SteadyMap {
+            z,
+            z0,
+            zlo,
+            zhi,
+            h,
+            y,
+            u,
+            ut,
+            u_scale,
+        } = SteadyMap::of(model, u_bounds, x_start, Some(y_window))?;
         let nz = z0.len();
         let nt = outputs.len();
         let ep = Sx::sym("e_plus", nt, 1)?;
@@ -337,5 +251,160 @@ impl TargetProblem {
             self.start = sol.x;
         }
         Ok(self.last.clone())
+    }
+}
+
+/// A model's steady state as CasADi expressions: variables z (model steady-state variables)
+/// and the scaled input u~ (u = u_scale .* u~), equations h(z, u) = 0 and outputs y(z, u).
+/// Continuous models: z = x / s (s the state scale), h = f(x, u) / s, bounds x >= 0 for
+/// `bounded` models; the subspace model: z = x, h = A x + B u - x (its scaled coordinates);
+/// the NN: with `nn_window`, no z and y = NN_1 of the window held at (u, nn_window); without,
+/// z = y the fixed point h = NN_1(window held at (u, z)) - z (started mid-range).
+pub struct SteadyMap {
+    pub z: Sx,
+    pub z0: Vec<f64>,
+    pub zlo: Vec<f64>,
+    pub zhi: Vec<f64>,
+    pub h: Sx,
+    pub y: Sx,
+    pub u: Sx,
+    pub ut: Sx,
+    pub u_scale: Vec<f64>,
+}
+
+impl SteadyMap {
+    /// The steady-state map of `model`; `x_start` (model coordinates) starts z.
+    pub fn of(
+        model: &crate::nlp::horizon::PredictionModel,
+        u_bounds: &(Vec<f64>, Vec<f64>),
+        x_start: &[f64],
+        nn_window: Option<&[f64]>,
+    ) -> Result<Self> {
+        use crate::nlp::horizon::PredictionModel;
+        let nu = u_bounds.0.len();
+        let u_scale: Vec<f64> = u_bounds
+            .0
+            .iter()
+            .zip(&u_bounds.1)
+            .map(|(l, h)| l.abs().max(h.abs()).max(1e-9))
+            .collect();
+        let ut = Sx::sym("u", nu, 1)?;
+        let u = ut.clone() * Sx::column(&u_scale);
+        // (z, its start and bounds, h(z, u), y(z, u))
+        let (z, z0, zlo, zhi, h, y) = match model {
+            PredictionModel::Continuous { model, bounded } => {
+                let nx = model.nx();
+                let op = model.nominal();
+                let scale = state_scale(&op.x);
+                let fun = PlantFunctions::new(model.as_ref())?;
+                let z = Sx::sym("x", nx, 1)?;
+                let x = z.clone() * Sx::column(&scale);
+                let d = Sx::column(&op.d);
+                let xdot = fun.f.call(&[&x, &u, &d])?.remove(0);
+                let y = fun.g.call(&[&x, &u, &d])?.remove(0);
+                let inv: Vec<f64> = scale.iter().map(|s| 1.0 / s).collect();
+                let (mut lo, mut hi) = (vec![f64::NEG_INFINITY; nx], vec![f64::INFINITY; nx]);
+                if *bounded {
+                    for i in 0..nx {
+                        if op.x[i] < 0.0 {
+                            hi[i] = 0.0;
+                        } else {
+                            lo[i] = 0.0;
+                        }
+                    }
+                }
+                let z0 = (0..nx).map(|i| x_start[i] / scale[i]).collect();
+                (z, z0, lo, hi, xdot * Sx::column(&inv), y)
+            }
+            PredictionModel::Lti(m) => {
+                let m = &m.model;
+                let n = m.lti.order();
+                let z = Sx::sym("x", n, 1)?;
+                let du: Vec<f64> = m.u_scale.iter().map(|s| 1.0 / s).collect();
+                let us = (u.clone() - Sx::column(&m.u_ref)) * Sx::column(&du);
+                let mat = |a: &crate::surrogate::linalg::Mat| {
+                    Sx::from_dense(a.nrows(), a.ncols(), a.as_slice())
+                };
+                let (a, b, c, dd) = (
+                    mat(&m.lti.a)?,
+                    mat(&m.lti.b)?,
+                    mat(&m.lti.c)?,
+                    mat(&m.lti.d)?,
+                );
+                let h = a.mtimes(&z)? + b.mtimes(&us)? - z.clone();
+                let y = (c.mtimes(&z)? + dd.mtimes(&us)?) * Sx::column(&m.y_scale)
+                    + Sx::column(&m.y_ref);
+                let z0 = if x_start.len() == n {
+                    x_start.to_vec()
+                } else {
+                    vec![0.0; n]
+                };
+                (
+                    z,
+                    z0,
+                    vec![f64::NEG_INFINITY; n],
+                    vec![f64::INFINITY; n],
+                    h,
+                    y,
+                )
+            }
+            PredictionModel::Nn(m) => {
+                let w = m.model.window;
+                let (z, z0, yw) = match nn_window {
+                    Some(yw) => {
+                        if yw.len() != w.ny {
+                            bail!(
+                                "the NN steady state needs {} window outputs, {} given",
+                                w.ny,
+                                yw.len()
+                            );
+                        }
+                        (Sx::sym("z", 0, 1)?, vec![], Sx::column(yw))
+                    }
+                    None => {
+                        let z = Sx::sym("y", w.ny, 1)?;
+                        let mid = (0..w.ny)
+                            .map(|i| 0.5 * (m.model.out_min[i] + m.model.out_max[i]))
+                            .collect();
+                        (z.clone(), mid, z)
+                    }
+                };
+                let mut parts = Vec::new();
+                for _ in 0..w.n_past {
+                    parts.push(u.clone());
+                    parts.push(yw.clone());
+                }
+                for _ in 1..w.n_future {
+                    parts.push(u.clone());
+                }
+                let out = m.model.predict_expr(&Sx::vertcat(&parts)?)?;
+                let y1 = out.rows_range(0..w.ny)?;
+                let nz = z0.len();
+                let (h, y) = if nz == 0 {
+                    (Sx::sym("h", 0, 1)?, y1)
+                } else {
+                    (y1 - z.clone(), z.clone())
+                };
+                (
+                    z,
+                    z0,
+                    vec![f64::NEG_INFINITY; nz],
+                    vec![f64::INFINITY; nz],
+                    h,
+                    y,
+                )
+            }
+        };
+        Ok(SteadyMap {
+            z,
+            z0,
+            zlo,
+            zhi,
+            h,
+            y,
+            u,
+            ut,
+            u_scale,
+        })
     }
 }

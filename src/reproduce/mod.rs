@@ -36,6 +36,7 @@ use figures::{closed_loop_figures, step_response_figure};
 pub(crate) use progress::Progress;
 use report::{write_manifest, write_report};
 use tables::{closed_loop_table, final_offset, run_line};
+pub use verdicts::spearman;
 pub use verdicts::{verdicts, Verdict};
 
 pub const PLANTS: [&str; 2] = ["alkylation", "bsm1"];

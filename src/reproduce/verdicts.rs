@@ -49,7 +49,7 @@ fn average_ranks(v: &[f64]) -> Vec<f64> {
 
 /// Spearman rank correlation of paired values (NaN-free input): the Pearson correlation of
 /// their average ranks, so ties are handled; 0 when either side is constant.
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
+pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
     let (ra, rb) = (average_ranks(a), average_ranks(b));
     let n = a.len() as f64;
     let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);

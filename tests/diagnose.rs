@@ -1,0 +1,80 @@
+//! Economic-consistency diagnostics (`mpc-compare diagnose`) on the alkylation plant.
+use models::simulate::ConstantDisturbance;
+use models::{Alkylation, PlantInfo};
+use mpc_compare::diagnose::{self, PlantReference};
+use mpc_compare::nlp::horizon::PredictionModel;
+use mpc_compare::study;
+
+/// Cross-check: the plant diagnosed as its own model has the plant's gains (sign agreement 1,
+/// scaled gain error at round-off of the steady-state solves) and no regret; the plant's
+/// economic optimum is the study's (y_s = 5526, uQ5 = -0.86, STUDY.md).
+#[test]
+fn the_plant_diagnosed_as_its_own_model_has_no_regret() {
+    let plant = Alkylation;
+    let mut reference = PlantReference::new(&plant).unwrap();
+    let u = &reference.optimum.u;
+    assert!((u[4] + 0.8624).abs() < 1e-3, "{u:?}");
+    assert!((reference.optimum.y[0] - 5526.0).abs() < 1.0);
+    let model = PredictionModel::Continuous {
+        model: study::nlp_plant("alkylation").unwrap(),
+        bounded: true,
+    };
+    let d = diagnose::diagnose(
+        "original",
+        &model,
+        &plant.nominal().x,
+        &plant,
+        &mut reference,
+    )
+    .unwrap();
+    assert_eq!(d.sign_agreement_optimum, 1.0);
+    assert_eq!(d.sign_agreement_nominal, 1.0);
+    assert!(d.gain_error_optimum < 1e-6, "{}", d.gain_error_optimum);
+    assert!(d.regret.abs() < 1e-8, "{}", d.regret);
+}
+
+/// The measured explanation of the alkylation subspace EMPC row (it holds uQ5 at +1): the
+/// identified LTI model's steady-state map is affine, so its economic optimum is a vertex of
+/// the input box, and its gain dC_C4/duQ5 at the plant's optimum (126, measured 2026-12-17
+/// with `mpc-compare diagnose --plant alkylation`) exceeds the plant's (103), the marginal gain
+/// at which the plant's interior optimum uQ5 = -0.86 balances the heat cost: u*_M has uQ5 = +1
+/// and the plant loses 35 % of its optimal stage cost there. Tolerances: the gains to 5 %, the
+/// regret between 0.3 and 0.4.
+#[test]
+fn subspace_economic_optimum_holds_q5_at_its_upper_bound() {
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(plant.nominal().d);
+    let cache = tempfile::tempdir().unwrap();
+    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
+            .unwrap();
+    let (s, _, _) = mpc_compare::pipeline::ensure_surrogate(
+        &plant,
+        &train,
+        "subspace",
+        cache.path(),
+        false,
+        |_| {},
+    )
+    .unwrap();
+    let mut reference = PlantReference::new(&plant).unwrap();
+    let model = PredictionModel::from(s.clone());
+    let d = diagnose::diagnose(
+        "subspace",
+        &model,
+        &s.state_guess(&[]),
+        &plant,
+        &mut reference,
+    )
+    .unwrap();
+    assert!(
+        (d.model_optimum.u[4] - 1.0).abs() < 1e-6,
+        "{:?}",
+        d.model_optimum.u
+    );
+    let (gm, gp) = (d.gain_optimum[0][4], d.plant_gain_optimum[0][4]);
+    assert!((gm / 126.2 - 1.0).abs() < 0.05, "model gain {gm}");
+    assert!((gp / 103.15 - 1.0).abs() < 0.05, "plant gain {gp}");
+    assert!(d.regret > 0.3 && d.regret < 0.4, "regret {}", d.regret);
+}
