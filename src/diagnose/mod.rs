@@ -45,13 +45,20 @@ pub struct Point {
 }
 
 impl SteadyStates {
-    /// The problem for `model`, costs from `cost_plant`, inputs in `u_bounds`.
+    /// The problem for `model`, costs from `cost_plant`, inputs in `u_bounds`. `exact_hessian`
+    /// false: IPOPT's limited-memory Hessian, used for the surrogates (the steady states at
+    /// fixed inputs are square systems that the constraint Jacobian solves; the exact Hessians
+    /// of the NN and the multi-piece POD-TPWL models cost more to build than the solves):
+    /// `mpc-compare diagnose --plant bsm1`, surrogates cached, 43.9 s exact -> 23.7 s, the same
+    /// sign agreements and gain errors to the printed digits, regrets within 1e-4; alkylation
+    /// the same table.
     pub fn new(
         model: &PredictionModel,
         cost_plant: &dyn DynPlant,
         u_bounds: &(Vec<f64>, Vec<f64>),
         x_start: &[f64],
         u_start: &[f64],
+        exact_hessian: bool,
     ) -> Result<Self> {
         let m = SteadyMap::of(model, u_bounds, x_start, None)?;
         let cost = cost_plant.stage_cost_sx(&m.y, &m.u)?;
@@ -68,7 +75,15 @@ impl SteadyStates {
             },
             &ipopt_quiet_options()
                 .set("ipopt.tol", 1e-10)
-                .set("ipopt.max_iter", 500),
+                .set("ipopt.max_iter", 500)
+                .set(
+                    "ipopt.hessian_approximation",
+                    if exact_hessian {
+                        "exact"
+                    } else {
+                        "limited-memory"
+                    },
+                ),
         )?;
         let output =
             casadi_ffi::Function::new("steady_output", &[("w", &w)], &[("y", &m.y), ("l", &cost)])?;
@@ -246,7 +261,7 @@ impl PlantReference {
             bounded: true,
         };
         let op = plant.nominal();
-        let mut states = SteadyStates::new(&model, plant, &bounds, &op.x, &op.u)?;
+        let mut states = SteadyStates::new(&model, plant, &bounds, &op.x, &op.u, true)?;
         let optimum = states.solve(&bounds.0, &bounds.1)?;
         if !optimum.solved {
             bail!("the plant's economic steady state did not solve");
@@ -275,7 +290,8 @@ pub fn diagnose(
 ) -> Result<Diagnosis> {
     let t = std::time::Instant::now();
     let bounds = plant.input_bounds();
-    let mut states = SteadyStates::new(model, plant, &bounds, x_start, &reference.nominal_u)?;
+    let mut states =
+        SteadyStates::new(model, plant, &bounds, x_start, &reference.nominal_u, false)?;
     let gain_nominal = states.gain(&reference.nominal_u, &bounds, GAIN_STEP)?;
     let gain_optimum = states.gain(&reference.optimum.u, &bounds, GAIN_STEP)?;
     let model_optimum = states.solve(&bounds.0, &bounds.1)?;
