@@ -106,3 +106,49 @@ fn unknown_estimator_is_a_one_line_error() {
         "{err}"
     );
 }
+
+/// BSM1 tracking MPC of XS_1, XS_2 over 10 steps (5 h; the loop is kept short for CI, and the
+/// plant is far from settled after it: the original model's own deviation is 3.9e-3 at step
+/// 10). TPWL-1 with the output disturbance ends within 2e-2 of the set-points, without it
+/// 0.149 below them (measured 2026-12-17 at step 10: 0.0126 and 0.149 with `mpc-compare solve --plant
+/// bsm1 --model tpwl-1 --controller mpc --steps 10 --estimator output-disturbance|none`).
+#[test]
+fn bsm1_tpwl_tracking_deviation_shrinks_with_the_output_disturbance() {
+    let plant = models::Bsm1::exact();
+    let dist = ConstantDisturbance(plant.nominal().d);
+    let cache = tempfile::tempdir().unwrap();
+    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
+            .unwrap();
+    let ss = study::steady_state("bsm1").unwrap();
+    let tracked = [
+        models::bsm1::out::REACTOR_XS,
+        models::bsm1::out::REACTOR_XS + 1,
+    ];
+    let y_sp = [ss.y[tracked[0]], ss.y[tracked[1]]];
+    let mut offsets = vec![];
+    for kind in [EstimatorKind::None, EstimatorKind::OutputDisturbance] {
+        let s = study::setup_with_estimator(
+            &plant,
+            &dist,
+            "tpwl-1",
+            "mpc",
+            Some(10),
+            &ss,
+            Some(&train),
+            cache.path(),
+            kind,
+        )
+        .unwrap();
+        let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+        assert_eq!(res.failures, 0);
+        offsets.push(final_offset(&plant, &res, &tracked, &y_sp));
+    }
+    assert!(offsets[0] > 0.1, "without the estimator: {}", offsets[0]);
+    assert!(
+        offsets[1] < 2e-2,
+        "with the output disturbance: {}",
+        offsets[1]
+    );
+}
