@@ -78,43 +78,97 @@ pub fn default_limit_penalty(plant: &dyn DynPlant, controller: &str) -> Result<O
     Ok((controller == "empc" && has_limits).then_some(LIMIT_PENALTY))
 }
 
-/// The IWA assessment of a BSM1 closed loop over the whole run (constant influent): one sample
-/// per step (the plant's outputs at t_k with the input applied on [t_k, t_k + ts)) and the final
-/// state's outputs at the end, Qe = Q0 - Qw of the constant influent. `None` for other plants.
+/// The IWA assessment of a BSM1 closed loop over `window` (see [`evaluation_window`]): one
+/// sample per step (the plant's outputs at t_k with the input applied on [t_k, t_k + ts)) and
+/// the final state's outputs at the end, Qe = Q0(t) - Qw of the influent `dist`. `None` for
+/// other plants.
 pub fn assessment(
     plant: &dyn DynPlant,
     res: &crate::sim::closed_loop::ClosedLoopResult,
+    dist: &dyn Disturbance,
+    window: (f64, f64),
 ) -> Result<Option<models::bsm1::assessment::Assessment>> {
-    use models::bsm1::{indices::Sample, CONSTANT_INFLUENT, NY, QW};
     if plant.name() != "bsm1" || res.steps.is_empty() {
         return Ok(None);
     }
     let (ts, _, _) = timing(plant.name())?;
     let last = res.steps.last().expect("non-empty");
     let x_end = res.x.last().expect("final state");
-    let d = plant.nominal().d;
-    let y_end = plant.output_f64(x_end, &last.u, &d)?;
-    let qe = CONSTANT_INFLUENT[13] - QW;
-    let mut samples: Vec<Sample<'_>> = res
+    let t_end = last.t + ts;
+    let y_end = plant.output_f64(x_end, &last.u, &dist.at(t_end))?;
+    let mut rows: Vec<(f64, &[f64], &[f64])> = res
         .steps
         .iter()
-        .map(|r| Sample {
-            t: r.t,
-            y: &r.y[..NY],
-            u: &r.u,
-            qe,
+        .map(|r| (r.t, r.y.as_slice(), r.u.as_slice()))
+        .collect();
+    rows.push((t_end, &y_end, &last.u));
+    Ok(Some(assess_samples(&rows, dist, window)?))
+}
+
+/// The IWA assessment of BSM1 samples (t, outputs with the 41 BSM1 outputs first, applied
+/// u = (KLa5, Qa)) over `window`, Qe = Q0(t) - Qw of `dist`.
+pub fn assess_samples(
+    rows: &[(f64, &[f64], &[f64])],
+    dist: &dyn Disturbance,
+    window: (f64, f64),
+) -> Result<models::bsm1::assessment::Assessment> {
+    use models::bsm1::{indices::Sample, NY, QW};
+    let samples: Vec<Sample<'_>> = rows
+        .iter()
+        .map(|&(t, y, u)| Sample {
+            t,
+            y: &y[..NY],
+            u,
+            qe: dist.at(t)[13] - QW,
         })
         .collect();
-    let t_end = last.t + ts;
-    samples.push(Sample {
-        t: t_end,
-        y: &y_end[..NY],
-        u: &last.u,
-        qe,
-    });
-    Ok(Some(models::bsm1::assessment::Assessment::evaluate(
-        &samples, 0.0, t_end,
-    )?))
+    Ok(models::bsm1::assessment::Assessment::evaluate(
+        &samples, window.0, window.1,
+    )?)
+}
+
+/// The assessment window of a BSM1 run over [0, `t_end`] d: days 7-14 (the IWA protocol of
+/// the 14-day influent files) when the influent is dynamic and the run covers them, the whole
+/// run otherwise (constant influent, shorter runs).
+pub fn evaluation_window(dynamic: bool, t_end: f64) -> (f64, f64) {
+    if dynamic && t_end >= 14.0 - 1e-9 {
+        (7.0, 14.0)
+    } else {
+        (0.0, t_end)
+    }
+}
+
+/// What a model's controller does with a dynamic (file) influent: the one place where this is
+/// decided for every model family.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum InfluentUse {
+    /// The original model's NLP takes the influent over the horizon as parameters
+    /// ([`crate::sim::forecast::Forecast`]).
+    Parameters,
+    /// The surrogate has no influent input (identified on the constant influent): its
+    /// controller predicts as if the influent were constant while the plant sees the file.
+    /// The run is carried out and the warning recorded.
+    Blind { warning: String },
+}
+
+/// [`InfluentUse`] of `model`.
+pub fn influent_use(model: &str) -> Result<InfluentUse> {
+    Ok(match ModelSpec::parse(model)? {
+        ModelSpec::Original => InfluentUse::Parameters,
+        _ => InfluentUse::Blind {
+            warning: format!(
+                "{model} was identified on the constant influent and has no influent input: its controller predicts with the constant influent while the plant sees the influent file"
+            ),
+        },
+    })
+}
+
+/// The closed-loop start for a dynamic influent: the nominal steady state (constant influent,
+/// default inputs), the state the 14-day files are designed to start from; the assessment
+/// from day 7 on leaves the start's transient out.
+pub fn dynamic_influent_start(plant: &dyn DynPlant) -> Vec<f64> {
+    plant.nominal().x
 }
 
 /// The closed-loop initial state.
@@ -171,7 +225,8 @@ pub fn tracking_objective(plant: &str, ss: &SteadyState) -> Result<Objective> {
     }
 }
 
-/// Assemble a closed-loop run of `model` with `controller` ("mpc" or "empc").
+/// Assemble a closed-loop run of `model` with `controller` ("mpc" or "empc") from the study's
+/// start ([`closed_loop_start`]).
 #[allow(clippy::too_many_arguments)]
 pub fn setup<'a>(
     plant: &'a dyn DynPlant,
@@ -183,6 +238,23 @@ pub fn setup<'a>(
     train: Option<&DataSet>,
     dir: &Path,
 ) -> Result<ClosedLoopSetup<'a>> {
+    let x0 = closed_loop_start(plant);
+    setup_from(plant, dist, model, controller, steps, ss, train, dir, x0)
+}
+
+/// [`setup`] from the plant state `x0`.
+#[allow(clippy::too_many_arguments)]
+pub fn setup_from<'a>(
+    plant: &'a dyn DynPlant,
+    dist: &'a dyn Disturbance,
+    model: &str,
+    controller: &str,
+    steps: Option<usize>,
+    ss: &SteadyState,
+    train: Option<&DataSet>,
+    dir: &Path,
+    x0: Vec<f64>,
+) -> Result<ClosedLoopSetup<'a>> {
     let (ts, horizon, default_steps) = timing(plant.name())?;
     let objective = match controller {
         "mpc" => tracking_objective(plant.name(), ss)?,
@@ -193,7 +265,6 @@ pub fn setup<'a>(
         ),
     };
     let spec = ModelSpec::parse(model)?;
-    let x0 = closed_loop_start(plant);
     let nominal = plant.nominal();
     let (pred, init, x_guess): (_, Box<dyn Estimator>, _) = if spec == ModelSpec::Original {
         (
@@ -233,5 +304,6 @@ pub fn setup<'a>(
         u_guess: ss.u.clone(),
         export: None,
         floor: false,
+        forecast: None,
     })
 }

@@ -54,7 +54,10 @@ fn empc(plant: &Bsm1, x0: &[f64], limits: bool) -> (ClosedLoopResult, Assessment
     }
     s.x0 = x0.to_vec();
     let res = closed_loop::run(s, |_, _, _| {}).unwrap();
-    let a = study::assessment(plant, &res).unwrap().expect("bsm1");
+    let window = (0.0, STEPS as f64 * TS);
+    let a = study::assessment(plant, &res, &dist, window)
+        .unwrap()
+        .expect("bsm1");
     (res, a)
 }
 

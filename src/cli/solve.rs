@@ -2,11 +2,17 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
+use models::bsm1::influent::Influent;
+use models::bsm1::pi::{PiParams, SensorModel};
+use models::simulate::Disturbance;
+use models::PlantInfo;
 use mpc_compare::crosscheck::CLOSED_LOOP_SCHEMA;
 use mpc_compare::io::{write_json, Provenance};
 use mpc_compare::nlp::backend::Backend;
 use mpc_compare::nlp::controller::Objective;
 use mpc_compare::nlp::horizon::LtiForm;
+use mpc_compare::sim::forecast::Forecast;
+use mpc_compare::study::InfluentUse;
 use mpc_compare::surrogate::ModelSpec;
 
 use super::options::{BackendArgs, CacheArgs, OutFileArgs, SolverArgs, TranscriptionArgs};
@@ -15,10 +21,13 @@ use super::{prepare_out_dir, study_data};
 const EXAMPLES: &str = "Examples:
   mpc-compare solve --plant alkylation --controller empc --steps 5 --out run.json
   mpc-compare solve --plant bsm1 --model subspace --controller mpc --backend ipopt-debian
-  mpc-compare solve --plant alkylation --controller mpc --export nlp/ --export-step 2";
+  mpc-compare solve --plant alkylation --controller mpc --export nlp/ --export-step 2
+  mpc-compare solve --plant bsm1 --controller empc --influent dry --forecast hold --out dry.json
+  mpc-compare solve --plant bsm1 --controller pi --influent dry --pi-sensors benchmark --out pi.json";
 
 /// Run one closed loop: a controller (mpc, empc) predicting with a model (original or a
-/// surrogate) applied to the original plant; prints a one-row table.
+/// surrogate) applied to the original plant, or BSM1's default PI strategy (pi); prints a
+/// one-row table.
 #[derive(clap::Args)]
 #[command(after_help = EXAMPLES)]
 pub struct Args {
@@ -28,10 +37,11 @@ pub struct Args {
     /// Model: original, tpwl-<S>, pod-tpwl-<S>, subspace, nn, nn-sigmoid, nn-swish.
     #[arg(long, default_value = "original")]
     model: String,
-    /// Controller: mpc (tracking) or empc (economic).
+    /// Controller: mpc (tracking), empc (economic) or, for bsm1, pi (the default PI strategy).
     #[arg(long)]
     controller: String,
-    /// Closed-loop steps (default: 20 for alkylation, 48 for bsm1).
+    /// Closed-loop steps (default: 20 for alkylation, 48 for bsm1, the whole influent file
+    /// with a dynamic influent).
     #[arg(long)]
     steps: Option<usize>,
     /// Prediction horizon (default: the study's, 15 / 10).
@@ -60,6 +70,8 @@ pub struct Args {
     #[arg(long, default_value = "auto", help_heading = "Transcription options")]
     lti: String,
     #[command(flatten)]
+    scenario: Box<ScenarioArgs>,
+    #[command(flatten)]
     economic: Box<EconomicArgs>,
     #[command(flatten)]
     backend: BackendArgs,
@@ -71,6 +83,30 @@ pub struct Args {
     cache: CacheArgs,
     #[command(flatten)]
     output: OutFileArgs,
+}
+
+/// The BSM1 influent and the PI controller's options (boxed: they keep `Args` small).
+#[derive(clap::Args)]
+struct ScenarioArgs {
+    /// BSM1 influent: constant (default), dry, rain, storm (not shipped: an error) or FILE (the
+    /// layouts of `simulate --influent`). The plant integrates it; the original model's NLP
+    /// takes it over the horizon as parameters (--forecast); surrogates predict with the
+    /// constant influent (a warning, recorded in the JSON).
+    #[arg(long)]
+    influent: Option<String>,
+    /// How the controller forecasts a dynamic influent over its horizon: perfect (the file's
+    /// values at the stage and collocation times; the default) or hold (the value measured at
+    /// the step's start held).
+    #[arg(long)]
+    forecast: Option<String>,
+    /// --controller pi: sensors and actuator ideal (default) or benchmark (the BSM1 DO and
+    /// nitrate sensor and KLa actuator lags).
+    #[arg(long, default_value = "ideal", help_heading = "PI controller")]
+    pi_sensors: String,
+    /// --controller pi: upper limit of KLa5 (1/d; default the benchmark's 360; 240 gives the
+    /// MPCs' input box).
+    #[arg(long, help_heading = "PI controller")]
+    pi_kla_max: Option<f64>,
 }
 
 /// The economic objective's options (boxed: they keep `Args` small).
@@ -92,8 +128,68 @@ struct EconomicArgs {
     beta: Option<f64>,
 }
 
+/// The influent of a BSM1 run, checked before anything is written: the influent, whether it
+/// is dynamic (a file), its name for the record, the forecast and the number of steps.
+struct InfluentChoice {
+    influent: Influent,
+    dynamic: bool,
+    name: String,
+    forecast: Forecast,
+    steps: usize,
+}
+
+fn influent_choice(a: &Args) -> Result<Option<InfluentChoice>> {
+    if a.plant != "bsm1" {
+        if a.scenario.influent.is_some() || a.scenario.forecast.is_some() {
+            bail!("--influent and --forecast apply to --plant bsm1 only");
+        }
+        return Ok(None);
+    }
+    let name = a
+        .scenario
+        .influent
+        .clone()
+        .unwrap_or_else(|| "constant".into());
+    let influent = Influent::named(&name)?;
+    let dynamic = matches!(influent, Influent::Series { .. });
+    let forecast = match (&a.scenario.forecast, dynamic) {
+        (Some(_), false) => {
+            bail!("--forecast applies to a dynamic influent (--influent dry, rain or FILE)")
+        }
+        (Some(f), true) => Forecast::parse(f)?,
+        (None, _) => Forecast::Perfect,
+    };
+    let (ts, _, default_steps) = mpc_compare::study::timing("bsm1")?;
+    let steps = match (a.steps, influent.span()) {
+        (Some(n), _) => n,
+        (None, Some((_, end))) => ((end / ts) + 1e-9).floor() as usize,
+        (None, None) => default_steps,
+    };
+    if steps == 0 {
+        bail!("--steps must be at least 1 (the influent covers less than one step)");
+    }
+    influent.check_covers(0.0, steps as f64 * ts)?;
+    Ok(Some(InfluentChoice {
+        influent,
+        dynamic,
+        name,
+        forecast,
+        steps,
+    }))
+}
+
 pub fn run(a: Args) -> Result<()> {
     let e = &a.economic;
+    if a.steps == Some(0) {
+        bail!("--steps must be at least 1");
+    }
+    let choice = influent_choice(&a)?;
+    if a.controller == "pi" {
+        return run_pi(&a, choice);
+    }
+    if a.scenario.pi_sensors != "ideal" || a.scenario.pi_kla_max.is_some() {
+        bail!("--pi-sensors and --pi-kla-max apply to --controller pi only");
+    }
     let mut plant = models::plant_by_name(&a.plant)?;
     let econ = if e.alpha.is_some() || e.beta.is_some() {
         if a.plant != "bsm1" {
@@ -133,13 +229,10 @@ pub fn run(a: Args) -> Result<()> {
     let spec = ModelSpec::parse(&a.model)?;
     if !Objective::NAMES.contains(&a.controller.as_str()) {
         bail!(
-            "unknown controller '{}'; valid controllers: {}",
+            "unknown controller '{}'; valid controllers: {}, pi (bsm1)",
             a.controller,
             Objective::NAMES.join(", ")
         );
-    }
-    if a.steps == Some(0) {
-        bail!("--steps must be at least 1");
     }
     if a.horizon == Some(0) {
         bail!("--horizon must be at least 1");
@@ -178,7 +271,15 @@ pub fn run(a: Args) -> Result<()> {
         }
         Some(train)
     };
-    let dist = mpc_compare::sim::open_loop::disturbance(plant.as_ref(), None)?;
+    let dist: Box<dyn Disturbance> = match &choice {
+        Some(c) => Box::new(c.influent.clone()),
+        None => mpc_compare::sim::open_loop::disturbance(plant.as_ref(), None)?,
+    };
+    let dynamic = choice.as_ref().is_some_and(|c| c.dynamic);
+    let influent_use = mpc_compare::study::influent_use(&a.model)?;
+    if let (true, InfluentUse::Blind { warning }) = (dynamic, &influent_use) {
+        eprintln!("warning: {warning}");
+    }
     let ss = mpc_compare::study::steady_state(plant.name())?;
     eprintln!(
         "{} economic steady state: y_s[0] = {:.4}, u_s = {:?} ({}, {} iterations)",
@@ -190,16 +291,25 @@ pub fn run(a: Args) -> Result<()> {
         ss.status,
         ss.iterations
     );
-    let mut setup = mpc_compare::study::setup(
+    let x0 = if dynamic {
+        mpc_compare::study::dynamic_influent_start(plant.as_ref())
+    } else {
+        mpc_compare::study::closed_loop_start(plant.as_ref())
+    };
+    let mut setup = mpc_compare::study::setup_from(
         plant.as_ref(),
         dist.as_ref(),
         &a.model,
         &a.controller,
-        a.steps,
+        choice.as_ref().map(|c| c.steps).or(a.steps),
         &ss,
         train.as_ref(),
         dir,
+        x0,
     )?;
+    if let (true, InfluentUse::Parameters, Some(c)) = (dynamic, &influent_use, &choice) {
+        setup.forecast = Some(c.forecast);
+    }
     if let Some(h) = a.horizon {
         setup.options.horizon = h;
     }
@@ -244,6 +354,7 @@ pub fn run(a: Args) -> Result<()> {
         ));
     }
     let steps = setup.steps;
+    let setup_forecast = setup.forecast;
     let controller_options = serde_json::to_value(&setup.options)?;
     let horizon = setup.options.horizon;
     let bar = indicatif::ProgressBar::new(steps as u64);
@@ -262,7 +373,9 @@ pub fn run(a: Args) -> Result<()> {
         }
     })?;
     bar.finish_and_clear();
-    let assessment = mpc_compare::study::assessment(plant.as_ref(), &res)?;
+    let (ts, _, _) = mpc_compare::study::timing(plant.name())?;
+    let window = mpc_compare::study::evaluation_window(dynamic, res.steps.len() as f64 * ts);
+    let assessment = mpc_compare::study::assessment(plant.as_ref(), &res, dist.as_ref(), window)?;
     let mut solve_times: Vec<f64> = res.steps.iter().map(|r| r.outcome.solve_seconds).collect();
     solve_times.sort_by(f64::total_cmp);
     let median_solve = solve_times[solve_times.len() / 2];
@@ -298,22 +411,8 @@ pub fn run(a: Args) -> Result<()> {
     );
     eprintln!("median solve {median_solve:.4} s");
     if let Some(a) = &assessment {
-        let viol: Vec<String> = a
-            .violations
-            .iter()
-            .map(|v| format!("{:?} {:.1} %", v.quantity, v.time_percent))
-            .collect();
-        let n = res.steps.len() as f64;
-        eprintln!(
-            "assessment: EQ {:.1} kg PU/d, OCI {:.1}, effluent S_NH {:.2} N_tot {:.2} g/m3; time in violation: {}; mean KLa5 {:.1} 1/d, mean Qa {:.0} m3/d",
-            a.performance.eq,
-            a.performance.oci,
-            a.effluent.s_nh,
-            a.effluent.n_tot,
-            viol.join(", "),
-            res.steps.iter().map(|r| r.u[0]).sum::<f64>() / n,
-            res.steps.iter().map(|r| r.u[1]).sum::<f64>() / n,
-        );
+        let inputs: Vec<&[f64]> = res.steps.iter().map(|r| r.u.as_slice()).collect();
+        print_assessment(a, &inputs);
     }
     if let Some(out) = &a.output.out {
         let doc = serde_json::json!({
@@ -326,6 +425,7 @@ pub fn run(a: Args) -> Result<()> {
             "steady_state": ss,
             "controller_options": controller_options,
             "economic_objective": economic_json(&a.controller, econ, limits_on, &controller_options),
+            "influent": choice.as_ref().map(|c| influent_json(c, Some(&influent_use), &setup_forecast, window)),
             "median_solve_seconds": median_solve,
             "assessment": assessment,
             "training_data": train.as_ref().map(|t| serde_json::json!({ "seed": t.spec.seed, "spec_hash": t.spec.hash(), "samples": t.len() })),
@@ -338,6 +438,131 @@ pub fn run(a: Args) -> Result<()> {
     }
     Ok(())
 }
+
+/// The influent as recorded in the JSON: name, dynamic or not, the forecast the NLP used (null
+/// when the NLP takes no influent), what the model does with it, the assessment window.
+fn influent_json(
+    c: &InfluentChoice,
+    model_use: Option<&InfluentUse>,
+    forecast: &Option<Forecast>,
+    window: (f64, f64),
+) -> serde_json::Value {
+    serde_json::json!({
+        "name": c.name,
+        "dynamic": c.dynamic,
+        "forecast": forecast.map(Forecast::name),
+        "model_use": model_use,
+        "evaluation_window_days": [window.0, window.1],
+    })
+}
+
+/// The assessment's summary line on stderr.
+fn print_assessment(a: &models::bsm1::assessment::Assessment, inputs: &[&[f64]]) {
+    let viol: Vec<String> = a
+        .violations
+        .iter()
+        .map(|v| format!("{:?} {:.1} %", v.quantity, v.time_percent))
+        .collect();
+    let n = inputs.len() as f64;
+    eprintln!(
+        "assessment (days {:.2}-{:.2}): EQ {:.1} kg PU/d, OCI {:.1}, effluent S_NH {:.2} N_tot {:.2} g/m3; time in violation: {}; mean KLa5 {:.1} 1/d, mean Qa {:.0} m3/d",
+        a.t_start,
+        a.t_end,
+        a.performance.eq,
+        a.performance.oci,
+        a.effluent.s_nh,
+        a.effluent.n_tot,
+        viol.join(", "),
+        inputs.iter().map(|u| u[0]).sum::<f64>() / n,
+        inputs.iter().map(|u| u[1]).sum::<f64>() / n,
+    );
+}
+
+/// `--controller pi`: BSM1's default PI strategy on the plant, sampled on the MPC grid.
+fn run_pi(a: &Args, choice: Option<InfluentChoice>) -> Result<()> {
+    let Some(c) = choice else {
+        bail!("--controller pi applies to --plant bsm1 only (the BSM1 default control strategy)");
+    };
+    if a.model != "original" {
+        bail!("--controller pi uses no prediction model; drop --model");
+    }
+    let e = &a.economic;
+    if e.limits != "on" || e.limit_penalty.is_some() {
+        bail!("--limits and --limit-penalty apply to --controller empc only");
+    }
+    if a.horizon.is_some() || a.export.is_some() || a.max_iter.is_some() || a.degree.is_some() {
+        bail!("--horizon, --export, --max-iter and --degree apply to the MPC controllers only");
+    }
+    let sensors = match a.scenario.pi_sensors.as_str() {
+        "ideal" => SensorModel::Ideal,
+        "benchmark" => SensorModel::Benchmark,
+        other => bail!("unknown --pi-sensors '{other}'; valid: ideal, benchmark"),
+    };
+    let mut params = PiParams::benchmark().with_sensors(sensors);
+    if let Some(hi) = a.scenario.pi_kla_max {
+        if !(hi.is_finite() && hi > 0.0) {
+            bail!("--pi-kla-max must be positive and finite, got {hi}");
+        }
+        params.oxygen.hi = hi;
+    }
+    let w = models::bsm1::EconWeights {
+        alpha: e.alpha.unwrap_or(1.0),
+        beta: e.beta.unwrap_or(1.0),
+    };
+    if !(w.alpha.is_finite() && w.beta.is_finite() && w.alpha >= 0.0 && w.beta >= 0.0) {
+        bail!("--alpha and --beta must be finite and non-negative");
+    }
+    a.output.check(&["json"])?;
+    let plant = models::Bsm1 {
+        econ: w,
+        ..models::Bsm1::exact()
+    };
+    let x0 = if c.dynamic {
+        mpc_compare::study::dynamic_influent_start(&plant)
+    } else {
+        mpc_compare::study::closed_loop_start(&plant)
+    };
+    let (ts, _, _) = mpc_compare::study::timing("bsm1")?;
+    let res = mpc_compare::sim::pi::run(&params, &plant, &c.influent, &x0, ts, c.steps)?;
+    let window = mpc_compare::study::evaluation_window(c.dynamic, c.steps as f64 * ts);
+    let assessment = mpc_compare::study::assess_samples(&res.samples(), &c.influent, window)?;
+    println!("| plant | controller | influent | steps | objective | EQ | OCI | wall (s) |");
+    println!("|---|---|---|---|---|---|---|---|");
+    println!(
+        "| bsm1 | pi | {} | {} | {:.2} | {:.1} | {:.1} | {:.2} |",
+        c.name,
+        res.steps.len(),
+        res.accumulated_objective,
+        assessment.performance.eq,
+        assessment.performance.oci,
+        res.wall_seconds
+    );
+    let inputs: Vec<&[f64]> = res.steps.iter().map(|s| s.u.as_slice()).collect();
+    print_assessment(&assessment, &inputs);
+    if let Some(out) = &a.output.out {
+        let doc = serde_json::json!({
+            "schema": PI_SCHEMA,
+            "provenance": Provenance::collect(),
+            "plant": "bsm1",
+            "model": null,
+            "controller": "pi",
+            "pi": params,
+            "economic_objective": { "weights": w },
+            "influent": influent_json(&c, None, &None, window),
+            "assessment": assessment,
+            "input_names": plant.input_names(),
+            "output_names": plant.output_names(),
+            "result": res,
+        });
+        write_json(out, &doc)?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// Schema of `solve --controller pi`'s JSON: the closed-loop document's fields, with the PI
+/// run ([`mpc_compare::sim::pi::PiClosedLoop`]) as `result`.
+const PI_SCHEMA: &str = "mpc-compare/closed-loop-pi/v1";
 
 /// The economic objective's choice as recorded in the JSON: weights of l_e, the limits and
 /// their penalty (null for tracking MPC and plants without weights).

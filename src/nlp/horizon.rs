@@ -37,6 +37,7 @@ mod continuous;
 mod forms;
 mod lti;
 mod nn;
+pub use continuous::disturbance_slot_times;
 use continuous::{affine_horizon, collocation_horizon, collocation_symbolic, state_lower_bounds};
 pub use forms::*;
 use lti::lti_symbolic;
@@ -227,6 +228,17 @@ pub struct Horizon {
     /// pre-activations carried in w after the input blocks, at the inputs of w and the past
     /// window p (see [`Horizon::complete`]).
     pub nn_lift: Option<casadi_ffi::Function>,
+    /// The disturbance as parameters after the initial condition ([`Forms::disturbance`]):
+    /// `nd` values per slot at `times` relative to the horizon's start, so
+    /// np = nx + nd * times.len(); `None`: the model's nominal disturbance is built in.
+    pub disturbance: Option<DisturbanceSlots>,
+}
+
+/// The disturbance slots of a horizon (see [`Horizon::disturbance`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DisturbanceSlots {
+    pub nd: usize,
+    pub times: Vec<f64>,
 }
 
 fn input_scale(lo: &[f64], hi: &[f64]) -> Vec<f64> {
@@ -302,6 +314,7 @@ impl Horizon {
                 let nx = model.nx();
                 let op = model.nominal();
                 let sx_scale = state_scale(&op.x);
+                let mut disturbance = None;
                 let sym = match (&lift, &pieces) {
                     (Some(lf), Some(pc)) => {
                         // The blend as functions of (x, u, v): v the lifted distances rho (the
@@ -336,8 +349,9 @@ impl Horizon {
                             degree,
                             (&sx_scale, &u_scale),
                             Some(lf),
-                            |x, u, v| Ok(f.call(&[x, u, v])?.remove(0)),
-                            |x, u, v| Ok(g.call(&[x, u, v])?.remove(0)),
+                            0,
+                            |x, u, v, _| Ok(f.call(&[x, u, v])?.remove(0)),
+                            |x, u, v, _| Ok(g.call(&[x, u, v])?.remove(0)),
                             |rho| {
                                 Ok(Sx::vertcat(&crate::surrogate::tpwl::weights_of(
                                     &rho.elements()?,
@@ -349,7 +363,16 @@ impl Horizon {
                     }
                     _ => {
                         let fun = PlantFunctions::new(model.as_ref())?;
-                        let d = Sx::column(&op.d);
+                        let nominal = Sx::column(&op.d);
+                        // The disturbance from p's slots, or the nominal one built in.
+                        let nd = if forms.disturbance { op.d.len() } else { 0 };
+                        let d_of = |d: &Sx| if nd > 0 { d.clone() } else { nominal.clone() };
+                        if nd > 0 {
+                            disturbance = Some(DisturbanceSlots {
+                                nd,
+                                times: disturbance_slot_times(n, ts, degree),
+                            });
+                        }
                         collocation_symbolic::<Sx>(
                             nx,
                             n,
@@ -357,22 +380,26 @@ impl Horizon {
                             degree,
                             (&sx_scale, &u_scale),
                             None,
-                            |x, u, _| Ok(fun.f.call(&[x, u, &d])?.remove(0)),
-                            |x, u, _| Ok(fun.g.call(&[x, u, &d])?.remove(0)),
+                            nd,
+                            |x, u, _, d| Ok(fun.f.call(&[x, u, &d_of(d)])?.remove(0)),
+                            |x, u, _, d| Ok(fun.g.call(&[x, u, &d_of(d)])?.remove(0)),
                             |rho| Ok(rho.clone()),
                         )?
                     }
                 };
-                Ok(collocation_horizon(
-                    HorizonExpr::Sx(sym),
-                    sx_scale,
-                    u_scale,
-                    (&u_lo, &u_hi),
-                    state_lower_bounds(&op.x, *bounded),
-                    lift,
-                    n,
-                    degree,
-                ))
+                Ok(Horizon {
+                    disturbance,
+                    ..collocation_horizon(
+                        HorizonExpr::Sx(sym),
+                        sx_scale,
+                        u_scale,
+                        (&u_lo, &u_hi),
+                        state_lower_bounds(&op.x, *bounded),
+                        lift,
+                        n,
+                        degree,
+                    )
+                })
             }
             PredictionModel::Lti(m) => {
                 let nx = m.model.lti.order();
@@ -411,6 +438,7 @@ impl Horizon {
                     affine: true,
                     lift: None,
                     nn_lift: None,
+                    disturbance: None,
                 })
             }
             PredictionModel::Nn(m) => nn::horizon(m, n, u_scale, (u_lo, u_hi), forms),

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
 use crate::nlp::horizon::{Forms, Horizon, PredictionModel};
+use crate::sim::forecast::Forecast;
 use crate::surrogate::estimator::Estimator;
 
 /// Per-step record.
@@ -70,6 +71,9 @@ pub struct ClosedLoopSetup<'a> {
     pub export: Option<(std::path::PathBuf, usize)>,
     /// After the last step, re-solve its NLP from its own solution ([`Controller::floor`]).
     pub floor: bool,
+    /// The disturbance over the horizon as NLP parameters, forecast this way (original
+    /// continuous models only; `None`: the model's nominal disturbance is built in).
+    pub forecast: Option<Forecast>,
 }
 
 /// Run the closed loop; `progress(k, steps, outcome)` after each step.
@@ -92,6 +96,7 @@ pub fn run(
         u_guess,
         export,
         floor,
+        forecast,
     } = setup;
     if steps == 0 {
         bail!("the closed loop needs at least one step");
@@ -107,6 +112,7 @@ pub fn run(
             lti: options.lti_form,
             weights: options.weights,
             nn: options.nn,
+            disturbance: forecast.is_some(),
         },
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
@@ -122,6 +128,10 @@ pub fn run(
         let t = k as f64 * ts;
         let y = plant.output_f64(&x, &u_prev, &dist.at(t))?;
         let p = init.estimate(&x, &y);
+        let mut p_nlp = p.clone();
+        if let (Some(f), Some(slots)) = (forecast, &ctrl.horizon.disturbance) {
+            p_nlp.extend(f.values(dist, t, slots));
+        }
         if k == 0 {
             // Cold start from the model simulated from its initial condition when it can be.
             let (g, kind) = ctrl
@@ -133,7 +143,7 @@ pub fn run(
             guess_kind = kind;
         }
         let outcome = ctrl
-            .step(&p, &guess, &u_prev)
+            .step(&p_nlp, &guess, &u_prev)
             .with_context(|| format!("controller at step {k}"))?;
         if let Some((dir, at)) = &export {
             if *at == k {

@@ -99,8 +99,9 @@ pub(super) fn affine_horizon(
         degree,
         (&sx_scale, &u_scale),
         lift.as_ref(),
-        rhs,
-        out,
+        0,
+        |x, u, rho, _| rhs(x, u, rho),
+        |x, u, rho, _| out(x, u, rho),
         |rho| softmax_mx(rho, pc.sharpness),
     )?;
     Ok(collocation_horizon(
@@ -123,6 +124,12 @@ pub(super) fn affine_horizon(
 /// the weights are lifted, rho otherwise, empty without a lift. p = x_0 (v at x_0 computed
 /// from it), x_{k+1} = Z_kd; g: the scaled collocation residuals of every point, then the lift
 /// residuals sharpness * (rho - L Z - l0) and W - softmax(rho), interval by interval.
+///
+/// With `nd > 0` the disturbance is a parameter too (the BSM1 influent over the horizon):
+/// p = [x_0; D_0; ..; D_{n degree}], `nd` values per slot, slot 0 at t_0 and slot
+/// 1 + k degree + j at collocation point j of interval k ([`disturbance_slot_times`]); f gets
+/// its point's slot, g at stage k slot k degree (Radau's last point is the next stage's time).
+/// With `nd = 0`, f and g get an empty d and p = x_0.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn collocation_symbolic<E: Expr>(
     nx: usize,
@@ -131,8 +138,9 @@ pub(super) fn collocation_symbolic<E: Expr>(
     degree: usize,
     (state_scale, u_scale): (&[f64], &[f64]),
     lift: Option<&Lift>,
-    f: impl Fn(&E, &E, &E) -> Result<E>,
-    g: impl Fn(&E, &E, &E) -> Result<E>,
+    nd: usize,
+    f: impl Fn(&E, &E, &E, &E) -> Result<E>,
+    g: impl Fn(&E, &E, &E, &E) -> Result<E>,
     softmax: impl Fn(&E) -> Result<E>,
 ) -> Result<Symbolic<E>> {
     let nu = u_scale.len();
@@ -143,7 +151,21 @@ pub(super) fn collocation_symbolic<E: Expr>(
     let block = nu + degree * point;
     let inv: Vec<f64> = state_scale.iter().map(|v| 1.0 / v).collect();
     let w = E::sym("w", n * block, 1)?;
-    let p = E::sym("x0", nx, 1)?;
+    let slots = if nd > 0 { 1 + n * degree } else { 0 };
+    let p = E::sym("x0", nx + nd * slots, 1)?;
+    let x0 = if nd > 0 {
+        p.rows_range(0..nx)?
+    } else {
+        p.clone()
+    };
+    let empty = E::zeros(0, 1)?;
+    let slot = |i: usize| -> Result<E> {
+        if nd == 0 {
+            Ok(empty.clone())
+        } else {
+            Ok(p.rows_range(nx + i * nd..nx + (i + 1) * nd)?)
+        }
+    };
     let c = derivative_matrix(degree);
     let scale_col = E::column(state_scale);
     let inv_col = E::column(&inv);
@@ -160,16 +182,16 @@ pub(super) fn collocation_symbolic<E: Expr>(
     let mut u = Vec::with_capacity(n);
     let mut y = Vec::with_capacity(n + 1);
     let mut res = Vec::with_capacity(n * degree * 2);
-    let mut xk = p.clone();
+    let mut xk = x0.clone();
     let mut rk = if weights {
-        softmax(&rho_of(&p)?)?
+        softmax(&rho_of(&x0)?)?
     } else {
-        rho_of(&p)?
+        rho_of(&x0)?
     };
     for k in 0..n {
         let base = k * block;
         let uk = w.rows_range(base..base + nu)? * usc.clone();
-        y.push(g(&xk, &uk, &rk)?);
+        y.push(g(&xk, &uk, &rk, &slot(k * degree)?)?);
         let mut z = Vec::with_capacity(degree);
         let mut rho = Vec::with_capacity(degree);
         let mut v = Vec::with_capacity(degree);
@@ -193,7 +215,8 @@ pub(super) fn collocation_symbolic<E: Expr>(
             for r in 1..=degree {
                 lhs = lhs + z[r - 1].clone() * c[r][j];
             }
-            dynamics.push((lhs - f(&z[j], &uk, &v[j])? * ts) * inv_col.clone());
+            let d = slot(1 + k * degree + j)?;
+            dynamics.push((lhs - f(&z[j], &uk, &v[j], &d)? * ts) * inv_col.clone());
         }
         res.extend(dynamics);
         if let Some((l, l0)) = &consts {
@@ -210,9 +233,20 @@ pub(super) fn collocation_symbolic<E: Expr>(
         rk = v[degree - 1].clone();
         u.push(uk);
     }
-    y.push(g(&xk, &u[n - 1], &rk)?);
+    y.push(g(&xk, &u[n - 1], &rk, &slot(n * degree)?)?);
     let g = E::vertcat(&res)?;
     Ok(Symbolic { w, p, u, y, g })
+}
+
+/// The times of the disturbance slots of [`collocation_symbolic`] relative to the horizon's
+/// start: t_0, then every collocation point interval by interval.
+pub fn disturbance_slot_times(n: usize, ts: f64, degree: usize) -> Vec<f64> {
+    let taus = crate::nlp::collocation::radau_points(degree);
+    let mut t = vec![0.0];
+    for k in 0..n {
+        t.extend(taus.iter().map(|tau| (k as f64 + tau) * ts));
+    }
+    t
 }
 
 /// `u_bounds` (scaled), states above `x_lower` (physical; scaled here).
@@ -240,9 +274,9 @@ pub(super) fn collocation_horizon(
             ubw.extend(vec![f64::INFINITY; nl]);
         }
     }
-    let (ng, ny) = match &expr {
-        HorizonExpr::Sx(s) => (s.g.rows(), s.y[0].rows()),
-        HorizonExpr::Mx(s) => (s.g.rows(), s.y[0].rows()),
+    let (ng, ny, np) = match &expr {
+        HorizonExpr::Sx(s) => (s.g.rows(), s.y[0].rows(), s.p.rows()),
+        HorizonExpr::Mx(s) => (s.g.rows(), s.y[0].rows(), s.p.rows()),
     };
     Horizon {
         nw: n * block,
@@ -256,9 +290,10 @@ pub(super) fn collocation_horizon(
         u_scale,
         state_scale,
         states_per_block: degree * (nx + nl),
-        np: nx,
+        np,
         affine: false,
         lift,
         nn_lift: None,
+        disturbance: None,
     }
 }

@@ -272,4 +272,8 @@ pub struct Forms {
     pub lti: LtiForm,
     pub weights: WeightForm,
     pub nn: NnForm,
+    /// Continuous models without blended pieces (the original plants): the disturbance over
+    /// the horizon as parameters after the initial condition (see
+    /// [`Horizon::disturbance`](super::Horizon::disturbance)) instead of the nominal one.
+    pub disturbance: bool,
 }

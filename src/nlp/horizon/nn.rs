@@ -102,6 +102,7 @@ pub(super) fn horizon(
         affine: false,
         lift: None,
         nn_lift,
+        disturbance: None,
     })
 }
 
