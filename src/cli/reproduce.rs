@@ -6,7 +6,8 @@ use mpc_compare::reproduce::{Options, CONTROLLERS, PLANTS};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare reproduce --quick
-  mpc-compare reproduce --plant alkylation --out results/reproduce";
+  mpc-compare reproduce --plant alkylation --out results/reproduce
+  mpc-compare reproduce --plant bsm1 --quick --dry-weather on";
 
 /// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
 /// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
@@ -25,6 +26,10 @@ pub struct Args {
     /// Regenerate the data and refit every surrogate even when cached.
     #[arg(long)]
     force: bool,
+    /// The BSM1 dry-weather scenario (14 days, its own IWA table and figures): on or off
+    /// (default: on in the full run, off with --quick; --quick with on runs 6 steps).
+    #[arg(long)]
+    dry_weather: Option<String>,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -33,11 +38,21 @@ pub fn run(a: Args) -> Result<()> {
         p if PLANTS.contains(&p) => vec![p.to_string()],
         other => bail!("unknown plant '{other}'; valid: {}, all", PLANTS.join(", ")),
     };
+    let dry_weather = match a.dry_weather.as_deref() {
+        None => !a.quick,
+        Some("on") => true,
+        Some("off") => false,
+        Some(other) => bail!("unknown --dry-weather '{other}'; valid: on, off"),
+    };
+    if dry_weather && !plants.iter().any(|p| p == "bsm1") && a.dry_weather.is_some() {
+        bail!("--dry-weather on needs --plant bsm1 or all");
+    }
     let opts = Options {
         plants,
         quick: a.quick,
         out: a.out,
         force: a.force,
+        dry_weather,
     };
     let results = mpc_compare::reproduce::run(&opts)?;
     for p in &results {

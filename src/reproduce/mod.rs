@@ -30,6 +30,7 @@ use crate::study;
 mod figures;
 mod progress;
 mod report;
+pub mod scenario;
 mod tables;
 mod verdicts;
 use figures::{closed_loop_figures, step_response_figure};
@@ -50,6 +51,8 @@ pub struct Options {
     pub out: PathBuf,
     /// Regenerate data and refit surrogates even when cached.
     pub force: bool,
+    /// Run the BSM1 dry-weather scenario (its own table and figures; see [`scenario`]).
+    pub dry_weather: bool,
 }
 
 /// Closed-loop length per plant: the study defaults ([`study::timing`]) or the quick ones.
@@ -119,6 +122,12 @@ pub struct PlantResult {
     pub steady_state_u: Vec<f64>,
     pub steady_state_y0: f64,
     pub wall_seconds: f64,
+    /// BSM1: the default PI strategy over the constant-influent closed loop's steps (a row of
+    /// the EMPC table; not a model, so outside `runs`).
+    pub baseline: Option<RunRow>,
+    /// BSM1: the IWA assessment tables per influent scenario (constant, and dry weather when
+    /// asked).
+    pub scenarios: Vec<scenario::ScenarioResult>,
 }
 
 /// Run the whole reproduction. Returns the per-plant results (also written to `manifest.json`).
@@ -140,7 +149,15 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
     let total: u64 = opts
         .plants
         .iter()
-        .map(|p| 3 + 2 * (1 + pipeline::study_models(p).len() as u64))
+        .map(|p| {
+            let rows = 2 * (1 + pipeline::study_models(p).len() as u64);
+            let dry = if p == "bsm1" && opts.dry_weather {
+                1 + rows
+            } else {
+                0
+            };
+            3 + rows + dry
+        })
         .sum();
     let progress = Progress::new(total);
     let mut results = Vec::new();
@@ -324,8 +341,48 @@ fn reproduce_plant(
             progress.task_done();
         }
     }
+    let mut scenarios = Vec::new();
+    let mut baseline = None;
+    if name == "bsm1" {
+        let constant = scenario::constant(plant, &trajectories, steps, out)?;
+        baseline = constant.row("pi", "-").map(|pi| RunRow {
+            plant: name.into(),
+            model: "PI (default strategy)".into(),
+            controller: "pi".into(),
+            order: None,
+            steps: pi.steps,
+            mean_solve_seconds: f64::NAN,
+            median_solve_seconds: f64::NAN,
+            max_solve_seconds: f64::NAN,
+            mean_iterations: f64::NAN,
+            objective: pi.economic_cost,
+            failures: 0,
+            build_seconds: f64::NAN,
+            wall_seconds: pi.wall_seconds,
+            paper_seconds: None,
+            paper_objective: None,
+            final_offset: None,
+            error: None,
+        });
+        scenarios.push(constant);
+        if opts.dry_weather {
+            scenarios.push(scenario::dry_weather(
+                plant,
+                &models,
+                &ss,
+                Some(&train),
+                cache,
+                out,
+                opts.quick,
+                progress,
+            )?);
+        }
+    }
     for ctrl in CONTROLLERS {
-        let rows: Vec<&RunRow> = runs.iter().filter(|r| r.controller == ctrl).collect();
+        let mut rows: Vec<&RunRow> = runs.iter().filter(|r| r.controller == ctrl).collect();
+        if ctrl == "empc" {
+            rows.extend(baseline.as_ref());
+        }
         closed_loop_table(name, ctrl, steps, &rows).write(out, &format!("{ctrl}-{name}"))?;
         closed_loop_figures(plant, &ss, ctrl, &trajectories, out)?;
     }
@@ -338,6 +395,8 @@ fn reproduce_plant(
         steady_state_u: ss.u.clone(),
         steady_state_y0: ss.y[0],
         wall_seconds: started.elapsed().as_secs_f64(),
+        baseline,
+        scenarios,
     })
 }
 

@@ -81,6 +81,19 @@ pub(super) fn write_report(
             }
             s += "\n";
         }
+        for sc in &p.scenarios {
+            let stem = format!("iwa-{}-{}", p.plant, sc.influent);
+            s += &std::fs::read_to_string(out.join(format!("{stem}.md")))
+                .with_context(|| format!("reading {stem}.md"))?;
+            s += &format!(
+                "\nWall time of the scenario's runs: {:.1} s.\n\n",
+                sc.rows.iter().map(|r| r.wall_seconds).sum::<f64>()
+            );
+            for fig in super::scenario::figure_stems(&sc.influent) {
+                s += &figure_link(out, &fig);
+            }
+            s += "\n";
+        }
     }
     write_atomic(&out.join("report.md"), s.as_bytes())
 }
@@ -109,6 +122,8 @@ pub(super) fn write_manifest(
                 "wall_seconds": p.wall_seconds,
                 "open_loop": p.open_loop,
                 "runs": p.runs,
+                "baseline": p.baseline,
+                "scenarios": p.scenarios,
             })
         })
         .collect();

@@ -82,12 +82,12 @@ pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&
                 vec![
                     r.model.clone(),
                     r.order.map(|o| o.to_string()).unwrap_or_else(|| "-".into()),
-                    format!("{:.4}", r.mean_solve_seconds),
+                    fmt_opt(Some(r.mean_solve_seconds), 4),
                     fmt_opt(r.paper_seconds, 2),
                     fmt_opt(r.paper_seconds.map(|p| p / r.mean_solve_seconds), 1),
-                    format!("{:.4}", r.median_solve_seconds),
-                    format!("{:.4}", r.max_solve_seconds),
-                    format!("{:.1}", r.mean_iterations),
+                    fmt_opt(Some(r.median_solve_seconds), 4),
+                    fmt_opt(Some(r.max_solve_seconds), 4),
+                    fmt_opt(Some(r.mean_iterations), 1),
                     format!("{:.2}", r.objective),
                     fmt_opt(r.paper_objective, 2),
                     fmt_opt(
@@ -96,7 +96,7 @@ pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&
                         3,
                     ),
                     r.failures.to_string(),
-                    format!("{:.2}", r.build_seconds),
+                    fmt_opt(Some(r.build_seconds), 2),
                 ]
             })
             .collect(),
@@ -106,8 +106,14 @@ pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&
              objectives compare in ranking rather than in value; times are per-step IPOPT wall \
              times (paper: Python, MPCTools/CasADi + IPOPT on its machine; ours: this machine, \
              OMP_NUM_THREADS={}). Failures: IPOPT steps that did not succeed (the fallback \
-             input was applied).",
-            std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into())
+             input was applied).{}",
+            std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+            if plant == "bsm1" && ctrl == "empc" {
+                " PI (default strategy): BSM1's default PI control (KLa5 in [0, 240]) from the \
+                 same start over the same steps, its l_e accumulated on the same samples."
+            } else {
+                ""
+            }
         )],
     }
 }

@@ -358,7 +358,105 @@ pub fn verdicts(results: &[PlantResult]) -> Vec<Verdict> {
             ),
         });
     }
+    if let Some(b) = results.iter().find(|p| p.plant == "bsm1") {
+        v.push(bsm1_economic_sanity(b));
+    }
     v
+}
+
+/// The BSM1 sanity check: the original-model EMPC reaches the lowest accumulated economic cost
+/// among the BSM1 models' EMPC rows on the plant, or comes within 1 % of it; when a surrogate
+/// wins, the measured reason: time in violation of the nitrogen limits and the mean inputs of
+/// both rows (constant-influent scenario).
+pub(super) fn bsm1_economic_sanity(p: &PlantResult) -> Verdict {
+    let conclusion =
+        "BSM1 sanity: the original-model EMPC reaches the lowest accumulated economic cost among the BSM1 models (or within 1 %).".to_string();
+    let rows: Vec<&RunRow> = p
+        .runs
+        .iter()
+        .filter(|r| r.controller == "empc" && r.error.is_none() && r.objective.is_finite())
+        .collect();
+    let (Some(orig), Some(best)) = (
+        rows.iter().find(|r| r.model == "original"),
+        rows.iter()
+            .min_by(|a, b| a.objective.total_cmp(&b.objective)),
+    ) else {
+        return Verdict {
+            conclusion,
+            verdict: "not measured".into(),
+            why: "no original-model EMPC row ran".into(),
+        };
+    };
+    let gap = (orig.objective - best.objective) / best.objective.abs().max(1e-12);
+    if gap <= 0.01 {
+        let runner = rows
+            .iter()
+            .filter(|r| r.model != "original")
+            .min_by(|a, b| a.objective.total_cmp(&b.objective));
+        return Verdict {
+            conclusion,
+            verdict: "confirmed".into(),
+            why: format!(
+                "original {:.2}{}",
+                orig.objective,
+                runner
+                    .map(|r| format!(
+                        ", best surrogate {} {:.2} ({:+.2} % against the original)",
+                        r.model,
+                        r.objective,
+                        100.0 * (r.objective - orig.objective) / orig.objective.abs().max(1e-12)
+                    ))
+                    .unwrap_or_default()
+            ),
+        };
+    }
+    let scenario = p.scenarios.iter().find(|s| s.influent == "constant");
+    // (description, time in violation of N_tot plus S_NH in %)
+    let describe = |model: &str| -> (String, f64) {
+        use models::bsm1::assessment::Quantity;
+        let Some((r, a)) = scenario
+            .and_then(|s| s.row("empc", model))
+            .and_then(|r| r.assessment.as_ref().map(|a| (r, a)))
+        else {
+            return (format!("{model}: not assessed"), f64::NAN);
+        };
+        let (n, h) = (
+            a.violation(Quantity::NTot).time_percent,
+            a.violation(Quantity::SNh).time_percent,
+        );
+        (
+            format!(
+                "{model}: N_tot > 18 for {n:.1} %, S_NH > 4 for {h:.1} % of the time, mean KLa5 {:.1} 1/d, mean Qa {:.0} m3/d",
+                r.mean_inputs.first().copied().unwrap_or(f64::NAN),
+                r.mean_inputs.get(1).copied().unwrap_or(f64::NAN)
+            ),
+            n + h,
+        )
+    };
+    let (d_orig, v_orig) = describe("original");
+    let (d_best, v_best) = describe(&best.model);
+    let reason = if v_orig > v_best {
+        format!(
+            "the surrogate meets the nitrogen limits more of the time: the original model's {}-step horizon sees them too late, so its plan lowers aeration first and violates later, which costs more on the plant than the surrogate's plan",
+            crate::study::timing("bsm1").map(|t| t.1).unwrap_or(0)
+        )
+    } else if v_orig < v_best {
+        "the surrogate's lower cost comes with more time in violation of the nitrogen limits"
+            .to_string()
+    } else {
+        "the violation times are equal; the difference is in the inputs".to_string()
+    };
+    Verdict {
+        conclusion,
+        verdict: "refuted".into(),
+        why: format!(
+            "{} reaches {:.2}, {:.2} % below the original's {:.2}. Measured: {d_orig}; {d_best}. Hence {reason}",
+            best.model,
+            best.objective,
+            100.0 * gap,
+            orig.objective,
+        ),
+    }
 }
 
 #[cfg(test)]
@@ -409,7 +507,32 @@ mod tests {
             steady_state_u: vec![],
             steady_state_y0: 0.0,
             wall_seconds: 0.0,
+            baseline: None,
+            scenarios: vec![],
         }
+    }
+
+    /// The BSM1 sanity verdict: within 1 % of the lowest is confirmed (1000 against 995:
+    /// 0.50 %), more is refuted and names the winner and the gap (1000 against 980: 2.04 %).
+    #[test]
+    fn bsm1_sanity_allows_one_percent() {
+        let rows = |best: f64| {
+            vec![
+                run("bsm1", "original", "empc", 0.1, 10.0, 1000.0),
+                run("bsm1", "subspace", "empc", 0.1, 10.0, best),
+                run("bsm1", "nn", "mpc", 0.1, 10.0, 1.0),
+            ]
+        };
+        let v = bsm1_economic_sanity(&plant("bsm1", vec![], rows(995.0)));
+        assert_eq!(v.verdict, "confirmed", "{}", v.why);
+        assert_why(&v, "best surrogate subspace 995.00 (-0.50 %");
+        let v = bsm1_economic_sanity(&plant("bsm1", vec![], rows(980.0)));
+        assert_eq!(v.verdict, "refuted", "{}", v.why);
+        assert_why(
+            &v,
+            "subspace reaches 980.00, 2.04 % below the original's 1000.00",
+        );
+        assert_why(&v, "original: not assessed");
     }
 
     fn assert_why(v: &Verdict, part: &str) {

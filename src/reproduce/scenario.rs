@@ -1,0 +1,574 @@
+//! The BSM1 scenario tables: the IWA assessment of every closed loop (PI, every model x
+//! controller) on one influent, and their figures (S_NH,e and N_tot,e with the limits, KLa5 and
+//! Qa as steps).
+//!
+//! - `constant`: the constant-influent runs of the MPC/EMPC tables, assessed over the whole
+//!   run, with the PI strategy from the same start over the same steps;
+//! - `dry`: the IWA dry-weather file, 14 days (672 steps of 30 min), every row from the
+//!   nominal steady state ([`study::dynamic_influent_start`]), assessed over days 7-14. The
+//!   original model's NLP takes the influent with the perfect forecast; surrogates run blind
+//!   ([`study::influent_use`]), which the table notes.
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use models::bsm1::assessment::{Assessment, Quantity, LIMITS};
+use models::bsm1::influent::Influent;
+use models::bsm1::pi::PiParams;
+use models::DynPlant;
+use serde::Serialize;
+
+use super::{fmt_opt, median, Progress};
+use crate::data::DataSet;
+use crate::io::{write_json, Provenance};
+use crate::nlp::steady_state::SteadyState;
+use crate::report::svg::{write_figure, Draw, Level, Plot, Series};
+use crate::report::table::Table;
+use crate::sim::closed_loop::{self, ClosedLoopResult};
+use crate::sim::forecast::Forecast;
+use crate::study::{self, InfluentUse};
+
+/// One row of a scenario table.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScenarioRow {
+    /// "pi" for the PI strategy.
+    pub controller: String,
+    /// The prediction model ("-" for PI).
+    pub model: String,
+    pub steps: usize,
+    /// sum_k l_e(y_k, u_k) = EQ + OCI rates on the plant's samples (every row, whatever its
+    /// controller minimises).
+    pub economic_cost: f64,
+    pub median_solve_seconds: f64,
+    pub failures: usize,
+    pub wall_seconds: f64,
+    pub assessment: Option<Assessment>,
+    /// Mean applied KLa5 (1/d) and Qa (m3/d) over the steps.
+    pub mean_inputs: Vec<f64>,
+    /// The influent is not in the model (surrogates on a dynamic influent).
+    pub blind: bool,
+    pub error: Option<String>,
+}
+
+/// A scenario's rows.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScenarioResult {
+    pub influent: String,
+    pub steps: usize,
+    pub window_days: (f64, f64),
+    pub rows: Vec<ScenarioRow>,
+    pub wall_seconds: f64,
+}
+
+impl ScenarioResult {
+    /// The row of `controller` with `model`, if it ran.
+    pub fn row(&self, controller: &str, model: &str) -> Option<&ScenarioRow> {
+        self.rows
+            .iter()
+            .find(|r| r.controller == controller && r.model == model && r.error.is_none())
+    }
+}
+
+/// Samples of one row for the figures: (label, t, outputs, inputs) with the end sample.
+pub(super) struct Trace {
+    label: String,
+    t: Vec<f64>,
+    y: Vec<Vec<f64>>,
+    u: Vec<Vec<f64>>,
+}
+
+/// Steps and window of a dry-weather run: the whole file (672 steps), or 6 steps in quick mode.
+pub fn dry_weather_steps(quick: bool) -> usize {
+    if quick {
+        6
+    } else {
+        672
+    }
+}
+
+/// The row of an MPC run.
+pub(super) fn mpc_row(
+    plant: &dyn DynPlant,
+    dist: &Influent,
+    model: &str,
+    ctrl: &str,
+    res: &ClosedLoopResult,
+    window: (f64, f64),
+    wall: f64,
+    blind: bool,
+) -> Result<(ScenarioRow, Trace)> {
+    let (ts, _, _) = study::timing("bsm1")?;
+    let mut cost = 0.0;
+    for s in &res.steps {
+        cost += plant.stage_cost_f64(&s.y, &s.u)?;
+    }
+    let assessment = study::assessment(plant, res, dist, window)?;
+    let last = res.steps.last().expect("runs have steps");
+    let mut t: Vec<f64> = res.steps.iter().map(|s| s.t).collect();
+    t.push(last.t + ts);
+    let mut y: Vec<Vec<f64>> = res.steps.iter().map(|s| s.y.clone()).collect();
+    y.push(plant.output_f64(
+        res.x.last().expect("end state"),
+        &last.u,
+        &dist.at(last.t + ts),
+    )?);
+    let row = ScenarioRow {
+        controller: ctrl.into(),
+        model: model.into(),
+        steps: res.steps.len(),
+        economic_cost: cost,
+        median_solve_seconds: median(res.steps.iter().map(|s| s.outcome.solve_seconds).collect()),
+        failures: res.failures,
+        wall_seconds: wall,
+        assessment,
+        mean_inputs: mean_inputs(res.steps.iter().map(|s| s.u.as_slice())),
+        blind,
+        error: None,
+    };
+    let trace = Trace {
+        label: format!("{model} {ctrl}"),
+        t,
+        y,
+        u: res.steps.iter().map(|s| s.u.clone()).collect(),
+    };
+    Ok((row, trace))
+}
+
+/// The PI strategy (benchmark settings, KLa5 in the study's box [0, 240] so PI and the MPCs
+/// share one input box) from `x0` over `steps` on `dist`.
+pub(super) fn pi_row(
+    plant: &dyn DynPlant,
+    dist: &Influent,
+    x0: &[f64],
+    steps: usize,
+    window: (f64, f64),
+) -> Result<(ScenarioRow, Trace)> {
+    let (ts, _, _) = study::timing("bsm1")?;
+    let res = crate::sim::pi::run(&PiParams::study_box(), plant, dist, x0, ts, steps)?;
+    let assessment = study::assess_samples(&res.samples(), dist, window)?;
+    let all: Vec<&crate::sim::pi::PiStep> =
+        res.steps.iter().chain(std::iter::once(&res.end)).collect();
+    let row = ScenarioRow {
+        controller: "pi".into(),
+        model: "-".into(),
+        steps,
+        economic_cost: res.accumulated_objective,
+        median_solve_seconds: f64::NAN,
+        failures: 0,
+        wall_seconds: res.wall_seconds,
+        assessment: Some(assessment),
+        mean_inputs: mean_inputs(res.steps.iter().map(|s| s.u.as_slice())),
+        blind: false,
+        error: None,
+    };
+    let trace = Trace {
+        label: "PI".into(),
+        t: all.iter().map(|s| s.t).collect(),
+        y: all.iter().map(|s| s.y.clone()).collect(),
+        u: res.steps.iter().map(|s| s.u.clone()).collect(),
+    };
+    Ok((row, trace))
+}
+
+fn error_row(controller: &str, model: &str, e: &anyhow::Error, wall: f64) -> ScenarioRow {
+    ScenarioRow {
+        controller: controller.into(),
+        model: model.into(),
+        steps: 0,
+        economic_cost: f64::NAN,
+        median_solve_seconds: f64::NAN,
+        failures: 0,
+        wall_seconds: wall,
+        assessment: None,
+        mean_inputs: vec![],
+        blind: false,
+        error: Some(format!("{e:#}")),
+    }
+}
+
+fn mean_inputs<'a>(us: impl Iterator<Item = &'a [f64]>) -> Vec<f64> {
+    let mut sum = [0.0; 2];
+    let mut n = 0.0;
+    for u in us {
+        sum[0] += u[0];
+        sum[1] += u[1];
+        n += 1.0;
+    }
+    sum.iter().map(|v| v / n).collect()
+}
+
+/// The dry-weather scenario: PI, then every model (original first) with each controller.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn dry_weather(
+    plant: &dyn DynPlant,
+    models: &[String],
+    ss: &SteadyState,
+    train: Option<&DataSet>,
+    cache: &Path,
+    out: &Path,
+    quick: bool,
+    progress: &Progress,
+) -> Result<ScenarioResult> {
+    let started = Instant::now();
+    let dry = Influent::named("dry")?;
+    let steps = dry_weather_steps(quick);
+    let (ts, _, _) = study::timing("bsm1")?;
+    let window = study::evaluation_window(true, steps as f64 * ts);
+    let x0 = study::dynamic_influent_start(plant);
+    let mut rows = Vec::new();
+    let mut traces = Vec::new();
+    let t = Instant::now();
+    match pi_row(plant, &dry, &x0, steps, window) {
+        Ok((r, tr)) => {
+            rows.push(r);
+            traces.push(tr);
+        }
+        Err(e) => rows.push(error_row("pi", "-", &e, t.elapsed().as_secs_f64())),
+    }
+    progress.line(&format!(
+        "bsm1 dry weather pi: {:.1} s",
+        t.elapsed().as_secs_f64()
+    ));
+    progress.task_done();
+    for ctrl in super::CONTROLLERS {
+        for model in std::iter::once("original").chain(models.iter().map(String::as_str)) {
+            let bar = progress.run_bar(steps, format!("bsm1 dry weather {model} {ctrl}"));
+            let t = Instant::now();
+            let use_ = study::influent_use(model)?;
+            let run = || -> Result<ClosedLoopResult> {
+                let mut setup = study::setup_from(
+                    plant,
+                    &dry,
+                    model,
+                    ctrl,
+                    Some(steps),
+                    ss,
+                    train,
+                    cache,
+                    x0.clone(),
+                )?;
+                if use_ == InfluentUse::Parameters {
+                    setup.forecast = Some(Forecast::Perfect);
+                }
+                closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))
+            };
+            let outcome = run();
+            bar.finish_and_clear();
+            let wall = t.elapsed().as_secs_f64();
+            let blind = matches!(use_, InfluentUse::Blind { .. });
+            let row = match outcome {
+                Ok(res) => {
+                    write_json(
+                        &out.join("runs")
+                            .join(format!("bsm1-dry-{model}-{ctrl}.json")),
+                        &serde_json::json!({
+                            "schema": crate::crosscheck::CLOSED_LOOP_SCHEMA,
+                            "provenance": Provenance::collect(),
+                            "plant": "bsm1", "model": model, "controller": ctrl,
+                            "influent": { "name": "dry", "model_use": use_,
+                                "forecast": (!blind).then_some("perfect") },
+                            "result": res,
+                        }),
+                    )?;
+                    let (r, tr) = mpc_row(plant, &dry, model, ctrl, &res, window, wall, blind)?;
+                    if ctrl == "empc" {
+                        traces.push(tr);
+                    }
+                    r
+                }
+                Err(e) => error_row(ctrl, model, &e, wall),
+            };
+            progress.line(&format!(
+                "bsm1 dry weather {model} {ctrl}: {}",
+                match &row.error {
+                    Some(e) => format!("ERROR {e}"),
+                    None => format!(
+                        "sum l_e {:.0}, median solve {:.3} s, {} failures, {wall:.1} s",
+                        row.economic_cost, row.median_solve_seconds, row.failures
+                    ),
+                }
+            ));
+            rows.push(row);
+            progress.task_done();
+        }
+    }
+    let result = ScenarioResult {
+        influent: "dry".into(),
+        steps,
+        window_days: window,
+        rows,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    write_scenario(out, &result, &traces)?;
+    Ok(result)
+}
+
+/// The constant-influent scenario from the MPC/EMPC runs already made (`runs`: model,
+/// controller, result, wall time) and the PI strategy from the same start.
+pub(super) fn constant(
+    plant: &dyn DynPlant,
+    runs: &[(String, String, ClosedLoopResult)],
+    steps: usize,
+    out: &Path,
+) -> Result<ScenarioResult> {
+    let started = Instant::now();
+    let dist = Influent::default();
+    let (ts, _, _) = study::timing("bsm1")?;
+    let window = study::evaluation_window(false, steps as f64 * ts);
+    let (pi, pi_trace) = pi_row(
+        plant,
+        &dist,
+        &study::closed_loop_start(plant),
+        steps,
+        window,
+    )?;
+    let mut rows = vec![pi];
+    let mut traces = vec![pi_trace];
+    for ctrl in super::CONTROLLERS {
+        for (model, c, res) in runs.iter().filter(|r| r.1 == ctrl) {
+            let (r, tr) = mpc_row(plant, &dist, model, c, res, window, res.wall_seconds, false)?;
+            rows.push(r);
+            if ctrl == "empc" {
+                traces.push(tr);
+            }
+        }
+    }
+    let result = ScenarioResult {
+        influent: "constant".into(),
+        steps,
+        window_days: window,
+        rows,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    write_scenario(out, &result, &traces)?;
+    Ok(result)
+}
+
+/// The table of a scenario.
+pub(super) fn scenario_table(s: &ScenarioResult) -> Table {
+    let pct = |a: &Assessment, q: Quantity| format!("{:.1}", a.violation(q).time_percent);
+    Table {
+        title: format!(
+            "IWA assessment, BSM1, {} influent ({} steps of 30 min, assessed over days {:.2}-{:.2})",
+            s.influent, s.steps, s.window_days.0, s.window_days.1
+        ),
+        columns: Table::headers(&[
+            "controller",
+            "model",
+            "EQ (kg PU/d)",
+            "OCI",
+            "AE (kWh/d)",
+            "PE (kWh/d)",
+            "N_tot > 18 (% time)",
+            "S_NH > 4 (% time)",
+            "other limits (% time)",
+            "accumulated l_e",
+            "median solve (s)",
+            "failures",
+            "wall (s)",
+        ]),
+        rows: s
+            .rows
+            .iter()
+            .map(|r| {
+                let model = if r.blind {
+                    format!("{} (blind)", r.model)
+                } else {
+                    r.model.clone()
+                };
+                let Some(a) = (r.error.is_none()).then_some(()).and(r.assessment.as_ref()) else {
+                    let mut v = vec![r.controller.clone(), model];
+                    v.push(format!(
+                        "error: {}",
+                        r.error.as_deref().unwrap_or("").lines().next().unwrap_or("")
+                    ));
+                    v.extend(std::iter::repeat_n("-".to_string(), 10));
+                    return v;
+                };
+                let others: f64 = LIMITS
+                    .iter()
+                    .filter(|(q, _)| !matches!(q, Quantity::NTot | Quantity::SNh))
+                    .map(|(q, _)| a.violation(*q).time_percent)
+                    .sum();
+                vec![
+                    r.controller.clone(),
+                    model,
+                    format!("{:.1}", a.performance.eq),
+                    format!("{:.1}", a.performance.oci),
+                    format!("{:.1}", a.performance.ae),
+                    format!("{:.1}", a.performance.pe),
+                    pct(a, Quantity::NTot),
+                    pct(a, Quantity::SNh),
+                    format!("{others:.1}"),
+                    format!("{:.2}", r.economic_cost),
+                    fmt_opt(Some(r.median_solve_seconds), 4),
+                    r.failures.to_string(),
+                    format!("{:.1}", r.wall_seconds),
+                ]
+            })
+            .collect(),
+        notes: vec![format!(
+            "IWA assessment (2008 criteria, trapezoid on the 30-min samples, Qe = Q0(t) - Qw) over \
+             the window; accumulated l_e = sum of EQ + OCI rates (alpha = beta = 1) on the plant's \
+             samples, whatever the controller minimises. PI: the BSM1 default strategy (ideal \
+             sensors) with KLa5 limited to the study's [0, 240]. {} (blind): a surrogate \
+             identified on the constant influent, predicting with it while the plant sees the \
+             file; the original model's NLP takes the file's influent over its horizon (perfect \
+             forecast).",
+            if s.influent == "constant" {
+                "Start: nominal steady state + 5 %."
+            } else {
+                "Start: the nominal steady state (constant influent, default inputs)."
+            }
+        )],
+    }
+}
+
+fn write_scenario(out: &Path, s: &ScenarioResult, traces: &[Trace]) -> Result<()> {
+    let stem = format!("iwa-bsm1-{}", s.influent);
+    scenario_table(s).write(out, &stem)?;
+    scenario_figures(out, s, traces)
+}
+
+/// File stems of a scenario's figures.
+pub(super) fn figure_stems(influent: &str) -> Vec<String> {
+    ["snh", "ntot", "kla5", "qa"]
+        .iter()
+        .map(|v| format!("closed-loop-bsm1-{influent}-{v}"))
+        .collect()
+}
+
+fn scenario_figures(out: &Path, s: &ScenarioResult, traces: &[Trace]) -> Result<()> {
+    use models::bsm1::assessment::Effluent;
+    let stems = figure_stems(&s.influent);
+    let limit = |q: Quantity| LIMITS.iter().find(|l| l.0 == q).expect("limit").1;
+    let outputs: [(&str, Quantity, &str); 2] = [
+        ("S_NH,e [g N/m³]", Quantity::SNh, "S_NH limit"),
+        ("N_tot,e [g N/m³]", Quantity::NTot, "N_tot limit"),
+    ];
+    let title = format!("PI and economic MPC, BSM1, {} influent", s.influent);
+    for (k, (label, q, lim)) in outputs.iter().enumerate() {
+        let series = traces
+            .iter()
+            .map(|tr| Series {
+                label: tr.label.clone(),
+                x: tr.t.iter().map(|t| t * 24.0).collect(),
+                y: tr
+                    .y
+                    .iter()
+                    .map(|y| Effluent::from_outputs(y).get(*q))
+                    .collect(),
+                draw: Draw::Line,
+            })
+            .collect();
+        let plot = Plot {
+            title: title.clone(),
+            x_label: "time [h]".into(),
+            y_label: label.to_string(),
+            series,
+            references: vec![Level::limit(*lim, limit(*q))],
+        };
+        write_figure(out, &stems[k], &plot)?;
+    }
+    let (lo, hi) = ([0.0, 0.0], [models::bsm1::KLA5_MAX, models::bsm1::QA_MAX]);
+    for (k, (j, label)) in [(0, "KLa5 [1/d]"), (1, "Qa [m³/d]")].iter().enumerate() {
+        let series = traces
+            .iter()
+            .map(|tr| Series {
+                label: tr.label.clone(),
+                x: tr.t.iter().map(|t| t * 24.0).collect(),
+                y: tr.u.iter().map(|u| u[*j]).collect(),
+                draw: Draw::Step,
+            })
+            .collect();
+        let plot = Plot {
+            title: title.clone(),
+            x_label: "time [h]".into(),
+            y_label: label.to_string(),
+            series,
+            references: vec![
+                Level::limit("lower bound", lo[*j]),
+                Level::limit("upper bound", hi[*j]),
+            ],
+        };
+        write_figure(out, &stems[2 + k], &plot)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The dry-weather scenario with the original model only, in quick mode (6 steps): the
+    /// PI row's cost is the PI closed loop's (second route: `sim::pi::run` called directly),
+    /// the EMPC row's the sum of l_e over its run file's steps, and the table and the four
+    /// figures are written.
+    #[test]
+    fn dry_weather_rows_and_files() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("runs")).unwrap();
+        let plant = models::Bsm1::exact();
+        let ss = study::steady_state("bsm1").unwrap();
+        let progress = Progress::new(3);
+        let res = dry_weather(
+            &plant,
+            &[],
+            &ss,
+            None,
+            &dir.path().join("cache"),
+            dir.path(),
+            true,
+            &progress,
+        )
+        .unwrap();
+        assert_eq!(res.steps, 6);
+        assert_eq!(res.rows.len(), 3, "PI, original MPC, original EMPC");
+        assert!(res.rows.iter().all(|r| r.error.is_none()), "{:?}", res.rows);
+        let dry = Influent::named("dry").unwrap();
+        let (ts, _, _) = study::timing("bsm1").unwrap();
+        let pi = crate::sim::pi::run(
+            &PiParams::study_box(),
+            &plant,
+            &dry,
+            &study::dynamic_influent_start(&plant),
+            ts,
+            6,
+        )
+        .unwrap();
+        let row = res.row("pi", "-").unwrap();
+        assert!(
+            (row.economic_cost - pi.accumulated_objective).abs() < 1e-9 * pi.accumulated_objective
+        );
+        let run: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("runs/bsm1-dry-original-empc.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(run["influent"]["forecast"], "perfect");
+        let cost: f64 = run["result"]["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["stage_cost"].as_f64().unwrap())
+            .sum();
+        let empc = res.row("empc", "original").unwrap();
+        assert!(
+            (empc.economic_cost - cost).abs() < 1e-9 * cost,
+            "{} vs {cost}",
+            empc.economic_cost
+        );
+        assert!(!empc.blind);
+        for stem in figure_stems("dry")
+            .iter()
+            .chain(std::iter::once(&"iwa-bsm1-dry".to_string()))
+        {
+            assert!(
+                dir.path().join(format!("{stem}.svg")).exists()
+                    || dir.path().join(format!("{stem}.md")).exists(),
+                "{stem}"
+            );
+        }
+        let md = std::fs::read_to_string(dir.path().join("iwa-bsm1-dry.md")).unwrap();
+        assert!(md.contains("| pi | - |"), "{md}");
+    }
+}
