@@ -285,7 +285,7 @@ fn solve_rejects_unknown_controller_and_bad_counts() {
     let line = refused(&["solve", "--plant", "alkylation", "--controller", "lqr"]);
     assert_eq!(
         line,
-        "error: unknown controller 'lqr'; valid controllers: mpc, empc"
+        "error: unknown controller 'lqr'; valid controllers: mpc, empc, pi (bsm1)"
     );
     // `solve --plant alkylation --controller mpc` with one bad option: exit 1, one-line error.
     let rejects = |option: &str, value: &str| {
