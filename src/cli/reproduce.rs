@@ -30,6 +30,11 @@ pub struct Args {
     /// (default: on in the full run, off with --quick; --quick with on runs 6 steps).
     #[arg(long)]
     dry_weather: Option<String>,
+    /// A `solve --out` file of the BSM1 original-model EMPC with a long horizon over the same
+    /// steps (e.g. `solve --plant bsm1 --controller empc --steps 48 --horizon 48`): the BSM1
+    /// EMPC table gets each row's gap to it.
+    #[arg(long)]
+    bsm1_reference: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -53,6 +58,7 @@ pub fn run(a: Args) -> Result<()> {
         out: a.out,
         force: a.force,
         dry_weather,
+        bsm1_reference: a.bsm1_reference,
     };
     let results = mpc_compare::reproduce::run(&opts)?;
     for p in &results {

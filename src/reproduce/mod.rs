@@ -36,6 +36,7 @@ mod verdicts;
 use figures::{closed_loop_figures, step_response_figure};
 pub(crate) use progress::Progress;
 use report::{write_manifest, write_report};
+pub use tables::Reference;
 use tables::{closed_loop_table, final_offset, run_line};
 pub use verdicts::{verdicts, Verdict};
 
@@ -53,6 +54,9 @@ pub struct Options {
     pub force: bool,
     /// Run the BSM1 dry-weather scenario (its own table and figures; see [`scenario`]).
     pub dry_weather: bool,
+    /// A long-horizon original-model EMPC run over the BSM1 closed loop's steps: the BSM1 EMPC
+    /// table gets each row's gap to it.
+    pub bsm1_reference: Option<PathBuf>,
 }
 
 /// Closed-loop length per plant: the study defaults ([`study::timing`]) or the quick ones.
@@ -138,6 +142,10 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
             bail!("unknown plant '{p}'; valid plants: {}", PLANTS.join(", "));
         }
     }
+    let reference = match &opts.bsm1_reference {
+        Some(p) => Some(Reference::load(p, closed_loop_steps("bsm1", opts.quick)?)?),
+        None => None,
+    };
     let out = &opts.out;
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
@@ -162,7 +170,13 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
     let progress = Progress::new(total);
     let mut results = Vec::new();
     for name in &opts.plants {
-        results.push(reproduce_plant(name, opts, &cache, &progress)?);
+        results.push(reproduce_plant(
+            name,
+            opts,
+            &cache,
+            &progress,
+            reference.as_ref(),
+        )?);
     }
     progress.overall.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
@@ -207,6 +221,7 @@ fn reproduce_plant(
     opts: &Options,
     cache: &Path,
     progress: &Progress,
+    reference: Option<&Reference>,
 ) -> Result<PlantResult> {
     let started = Instant::now();
     let out = &opts.out;
@@ -383,7 +398,9 @@ fn reproduce_plant(
         if ctrl == "empc" {
             rows.extend(baseline.as_ref());
         }
-        closed_loop_table(name, ctrl, steps, &rows).write(out, &format!("{ctrl}-{name}"))?;
+        let reference = reference.filter(|_| name == "bsm1" && ctrl == "empc");
+        closed_loop_table(name, ctrl, steps, &rows, reference)
+            .write(out, &format!("{ctrl}-{name}"))?;
         closed_loop_figures(plant, &ss, ctrl, &trajectories, out)?;
     }
     Ok(PlantResult {

@@ -47,13 +47,21 @@ pub(super) fn final_offset(
         .reduce(f64::max)
 }
 
-pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&RunRow]) -> Table {
+/// The table of one controller's rows; with `reference` (its horizon and accumulated
+/// objective over the same steps) a last column with each row's gap to it.
+pub(super) fn closed_loop_table(
+    plant: &str,
+    ctrl: &str,
+    steps: usize,
+    rows: &[&RunRow],
+    reference: Option<&Reference>,
+) -> Table {
     let what = if ctrl == "mpc" {
         "Tracking MPC"
     } else {
         "Economic MPC"
     };
-    Table {
+    let mut table = Table {
         title: format!("{what}, {plant} ({steps} closed-loop steps)"),
         columns: Table::headers(&[
             "model",
@@ -115,5 +123,143 @@ pub(super) fn closed_loop_table(plant: &str, ctrl: &str, steps: usize, rows: &[&
                 ""
             }
         )],
+    };
+    if let Some(r) = reference {
+        table
+            .columns
+            .push(format!("gap to the N = {} reference", r.horizon));
+        for (row, r_) in table.rows.iter_mut().zip(rows) {
+            row.push(if r_.error.is_some() {
+                "-".into()
+            } else {
+                format!(
+                    "{:+.2} %",
+                    100.0 * (r_.objective - r.objective) / r.objective.abs().max(1e-12)
+                )
+            });
+        }
+        table.notes.push(format!(
+            "Gap: (objective - reference) / reference, the reference the original-model EMPC with an N = {}-step horizon over the same {} steps ({}, sum l_e {:.2}).",
+            r.horizon,
+            r.steps,
+            r.path.display(),
+            r.objective
+        ));
+    }
+    table
+}
+
+/// A closed loop given as the reference of the BSM1 EMPC table (`reproduce --bsm1-reference`,
+/// a `solve --out` file of the original-model EMPC with a long horizon).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Reference {
+    pub path: std::path::PathBuf,
+    pub horizon: usize,
+    pub steps: usize,
+    pub objective: f64,
+}
+
+impl Reference {
+    /// Read and check a reference: BSM1, original model, EMPC, constant influent, `steps` steps.
+    pub fn load(path: &std::path::Path, steps: usize) -> anyhow::Result<Self> {
+        use anyhow::{bail, Context};
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the reference {}", path.display()))?;
+        let doc: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a JSON closed loop", path.display()))?;
+        let what = (
+            doc["plant"].as_str(),
+            doc["model"].as_str(),
+            doc["controller"].as_str(),
+        );
+        if what != (Some("bsm1"), Some("original"), Some("empc")) {
+            bail!(
+                "{}: the reference must be a bsm1 original-model empc run (solve --out)",
+                path.display()
+            );
+        }
+        if doc["influent"]["dynamic"].as_bool() == Some(true) {
+            bail!(
+                "{}: the reference must run on the constant influent",
+                path.display()
+            );
+        }
+        let n = doc["result"]["steps"].as_array().map_or(0, Vec::len);
+        let (Some(horizon), Some(objective)) = (
+            doc["horizon"].as_u64(),
+            doc["result"]["accumulated_objective"].as_f64(),
+        ) else {
+            bail!("{}: no horizon or accumulated objective", path.display());
+        };
+        if n != steps {
+            bail!(
+                "{}: the reference has {n} steps, the BSM1 closed loops {steps}",
+                path.display()
+            );
+        }
+        Ok(Reference {
+            path: path.to_path_buf(),
+            horizon: horizon as usize,
+            steps,
+            objective,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(model: &str, objective: f64) -> RunRow {
+        RunRow {
+            plant: "bsm1".into(),
+            model: model.into(),
+            controller: "empc".into(),
+            order: None,
+            steps: 3,
+            mean_solve_seconds: 0.1,
+            median_solve_seconds: 0.1,
+            max_solve_seconds: 0.1,
+            mean_iterations: 5.0,
+            objective,
+            failures: 0,
+            build_seconds: 1.0,
+            wall_seconds: 1.0,
+            paper_seconds: None,
+            paper_objective: None,
+            final_offset: None,
+            error: None,
+        }
+    }
+
+    /// A reference file is checked (plant, model, controller, steps), and the gap column is
+    /// (objective - reference) / reference: 1010 against 1000 is +1.00 %, 990 is -1.00 %.
+    #[test]
+    fn reference_gap_column() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ref.json");
+        let doc = |model: &str| {
+            serde_json::json!({
+                "plant": "bsm1", "model": model, "controller": "empc", "horizon": 48,
+                "result": { "accumulated_objective": 1000.0, "steps": [{}, {}, {}] },
+            })
+            .to_string()
+        };
+        std::fs::write(&path, doc("original")).unwrap();
+        let r = Reference::load(&path, 3).unwrap();
+        assert_eq!((r.horizon, r.steps, r.objective), (48, 3, 1000.0));
+        let e = Reference::load(&path, 4).unwrap_err().to_string();
+        assert!(e.contains("has 3 steps"), "{e}");
+        std::fs::write(&path, doc("nn")).unwrap();
+        let e = Reference::load(&path, 3).unwrap_err().to_string();
+        assert!(e.contains("original-model empc"), "{e}");
+        let rows = [row("original", 1010.0), row("nn", 990.0)];
+        let refs: Vec<&RunRow> = rows.iter().collect();
+        let t = closed_loop_table("bsm1", "empc", 3, &refs, Some(&r));
+        assert_eq!(t.columns.last().unwrap(), "gap to the N = 48 reference");
+        assert_eq!(t.rows[0].last().unwrap(), "+1.00 %");
+        assert_eq!(t.rows[1].last().unwrap(), "-1.00 %");
+        let plain = closed_loop_table("bsm1", "empc", 3, &refs, None);
+        assert_eq!(plain.columns.len() + 1, t.columns.len());
     }
 }
