@@ -333,3 +333,47 @@ fn solve_influent_bad_input_is_refused() {
         assert!(!out.exists());
     }
 }
+
+/// `reproduce`'s BSM1 options: an unknown `--dry-weather` value and a reference that is missing
+/// or of another model are one-line errors before the output directory is created.
+#[test]
+fn reproduce_bsm1_options_bad_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("repro");
+    let other = dir.path().join("other.json");
+    std::fs::write(
+        &other,
+        r#"{"plant": "bsm1", "model": "nn", "controller": "empc", "horizon": 10, "result": {"steps": [], "accumulated_objective": 1.0}}"#,
+    )
+    .unwrap();
+    let missing = dir.path().join("missing.json");
+    for (args, want) in [
+        (
+            vec!["--dry-weather".to_string(), "maybe".into()],
+            "unknown --dry-weather 'maybe'",
+        ),
+        (
+            vec![
+                "--bsm1-reference".to_string(),
+                missing.display().to_string(),
+            ],
+            "cannot read the reference",
+        ),
+        (
+            vec!["--bsm1-reference".to_string(), other.display().to_string()],
+            "must be a bsm1 original-model empc run",
+        ),
+    ] {
+        let o = mpc_compare()
+            .args(["reproduce", "--plant", "bsm1", "--quick", "--out"])
+            .arg(&out)
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} created {}", out.display());
+    }
+}
