@@ -571,4 +571,44 @@ mod tests {
         let md = std::fs::read_to_string(dir.path().join("iwa-bsm1-dry.md")).unwrap();
         assert!(md.contains("| pi | - |"), "{md}");
     }
+
+    /// The constant-influent scenario from existing runs (one original-model EMPC of 2 steps):
+    /// the EMPC row's l_e is the run's accumulated objective (the EMPC minimises l_e, so the
+    /// two routes agree), the PI row runs from the same start, and the table is written.
+    #[test]
+    fn constant_scenario_from_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let plant = models::Bsm1::exact();
+        let ss = study::steady_state("bsm1").unwrap();
+        let dist = Influent::default();
+        let setup = study::setup(
+            &plant,
+            &dist,
+            "original",
+            "empc",
+            Some(2),
+            &ss,
+            None,
+            &dir.path().join("cache"),
+        )
+        .unwrap();
+        let res = closed_loop::run(setup, |_, _, _| {}).unwrap();
+        let objective = res.accumulated_objective;
+        let runs = vec![("original".to_string(), "empc".to_string(), res)];
+        let sc = constant(&plant, &runs, 2, dir.path()).unwrap();
+        assert_eq!(sc.window_days, (0.0, 2.0 / 48.0));
+        let empc = sc.row("empc", "original").unwrap();
+        assert!((empc.economic_cost - objective).abs() < 1e-9 * objective.abs());
+        let pi = sc.row("pi", "-").unwrap();
+        assert_eq!(pi.steps, 2);
+        assert!(pi.economic_cost > 0.0 && pi.assessment.is_some());
+        let md = std::fs::read_to_string(dir.path().join("iwa-bsm1-constant.md")).unwrap();
+        assert!(
+            md.contains("constant influent") && md.contains("| empc | original |"),
+            "{md}"
+        );
+        for stem in figure_stems("constant") {
+            assert!(dir.path().join(format!("{stem}.svg")).exists(), "{stem}");
+        }
+    }
 }
