@@ -411,14 +411,14 @@ pub(super) fn scenario_table(s: &ScenarioResult) -> Table {
             "IWA assessment (2008 criteria, trapezoid on the 30-min samples, Qe = Q0(t) - Qw) over \
              the window; accumulated l_e = sum of EQ + OCI rates (alpha = beta = 1) on the plant's \
              samples, whatever the controller minimises. PI: the BSM1 default strategy (ideal \
-             sensors) with KLa5 limited to the study's [0, 240]. {} (blind): a surrogate \
-             identified on the constant influent, predicting with it while the plant sees the \
-             file; the original model's NLP takes the file's influent over its horizon (perfect \
-             forecast).",
+             sensors) with KLa5 limited to the study's [0, 240]. {}",
             if s.influent == "constant" {
                 "Start: nominal steady state + 5 %."
             } else {
-                "Start: the nominal steady state (constant influent, default inputs)."
+                "Start: the nominal steady state (constant influent, default inputs). (blind): \
+                 a surrogate identified on the constant influent, predicting with it while the \
+                 plant sees the file; the original model's NLP takes the file's influent over \
+                 its horizon (perfect forecast)."
             }
         )],
     }
