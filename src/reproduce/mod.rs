@@ -30,11 +30,13 @@ use crate::study;
 mod figures;
 mod progress;
 mod report;
+pub mod scenario;
 mod tables;
 mod verdicts;
 use figures::{closed_loop_figures, step_response_figure};
 pub(crate) use progress::Progress;
 use report::{write_manifest, write_report};
+pub use tables::Reference;
 use tables::{closed_loop_table, final_offset, run_line};
 pub use verdicts::spearman;
 pub use verdicts::{verdicts, Verdict};
@@ -51,6 +53,11 @@ pub struct Options {
     pub out: PathBuf,
     /// Regenerate data and refit surrogates even when cached.
     pub force: bool,
+    /// Run the BSM1 dry-weather scenario (its own table and figures; see [`scenario`]).
+    pub dry_weather: bool,
+    /// A long-horizon original-model EMPC run over the BSM1 closed loop's steps: the BSM1 EMPC
+    /// table gets each row's gap to it.
+    pub bsm1_reference: Option<PathBuf>,
 }
 
 /// Closed-loop length per plant: the study defaults ([`study::timing`]) or the quick ones.
@@ -120,6 +127,12 @@ pub struct PlantResult {
     pub steady_state_u: Vec<f64>,
     pub steady_state_y0: f64,
     pub wall_seconds: f64,
+    /// BSM1: the default PI strategy over the constant-influent closed loop's steps (a row of
+    /// the EMPC table; not a model, so outside `runs`).
+    pub baseline: Option<RunRow>,
+    /// BSM1: the IWA assessment tables per influent scenario (constant, and dry weather when
+    /// asked).
+    pub scenarios: Vec<scenario::ScenarioResult>,
 }
 
 /// Run the whole reproduction. Returns the per-plant results (also written to `manifest.json`).
@@ -130,6 +143,10 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
             bail!("unknown plant '{p}'; valid plants: {}", PLANTS.join(", "));
         }
     }
+    let reference = match &opts.bsm1_reference {
+        Some(p) => Some(Reference::load(p, closed_loop_steps("bsm1", opts.quick)?)?),
+        None => None,
+    };
     let out = &opts.out;
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
@@ -141,12 +158,26 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
     let total: u64 = opts
         .plants
         .iter()
-        .map(|p| 3 + 2 * (1 + pipeline::study_models(p).len() as u64))
+        .map(|p| {
+            let rows = 2 * (1 + pipeline::study_models(p).len() as u64);
+            let dry = if p == "bsm1" && opts.dry_weather {
+                1 + rows
+            } else {
+                0
+            };
+            3 + rows + dry
+        })
         .sum();
     let progress = Progress::new(total);
     let mut results = Vec::new();
     for name in &opts.plants {
-        results.push(reproduce_plant(name, opts, &cache, &progress)?);
+        results.push(reproduce_plant(
+            name,
+            opts,
+            &cache,
+            &progress,
+            reference.as_ref(),
+        )?);
     }
     progress.overall.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
@@ -191,6 +222,7 @@ fn reproduce_plant(
     opts: &Options,
     cache: &Path,
     progress: &Progress,
+    reference: Option<&Reference>,
 ) -> Result<PlantResult> {
     let started = Instant::now();
     let out = &opts.out;
@@ -325,9 +357,51 @@ fn reproduce_plant(
             progress.task_done();
         }
     }
+    let mut scenarios = Vec::new();
+    let mut baseline = None;
+    if name == "bsm1" {
+        let constant = scenario::constant(plant, &trajectories, steps, out)?;
+        baseline = constant.row("pi", "-").map(|pi| RunRow {
+            plant: name.into(),
+            model: "PI (default strategy)".into(),
+            controller: "pi".into(),
+            order: None,
+            steps: pi.steps,
+            mean_solve_seconds: f64::NAN,
+            median_solve_seconds: f64::NAN,
+            max_solve_seconds: f64::NAN,
+            mean_iterations: f64::NAN,
+            objective: pi.economic_cost,
+            failures: 0,
+            build_seconds: f64::NAN,
+            wall_seconds: pi.wall_seconds,
+            paper_seconds: None,
+            paper_objective: None,
+            final_offset: None,
+            error: None,
+        });
+        scenarios.push(constant);
+        if opts.dry_weather {
+            scenarios.push(scenario::dry_weather(
+                plant,
+                &models,
+                &ss,
+                Some(&train),
+                cache,
+                out,
+                opts.quick,
+                progress,
+            )?);
+        }
+    }
     for ctrl in CONTROLLERS {
-        let rows: Vec<&RunRow> = runs.iter().filter(|r| r.controller == ctrl).collect();
-        closed_loop_table(name, ctrl, steps, &rows).write(out, &format!("{ctrl}-{name}"))?;
+        let mut rows: Vec<&RunRow> = runs.iter().filter(|r| r.controller == ctrl).collect();
+        if ctrl == "empc" {
+            rows.extend(baseline.as_ref());
+        }
+        let reference = reference.filter(|_| name == "bsm1" && ctrl == "empc");
+        closed_loop_table(name, ctrl, steps, &rows, reference)
+            .write(out, &format!("{ctrl}-{name}"))?;
         closed_loop_figures(plant, &ss, ctrl, &trajectories, out)?;
     }
     Ok(PlantResult {
@@ -339,6 +413,8 @@ fn reproduce_plant(
         steady_state_u: ss.u.clone(),
         steady_state_y0: ss.y[0],
         wall_seconds: started.elapsed().as_secs_f64(),
+        baseline,
+        scenarios,
     })
 }
 

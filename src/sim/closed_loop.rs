@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
 use crate::nlp::horizon::{Forms, Horizon, PredictionModel};
 use crate::nlp::steady_state::TargetProblem;
+use crate::sim::forecast::Forecast;
 use crate::surrogate::estimator::Estimator;
 
 /// Per-step record.
@@ -80,6 +81,9 @@ pub struct ClosedLoopSetup<'a> {
     /// Offset-free tracking: the steady-state target problem solved with each step's
     /// disturbance estimate (with `options.disturbance` and a tracking objective).
     pub target: Option<TargetProblem>,
+    /// The disturbance over the horizon as NLP parameters, forecast this way (original
+    /// continuous models only; `None`: the model's nominal disturbance is built in).
+    pub forecast: Option<Forecast>,
 }
 
 /// Run the closed loop; `progress(k, steps, outcome)` after each step.
@@ -103,6 +107,7 @@ pub fn run(
         export,
         floor,
         mut target,
+        forecast,
     } = setup;
     if steps == 0 {
         bail!("the closed loop needs at least one step");
@@ -118,6 +123,7 @@ pub fn run(
             lti: options.lti_form,
             weights: options.weights,
             nn: options.nn,
+            disturbance: forecast.is_some(),
         },
     )?;
     let mut ctrl = Controller::new(horizon, &objective, plant, &options)?;
@@ -133,34 +139,46 @@ pub fn run(
         let t = k as f64 * ts;
         let y = plant.output_f64(&x, &u_prev, &dist.at(t))?;
         let est = init.estimate(&x, &y);
+        // The horizon's own parameters: the model's initial condition, then (with a forecast)
+        // the disturbance slots; `nic` is the initial condition's length.
         let np = ctrl.horizon.np;
+        let nslots = ctrl
+            .horizon
+            .disturbance
+            .as_ref()
+            .map_or(0, |s| s.nd * s.times.len());
+        let nic = np - nslots;
         // With an output disturbance the estimate is [initial condition; d], and tracking adds
-        // the target u_s recomputed from d.
+        // the target u_s recomputed from d: p = [initial condition; slots; d; u_s].
         let disturbance = options
             .disturbance
-            .map(|_| est[np..].to_vec())
+            .map(|_| est[nic..].to_vec())
             .filter(|d| !d.is_empty());
-        let mut p = est.clone();
+        let mut p_nlp = est[..nic].to_vec();
+        if let (Some(f), Some(slots)) = (forecast, &ctrl.horizon.disturbance) {
+            p_nlp.extend(f.values(dist, t, slots));
+        }
+        p_nlp.extend(&est[nic..]);
         let mut u_target = None;
         if let (Some(t), Some(d)) = (target.as_mut(), &disturbance) {
             let us = t
                 .solve(d)
                 .with_context(|| format!("target problem at step {k}"))?;
-            p.extend(&us);
+            p_nlp.extend(&us);
             u_target = Some(us);
         }
         if k == 0 {
             // Cold start from the model simulated from its initial condition when it can be.
-            let (g, kind) = ctrl
-                .horizon
-                .cold_guess(&model, &p[..np], &u_guess, ts, options.degree);
+            let (g, kind) =
+                ctrl.horizon
+                    .cold_guess(&model, &est[..nic], &u_guess, ts, options.degree);
             if let Some(g) = g {
                 guess = g;
             }
             guess_kind = kind;
         }
         let outcome = ctrl
-            .step(&p, &guess, &u_prev)
+            .step(&p_nlp, &guess, &u_prev)
             .with_context(|| format!("controller at step {k}"))?;
         if let Some((dir, at)) = &export {
             if *at == k {
