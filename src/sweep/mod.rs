@@ -74,6 +74,8 @@ use crate::surrogate::{ModelSpec, StudySettings};
 
 pub mod collect;
 pub mod run;
+pub mod slurm;
+pub mod status;
 
 /// Schema tag of `manifest.json`.
 pub const MANIFEST_SCHEMA: &str = "mpc-compare/sweep-manifest/1";
@@ -112,6 +114,9 @@ pub struct SweepSpec {
     pub fixed: BTreeMap<String, Value>,
     #[serde(default)]
     pub exclude: Vec<BTreeMap<String, Value>>,
+    /// Resources of `--executor slurm` (flags of `sweep run` override them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slurm: Option<slurm::SlurmOptions>,
 }
 
 /// The full settings of one closed loop, defaults resolved.

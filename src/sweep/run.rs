@@ -54,7 +54,7 @@ pub fn run_local(
     mut on_event: impl FnMut(Event),
 ) -> Result<Summary> {
     let jobs = jobs.max(1);
-    for sub in ["units", "logs", "cache"] {
+    for sub in ["units", "logs", "cache", "running"] {
         std::fs::create_dir_all(dir.join(sub))
             .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
     }
@@ -83,6 +83,7 @@ pub fn run_local(
                 None => k += 1,
                 Some(status) => {
                     let (_, u, t0) = running.swap_remove(k);
+                    let _ = std::fs::remove_file(running_path(dir, &u.hash));
                     if status.success() && has_result(dir, &u.hash) {
                         summary.finished += 1;
                         on_event(Event::Finished(u, t0.elapsed()));
@@ -105,12 +106,33 @@ fn spawn(dir: &Path, u: &Unit, exe: &Path) -> Result<Child> {
     let args = u
         .settings
         .solve_args(&result_path(dir, &u.hash), &cache_dir(dir));
-    Command::new(exe)
+    let child = Command::new(exe)
         .args(&args)
         .env("OMP_NUM_THREADS", "1")
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log)
         .spawn()
-        .with_context(|| format!("cannot start worker {}", exe.display()))
+        .with_context(|| format!("cannot start worker {}", exe.display()))?;
+    let _ = std::fs::write(running_path(dir, &u.hash), child.id().to_string());
+    Ok(child)
+}
+
+/// `DIR/running/<hash>.pid`: the process id of the local worker running a unit, removed when
+/// it ends (left behind by a crash of the runner, which [`is_running_locally`] detects).
+pub fn running_path(dir: &Path, hash: &str) -> PathBuf {
+    dir.join("running").join(format!("{hash}.pid"))
+}
+
+/// Whether a local worker of this machine is running the unit now.
+pub fn is_running_locally(dir: &Path, hash: &str) -> bool {
+    std::fs::read_to_string(running_path(dir, hash))
+        .ok()
+        .and_then(|t| t.trim().parse::<u32>().ok())
+        .is_some_and(|pid| {
+            // The process exists and is the worker of this unit (its command line names the
+            // unit's result file), not another process that reused the id.
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).contains(&format!("{hash}.json")))
+        })
 }
