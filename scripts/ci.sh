@@ -7,6 +7,12 @@ export OMP_NUM_THREADS=1
 export CARGO_TERM_COLOR=never
 
 bash scripts/setup.sh
+# The single-node Slurm cluster that tests/slurm.rs submits to (under CI that test fails
+# rather than skips when the cluster is down); stopped at the end if this run started it.
+if ! bash scripts/slurm-local.sh status >/dev/null 2>&1; then
+  trap 'bash scripts/slurm-local.sh stop' EXIT
+fi
+bash scripts/slurm-local.sh start
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 # The README's test command. A test binary that exits 0 in the middle of its run (Debian's MPI

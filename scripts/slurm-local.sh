@@ -68,8 +68,12 @@ SlurmdTimeout=60
 $node
 PartitionName=local Nodes=$host Default=YES MaxTime=INFINITE State=UP
 EOF
-  $SUDO mv "$CONF.tmp" "$CONF"
-  echo "slurm-local: wrote $CONF ($host: $cpus CPUs, $mem MB)"
+  if cmp -s "$CONF.tmp" "$CONF"; then
+    $SUDO rm -f "$CONF.tmp"
+  else
+    $SUDO mv "$CONF.tmp" "$CONF"
+    echo "slurm-local: wrote $CONF ($host: $cpus CPUs, $mem MB)"
+  fi
 }
 
 # Each daemon by its pid file: (name, pid file).

@@ -297,9 +297,29 @@ fn sweep_help_shows_an_example_of_each_subcommand() {
     let o = mpc(&["sweep", "--help"], dir.path());
     assert!(o.status.success());
     let out = String::from_utf8_lossy(&o.stdout);
-    for sub in ["plan", "run", "collect"] {
+    for sub in ["plan", "run", "status", "collect"] {
         assert!(out.contains(&format!("mpc-compare sweep {sub}")), "{out}");
     }
+    // --executor slurm without the Slurm commands: one line naming the local cluster script.
+    write(
+        dir.path(),
+        "s.toml",
+        "[axes]\nplant = [\"alkylation\"]\ncontroller = [\"mpc\"]\n",
+    );
+    assert!(mpc(&["sweep", "plan", "s.toml", "--out", "sw"], dir.path())
+        .status
+        .success());
+    let o = Command::new(BIN)
+        .args(["sweep", "run", "sw", "--executor", "slurm"])
+        .current_dir(dir.path())
+        .env("PATH", dir.path().join("no-bin"))
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("sbatch not found on PATH"), "{err}");
+    assert!(err.contains("scripts/slurm-local.sh start"), "{err}");
     let o = mpc(&["sweep", "run", "x", "--executor", "pbs"], dir.path());
     assert_eq!(o.status.code(), Some(1));
     assert!(

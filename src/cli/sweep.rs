@@ -263,10 +263,12 @@ fn run_on_slurm(dir: &std::path::Path, a: &SlurmArgs) -> Result<()> {
                 script,
             } => {
                 bar.set_length(units as u64);
-                bar.println(format!(
-                    "submitted job {job_id}: {units} units in {tasks} array tasks ({})",
-                    script.display()
-                ));
+                bar.suspend(|| {
+                    eprintln!(
+                        "submitted job {job_id}: {units} units in {tasks} array tasks ({})",
+                        script.display()
+                    )
+                });
             }
             mpc_compare::sweep::slurm::Event::Progress {
                 done,
