@@ -68,6 +68,24 @@ pub fn data_summary(plant: &str, kind: &str, ds: &DataSet, cached: bool, seconds
     )
 }
 
+/// Seed of the study's validation signal; the training data take any other seed (the study's: 1).
+pub const VALIDATION_SEED: u64 = 2;
+/// The study's training data seed.
+pub const STUDY_DATA_SEED: u64 = 1;
+
+/// The study's training data spec for `plant` with the signal drawn from `seed` (>= 1 and not
+/// the validation seed 2); the error names the setting `data_seed`.
+pub fn training_spec(plant: &dyn DynPlant, seed: u64) -> Result<DataSpec> {
+    if seed == 0 || seed == VALIDATION_SEED {
+        anyhow::bail!(
+            "data_seed {seed} is not allowed: a training seed is >= 1 and not {VALIDATION_SEED} (the validation signal's)"
+        );
+    }
+    let mut spec = DataSpec::study(plant, false)?;
+    spec.seed = seed;
+    Ok(spec)
+}
+
 /// Load the cached data set for `spec` or generate and save it.
 pub fn ensure_data(
     plant: &dyn DynPlant,
@@ -79,10 +97,10 @@ pub fn ensure_data(
 ) -> Result<(DataSet, bool)> {
     let ddir = dir.join("data");
     ensure_dir(&ddir)?;
-    let kind = if spec.seed == 1 {
-        "train"
-    } else {
+    let kind = if spec.seed == VALIDATION_SEED {
         "validation"
+    } else {
+        "train"
     };
     let stem = format!("{}-{kind}-{}", plant.name(), spec.hash());
     let path = ddir.join(format!("{stem}.json"));
@@ -101,11 +119,11 @@ pub fn ensure_data(
 /// Version of the fitting code; bump when an algorithm or default changes so caches refit.
 pub const FIT_VERSION: u32 = 4;
 
-/// Cache key of a surrogate: training data spec, model name, study settings, fit version.
-pub fn surrogate_key(plant: &dyn DynPlant, model: &str, data: &DataSet) -> Result<String> {
+/// Cache key of a surrogate: training data spec (its seed included), model name, surrogate
+/// settings, fit version. The study's settings give the keys of earlier versions.
+pub fn surrogate_key(model: &str, data: &DataSet, settings: &StudySettings) -> Result<String> {
     use sha2::{Digest, Sha256};
-    let settings = StudySettings::for_plant(plant)?;
-    let text = serde_json::to_string(&(data.spec.hash(), model, &settings, FIT_VERSION))?;
+    let text = serde_json::to_string(&(data.spec.hash(), model, settings, FIT_VERSION))?;
     Ok(Sha256::digest(text.as_bytes())
         .iter()
         .take(8)
@@ -119,15 +137,16 @@ pub fn surrogate_path(
     plant: &dyn DynPlant,
     model: &str,
     data: &DataSet,
+    settings: &StudySettings,
 ) -> Result<PathBuf> {
     Ok(dir.join("surrogates").join(format!(
         "{}-{model}-{}.json",
         plant.name(),
-        surrogate_key(plant, model, data)?
+        surrogate_key(model, data, settings)?
     )))
 }
 
-/// Load the cached surrogate fitted on `data` or fit and save it. Returns (model, fit seconds, cached).
+/// [`ensure_surrogate_with`] with the study's surrogate settings.
 pub fn ensure_surrogate(
     plant: &dyn DynPlant,
     data: &DataSet,
@@ -136,9 +155,24 @@ pub fn ensure_surrogate(
     force: bool,
     progress: impl FnMut(&str),
 ) -> Result<(Surrogate, f64, bool)> {
+    let settings = StudySettings::for_plant(plant)?;
+    ensure_surrogate_with(plant, data, model, &settings, dir, force, progress)
+}
+
+/// Load the cached surrogate fitted on `data` with `settings` or fit and save it. Returns
+/// (model, fit seconds, cached).
+pub fn ensure_surrogate_with(
+    plant: &dyn DynPlant,
+    data: &DataSet,
+    model: &str,
+    settings: &StudySettings,
+    dir: &Path,
+    force: bool,
+    progress: impl FnMut(&str),
+) -> Result<(Surrogate, f64, bool)> {
     let spec = ModelSpec::parse(model)?;
     ensure_dir(&dir.join("surrogates"))?;
-    let path = surrogate_path(dir, plant, model, data)?;
+    let path = surrogate_path(dir, plant, model, data, settings)?;
     if path.exists() && !force {
         if let Ok(f) = Surrogate::load(&path, plant) {
             if f.training_data_hash == data.spec.hash() {
@@ -146,9 +180,8 @@ pub fn ensure_surrogate(
             }
         }
     }
-    let settings = StudySettings::for_plant(plant)?;
     let t = Instant::now();
-    let s = Surrogate::fit(plant, data, &spec, &settings, progress)
+    let s = Surrogate::fit(plant, data, &spec, settings, progress)
         .with_context(|| format!("fitting {model}"))?;
     let secs = t.elapsed().as_secs_f64();
     s.save(&path, plant, data, secs)?;

@@ -183,6 +183,25 @@ pub fn setup<'a>(
     train: Option<&DataSet>,
     dir: &Path,
 ) -> Result<ClosedLoopSetup<'a>> {
+    let settings = crate::surrogate::StudySettings::for_plant(plant)?;
+    setup_with(
+        plant, dist, model, controller, steps, ss, train, dir, &settings,
+    )
+}
+
+/// [`setup`] with the surrogate fitted with `settings` instead of the study's.
+#[allow(clippy::too_many_arguments)]
+pub fn setup_with<'a>(
+    plant: &'a dyn DynPlant,
+    dist: &'a dyn Disturbance,
+    model: &str,
+    controller: &str,
+    steps: Option<usize>,
+    ss: &SteadyState,
+    train: Option<&DataSet>,
+    dir: &Path,
+    settings: &crate::surrogate::StudySettings,
+) -> Result<ClosedLoopSetup<'a>> {
     let (ts, horizon, default_steps) = timing(plant.name())?;
     let objective = match controller {
         "mpc" => tracking_objective(plant.name(), ss)?,
@@ -209,7 +228,15 @@ pub fn setup<'a>(
             Some(d) => d,
             None => bail!("model '{model}' needs the training data"),
         };
-        let (s, _, _) = crate::pipeline::ensure_surrogate(plant, data, model, dir, false, |_| {})?;
+        let (s, _, _) = crate::pipeline::ensure_surrogate_with(
+            plant,
+            data,
+            model,
+            settings,
+            dir,
+            false,
+            |_| {},
+        )?;
         let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
         let init = s.estimator(&nominal.u, &y0)?;
         let x_guess = s.state_guess(&ss.x);

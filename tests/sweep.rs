@@ -328,3 +328,78 @@ fn sweep_help_shows_an_example_of_each_subcommand() {
         stderr(&o)
     );
 }
+
+/// The surrogate settings flow into the cache key: the study's values given explicitly load the
+/// study's file, another POD order or data seed fits another file (order read back), and an
+/// out-of-range value is one line naming the flag.
+#[test]
+fn surrogate_settings_reach_the_fit_and_the_cache_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let identify = |extra: &[&str]| {
+        let mut args = vec![
+            "identify",
+            "--plant",
+            "alkylation",
+            "--model",
+            "pod-tpwl-1",
+            "--out-dir",
+            "c",
+        ];
+        args.extend_from_slice(extra);
+        mpc(&args, dir.path())
+    };
+    let out = |o: &Output| String::from_utf8_lossy(&o.stdout).into_owned();
+    let study = identify(&[]);
+    assert!(study.status.success(), "{}", stderr(&study));
+    // STUDY.md: POD order 15 for the alkylation plant.
+    assert!(
+        out(&study).contains("pod-tpwl-1: order 15, fitted"),
+        "{}",
+        out(&study)
+    );
+    let path = |o: &Output| out(o).rsplit("; ").next().unwrap().trim().to_string();
+    let same = identify(&["--pod-order", "15", "--data-seed", "1"]);
+    assert!(out(&same).contains("order 15, cached"), "{}", out(&same));
+    assert_eq!(path(&same), path(&study));
+    let k5 = identify(&["--pod-order", "5"]);
+    assert!(out(&k5).contains("order 5, fitted"), "{}", out(&k5));
+    assert_ne!(path(&k5), path(&study));
+    let seed3 = identify(&["--data-seed", "3"]);
+    assert!(out(&seed3).contains("order 15, fitted"), "{}", out(&seed3));
+    assert_ne!(path(&seed3), path(&study));
+    for (flags, expected) in [
+        (
+            vec!["--pod-order", "26"],
+            "--pod-order: pod_order 26 is out of range for alkylation: 1..=25",
+        ),
+        (vec!["--data-seed", "2"], "data_seed 2 is not allowed"),
+        (
+            vec!["--nn-hidden", "10,0"],
+            "--nn-hidden: nn_hidden [10, 0]",
+        ),
+    ] {
+        let o = identify(&flags);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{flags:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{flags:?}: {err}");
+        assert!(err.contains(expected), "{flags:?}: {err}");
+    }
+    let o = mpc(
+        &[
+            "solve",
+            "--plant",
+            "alkylation",
+            "--controller",
+            "mpc",
+            "--pod-order",
+            "5",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("apply to surrogate models only"),
+        "{}",
+        stderr(&o)
+    );
+}

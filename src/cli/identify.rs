@@ -2,12 +2,13 @@
 use anyhow::{bail, Result};
 use mpc_compare::surrogate::{ModelSpec, SURROGATE_NAMES};
 
-use super::options::CacheArgs;
-use super::{prepare_out_dir, study_data};
+use super::options::{CacheArgs, SurrogateArgs};
+use super::{prepare_out_dir, training_data};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare identify --plant alkylation --model subspace
-  mpc-compare identify --plant bsm1 --model pod-tpwl-1 --out-dir results --force";
+  mpc-compare identify --plant bsm1 --model pod-tpwl-1 --out-dir results --force
+  mpc-compare identify --plant alkylation --model pod-tpwl-3 --pod-order 10 --data-seed 3";
 
 /// Fit one surrogate on the plant's training data (generated and cached on first use).
 #[derive(clap::Args)]
@@ -20,6 +21,8 @@ pub struct Args {
     #[arg(long)]
     model: String,
     #[command(flatten)]
+    surrogate: SurrogateArgs,
+    #[command(flatten)]
     cache: CacheArgs,
 }
 
@@ -29,18 +32,21 @@ pub fn run(a: Args) -> Result<()> {
     if spec == ModelSpec::Original {
         bail!("'original' is the plant itself; choose a surrogate ({SURROGATE_NAMES})");
     }
+    let settings = a.surrogate.settings(plant.as_ref())?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
-    let train = study_data(plant.as_ref(), dir, false, a.cache.force)?;
-    let (s, secs, cached) = mpc_compare::pipeline::ensure_surrogate(
+    let train = training_data(plant.as_ref(), dir, a.surrogate.data_seed, a.cache.force)?;
+    let (s, secs, cached) = mpc_compare::pipeline::ensure_surrogate_with(
         plant.as_ref(),
         &train,
         &a.model,
+        &settings,
         dir,
         a.cache.force,
         |m| eprintln!("  {m}"),
     )?;
-    let path = mpc_compare::pipeline::surrogate_path(dir, plant.as_ref(), &a.model, &train)?;
+    let path =
+        mpc_compare::pipeline::surrogate_path(dir, plant.as_ref(), &a.model, &train, &settings)?;
     println!(
         "{} {}: order {}, {} in {secs:.2} s; {}",
         plant.name(),

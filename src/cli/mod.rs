@@ -53,6 +53,27 @@ pub fn study_data(
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
     let spec = mpc_compare::data::DataSpec::study(plant, validation)?;
+    data_for_spec(plant, spec, dir, validation, force)
+}
+
+/// The study's training data drawn from `seed` (see [`mpc_compare::pipeline::training_spec`]).
+pub fn training_data(
+    plant: &dyn models::DynPlant,
+    dir: &Path,
+    seed: u64,
+    force: bool,
+) -> Result<mpc_compare::data::DataSet> {
+    let spec = mpc_compare::pipeline::training_spec(plant, seed)?;
+    data_for_spec(plant, spec, dir, false, force)
+}
+
+fn data_for_spec(
+    plant: &dyn models::DynPlant,
+    spec: mpc_compare::data::DataSpec,
+    dir: &Path,
+    validation: bool,
+    force: bool,
+) -> Result<mpc_compare::data::DataSet> {
     let dist = mpc_compare::sim::open_loop::disturbance(plant, None)?;
     let bar = indicatif::ProgressBar::new(spec.samples as u64);
     bar.set_style(

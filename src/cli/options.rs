@@ -172,3 +172,54 @@ pub fn check_output_path(out: &Path, extensions: &[&str]) -> Result<()> {
     }
     Ok(())
 }
+
+/// Surrogate settings that replace the study's (`solve`, `identify`); each defaults to the
+/// study's value, so a command without them fits and caches the study's surrogate.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SurrogateArgs {
+    /// POD order of pod-tpwl-<S> models (1..=nx; default: the study's, 15 alkylation / 47 bsm1).
+    #[arg(long, help_heading = "Surrogate options")]
+    pub pod_order: Option<usize>,
+    /// State dimension of the subspace model (1..=nx; default: the study's, 2 / 48).
+    #[arg(long, help_heading = "Surrogate options")]
+    pub subspace_order: Option<usize>,
+    /// Hidden layer sizes of the NN predictor, comma-separated (default: the study's, 10,3 / 40,40).
+    #[arg(long, value_delimiter = ',', help_heading = "Surrogate options")]
+    pub nn_hidden: Option<Vec<usize>>,
+    /// Seed of the training data's excitation signal (>= 1, not 2: the validation signal's;
+    /// default: the study's, 1).
+    #[arg(long, default_value_t = mpc_compare::pipeline::STUDY_DATA_SEED, help_heading = "Surrogate options")]
+    pub data_seed: u64,
+}
+
+impl SurrogateArgs {
+    /// The study's surrogate settings for `plant` with these choices; errors name the flag.
+    pub fn settings(
+        &self,
+        plant: &dyn models::DynPlant,
+    ) -> Result<mpc_compare::surrogate::StudySettings> {
+        let o = mpc_compare::surrogate::SurrogateOptions {
+            pod_order: self.pod_order,
+            subspace_order: self.subspace_order,
+            nn_hidden: self.nn_hidden.clone(),
+        };
+        mpc_compare::surrogate::StudySettings::for_plant(plant)?
+            .with_options(plant, &o)
+            .map_err(|e| {
+                let flag = ["pod_order", "subspace_order", "nn_hidden"]
+                    .into_iter()
+                    .find(|k| e.to_string().starts_with(k))
+                    .map(|k| format!("--{}", k.replace('_', "-")))
+                    .unwrap_or_default();
+                anyhow::anyhow!("{flag}: {e}")
+            })
+    }
+
+    /// Whether a setting that applies to surrogates only was given.
+    pub fn given(&self) -> bool {
+        self.pod_order.is_some()
+            || self.subspace_order.is_some()
+            || self.nn_hidden.is_some()
+            || self.data_seed != mpc_compare::pipeline::STUDY_DATA_SEED
+    }
+}

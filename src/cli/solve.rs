@@ -9,8 +9,10 @@ use mpc_compare::nlp::controller::Objective;
 use mpc_compare::nlp::horizon::LtiForm;
 use mpc_compare::surrogate::ModelSpec;
 
-use super::options::{BackendArgs, CacheArgs, OutFileArgs, SolverArgs, TranscriptionArgs};
-use super::{prepare_out_dir, study_data};
+use super::options::{
+    BackendArgs, CacheArgs, OutFileArgs, SolverArgs, SurrogateArgs, TranscriptionArgs,
+};
+use super::{prepare_out_dir, training_data};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare solve --plant alkylation --controller empc --steps 5 --out run.json
@@ -67,6 +69,8 @@ pub struct Args {
     solver: SolverArgs,
     #[command(flatten)]
     transcription: TranscriptionArgs,
+    #[command(flatten)]
+    surrogate: Box<SurrogateArgs>,
     #[command(flatten)]
     cache: CacheArgs,
     #[command(flatten)]
@@ -131,6 +135,10 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--limits and --limit-penalty apply to --controller empc only");
     }
     let spec = ModelSpec::parse(&a.model)?;
+    if spec == ModelSpec::Original && a.surrogate.given() {
+        bail!("--pod-order, --subspace-order, --nn-hidden and --data-seed apply to surrogate models only, not 'original'");
+    }
+    let surrogate_settings = a.surrogate.settings(plant.as_ref())?;
     if !Objective::NAMES.contains(&a.controller.as_str()) {
         bail!(
             "unknown controller '{}'; valid controllers: {}",
@@ -164,13 +172,14 @@ pub fn run(a: Args) -> Result<()> {
     let train = if spec == ModelSpec::Original {
         None
     } else {
-        let train = study_data(plant.as_ref(), dir, false, a.cache.force)?;
+        let train = training_data(plant.as_ref(), dir, a.surrogate.data_seed, a.cache.force)?;
         if a.cache.force {
             // Refit now; the setup below then loads the fresh surrogate from the cache.
-            mpc_compare::pipeline::ensure_surrogate(
+            mpc_compare::pipeline::ensure_surrogate_with(
                 plant.as_ref(),
                 &train,
                 &a.model,
+                &surrogate_settings,
                 dir,
                 true,
                 |m| eprintln!("  {m}"),
@@ -190,7 +199,7 @@ pub fn run(a: Args) -> Result<()> {
         ss.status,
         ss.iterations
     );
-    let mut setup = mpc_compare::study::setup(
+    let mut setup = mpc_compare::study::setup_with(
         plant.as_ref(),
         dist.as_ref(),
         &a.model,
@@ -199,6 +208,7 @@ pub fn run(a: Args) -> Result<()> {
         &ss,
         train.as_ref(),
         dir,
+        &surrogate_settings,
     )?;
     if let Some(h) = a.horizon {
         setup.options.horizon = h;
@@ -269,10 +279,11 @@ pub fn run(a: Args) -> Result<()> {
     let order = match &train {
         None => Some(plant.nx()),
         Some(train) => {
-            let (s, _, _) = mpc_compare::pipeline::ensure_surrogate(
+            let (s, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
                 plant.as_ref(),
                 train,
                 &a.model,
+                &surrogate_settings,
                 dir,
                 false,
                 |_| {},
@@ -329,6 +340,7 @@ pub fn run(a: Args) -> Result<()> {
             "median_solve_seconds": median_solve,
             "assessment": assessment,
             "training_data": train.as_ref().map(|t| serde_json::json!({ "seed": t.spec.seed, "spec_hash": t.spec.hash(), "samples": t.len() })),
+            "surrogate_settings": train.as_ref().map(|_| &surrogate_settings),
             "input_names": plant.input_names(),
             "output_names": plant.output_names(),
             "result": res,

@@ -120,6 +120,64 @@ impl StudySettings {
     }
 }
 
+/// Choices that replace the study's surrogate settings ([`StudySettings`]); `None` keeps the
+/// study's value. Applied by [`StudySettings::with_options`], which checks each range.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SurrogateOptions {
+    /// POD order of POD-TPWL, 1..=nx (nx = the plant's state dimension: 25 alkylation).
+    pub pod_order: Option<usize>,
+    /// State dimension of the subspace-identified model, 1..=nx.
+    pub subspace_order: Option<usize>,
+    /// Hidden layer sizes of the NN predictor: 1..=4 layers of 1..=512 neurons.
+    pub nn_hidden: Option<Vec<usize>>,
+}
+
+/// Most hidden layers and neurons per layer an NN predictor may have.
+pub const NN_MAX_LAYERS: usize = 4;
+pub const NN_MAX_WIDTH: usize = 512;
+
+impl SurrogateOptions {
+    /// Whether every setting is the study's.
+    pub fn is_empty(&self) -> bool {
+        *self == SurrogateOptions::default()
+    }
+}
+
+impl StudySettings {
+    /// The study's settings with the choices of `o`, each range-checked for `plant`; errors are
+    /// one line naming the setting (`pod_order`, `subspace_order`, `nn_hidden`).
+    pub fn with_options(mut self, plant: &dyn DynPlant, o: &SurrogateOptions) -> Result<Self> {
+        let nx = plant.nx();
+        let name = plant.name();
+        if let Some(k) = o.pod_order {
+            if !(1..=nx).contains(&k) {
+                bail!("pod_order {k} is out of range for {name}: 1..={nx} (its state dimension)");
+            }
+            self.pod_order = k;
+        }
+        if let Some(n) = o.subspace_order {
+            if !(1..=nx).contains(&n) {
+                bail!(
+                    "subspace_order {n} is out of range for {name}: 1..={nx} (its state dimension)"
+                );
+            }
+            self.subspace_order = n;
+        }
+        if let Some(h) = &o.nn_hidden {
+            if h.is_empty()
+                || h.len() > NN_MAX_LAYERS
+                || h.iter().any(|&w| !(1..=NN_MAX_WIDTH).contains(&w))
+            {
+                bail!(
+                    "nn_hidden {h:?} is out of range: 1..={NN_MAX_LAYERS} hidden layers of 1..={NN_MAX_WIDTH} neurons"
+                );
+            }
+            self.nn_hidden = h.clone();
+        }
+        Ok(self)
+    }
+}
+
 /// A discrete LTI surrogate with its name and sampling time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SubspaceSurrogate {
@@ -208,7 +266,8 @@ impl Surrogate {
         }
     }
 
-    /// Fit the named model on the training data with the study's settings.
+    /// Fit the named model on the training data with the given surrogate settings (the
+    /// study's: [`StudySettings::for_plant`]).
     pub fn fit(
         plant: &dyn DynPlant,
         data: &DataSet,

@@ -20,6 +20,46 @@ pub struct UnitResult {
     pub mean_iterations: f64,
     pub failures: usize,
     pub accumulated_objective: f64,
+    /// BSM1 units: the IWA assessment of the closed loop (solve's `assessment`).
+    pub iwa: Option<Iwa>,
+}
+
+/// The IWA indices of a BSM1 closed loop.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Iwa {
+    /// Effluent quality index EQ (kg pollution units / d).
+    pub eq: f64,
+    /// Operational cost index OCI.
+    pub oci: f64,
+    /// Per effluent limit (name as in solve's JSON), the time above it in % of the window.
+    pub violations: Vec<(String, f64)>,
+}
+
+impl Iwa {
+    fn from_json(a: &serde_json::Value) -> Option<Iwa> {
+        Some(Iwa {
+            eq: a.get("performance")?.get("eq")?.as_f64()?,
+            oci: a.get("performance")?.get("oci")?.as_f64()?,
+            violations: a
+                .get("violations")?
+                .as_array()?
+                .iter()
+                .filter_map(|v| {
+                    let q = v.get("quantity")?;
+                    let name = q
+                        .as_str()
+                        .map(String::from)
+                        .unwrap_or_else(|| q.to_string());
+                    Some((name, v.get("time_percent")?.as_f64()?))
+                })
+                .collect(),
+        })
+    }
+
+    /// The largest time in violation over the limits (0 when none is violated).
+    pub fn worst_violation_percent(&self) -> f64 {
+        self.violations.iter().map(|v| v.1).fold(0.0, f64::max)
+    }
 }
 
 /// Read the result of a unit (`None` when it has none or it does not parse).
@@ -39,6 +79,7 @@ pub fn unit_result(dir: &Path, unit: &Unit) -> Option<UnitResult> {
         mean_iterations: r.get("mean_iterations")?.as_f64()?,
         failures: r.get("failures")?.as_u64()? as usize,
         accumulated_objective: r.get("accumulated_objective")?.as_f64()?,
+        iwa: v.get("assessment").and_then(Iwa::from_json),
     })
 }
 
@@ -74,6 +115,12 @@ fn family(model: &str) -> String {
     }
 }
 
+fn opt<T: ToString>(v: &Option<T>) -> String {
+    v.as_ref()
+        .map(|v| v.to_string())
+        .unwrap_or_else(|| "-".into())
+}
+
 /// (model family, mean solve time, loss) of one unit in a figure.
 type Point = (String, f64, f64);
 
@@ -99,9 +146,14 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
         .zip(&results)
         .map(|(u, r)| (u.hash.as_str(), r))
         .collect();
+    let bsm1 = manifest.units.iter().any(|u| u.settings.plant == "bsm1");
     let reference = |u: &Unit| -> Option<f64> {
         let mut s = u.settings.clone();
         s.model = "original".into();
+        s.data_seed = None;
+        s.pod_order = None;
+        s.subspace_order = None;
+        s.nn_hidden = None;
         by_hash
             .get(s.hash().as_str())
             .and_then(|r| r.as_ref())
@@ -132,13 +184,27 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
                 s.ipopt.join(" ")
             },
             s.backend.clone(),
-            s.data_seed.to_string(),
+            opt(&s.data_seed),
+            opt(&s.pod_order),
+            opt(&s.subspace_order),
+            s.nn_hidden
+                .as_ref()
+                .map(|h| {
+                    h.iter()
+                        .map(|v| v.to_string())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                })
+                .unwrap_or_else(|| "-".into()),
         ];
         match r {
             None => {
                 missing += 1;
                 row.push("missing".into());
-                row.extend(std::iter::repeat_n("-".to_string(), 6));
+                row.extend(std::iter::repeat_n(
+                    "-".to_string(),
+                    if bsm1 { 10 } else { 6 },
+                ));
             }
             Some(r) => {
                 let loss = reference(u).map(|j| loss_percent(r.accumulated_objective, j));
@@ -152,6 +218,29 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
                     loss.map(|l| format!("{l:.3}"))
                         .unwrap_or_else(|| "-".into()),
                 ]);
+                if bsm1 {
+                    match &r.iwa {
+                        Some(a) => row.extend([
+                            format!("{:.1}", a.eq),
+                            format!("{:.1}", a.oci),
+                            format!("{:.1}", a.worst_violation_percent()),
+                            {
+                                let v: Vec<String> = a
+                                    .violations
+                                    .iter()
+                                    .filter(|v| v.1 > 0.0)
+                                    .map(|(q, t)| format!("{q} {t:.1}"))
+                                    .collect();
+                                if v.is_empty() {
+                                    "none".into()
+                                } else {
+                                    v.join("; ")
+                                }
+                            },
+                        ]),
+                        None => row.extend(std::iter::repeat_n("-".to_string(), 4)),
+                    }
+                }
                 if let Some(l) = loss {
                     points
                         .entry((s.plant.clone(), s.controller.clone()))
@@ -162,6 +251,50 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
         }
         rows.push(row);
     }
+    let mut columns = vec![
+        "unit",
+        "plant",
+        "model",
+        "controller",
+        "horizon",
+        "steps",
+        "degree",
+        "max_iter",
+        "warm",
+        "ipopt",
+        "backend",
+        "data seed",
+        "POD order",
+        "subspace order",
+        "NN hidden",
+        "status",
+        "mean solve (s)",
+        "median solve (s)",
+        "mean iterations",
+        "failures",
+        "objective",
+        "loss vs original (%)",
+    ];
+    let mut notes = vec![
+        "objective: the accumulated stage cost of the closed loop on the plant (lower is better). \
+         loss vs original: (objective - objective of the unit with the original model and otherwise \
+         equal settings) / |that objective|, in percent; '-' when that unit is not in the sweep or has no result. \
+         data seed, POD order, subspace order, NN hidden: '-' where the model does not use the setting."
+            .to_string(),
+    ];
+    if bsm1 {
+        columns.extend([
+            "EQ (kg PU/d)",
+            "OCI",
+            "worst violation (% of time)",
+            "violated limits (% of time)",
+        ]);
+        notes.push(
+            "BSM1: the IWA indices of the closed loop over its window (solve's `assessment`): effluent quality EQ, \
+             operational cost OCI, and the time each effluent limit is exceeded."
+                .into(),
+        );
+    }
     let table = Table {
         title: format!(
             "Sweep {} ({} units, {} with results)",
@@ -169,34 +302,9 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
             manifest.units.len(),
             manifest.units.len() - missing
         ),
-        columns: Table::headers(&[
-            "unit",
-            "plant",
-            "model",
-            "controller",
-            "horizon",
-            "steps",
-            "degree",
-            "max_iter",
-            "warm",
-            "ipopt",
-            "backend",
-            "data seed",
-            "status",
-            "mean solve (s)",
-            "median solve (s)",
-            "mean iterations",
-            "failures",
-            "objective",
-            "loss vs original (%)",
-        ]),
+        columns: Table::headers(&columns),
         rows,
-        notes: vec![
-            "objective: the accumulated stage cost of the closed loop on the plant (lower is better). \
-             loss vs original: (objective - objective of the unit with the original model and otherwise \
-             equal settings) / |that objective|, in percent; '-' when that unit is not in the sweep or has no result."
-                .into(),
-        ],
+        notes,
     };
     table.write(out, "sweep")?;
     let mut figures = Vec::new();

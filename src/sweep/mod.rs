@@ -39,13 +39,21 @@
 //! | `warm` | `full`, `primal`, `off` | `full` |
 //! | `ipopt` | list of `KEY=VALUE` IPOPT/CasADi options (as an axis: a list of such lists) | `[]` |
 //! | `backend` | `casadi`, `ipopt-debian` | `casadi` |
-//! | `data_seed` | seed of the training data | 1 |
-//! | `pod_order`, `subspace_order`, `nn_hidden` | the surrogate settings | the study's |
+//! | `data_seed` | seed of the training data's excitation signal, >= 1 and not 2 (the validation signal's); surrogates only | 1 |
+//! | `pod_order` | POD order of `pod-tpwl` models, 1..=nx (alkylation 25, BSM1 145) | the study's (15 / 47) |
+//! | `subspace_order` | state dimension of the `subspace` model, 1..=nx | the study's (2 / 48) |
+//! | `nn_hidden` | hidden layer sizes of the NN models, e.g. `[10, 3]` (1..=4 layers of 1..=512) | the study's (`[10, 3]` / `[40, 40]`) |
 //!
-//! `data_seed`, `pod_order`, `subspace_order` and `nn_hidden` are fixed by the study's surrogate
-//! settings ([`crate::surrogate::StudySettings`]) and the study's training data: a sweep
-//! accepts only their study values (recorded in every unit) and rejects any other value
-//! with an error saying that the setting is not configurable yet.
+//! The surrogate settings apply to the models that use them only: a unit of another model
+//! records `null` for them (the original model also for `data_seed`), so, as with
+//! `tpwl_points`, an axis over them multiplies only the units of those models. They reach
+//! `solve` as `--data-seed`, `--pod-order`, `--subspace-order`, `--nn-hidden` and enter the
+//! surrogate cache key ([`crate::surrogate::SurrogateOptions`]); the study's values give the
+//! study's surrogates and cache files.
+//!
+//! An optional `[slurm]` table sets the resources of `sweep run --executor slurm`
+//! (`partition`, `time`, `cpus_per_task`, `mem`, `chunk` = units per array task; see
+//! [`slurm::SlurmOptions`]); the flags of `sweep run` override it.
 //!
 //! # Expansion and validation
 //!
@@ -54,8 +62,10 @@
 //! unit of another model drops it and equal units are merged. Units matching an `exclude`
 //! entry are dropped. Before anything runs, a spec is rejected (one line naming the axis) for:
 //! an unknown key, an empty axis, a value of the wrong type or out of range, an unknown plant,
-//! model or controller, a family without `tpwl_points` or `tpwl_points` without a family,
-//! and a spec that expands to zero units.
+//! model or controller, a family without `tpwl_points` or `tpwl_points` without a family, a
+//! surrogate setting that no model of the sweep uses (`pod_order` without a POD-TPWL model,
+//! ...), a surrogate setting out of its range for the plant, and a spec that expands to zero
+//! units.
 //!
 //! # The manifest
 //!
@@ -63,6 +73,8 @@
 //! settings (defaults resolved) and the content hash of those settings ([`UnitSettings::hash`]);
 //! a unit's result is `DIR/units/<hash>.json` (a `solve --out` file), its log
 //! `DIR/logs/<hash>.log`, and the data and surrogates of all units are cached in `DIR/cache`.
+//! `--executor slurm` adds `DIR/slurm/` (the job-array scripts, the task logs and
+//! `jobs.json`, the submissions); `sweep status` reads all of these.
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -70,7 +82,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::surrogate::{ModelSpec, StudySettings};
+use crate::surrogate::{ModelSpec, StudySettings, SurrogateOptions};
 
 pub mod collect;
 pub mod run;
@@ -134,10 +146,14 @@ pub struct UnitSettings {
     pub warm: String,
     pub ipopt: Vec<String>,
     pub backend: String,
-    pub data_seed: u64,
-    pub pod_order: usize,
-    pub subspace_order: usize,
-    pub nn_hidden: Vec<usize>,
+    /// Seed of the training data; `None` for the original model (it uses no data).
+    pub data_seed: Option<u64>,
+    /// POD order; `None` unless the model is a POD-TPWL one.
+    pub pod_order: Option<usize>,
+    /// Subspace model order; `None` unless the model is `subspace`.
+    pub subspace_order: Option<usize>,
+    /// NN hidden layer sizes; `None` unless the model is an NN.
+    pub nn_hidden: Option<Vec<usize>>,
 }
 
 impl UnitSettings {
@@ -169,6 +185,16 @@ impl UnitSettings {
         flags.extend(self.degree.map(|d| ("--degree", d.to_string())));
         flags.extend(self.max_iter.map(|m| ("--max-iter", m.to_string())));
         flags.extend(self.ipopt.iter().map(|kv| ("--ipopt", kv.clone())));
+        flags.extend(self.data_seed.map(|v| ("--data-seed", v.to_string())));
+        flags.extend(self.pod_order.map(|v| ("--pod-order", v.to_string())));
+        flags.extend(
+            self.subspace_order
+                .map(|v| ("--subspace-order", v.to_string())),
+        );
+        flags.extend(self.nn_hidden.as_ref().map(|h| {
+            let h: Vec<String> = h.iter().map(|v| v.to_string()).collect();
+            ("--nn-hidden", h.join(","))
+        }));
         flags.push(("--out-dir", cache.display().to_string()));
         flags.push(("--out", out.display().to_string()));
         let mut a = vec!["solve".to_string()];
@@ -319,6 +345,30 @@ impl SweepSpec {
         if has_points && !has_family {
             bail!("axis 'tpwl_points': no model of the sweep takes TPWL points (use the model families tpwl or pod-tpwl)");
         }
+        let given = |k: &str| self.axes.contains_key(k) || self.fixed.contains_key(k);
+        let any_model = |f: &dyn Fn(&str) -> bool| models.iter().any(|m| f(m));
+        for (key, applies, which) in [
+            (
+                "pod_order",
+                any_model(&|m| m == "pod-tpwl" || m.starts_with("pod-tpwl-")),
+                "POD-TPWL (pod-tpwl)",
+            ),
+            (
+                "subspace_order",
+                any_model(&|m| m == "subspace"),
+                "the subspace model",
+            ),
+            ("nn_hidden", any_model(&|m| m.starts_with("nn")), "an NN"),
+            (
+                "data_seed",
+                any_model(&|m| m != "original"),
+                "a surrogate (the original model uses no data)",
+            ),
+        ] {
+            if given(key) && !applies {
+                bail!("axis '{key}': no model of the sweep takes it (it applies to {which})");
+            }
+        }
         // Cartesian product.
         let mut combos: Vec<BTreeMap<&str, Value>> = vec![self
             .fixed
@@ -339,7 +389,7 @@ impl SweepSpec {
         let mut units = Vec::new();
         let mut seen = BTreeSet::new();
         for c in combos {
-            let s = resolve(&c)?;
+            let s = resolve(&c, &self.axes)?;
             let excluded = self
                 .exclude
                 .iter()
@@ -496,8 +546,9 @@ fn check_value(key: &str, v: &Value) -> Result<()> {
     Ok(())
 }
 
-/// The full settings of one combination of values (each already checked).
-fn resolve(c: &BTreeMap<&str, Value>) -> Result<UnitSettings> {
+/// The full settings of one combination of values (each already checked); `axes` names the
+/// keys that are axes (for the errors).
+fn resolve(c: &BTreeMap<&str, Value>, axes: &BTreeMap<String, Value>) -> Result<UnitSettings> {
     let get_str = |k: &str, default: &str| -> String {
         c.get(k)
             .and_then(|v| v.as_str())
@@ -505,35 +556,51 @@ fn resolve(c: &BTreeMap<&str, Value>) -> Result<UnitSettings> {
             .to_string()
     };
     let get_u = |k: &str| c.get(k).and_then(|v| v.as_u64());
+    let name = |k: &str| {
+        if axes.contains_key(k) {
+            format!("axis '{k}'")
+        } else {
+            format!("fixed setting '{k}'")
+        }
+    };
     let plant_name = get_str("plant", "");
     let plant = models::plant_by_name(&plant_name)?;
     let (_, study_horizon, study_steps) = crate::study::timing(plant.name())?;
-    let settings = StudySettings::for_plant(plant.as_ref())?;
+    let study = StudySettings::for_plant(plant.as_ref())?;
     let mut model = get_str("model", "original");
     if FAMILIES.contains(&model.as_str()) {
         let n = get_u("tpwl_points").expect("checked: families come with tpwl_points");
         model = format!("{model}-{n}");
     }
-    let fixed_by_study = |key: &str, given: Option<&Value>, study: Value| -> Result<()> {
-        match given {
-            Some(v) if *v != study => bail!(
-                "axis '{key}': {v} for {plant_name} is not supported yet (the surrogate settings fix it at {study}; only that value is accepted)"
-            ),
-            _ => Ok(()),
-        }
+    let spec = ModelSpec::parse(&model)?;
+    // Each surrogate setting for the models it applies to, the study's value by default,
+    // range-checked for the plant.
+    let options = SurrogateOptions {
+        pod_order: get_u("pod_order").map(|v| v as usize),
+        subspace_order: get_u("subspace_order").map(|v| v as usize),
+        nn_hidden: c
+            .get("nn_hidden")
+            .and_then(|v| serde_json::from_value::<Vec<usize>>(v.clone()).ok()),
     };
-    fixed_by_study("pod_order", c.get("pod_order"), settings.pod_order.into())?;
-    fixed_by_study(
-        "subspace_order",
-        c.get("subspace_order"),
-        settings.subspace_order.into(),
-    )?;
-    fixed_by_study(
-        "nn_hidden",
-        c.get("nn_hidden"),
-        serde_json::to_value(&settings.nn_hidden)?,
-    )?;
-    fixed_by_study("data_seed", c.get("data_seed"), 1.into())?;
+    let settings = study
+        .clone()
+        .with_options(plant.as_ref(), &options)
+        .map_err(|e| {
+            let key = ["pod_order", "subspace_order", "nn_hidden"]
+                .into_iter()
+                .find(|k| e.to_string().starts_with(k))
+                .unwrap_or("model");
+            anyhow::anyhow!("{}: {e}", name(key))
+        })?;
+    let data_seed = match get_u("data_seed") {
+        Some(seed) => {
+            crate::pipeline::training_spec(plant.as_ref(), seed)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", name("data_seed")))?;
+            seed
+        }
+        None => crate::pipeline::STUDY_DATA_SEED,
+    };
+    let surrogate = spec != ModelSpec::Original;
     Ok(UnitSettings {
         plant: plant.name().to_string(),
         model,
@@ -551,10 +618,10 @@ fn resolve(c: &BTreeMap<&str, Value>) -> Result<UnitSettings> {
             .transpose()?
             .unwrap_or_default(),
         backend: get_str("backend", "casadi"),
-        data_seed: 1,
-        pod_order: settings.pod_order,
-        subspace_order: settings.subspace_order,
-        nn_hidden: settings.nn_hidden.clone(),
+        data_seed: surrogate.then_some(data_seed),
+        pod_order: matches!(spec, ModelSpec::PodTpwl(_)).then_some(settings.pod_order),
+        subspace_order: (spec == ModelSpec::Subspace).then_some(settings.subspace_order),
+        nn_hidden: matches!(spec, ModelSpec::Nn(_)).then(|| settings.nn_hidden.clone()),
     })
 }
 
@@ -605,6 +672,55 @@ mod tests {
         );
     }
 
+    /// Surrogate axes multiply only their models: original + tpwl-2 x 2 seeds + pod-tpwl-2 x
+    /// 2 seeds x 3 orders + subspace x 2 seeds x 2 orders = 1 + 2 + 6 + 4 = 13, by hand.
+    #[test]
+    fn surrogate_axes_apply_to_their_models_only() {
+        let s = spec(
+            r#"
+            [axes]
+            plant = ["alkylation"]
+            model = ["original", "tpwl", "pod-tpwl", "subspace"]
+            tpwl_points = [2]
+            pod_order = [5, 15, 25]
+            subspace_order = [1, 2]
+            data_seed = [1, 3]
+            [fixed]
+            controller = "mpc"
+            "#,
+        );
+        let units = s.expand().unwrap();
+        assert_eq!(units.len(), 13);
+        let orig = units
+            .iter()
+            .find(|u| u.settings.model == "original")
+            .unwrap();
+        assert_eq!(orig.settings.data_seed, None);
+        assert_eq!(orig.settings.pod_order, None);
+        let pod: Vec<_> = units
+            .iter()
+            .filter(|u| u.settings.model == "pod-tpwl-2")
+            .collect();
+        assert_eq!(pod.len(), 6);
+        assert!(pod.iter().all(|u| u.settings.subspace_order.is_none()));
+        let args = pod[0]
+            .settings
+            .solve_args(Path::new("o.json"), Path::new("c"));
+        assert!(
+            args.windows(2).any(|w| w == ["--pod-order", "5"]),
+            "{args:?}"
+        );
+        assert!(
+            args.windows(2).any(|w| w == ["--data-seed", "1"]),
+            "{args:?}"
+        );
+        // The study's values are the defaults: a tpwl unit without data_seed equals seed 1.
+        let t = spec("[axes]\nplant = [\"alkylation\"]\nmodel = [\"pod-tpwl\"]\ntpwl_points = [2]\ncontroller = [\"mpc\"]\n");
+        let u = &t.expand().unwrap()[0];
+        assert_eq!(u.settings.data_seed, Some(1));
+        assert_eq!(u.settings.pod_order, Some(15));
+    }
+
     #[test]
     fn rejects_bad_axes_naming_them() {
         let err = |t: &str| format!("{:#}", spec(t).expand().unwrap_err());
@@ -614,7 +730,20 @@ mod tests {
         assert!(err(&format!("[axes]\n{base}degree = [7]"))
             .contains("axis 'degree': value 7 out of range"));
         assert!(err(&format!("[axes]\n{base}colour = [1]")).contains("unknown axis 'colour'"));
-        assert!(err(&format!("[axes]\n{base}pod_order = [5]")).contains("not supported yet"));
+        assert!(err(&format!("[axes]\n{base}pod_order = [5]")).contains("axis 'pod_order'"));
+        let pod = "model = [\"pod-tpwl\"]\ntpwl_points = [1]\n";
+        assert!(err(&format!("[axes]\n{base}{pod}pod_order = [26]"))
+            .contains("axis 'pod_order': pod_order 26 is out of range for alkylation: 1..=25"));
+        assert!(err(&format!("[axes]\n{base}{pod}data_seed = [2]"))
+            .contains("axis 'data_seed': data_seed 2 is not allowed"));
+        assert!(err(&format!(
+            "[axes]\n{base}model = [\"subspace\"]\n[fixed]\nsubspace_order = 0"
+        ))
+        .contains("fixed setting 'subspace_order'"));
+        assert!(err(&format!(
+            "[axes]\n{base}model = [\"nn\"]\nnn_hidden = [[10, 0]]"
+        ))
+        .contains("axis 'nn_hidden'"));
         assert!(err(&format!("[axes]\n{base}tpwl_points = [2]")).contains("axis 'tpwl_points'"));
         assert!(err(&format!(
             "[axes]\n{base}[[exclude]]\nplant = \"alkylation\""
