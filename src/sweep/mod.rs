@@ -721,6 +721,27 @@ mod tests {
         assert_eq!(u.settings.pod_order, Some(15));
     }
 
+    /// The open-question study and its two reduced grids: 266, 130 and 24 units (counted in the
+    /// files' comments), each reduced grid's units a subset of the larger grid's (equal
+    /// settings, equal hashes), so results of one run serve the others.
+    #[test]
+    fn open_question_grids_nest() {
+        let hashes = |f: &str| -> BTreeSet<String> {
+            SweepSpec::load(Path::new(f))
+                .unwrap()
+                .expand()
+                .unwrap()
+                .into_iter()
+                .map(|u| u.hash)
+                .collect()
+        };
+        let full = hashes("examples/sweep_alkylation_open_question.toml");
+        let mid = hashes("examples/sweep_alkylation_open_question_mid.toml");
+        let reduced = hashes("examples/sweep_alkylation_open_question_reduced.toml");
+        assert_eq!((full.len(), mid.len(), reduced.len()), (266, 130, 24));
+        assert!(reduced.is_subset(&mid) && mid.is_subset(&full));
+    }
+
     #[test]
     fn rejects_bad_axes_naming_them() {
         let err = |t: &str| format!("{:#}", spec(t).expand().unwrap_err());
