@@ -1,6 +1,7 @@
 //! `sweep collect`: one table of every unit of a manifest (settings, solve times, iterations,
 //! failures, accumulated objective, economic loss against the original model) and, per plant
-//! and controller, a scatter figure of mean solve time against that loss with the Pareto front.
+//! and controller, a scatter figure of mean solve time against that loss with the Pareto front
+//! (units with a loss above [`FIGURE_LOSS_CAP`] are counted in the title, not drawn).
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -120,6 +121,10 @@ fn opt<T: ToString>(v: &Option<T>) -> String {
         .map(|v| v.to_string())
         .unwrap_or_else(|| "-".into())
 }
+
+/// Loss (%) above which a unit is left out of the trade-off figure (it stays in the table, and
+/// the figure's title counts it): a few diverging loops would otherwise flatten the rest.
+pub const FIGURE_LOSS_CAP: f64 = 100.0;
 
 /// (model family, mean solve time, loss) of one unit in a figure.
 type Point = (String, f64, f64);
@@ -311,7 +316,8 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
     let mut notes = Vec::new();
     for ((plant, controller), pts) in &points {
         let mut by_family: BTreeMap<&str, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
-        for (f, t, l) in pts {
+        let off_chart = pts.iter().filter(|p| p.2 > FIGURE_LOSS_CAP).count();
+        for (f, t, l) in pts.iter().filter(|p| p.2 <= FIGURE_LOSS_CAP) {
             let e = by_family.entry(f.as_str()).or_default();
             e.0.push(*t);
             e.1.push(*l);
@@ -326,7 +332,10 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
             })
             .collect();
         let xy: Vec<(f64, f64)> = pts.iter().map(|(_, t, l)| (*t, *l)).collect();
-        let front = pareto_front(&xy);
+        let front: Vec<(f64, f64)> = pareto_front(&xy)
+            .into_iter()
+            .filter(|p| p.1 <= FIGURE_LOSS_CAP)
+            .collect();
         series.push(Series {
             label: "Pareto front".into(),
             x: front.iter().map(|p| p.0).collect(),
@@ -334,7 +343,14 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
             draw: Draw::Line,
         });
         let plot = Plot {
-            title: format!("Solve time vs economic loss, {plant}, {controller}"),
+            title: if off_chart == 0 {
+                format!("Solve time vs economic loss, {plant}, {controller}")
+            } else {
+                format!(
+                    "Solve time vs economic loss, {plant}, {controller} ({off_chart} {} with loss above {FIGURE_LOSS_CAP} % not drawn)",
+                    if off_chart == 1 { "unit" } else { "units" }
+                )
+            },
             x_label: "mean solve time per step [s]".into(),
             y_label: "loss vs original model [%]".into(),
             series,
