@@ -36,7 +36,8 @@ write_conf() {
   fi
   local node cpus mem host
   node=$(slurmd -C | head -n 1)
-  host=$(hostname -s)
+  # The node's name as slurmd itself reports it (it must match for slurmd to register).
+  host=$(echo "$node" | sed -n 's/^NodeName=\([^ ]*\).*/\1/p')
   cpus=$(echo "$node" | sed -n 's/.*CPUs=\([0-9]*\).*/\1/p')
   mem=$(echo "$node" | sed -n 's/.*RealMemory=\([0-9]*\).*/\1/p')
   $SUDO mkdir -p /etc/slurm "$STATE/ctld" "$STATE/d" "$RUN" "$LOGS"
@@ -109,7 +110,7 @@ start() {
       return 0
     fi
     # A node that was down when slurmctld came up returns to service on its next registration.
-    scontrol update nodename="$(hostname -s)" state=resume >/dev/null 2>&1 || true
+    scontrol update nodename="$(slurmd -C | sed -n 's/^NodeName=\([^ ]*\).*/\1/p')" state=resume >/dev/null 2>&1 || true
     sleep 1
   done
   echo "slurm-local: the node did not come up in 60 s; see $LOGS/slurmctld.log and $LOGS/slurmd.log" >&2
