@@ -242,6 +242,7 @@ pub fn setup<'a>(
     dir: &Path,
 ) -> Result<ClosedLoopSetup<'a>> {
     let x0 = closed_loop_start(plant);
+    let settings = crate::surrogate::StudySettings::for_plant(plant)?;
     setup_from(
         plant,
         dist,
@@ -253,6 +254,7 @@ pub fn setup<'a>(
         dir,
         x0,
         EstimatorKind::None,
+        &settings,
     )
 }
 
@@ -272,12 +274,14 @@ pub fn setup_with_estimator<'a>(
     estimator: EstimatorKind,
 ) -> Result<ClosedLoopSetup<'a>> {
     let x0 = closed_loop_start(plant);
+    let settings = crate::surrogate::StudySettings::for_plant(plant)?;
     setup_from(
-        plant, dist, model, controller, steps, ss, train, dir, x0, estimator,
+        plant, dist, model, controller, steps, ss, train, dir, x0, estimator, &settings,
     )
 }
 
-/// [`setup_with_estimator`] from the plant state `x0`.
+/// [`setup_with_estimator`] from the plant state `x0`, the surrogate fitted with `settings`
+/// (the study's: [`crate::surrogate::StudySettings::for_plant`]).
 #[allow(clippy::too_many_arguments)]
 pub fn setup_from<'a>(
     plant: &'a dyn DynPlant,
@@ -290,6 +294,7 @@ pub fn setup_from<'a>(
     dir: &Path,
     x0: Vec<f64>,
     estimator: EstimatorKind,
+    settings: &crate::surrogate::StudySettings,
 ) -> Result<ClosedLoopSetup<'a>> {
     let (ts, horizon, default_steps) = timing(plant.name())?;
     let objective = match controller {
@@ -330,7 +335,15 @@ pub fn setup_from<'a>(
             Some(d) => d,
             None => bail!("model '{model}' needs the training data"),
         };
-        let (s, _, _) = crate::pipeline::ensure_surrogate(plant, data, model, dir, false, |_| {})?;
+        let (s, _, _) = crate::pipeline::ensure_surrogate_with(
+            plant,
+            data,
+            model,
+            settings,
+            dir,
+            false,
+            |_| {},
+        )?;
         let y0 = plant.output_f64(&x0, &nominal.u, &nominal.d)?;
         let x_guess = s.state_guess(&ss.x);
         let init = if disturbed {

@@ -100,6 +100,7 @@ fn dry_empc(forecast: Forecast, steps: usize) -> ClosedLoopResult {
         &dir,
         study::dynamic_influent_start(&plant),
         EstimatorKind::None,
+        &mpc_compare::surrogate::StudySettings::for_plant(&plant).unwrap(),
     )
     .unwrap();
     s.forecast = Some(forecast);

@@ -248,6 +248,7 @@ pub(super) fn dry_weather(
                     cache,
                     x0.clone(),
                     EstimatorKind::None,
+                    &crate::surrogate::StudySettings::for_plant(plant)?,
                 )?;
                 if use_ == InfluentUse::Parameters {
                     setup.forecast = Some(Forecast::Perfect);
