@@ -329,6 +329,19 @@ Function nlpsol(const char *name, const char *solver, const M *x, const M *f, co
   return casadi::nlpsol(name, solver, nlp, opts ? opts->v : Dict());
 }
 
+template <class M>
+Function qpsol(const char *name, const char *solver, const M *x, const M *f, const M *g,
+               const M *p, const cffi_dict *opts) {
+  require(name != nullptr && solver != nullptr, "null name");
+  require(x != nullptr && f != nullptr, "qpsol needs x and f");
+  std::map<std::string, M> qp;
+  qp["x"] = *x;
+  qp["f"] = *f;
+  if (g != nullptr) qp["g"] = *g;
+  if (p != nullptr) qp["p"] = *p;
+  return casadi::qpsol(name, solver, qp, opts ? opts->v : Dict());
+}
+
 }  // namespace
 
 extern "C" {
@@ -482,6 +495,13 @@ int cffi_dict_set_string_vector(cffi_dict *d, const char *key, const char *const
     return guard([&] {                                                                            \
       *out = new cffi_function{nlpsol<M>(name, solver, x ? &x->v : nullptr, f ? &f->v : nullptr,  \
                                          g ? &g->v : nullptr, p ? &p->v : nullptr, opts)};        \
+    });                                                                                           \
+  }                                                                                               \
+  int P##_qpsol(const char *name, const char *solver, const T *x, const T *f, const T *g,         \
+                const T *p, const cffi_dict *opts, cffi_function **out) {                         \
+    return guard([&] {                                                                            \
+      *out = new cffi_function{qpsol<M>(name, solver, x ? &x->v : nullptr, f ? &f->v : nullptr,   \
+                                        g ? &g->v : nullptr, p ? &p->v : nullptr, opts)};         \
     });                                                                                           \
   }
 

@@ -118,7 +118,9 @@ int cffi_dict_set_string_vector(cffi_dict *d, const char *key, const char *const
   int P##_call(const cffi_function *f, const T *const *args, size_t n_args, T **outs,          \
                size_t n_outs);                                                                 \
   int P##_nlpsol(const char *name, const char *solver, const T *x, const T *f, const T *g,     \
-                 const T *p, const cffi_dict *opts, cffi_function **out);
+                 const T *p, const cffi_dict *opts, cffi_function **out);                     \
+  int P##_qpsol(const char *name, const char *solver, const T *x, const T *f, const T *g,      \
+                const T *p, const cffi_dict *opts, cffi_function **out);
 
 CFFI_DECLARE_EXPR(cffi_sx, cffi_sx)
 CFFI_DECLARE_EXPR(cffi_mx, cffi_mx)

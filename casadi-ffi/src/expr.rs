@@ -147,6 +147,19 @@ pub(crate) mod sealed {
             opts: *const crate::sys::cffi_dict,
             out: *mut *mut crate::sys::cffi_function,
         ) -> i32;
+        /// # Safety
+        /// All pointers must be valid for the shim's function of the same name.
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn ffi_qpsol(
+            name: *const std::os::raw::c_char,
+            solver: *const std::os::raw::c_char,
+            x: *const Self::Handle,
+            f: *const Self::Handle,
+            g: *const Self::Handle,
+            p: *const Self::Handle,
+            opts: *const crate::sys::cffi_dict,
+            out: *mut *mut crate::sys::cffi_function,
+        ) -> i32;
     }
 }
 
@@ -395,6 +408,19 @@ macro_rules! paste_fns {
             ) -> i32 {
                 // Safety: forwarded under the caller's guarantees.
                 unsafe { ffi!($p, nlpsol)(name, solver, x, f, g, p, opts, out) }
+            }
+            unsafe fn ffi_qpsol(
+                name: *const std::os::raw::c_char,
+                solver: *const std::os::raw::c_char,
+                x: *const sys::$H,
+                f: *const sys::$H,
+                g: *const sys::$H,
+                p: *const sys::$H,
+                opts: *const sys::cffi_dict,
+                out: *mut *mut sys::cffi_function,
+            ) -> i32 {
+                // Safety: forwarded under the caller's guarantees.
+                unsafe { ffi!($p, qpsol)(name, solver, x, f, g, p, opts, out) }
             }
         }
 
@@ -817,6 +843,9 @@ mod paste_ident_impl {
         (cffi_sx_, nlpsol) => {
             sys::cffi_sx_nlpsol
         };
+        (cffi_sx_, qpsol) => {
+            sys::cffi_sx_qpsol
+        };
         (cffi_mx_, sym) => {
             sys::cffi_mx_sym
         };
@@ -897,6 +926,9 @@ mod paste_ident_impl {
         };
         (cffi_mx_, nlpsol) => {
             sys::cffi_mx_nlpsol
+        };
+        (cffi_mx_, qpsol) => {
+            sys::cffi_mx_qpsol
         };
     }
     pub(crate) use paste_ident;

@@ -205,6 +205,40 @@ impl NlpSolver {
         nlp: &Nlp<'_, E>,
         options: &Options,
     ) -> Result<Self> {
+        Self::build(name, solver, nlp, options, false)
+    }
+
+    /// Build `qpsol(name, solver, qp, options)`: the same problem form, with `f` quadratic and
+    /// `g` affine in `x` (CasADi checks and refuses otherwise), solved by a QP solver plugin
+    /// (`qpoases`, `hpipm`, `osqp`, ...). CasADi itself does not check the form (it would
+    /// solve the expansion at x = 0), so a Hessian of `f` or a Jacobian of `g` that depends on
+    /// `x` is refused here. The solver Function has nlpsol's inputs and outputs, so
+    /// [`NlpSolver::solve`] applies unchanged; the QP solver's `success` flag becomes
+    /// [`SolveStatus::SolveSucceeded`], a failure keeps its own status text.
+    pub fn qp<E: Expr>(
+        name: &str,
+        solver: &str,
+        qp: &Nlp<'_, E>,
+        options: &Options,
+    ) -> Result<Self> {
+        if qp.f.hessian(qp.x)?.depends_on(qp.x)? {
+            return invalid("qpsol: the objective is not quadratic in x");
+        }
+        if let Some(g) = qp.g {
+            if g.jacobian(qp.x)?.depends_on(qp.x)? {
+                return invalid("qpsol: the constraints are not affine in x");
+            }
+        }
+        Self::build(name, solver, qp, options, true)
+    }
+
+    fn build<E: Expr>(
+        name: &str,
+        solver: &str,
+        nlp: &Nlp<'_, E>,
+        options: &Options,
+        conic: bool,
+    ) -> Result<Self> {
         let options = options.clone().set("error_on_fail", false);
         let cname = cstring(name)?;
         let csolver = cstring(solver)?;
@@ -214,7 +248,8 @@ impl NlpSolver {
         let p = nlp.p.map(|p| p.handle()).unwrap_or(std::ptr::null());
         // Safety: x and f are live handles, g/p live or null, strings and dict outlive the call.
         let s = unsafe {
-            E::ffi_nlpsol(
+            let build = if conic { E::ffi_qpsol } else { E::ffi_nlpsol };
+            build(
                 cname.as_ptr(),
                 csolver.as_ptr(),
                 nlp.x.handle(),
@@ -358,11 +393,22 @@ impl NlpSolver {
         let t_wall_call = started.elapsed().as_secs_f64();
         let out = |k: usize| res[self.idx_out[k]].clone();
         let stats = self.func.stats()?;
-        let status = stats
+        let mut status = stats
             .get("return_status")
-            .and_then(|v| v.as_str())
-            .map(|s| SolveStatus::from(s.to_string()))
+            .map(|v| {
+                v.as_str()
+                    .map(String::from)
+                    .unwrap_or_else(|| v.to_string())
+            })
+            .map(SolveStatus::from)
             .unwrap_or_else(|| SolveStatus::Other("no return_status in stats".into()));
+        // Other plugins (QP solvers, fatrop) speak their own status text; their `success`
+        // flag says whether it is a solution.
+        if matches!(status, SolveStatus::Other(_))
+            && stats.get("success").and_then(|v| v.as_bool()) == Some(true)
+        {
+            status = SolveStatus::SolveSucceeded;
+        }
         let num = |k: &str| stats.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
         let mut t_wall = BTreeMap::new();
         let mut n_call = BTreeMap::new();
@@ -393,7 +439,18 @@ impl NlpSolver {
                 .get("iter_count")
                 .and_then(|v| v.as_i64())
                 .unwrap_or(-1),
-            t_wall_total: num("t_wall_total"),
+            // QP solvers record no total: their own phases (pre-processing, solver,
+            // post-processing) summed, or the call's time when they record none (OSQP).
+            t_wall_total: if stats.get("t_wall_total").is_some() {
+                num("t_wall_total")
+            } else {
+                let phases: f64 = t_wall.values().sum();
+                if phases > 0.0 {
+                    phases
+                } else {
+                    t_wall_call
+                }
+            },
             t_wall_call,
             t_proc_total: num("t_proc_total"),
             t_wall,
