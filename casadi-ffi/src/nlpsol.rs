@@ -181,8 +181,9 @@ pub(crate) fn filled(v: &[f64], n: usize, default: f64, what: &str) -> Result<Ve
     }
 }
 
-/// A built solver (build once, solve many times with new data).
-#[derive(Debug)]
+/// A built solver (build once, solve many times with new data). A clone shares the CasADi
+/// Function and so its memory (e.g. a QP solver's working set for the next hot start).
+#[derive(Debug, Clone)]
 pub struct NlpSolver {
     func: Function,
     nx: usize,

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use mpc_compare::nlp::backend::Backend;
+use mpc_compare::nlp::backend::{Backend, Method};
 use mpc_compare::nlp::horizon::{NnForm, Transcription, WeightForm};
 
 /// Solver options: extra IPOPT/CasADi options and compiled NLP functions (`solve`, `bench`).
@@ -20,9 +20,46 @@ pub struct SolverArgs {
     /// load it. casadi backend only.
     #[arg(long)]
     pub jit: bool,
+    /// Per-step method: ipopt (interior point, the reference), fatrop (structure-exploiting
+    /// interior point on the stage-wise NLP), qp (the subspace models' NLP solved as a QP) or
+    /// rti (SQP real-time iterations: one convexified QP per step). `bench` takes a
+    /// comma-separated list and tabulates each side by side.
+    #[arg(long, value_delimiter = ',', default_value = "ipopt")]
+    pub solver: Vec<String>,
+    /// Option KEY=VALUE of a non-IPOPT method (repeatable), e.g. qpsol=hpipm (the QP solver of
+    /// qp and rti: qpoases or hpipm) or fatrop.tol=1e-6; passed to CasADi as given.
+    #[arg(long = "solver-option", value_name = "KEY=VALUE")]
+    pub solver_option: Vec<String>,
 }
 
 impl SolverArgs {
+    /// The `--solver` methods, each once, in the order given.
+    pub fn methods(&self) -> Result<Vec<Method>> {
+        let mut out = Vec::new();
+        for name in &self.solver {
+            let m = Method::parse(name.trim())?;
+            if !out.contains(&m) {
+                out.push(m);
+            }
+        }
+        if out.is_empty() {
+            bail!("--solver needs a method: {}", Method::NAMES.join(", "));
+        }
+        Ok(out)
+    }
+
+    /// `--solver-option KEY=VALUE` as CasADi options (an integer, else a float, else a string).
+    pub fn solver_options(&self) -> Result<casadi_ffi::Options> {
+        let mut o = casadi_ffi::Options::new();
+        for kv in &self.solver_option {
+            let (k, v) = kv
+                .split_once('=')
+                .with_context(|| format!("--solver-option {kv}: expected KEY=VALUE"))?;
+            o.insert(k, typed(v));
+        }
+        Ok(o)
+    }
+
     /// `--ipopt KEY=VALUE` arguments as typed CasADi options: an integer, else a float, else
     /// a string.
     pub fn ipopt_options(&self) -> Result<Vec<(String, casadi_ffi::OptValue)>> {
@@ -36,16 +73,20 @@ impl SolverArgs {
             } else {
                 format!("ipopt.{k}")
             };
-            let value: casadi_ffi::OptValue = if let Ok(i) = v.parse::<i64>() {
-                i.into()
-            } else if let Ok(f) = v.parse::<f64>() {
-                f.into()
-            } else {
-                v.into()
-            };
-            extra.push((key, value));
+            extra.push((key, typed(v)));
         }
         Ok(extra)
+    }
+}
+
+/// An option value from the command line: an integer, else a float, else a string.
+fn typed(v: &str) -> casadi_ffi::OptValue {
+    if let Ok(i) = v.parse::<i64>() {
+        i.into()
+    } else if let Ok(f) = v.parse::<f64>() {
+        f.into()
+    } else {
+        v.into()
     }
 }
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use mpc_compare::crosscheck::CLOSED_LOOP_SCHEMA;
 use mpc_compare::io::{write_json, Provenance};
-use mpc_compare::nlp::backend::Backend;
+use mpc_compare::nlp::backend::{Backend, Method};
 use mpc_compare::nlp::controller::Objective;
 use mpc_compare::nlp::horizon::LtiForm;
 use mpc_compare::surrogate::ModelSpec;
@@ -144,6 +144,18 @@ pub fn run(a: Args) -> Result<()> {
     if a.horizon == Some(0) {
         bail!("--horizon must be at least 1");
     }
+    let method = match a.solver.methods()?.as_slice() {
+        [m] => *m,
+        _ => bail!("solve takes one --solver (bench compares several)"),
+    };
+    method.check_model(&a.model)?;
+    let solver_options = a.solver.solver_options()?;
+    if method != Method::Ipopt && (a.max_iter.is_some() || !a.solver.ipopt.is_empty()) {
+        bail!(
+            "--max-iter and --ipopt apply to --solver ipopt; use --solver-option for {}",
+            method.name()
+        );
+    }
     let backend = a.backend.parse()?;
     if a.solver.jit && backend != Backend::Casadi {
         bail!("--jit applies to the casadi backend only");
@@ -226,6 +238,8 @@ pub fn run(a: Args) -> Result<()> {
         setup.export = Some((export.clone(), a.export_step));
     }
     setup.options.backend = backend;
+    setup.options.solver = method;
+    setup.options.solver_options = solver_options;
     setup.options.lti_form = lti_form;
     setup.options.weights = forms.weights;
     setup.options.nn = forms.nn;
@@ -256,8 +270,10 @@ pub fn run(a: Args) -> Result<()> {
         bar.set_position(k as u64);
         if o.fallback {
             bar.println(format!(
-                "step {k}: IPOPT {} after {} iterations; fallback input applied",
-                o.status, o.iterations
+                "step {k}: {} {} after {} iterations; fallback input applied",
+                method.name(),
+                o.status,
+                o.iterations
             ));
         }
     })?;
@@ -322,6 +338,7 @@ pub fn run(a: Args) -> Result<()> {
             "plant": plant.name(),
             "model": a.model,
             "controller": a.controller,
+            "solver": method.name(),
             "horizon": horizon,
             "steady_state": ss,
             "controller_options": controller_options,

@@ -45,6 +45,61 @@ impl Backend {
     }
 }
 
+/// The per-step method of a controller (`--solver`): IPOPT (the default and the reference of
+/// the paper's tables), fatrop (CasADi's structure-exploiting interior-point nlpsol on the
+/// stage-wise reordering of the same NLP, [`super::stagewise`]), `qp` (the same NLP solved as
+/// a QP when it is one: the subspace LTI models with a quadratic or linear objective) and
+/// `rti` (SQP real-time iterations, [`super::rti`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    #[default]
+    Ipopt,
+    Fatrop,
+    Qp,
+    Rti,
+}
+
+impl Method {
+    pub const NAMES: [&'static str; 4] = ["ipopt", "fatrop", "qp", "rti"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "ipopt" => Ok(Method::Ipopt),
+            "fatrop" => Ok(Method::Fatrop),
+            "qp" => Ok(Method::Qp),
+            "rti" => Ok(Method::Rti),
+            other => bail!(
+                "unknown solver '{other}'; valid solvers: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+
+    /// Whether this method applies to a model, by the model's name (`original`, `tpwl-3`,
+    /// `subspace`, `nn`, ...): `qp` to the subspace (LTI) model only, `rti` to every model but
+    /// the subspace model (whose NLP is already a QP), IPOPT and fatrop to all. The error names
+    /// what works.
+    pub fn check_model(self, model: &str) -> Result<()> {
+        let lti = model == "subspace";
+        match self {
+            Method::Qp if !lti => bail!(
+                "--solver qp applies to the subspace (LTI) model only, not '{model}'; \
+                 use ipopt, fatrop or rti"
+            ),
+            Method::Rti if lti => bail!(
+                "--solver rti applies to the collocation and NN models; the subspace model's \
+                 NLP is a QP: use qp (or ipopt, fatrop)"
+            ),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// A built solver of either backend.
 pub enum Solver {
     Casadi(NlpSolver),

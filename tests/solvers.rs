@@ -1,0 +1,131 @@
+//! The per-step methods of `--solver` against IPOPT on short alkylation closed loops (3 steps,
+//! horizon 5, the surrogates fitted on the study's training data): `qp` on the subspace model
+//! reaches IPOPT's closed loop to 1e-6 relative (both solve the same convex problem to
+//! tolerance), and a method that does not apply is refused with a one-line error naming what
+//! works.
+use models::simulate::ConstantDisturbance;
+use models::Alkylation;
+use mpc_compare::nlp::backend::Method;
+use mpc_compare::sim::closed_loop::{self, ClosedLoopResult, ClosedLoopSetup};
+use mpc_compare::study;
+
+fn training_data(dir: &std::path::Path) -> mpc_compare::data::DataSet {
+    let spec = mpc_compare::data::DataSpec::study(&Alkylation, false).unwrap();
+    let (train, _) = mpc_compare::pipeline::ensure_data(
+        &Alkylation,
+        &ConstantDisturbance(vec![]),
+        &spec,
+        dir,
+        false,
+        |_, _| {},
+    )
+    .unwrap();
+    train
+}
+
+/// The study's loop of `model` under `ctrl`, shortened to `steps` steps and horizon 5, solved by
+/// `method`.
+fn short_loop<'a>(
+    dist: &'a ConstantDisturbance,
+    model: &str,
+    ctrl: &str,
+    steps: usize,
+    train: &mpc_compare::data::DataSet,
+    cache: &std::path::Path,
+    method: Method,
+) -> ClosedLoopSetup<'a> {
+    let ss = study::steady_state("alkylation").unwrap();
+    let mut s = study::setup(
+        &Alkylation,
+        dist,
+        model,
+        ctrl,
+        Some(steps),
+        &ss,
+        Some(train),
+        cache,
+    )
+    .unwrap();
+    s.options.horizon = 5;
+    s.options.solver = method;
+    s
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs().max(1.0)
+}
+
+/// Accumulated objectives and applied inputs of two loops within `tol` relative.
+fn assert_close(a: &ClosedLoopResult, b: &ClosedLoopResult, tol: f64, what: &str) {
+    assert_eq!(a.failures + b.failures, 0, "{what}: failures");
+    let r = rel(a.accumulated_objective, b.accumulated_objective);
+    assert!(
+        r < tol,
+        "{what}: accumulated {} vs IPOPT {} ({r:.2e} relative)",
+        a.accumulated_objective,
+        b.accumulated_objective
+    );
+    for (x, y) in a.steps.iter().zip(&b.steps) {
+        for (p, q) in x.u.iter().zip(&y.u) {
+            assert!(
+                rel(*p, *q) < tol.sqrt(),
+                "{what}: inputs {:?} vs IPOPT {:?}",
+                x.u,
+                y.u
+            );
+        }
+    }
+}
+
+/// qp (PIQP, and qpOASES) on the subspace model's tracking MPC: the same closed loop as IPOPT
+/// to 1e-6 relative in the accumulated objective (IPOPT at tol 1e-8; the QP solvers at 1e-9).
+#[test]
+fn qp_matches_ipopt_on_subspace_tracking() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let run = |m: Method, extra: Option<&str>| {
+        let mut s = short_loop(&dist, "subspace", "mpc", 3, &train, cache.path(), m);
+        if let Some(q) = extra {
+            s.options.solver_options.insert("qpsol", q);
+        }
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let ipopt = run(Method::Ipopt, None);
+    let qp = run(Method::Qp, None);
+    assert_close(&qp, &ipopt, 1e-6, "qp (piqp)");
+    let qpoases = run(Method::Qp, Some("qpoases"));
+    assert_close(&qpoases, &ipopt, 1e-6, "qp (qpoases)");
+}
+
+/// qp where it does not apply: a TPWL model (by name, before any work) and the alkylation
+/// economic MPC on the subspace model (l_e is not quadratic in the outputs): one-line errors
+/// naming what works.
+#[test]
+fn qp_refused_where_it_does_not_apply() {
+    let e = Method::Qp.check_model("tpwl-3").unwrap_err().to_string();
+    assert!(e.contains("subspace") && e.contains("ipopt"), "{e}");
+    assert!(!e.contains('\n'));
+    let e = Method::Rti.check_model("subspace").unwrap_err().to_string();
+    assert!(e.contains("use qp"), "{e}");
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let s = short_loop(
+        &dist,
+        "subspace",
+        "empc",
+        2,
+        &train,
+        cache.path(),
+        Method::Qp,
+    );
+    let e = format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err());
+    assert!(
+        e.contains("not quadratic") && e.contains("use ipopt"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'), "{e}");
+    let e = Method::parse("sqp").unwrap_err().to_string();
+    assert!(e.contains("ipopt, fatrop, qp, rti"), "{e}");
+}
