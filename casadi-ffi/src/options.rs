@@ -16,6 +16,7 @@ pub enum OptValue {
     Float(f64),
     Str(String),
     FloatVec(Vec<f64>),
+    BoolVec(Vec<bool>),
     StrVec(Vec<String>),
     Dict(Options),
 }
@@ -58,6 +59,11 @@ impl From<String> for OptValue {
 impl From<Vec<f64>> for OptValue {
     fn from(v: Vec<f64>) -> Self {
         OptValue::FloatVec(v)
+    }
+}
+impl From<Vec<bool>> for OptValue {
+    fn from(v: Vec<bool>) -> Self {
+        OptValue::BoolVec(v)
     }
 }
 impl From<Vec<String>> for OptValue {
@@ -120,6 +126,10 @@ impl Options {
                     }
                     OptValue::FloatVec(xs) => {
                         sys::cffi_dict_set_double_vector(dp, key.as_ptr(), xs.as_ptr(), xs.len())
+                    }
+                    OptValue::BoolVec(bs) => {
+                        let ints: Vec<i32> = bs.iter().map(|&b| b as i32).collect();
+                        sys::cffi_dict_set_bool_vector(dp, key.as_ptr(), ints.as_ptr(), ints.len())
                     }
                     OptValue::StrVec(items) => {
                         let owned: Vec<_> =

@@ -104,6 +104,9 @@ impl Method {
 pub enum Solver {
     Casadi(NlpSolver),
     Debian(DebianSolver),
+    /// A CasADi solver of the stage-wise form of the NLP ([`super::stagewise`]), called with and
+    /// returning the flat layout.
+    Staged(NlpSolver, super::stagewise::StageMap),
 }
 
 impl Solver {
@@ -176,14 +179,14 @@ impl Solver {
 
     pub fn backend(&self) -> Backend {
         match self {
-            Solver::Casadi(_) => Backend::Casadi,
+            Solver::Casadi(_) | Solver::Staged(..) => Backend::Casadi,
             Solver::Debian(_) => Backend::IpoptDebian,
         }
     }
 
     pub fn options(&self) -> &Options {
         match self {
-            Solver::Casadi(s) => s.options(),
+            Solver::Casadi(s) | Solver::Staged(s, _) => s.options(),
             Solver::Debian(s) => s.options(),
         }
     }
@@ -192,6 +195,7 @@ impl Solver {
         match self {
             Solver::Casadi(s) => Ok(s.solve(input)?),
             Solver::Debian(s) => Ok(s.solve(input)?),
+            Solver::Staged(s, map) => Ok(map.to_flat(s.solve(&map.to_staged(input))?)),
         }
     }
 }

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
+use super::stagewise::{self, Layout, StagedNlp};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -304,9 +305,37 @@ impl Controller {
             }
             _ => None,
         };
+        let layout = match opts.solver {
+            Method::Fatrop | Method::Rti => Some(Layout::of(&horizon).map_err(|e| {
+                anyhow!(
+                    "--solver {} needs a stage structure, but {e}; use ipopt{}",
+                    opts.solver.name(),
+                    if opts.solver == Method::Fatrop {
+                        " or rti"
+                    } else {
+                        ""
+                    }
+                )
+            })?),
+            _ => None,
+        };
         let (mut cold, mut warm, nlp_fun) = match &horizon.expr {
-            HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts, limits.as_ref())?,
-            HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts, limits.as_ref())?,
+            HorizonExpr::Sx(sym) => solvers(
+                sym,
+                layout.as_ref(),
+                objective,
+                cost_plant,
+                opts,
+                limits.as_ref(),
+            )?,
+            HorizonExpr::Mx(sym) => solvers(
+                sym,
+                layout.as_ref(),
+                objective,
+                cost_plant,
+                opts,
+                limits.as_ref(),
+            )?,
         };
         let library = match (&opts.compile, &cold) {
             (Some(settings), Solver::Casadi(interpreted)) => {
@@ -559,8 +588,10 @@ impl Controller {
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         match &self.cold {
             Solver::Casadi(s) => Ok(s.save(path)?),
-            Solver::Debian(_) => {
-                bail!("only CasADi nlpsol solvers can be saved; export the NLP instance instead")
+            Solver::Debian(_) | Solver::Staged(..) => {
+                bail!(
+                    "only flat CasADi nlpsol solvers can be saved; export the NLP instance instead"
+                )
             }
         }
     }
@@ -629,6 +660,8 @@ pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 /// The plugin and CasADi options of a non-IPOPT method: its defaults with `extra` merged over
 /// them (`qpsol` picks the QP solver and is not passed on).
 ///
+/// - `fatrop`: structure detection `auto` on the stage-wise NLP with its equality flags,
+///   expanded to SX, tolerance 1e-8 (IPOPT's), 500 iterations, quiet.
 /// - `qp` and `rti`: PIQP by default (sparse proximal interior point) at eps_abs 1e-9, eps_rel
 ///   1e-10; qpOASES (dense active set; CasADi's interface hot-starts every solve after the
 ///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout)
@@ -660,7 +693,19 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
                     .set("iter_max", 200),
             ),
         },
-        Method::Ipopt | Method::Fatrop => Options::new(),
+        Method::Fatrop => Options::new()
+            .set("structure_detection", "auto")
+            .set("expand", true)
+            .set("print_time", false)
+            .set("record_time", true)
+            .set(
+                "fatrop",
+                Options::new()
+                    .set("print_level", 0)
+                    .set("tol", 1e-8)
+                    .set("max_iter", 500),
+            ),
+        Method::Ipopt => Options::new(),
     };
     Ok((plugin, base.merged(&extra)))
 }
@@ -682,16 +727,16 @@ fn retry_options(opts: &ControllerOptions) -> Options {
 /// The cold and warm IPOPT solvers of a horizon: objective, slacks s >= 0 with y + s >= 0,
 /// and with `limits` (the one-stage limit function, the limits b, the penalty weight) the
 /// limit slacks t >= 0 with q(y_j) - t_j <= b.
-fn solvers<E: Expr>(
-    h: &Symbolic<E>,
+/// The objective's stage costs on the horizon's inputs u_0..u_{N-1} and outputs y_0..y_N
+/// (without the slacks' penalties).
+fn stage_costs<E: Expr>(
+    u: &[E],
+    y: &[E],
     objective: &Objective,
     cost_plant: &dyn DynPlant,
-    opts: &ControllerOptions,
-    limits: Option<&(Function, Vec<f64>, f64)>,
-) -> Result<(Solver, Solver, Function)> {
-    let n = h.u.len();
-    let ny = h.y[0].rows();
-    let s = E::sym("s", ny * (n + 1), 1)?;
+) -> Result<E> {
+    let n = u.len();
+    let ny = y[0].rows();
     let mut cost = E::constant(0.0);
     match objective {
         Objective::Tracking {
@@ -708,7 +753,7 @@ fn solvers<E: Expr>(
                 bail!("tracking weights do not match the tracked outputs");
             }
             for j in 0..=n {
-                let yj = h.y[j].elements()?;
+                let yj = y[j].elements()?;
                 for (k, &i) in outputs.iter().enumerate() {
                     if i >= ny {
                         bail!("tracked output {i} does not exist (the model has {ny} outputs)");
@@ -717,7 +762,7 @@ fn solvers<E: Expr>(
                     cost = cost + ((yj[i].clone() - y_s[k]) / y_norm[k]).sq() * wgt;
                 }
                 if j < n {
-                    let uj = h.u[j].elements()?;
+                    let uj = u[j].elements()?;
                     for m in 0..uj.len() {
                         cost = cost + ((uj[m].clone() - u_s[m]) / u_norm[m]).sq() * r[m];
                     }
@@ -726,17 +771,32 @@ fn solvers<E: Expr>(
         }
         Objective::Economic => {
             // l_e as one SX Function, called on every step (inlined in SX, a call node in MX).
-            let (ys, us) = (Sx::sym("y", ny, 1)?, Sx::sym("u", h.u[0].rows(), 1)?);
+            let (ys, us) = (Sx::sym("y", ny, 1)?, Sx::sym("u", u[0].rows(), 1)?);
             let l = Function::new(
                 "stage_cost",
                 &[("y", &ys), ("u", &us)],
                 &[("l", &cost_plant.stage_cost_sx(&ys, &us)?)],
             )?;
             for j in 0..n {
-                cost = cost + l.call(&[&h.y[j], &h.u[j]])?.remove(0);
+                cost = cost + l.call(&[&y[j], &u[j]])?.remove(0);
             }
         }
     }
+    Ok(cost)
+}
+
+fn solvers<E: Expr>(
+    h: &Symbolic<E>,
+    layout: Option<&Layout>,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
+) -> Result<(Solver, Solver, Function)> {
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let s = E::sym("s", ny * (n + 1), 1)?;
+    let mut cost = stage_costs(&h.u, &h.y, objective, cost_plant)?;
     cost = cost + s.sum() * opts.penalty;
     let y_all = E::vertcat(&h.y)?;
     let mut xs = vec![h.w.clone(), s.clone()];
@@ -780,11 +840,82 @@ fn solvers<E: Expr>(
             })?;
             (Solver::Casadi(qp.clone()), Solver::Casadi(qp))
         }
-        Method::Fatrop | Method::Rti => bail!(
+        Method::Fatrop => {
+            let Some(layout) = layout else {
+                bail!("--solver fatrop needs a stage structure; use ipopt")
+            };
+            let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+            let (_, o) = method_options(Method::Fatrop, &opts.solver_options)?;
+            let o = o.set("equality", st.equality.clone());
+            let nlp = Nlp {
+                x: &st.x,
+                f: &st.f,
+                g: Some(&st.g),
+                p: Some(&h.p),
+            };
+            let fatrop = NlpSolver::new("mpc_fatrop", "fatrop", &nlp, &o).map_err(|e| {
+                // CasADi's message on one line, from its last "failed:" on (the reason).
+                let e = e.to_string().replace('\n', " ");
+                let reason = e.rsplit_once("failed:").map_or(e.as_str(), |(_, r)| r).trim();
+                anyhow!("--solver fatrop: structure detection failed on this transcription ({reason}); use ipopt")
+            })?;
+            (
+                Solver::Staged(fatrop.clone(), st.map.clone()),
+                Solver::Staged(fatrop, st.map),
+            )
+        }
+        Method::Rti => bail!(
             "--solver {} is not available for this NLP; use ipopt",
             opts.solver.name()
         ),
     };
     let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
     Ok((cold, warm, fun))
+}
+
+/// The NLP of [`solvers`] in the stage-wise layout ([`super::stagewise`]): the same objective
+/// and constraints on stage-wise symbols, the slacks split by stage.
+fn staged_nlp<E: Expr>(
+    h: &Symbolic<E>,
+    layout: &Layout,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
+) -> Result<StagedNlp<E>> {
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let st = stagewise::transform(h, layout)?;
+    let s: Vec<E> = (0..=n)
+        .map(|j| E::sym(&format!("s{j}"), ny, 1))
+        .collect::<casadi_ffi::Result<_>>()?;
+    let mut cost = stage_costs(&st.u, &st.y, objective, cost_plant)?;
+    for sj in &s {
+        cost = cost + sj.sum() * opts.penalty;
+    }
+    let lim = match limits {
+        Some((f, b, weight)) => {
+            let t: Vec<E> = (0..=n)
+                .map(|j| E::sym(&format!("t{j}"), b.len(), 1))
+                .collect::<casadi_ffi::Result<_>>()?;
+            let mut q = Vec::with_capacity(n + 1);
+            for yj in &st.y {
+                q.push(f.call(&[yj])?.remove(0));
+            }
+            for tj in &t {
+                cost = cost + tj.sum() * *weight;
+            }
+            Some((t, q, b.len()))
+        }
+        None => None,
+    };
+    stagewise::assemble(
+        &st,
+        layout,
+        ny,
+        &s,
+        lim.as_ref()
+            .map(|(t, q, nb)| (t.as_slice(), q.as_slice(), *nb)),
+        cost,
+    )
 }

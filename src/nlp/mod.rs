@@ -8,6 +8,7 @@ pub mod collocation;
 pub mod compiled;
 pub mod controller;
 pub mod horizon;
+pub mod stagewise;
 pub mod steady_state;
 
 /// Variable scale of a state: |x_nominal| floored at 1e-3 of the largest magnitude of its kind
