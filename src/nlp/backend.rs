@@ -107,6 +107,9 @@ pub enum Solver {
     /// A CasADi solver of the stage-wise form of the NLP ([`super::stagewise`]), called with and
     /// returning the flat layout.
     Staged(NlpSolver, super::stagewise::StageMap),
+    /// SQP real-time iterations ([`super::rti`]); cold and warm share it (it keeps the
+    /// previous step's parameters for the next preparation).
+    Rti(Rc<super::rti::Rti>),
 }
 
 impl Solver {
@@ -179,7 +182,7 @@ impl Solver {
 
     pub fn backend(&self) -> Backend {
         match self {
-            Solver::Casadi(_) | Solver::Staged(..) => Backend::Casadi,
+            Solver::Casadi(_) | Solver::Staged(..) | Solver::Rti(_) => Backend::Casadi,
             Solver::Debian(_) => Backend::IpoptDebian,
         }
     }
@@ -187,6 +190,7 @@ impl Solver {
     pub fn options(&self) -> &Options {
         match self {
             Solver::Casadi(s) | Solver::Staged(s, _) => s.options(),
+            Solver::Rti(s) => s.options(),
             Solver::Debian(s) => s.options(),
         }
     }
@@ -196,6 +200,7 @@ impl Solver {
             Solver::Casadi(s) => Ok(s.solve(input)?),
             Solver::Debian(s) => Ok(s.solve(input)?),
             Solver::Staged(s, map) => Ok(map.to_flat(s.solve(&map.to_staged(input))?)),
+            Solver::Rti(s) => s.solve(input),
         }
     }
 }

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
+use super::rti::{Convexify, Rti, RtiSettings};
 use super::stagewise::{self, Layout, StagedNlp};
 
 /// Which controller.
@@ -191,6 +192,12 @@ pub struct StepOutcome {
     /// `iterations` and the times then cover both attempts).
     #[serde(default)]
     pub retried_after: Option<SolveStatus>,
+    /// RTI only: the step's preparation (linearisation at the shifted point, convexification)
+    /// and feedback (residuals at the measurement, QP) wall times; `solve_seconds` is their sum.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preparation_seconds: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback_seconds: Option<f64>,
 }
 
 impl StepOutcome {
@@ -210,6 +217,8 @@ impl StepOutcome {
             function_seconds: sol.t_wall_functions(),
             fallback,
             retried_after,
+            preparation_seconds: sol.t_wall.get("rti_preparation").copied(),
+            feedback_seconds: sol.t_wall.get("rti_feedback").copied(),
         }
     }
 }
@@ -306,17 +315,12 @@ impl Controller {
             _ => None,
         };
         let layout = match opts.solver {
-            Method::Fatrop | Method::Rti => Some(Layout::of(&horizon).map_err(|e| {
-                anyhow!(
-                    "--solver {} needs a stage structure, but {e}; use ipopt{}",
-                    opts.solver.name(),
-                    if opts.solver == Method::Fatrop {
-                        " or rti"
-                    } else {
-                        ""
-                    }
-                )
+            Method::Fatrop => Some(Layout::of(&horizon).map_err(|e| {
+                anyhow!("--solver fatrop needs a stage structure, but {e}; use ipopt or rti")
             })?),
+            // RTI uses the stage-wise layout where there is one (Hessian blocks = stages),
+            // the flat NLP otherwise (the NN).
+            Method::Rti => Layout::of(&horizon).ok(),
             _ => None,
         };
         let (mut cold, mut warm, nlp_fun) = match &horizon.expr {
@@ -588,7 +592,7 @@ impl Controller {
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         match &self.cold {
             Solver::Casadi(s) => Ok(s.save(path)?),
-            Solver::Debian(_) | Solver::Staged(..) => {
+            Solver::Debian(_) | Solver::Staged(..) | Solver::Rti(_) => {
                 bail!(
                     "only flat CasADi nlpsol solvers can be saved; export the NLP instance instead"
                 )
@@ -665,7 +669,7 @@ pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 /// - `qp` and `rti`: PIQP by default (sparse proximal interior point) at eps_abs 1e-9, eps_rel
 ///   1e-10; qpOASES (dense active set; CasADi's interface hot-starts every solve after the
 ///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout)
-///   with its tolerances at 1e-10.
+///   with its residual tolerances (res_g/b/d/m_max) at 1e-10.
 pub fn method_options(method: Method, extra: &Options) -> Result<(String, Options)> {
     let mut extra = extra.clone();
     let plugin = match extra.0.remove("qpsol") {
@@ -686,10 +690,10 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
             _ => Options::new().set(
                 "hpipm",
                 Options::new()
-                    .set("tol_stat", 1e-10)
-                    .set("tol_eq", 1e-10)
-                    .set("tol_ineq", 1e-10)
-                    .set("tol_comp", 1e-10)
+                    .set("res_g_max", 1e-10)
+                    .set("res_b_max", 1e-10)
+                    .set("res_d_max", 1e-10)
+                    .set("res_m_max", 1e-10)
                     .set("iter_max", 200),
             ),
         },
@@ -708,6 +712,39 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
         Method::Ipopt => Options::new(),
     };
     Ok((plugin, base.merged(&extra)))
+}
+
+/// RTI's settings from its options: `convexify` (project or mirror, default project),
+/// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50); the rest are the
+/// QP solver's options.
+fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
+    let mut take_f = |k: &str, d: f64| -> Result<f64> {
+        match o.0.remove(k) {
+            None => Ok(d),
+            Some(OptValue::Float(v)) => Ok(v),
+            Some(OptValue::Int(v)) => Ok(v as f64),
+            Some(v) => bail!("rti option {k}: a number expected, got {v:?}"),
+        }
+    };
+    let min_eig = take_f("min_eig", 1e-6)?;
+    let tol = take_f("tol", 1e-8)?;
+    let max_iter = take_f("max_iter", 50.0)?;
+    if !(min_eig > 0.0 && tol > 0.0 && max_iter >= 1.0) {
+        bail!("rti options: min_eig and tol must be positive, max_iter at least 1");
+    }
+    let convexify = match o.0.remove("convexify") {
+        None => Convexify::Project,
+        Some(OptValue::Str(s)) => Convexify::parse(&s)?,
+        Some(v) => bail!("rti option convexify: project or mirror, got {v:?}"),
+    };
+    Ok(RtiSettings {
+        convexify,
+        min_eig,
+        tol,
+        max_iter: max_iter as usize,
+        qpsol,
+        qp_options: o,
+    })
 }
 
 /// The retry's options: the warm options with the monotone barrier strategy and the cold
@@ -864,10 +901,25 @@ fn solvers<E: Expr>(
                 Solver::Staged(fatrop, st.map),
             )
         }
-        Method::Rti => bail!(
-            "--solver {} is not available for this NLP; use ipopt",
-            opts.solver.name()
-        ),
+        Method::Rti => {
+            let (plugin, o) = method_options(Method::Rti, &opts.solver_options)?;
+            let settings = rti_settings(plugin, o)?;
+            let rti = match layout {
+                Some(layout) => {
+                    let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+                    let nlp = Nlp {
+                        x: &st.x,
+                        f: &st.f,
+                        g: Some(&st.g),
+                        p: Some(&h.p),
+                    };
+                    Rti::new(&nlp, Some(st.map), settings)?
+                }
+                None => Rti::new(&nlp, None, settings)?,
+            };
+            let rti = std::rc::Rc::new(rti);
+            (Solver::Rti(rti.clone()), Solver::Rti(rti))
+        }
     };
     let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
     Ok((cold, warm, fun))

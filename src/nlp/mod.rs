@@ -8,6 +8,7 @@ pub mod collocation;
 pub mod compiled;
 pub mod controller;
 pub mod horizon;
+pub mod rti;
 pub mod stagewise;
 pub mod steady_state;
 
