@@ -36,6 +36,11 @@ pub struct Options {
     pub nn: crate::nlp::horizon::NnForm,
     /// The CasADi graph of TPWL/POD-TPWL and NN horizons.
     pub graph: crate::nlp::horizon::Transcription,
+    /// The per-step methods, each a row per (plant, model, controller) where it applies
+    /// ([`crate::nlp::backend::Method::check_model`]).
+    pub methods: Vec<crate::nlp::backend::Method>,
+    /// Options of the non-IPOPT methods.
+    pub solver_options: casadi_ffi::Options,
 }
 
 /// One benchmarked row.
@@ -44,6 +49,15 @@ pub struct BenchRow {
     pub plant: String,
     pub model: String,
     pub controller: String,
+    /// The per-step method.
+    pub solver: String,
+    /// This row's median over IPOPT's median on the same (plant, model, controller) in the
+    /// same run, when IPOPT ran too.
+    pub ratio_to_ipopt: Option<f64>,
+    /// RTI: median preparation and feedback times per step.
+    pub preparation_seconds: Option<f64>,
+    pub feedback_seconds: Option<f64>,
+    pub accumulated_objective: f64,
     pub steps: usize,
     pub min_seconds: f64,
     pub median_seconds: f64,
@@ -171,83 +185,111 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
         };
         for ctrl in &opts.controllers {
             for model in &models {
-                let export = opts.out.join("nlp").join(format!("{name}-{model}-{ctrl}"));
-                let mut setup = study::setup(
-                    plant,
-                    dist.as_ref(),
-                    model,
-                    ctrl,
-                    Some(steps),
-                    &ss,
-                    train.as_ref(),
-                    &cache,
-                )?;
-                setup.export = opts.baseline.as_ref().map(|_| (export.clone(), 0));
-                for (key, value) in &opts.ipopt {
-                    setup.options.ipopt.insert(key, value.clone());
-                }
-                setup.options.weights = opts.weights;
-                setup.options.nn = opts.nn;
-                setup.options.graph = opts.graph;
-                setup.floor = true;
-                if opts.jit {
-                    setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
-                        &cache.join("compiled"),
-                    ));
-                }
-                let bar = progress.run_bar(steps, format!("{name} {model} {ctrl}"));
-                let t = Instant::now();
-                let res = closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))?;
-                bar.finish_and_clear();
-                let times: Vec<f64> = res.steps.iter().map(|s| s.outcome.solve_seconds).collect();
-                let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
-                let total: f64 = times.iter().sum();
-                let floor = res.floor.as_ref();
-                let (same_nlp_seconds, baseline_seconds, baseline_iterations) = match &opts.baseline
-                {
-                    Some(_) => {
-                        let instance = export.join("step0.json");
-                        let ours = crate::crosscheck::solve_instance_repeated(
-                            &instance,
-                            crate::nlp::backend::Backend::Casadi,
-                            BASELINE_REPEATS,
-                        )?;
-                        let r =
-                            python_baseline(&instance, &export.join("step0.casadi-python.json"))?;
-                        (
-                            Some(ours.t_wall_total),
-                            Some(r.t_wall_total),
-                            Some(r.iterations),
-                        )
+                let mut ipopt_median = None;
+                for &method in &opts.methods {
+                    if method.check_model(model).is_err() {
+                        continue;
                     }
-                    None => (None, None, None),
-                };
-                let paper =
-                    paper_closed_loop(name, model).map(|p| if ctrl == "mpc" { p[0] } else { p[2] });
-                let row = BenchRow {
-                    plant: name.clone(),
-                    model: model.clone(),
-                    controller: ctrl.clone(),
-                    steps: res.steps.len(),
-                    min_seconds: times.iter().copied().fold(f64::INFINITY, f64::min),
-                    median_seconds: median(times.clone()),
-                    max_seconds: res.max_solve_seconds,
-                    mean_iterations: res.mean_iterations,
-                    function_share: func / total.max(1e-300),
-                    build_seconds: res.build_seconds,
-                    failures: res.failures,
-                    paper_seconds: paper,
-                    first_step_seconds: times[0],
-                    same_nlp_seconds,
-                    baseline_seconds,
-                    baseline_iterations,
-                    floor_seconds: floor.map(|f| f.solve_seconds),
-                    floor_iterations: floor.map(|f| f.iterations),
-                    floor_solved: floor.is_some_and(|f| f.status.is_success()),
-                    floor_status: floor
-                        .map_or("last step fell back".into(), |f| f.status.to_string()),
-                };
-                progress.line(&format!(
+                    let export = opts.out.join("nlp").join(format!("{name}-{model}-{ctrl}"));
+                    let mut setup = study::setup(
+                        plant,
+                        dist.as_ref(),
+                        model,
+                        ctrl,
+                        Some(steps),
+                        &ss,
+                        train.as_ref(),
+                        &cache,
+                    )?;
+                    // The CasADi-Python baseline compares IPOPT's first-step NLP only.
+                    let baseline = opts
+                        .baseline
+                        .as_ref()
+                        .filter(|_| method == crate::nlp::backend::Method::Ipopt);
+                    setup.export = baseline.map(|_| (export.clone(), 0));
+                    for (key, value) in &opts.ipopt {
+                        setup.options.ipopt.insert(key, value.clone());
+                    }
+                    setup.options.weights = opts.weights;
+                    setup.options.nn = opts.nn;
+                    setup.options.graph = opts.graph;
+                    setup.floor = true;
+                    setup.options.solver = method;
+                    setup.options.solver_options = opts.solver_options.clone();
+                    if opts.jit {
+                        setup.options.compile = Some(crate::nlp::compiled::CompileSettings::new(
+                            &cache.join("compiled"),
+                        ));
+                    }
+                    let bar = progress.run_bar(steps, format!("{name} {model} {ctrl}"));
+                    let t = Instant::now();
+                    let res = closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))?;
+                    bar.finish_and_clear();
+                    let times: Vec<f64> =
+                        res.steps.iter().map(|s| s.outcome.solve_seconds).collect();
+                    let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
+                    let total: f64 = times.iter().sum();
+                    let floor = res.floor.as_ref();
+                    let (same_nlp_seconds, baseline_seconds, baseline_iterations) = match baseline {
+                        Some(_) => {
+                            let instance = export.join("step0.json");
+                            let ours = crate::crosscheck::solve_instance_repeated(
+                                &instance,
+                                crate::nlp::backend::Backend::Casadi,
+                                BASELINE_REPEATS,
+                            )?;
+                            let r = python_baseline(
+                                &instance,
+                                &export.join("step0.casadi-python.json"),
+                            )?;
+                            (
+                                Some(ours.t_wall_total),
+                                Some(r.t_wall_total),
+                                Some(r.iterations),
+                            )
+                        }
+                        None => (None, None, None),
+                    };
+                    let paper =
+                        paper_closed_loop(name, model)
+                            .map(|p| if ctrl == "mpc" { p[0] } else { p[2] });
+                    let med = median(times.clone());
+                    if method == crate::nlp::backend::Method::Ipopt {
+                        ipopt_median = Some(med);
+                    }
+                    let split = |f: fn(&crate::nlp::controller::StepOutcome) -> Option<f64>| {
+                        let v: Vec<f64> = res.steps.iter().filter_map(|s| f(&s.outcome)).collect();
+                        (!v.is_empty()).then(|| median(v))
+                    };
+                    let row = BenchRow {
+                        plant: name.clone(),
+                        model: model.clone(),
+                        controller: ctrl.clone(),
+                        solver: method.name().to_string(),
+                        ratio_to_ipopt: ipopt_median.map(|i| med / i),
+                        preparation_seconds: split(|o| o.preparation_seconds),
+                        feedback_seconds: split(|o| o.feedback_seconds),
+                        accumulated_objective: res.accumulated_objective,
+                        steps: res.steps.len(),
+                        min_seconds: times.iter().copied().fold(f64::INFINITY, f64::min),
+                        median_seconds: median(times.clone()),
+                        max_seconds: res.max_solve_seconds,
+                        mean_iterations: res.mean_iterations,
+                        function_share: func / total.max(1e-300),
+                        build_seconds: res.build_seconds,
+                        failures: res.failures,
+                        paper_seconds: paper,
+                        first_step_seconds: times[0],
+                        same_nlp_seconds,
+                        baseline_seconds,
+                        baseline_iterations,
+                        floor_seconds: floor.map(|f| f.solve_seconds),
+                        floor_iterations: floor.map(|f| f.iterations),
+                        floor_solved: floor.is_some_and(|f| f.status.is_success()),
+                        floor_status: floor
+                            .map_or("last step fell back".into(), |f| f.status.to_string()),
+                    };
+                    progress.line(&format!(
                     "{name} {model} {ctrl}: median {:.4} s ({} steps, {:.1} s wall), functions {:.0} %, build {:.2} s",
                     row.median_seconds,
                     row.steps,
@@ -255,17 +297,22 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     100.0 * row.function_share,
                     row.build_seconds
                 ));
-                rows.push(row);
+                    rows.push(row);
+                }
             }
         }
     }
     let f = crate::reproduce::fmt_opt;
     let table = Table {
-        title: "Per-step solve times (IPOPT wall time per closed-loop step)".into(),
+        title: "Per-step solve times (wall time per closed-loop step, per solver)".into(),
         columns: [
             "plant",
             "model",
             "controller",
+            "solver",
+            "median / IPOPT median",
+            "RTI preparation / feedback (s)",
+            "accumulated objective",
             "steps",
             "min (s)",
             "median (s)",
@@ -293,6 +340,13 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     r.plant.clone(),
                     r.model.clone(),
                     r.controller.clone(),
+                    r.solver.clone(),
+                    f(r.ratio_to_ipopt, 3),
+                    match (r.preparation_seconds, r.feedback_seconds) {
+                        (Some(p), Some(b)) => format!("{p:.4} / {b:.4}"),
+                        _ => "-".into(),
+                    },
+                    format!("{:.6}", r.accumulated_objective),
                     r.steps.to_string(),
                     format!("{:.4}", r.min_seconds),
                     format!("{:.4}", r.median_seconds),

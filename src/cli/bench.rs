@@ -7,7 +7,8 @@ use super::options::{SolverArgs, TranscriptionArgs};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare bench --plant alkylation --model original,subspace --controller empc
-  mpc-compare bench --plant bsm1 --steps 3 --baseline casadi-python --ipopt mu_strategy=monotone";
+  mpc-compare bench --plant bsm1 --steps 3 --baseline casadi-python --ipopt mu_strategy=monotone
+  mpc-compare bench --plant alkylation --model original,subspace,nn --solver ipopt,qp,rti";
 
 /// Per-row solve-time distributions, iterations, function-evaluation share and build time,
 /// optionally against CasADi's Python interface on the same NLP.
@@ -60,6 +61,8 @@ pub fn run(a: Args) -> Result<()> {
         weights: forms.weights,
         nn: forms.nn,
         graph: forms.graph,
+        methods: a.solver.methods()?,
+        solver_options: a.solver.solver_options()?,
     })
     .map(|_| ())
 }
