@@ -329,6 +329,19 @@ Function nlpsol(const char *name, const char *solver, const M *x, const M *f, co
   return casadi::nlpsol(name, solver, nlp, opts ? opts->v : Dict());
 }
 
+template <class M>
+Function qpsol(const char *name, const char *solver, const M *x, const M *f, const M *g,
+               const M *p, const cffi_dict *opts) {
+  require(name != nullptr && solver != nullptr, "null name");
+  require(x != nullptr && f != nullptr, "qpsol needs x and f");
+  std::map<std::string, M> qp;
+  qp["x"] = *x;
+  qp["f"] = *f;
+  if (g != nullptr) qp["g"] = *g;
+  if (p != nullptr) qp["p"] = *p;
+  return casadi::qpsol(name, solver, qp, opts ? opts->v : Dict());
+}
+
 }  // namespace
 
 extern "C" {
@@ -369,6 +382,13 @@ int cffi_dict_set_dict(cffi_dict *d, const char *key, const cffi_dict *value) {
 }
 int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *values, size_t n) {
   return guard([&] { d->v[key] = std::vector<double>(values, values + n); });
+}
+int cffi_dict_set_bool_vector(cffi_dict *d, const char *key, const int *values, size_t n) {
+  return guard([&] {
+    std::vector<bool> v(n);
+    for (size_t i = 0; i < n; ++i) v[i] = values[i] != 0;
+    d->v[key] = v;
+  });
 }
 int cffi_dict_set_string_vector(cffi_dict *d, const char *key, const char *const *values,
                                 size_t n) {
@@ -482,6 +502,13 @@ int cffi_dict_set_string_vector(cffi_dict *d, const char *key, const char *const
     return guard([&] {                                                                            \
       *out = new cffi_function{nlpsol<M>(name, solver, x ? &x->v : nullptr, f ? &f->v : nullptr,  \
                                          g ? &g->v : nullptr, p ? &p->v : nullptr, opts)};        \
+    });                                                                                           \
+  }                                                                                               \
+  int P##_qpsol(const char *name, const char *solver, const T *x, const T *f, const T *g,         \
+                const T *p, const cffi_dict *opts, cffi_function **out) {                         \
+    return guard([&] {                                                                            \
+      *out = new cffi_function{qpsol<M>(name, solver, x ? &x->v : nullptr, f ? &f->v : nullptr,   \
+                                        g ? &g->v : nullptr, p ? &p->v : nullptr, opts)};         \
     });                                                                                           \
   }
 

@@ -12,16 +12,19 @@
 //! - Both: input bounds, and y >= 0 softened with an exact l1 penalty (slack s >= 0 per output
 //!   and step, weight `penalty`), so a surrogate that predicts a negative concentration does not
 //!   make the problem infeasible; the slacks stay zero whenever y >= 0 is satisfiable.
-use anyhow::{bail, Result};
+use anyhow::{anyhow, bail, Result};
 use casadi_ffi::{
-    ipopt_quiet_options, Expr, Function, Nlp, NlpInput, NlpSolution, Options, SolveStatus, Sx,
+    ipopt_quiet_options, Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, OptValue, Options,
+    SolveStatus, Sx,
 };
 use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
-use super::backend::{Backend, Solver};
+use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
+use super::rti::{Convexify, Rti, RtiSettings};
+use super::stagewise::{self, Layout, StagedNlp};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,6 +122,15 @@ pub struct ControllerOptions {
     /// Offset-free prediction ([`OutputDisturbance`]); `None`: the model's outputs as they are.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disturbance: Option<OutputDisturbance>,
+    /// The per-step method ([`Method`]; IPOPT by default). The IPOPT options above apply to
+    /// IPOPT only; the other methods take [`ControllerOptions::solver_options`].
+    #[serde(default)]
+    pub solver: Method,
+    /// Options of a non-IPOPT method, merged over its defaults ([`method_options`]): CasADi
+    /// options of the fatrop nlpsol or of the QP solver (`qpsol` names the QP solver plugin of
+    /// `qp` and `rti`: qpoases or hpipm).
+    #[serde(default)]
+    pub solver_options: Options,
 }
 
 /// An integrating output disturbance d (one value per output, constant over the horizon) added
@@ -174,6 +186,8 @@ impl ControllerOptions {
             graph: Transcription::Auto,
             compile: None,
             disturbance: None,
+            solver: Method::Ipopt,
+            solver_options: Options::new(),
         }
     }
 }
@@ -193,6 +207,12 @@ pub struct StepOutcome {
     /// `iterations` and the times then cover both attempts).
     #[serde(default)]
     pub retried_after: Option<SolveStatus>,
+    /// RTI only: the step's preparation (linearisation at the shifted point, convexification)
+    /// and feedback (residuals at the measurement, QP) wall times; `solve_seconds` is their sum.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preparation_seconds: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback_seconds: Option<f64>,
 }
 
 impl StepOutcome {
@@ -212,6 +232,8 @@ impl StepOutcome {
             function_seconds: sol.t_wall_functions(),
             fallback,
             retried_after,
+            preparation_seconds: sol.t_wall.get("rti_preparation").copied(),
+            feedback_seconds: sol.t_wall.get("rti_feedback").copied(),
         }
     }
 }
@@ -245,6 +267,8 @@ pub struct Controller {
     warm_start: bool,
     warm_duals: bool,
     backend: Backend,
+    /// The per-step method; only IPOPT retries a failed warm solve.
+    method: Method,
     /// Options of the retry after a failed warm solve (built on first use).
     retry_options: Options,
     /// The compiled NLP functions the solvers use, if any.
@@ -265,6 +289,23 @@ impl Controller {
         let n = horizon.n;
         let ny = horizon.ny;
         let nw = horizon.nw;
+        if opts.solver != Method::Ipopt {
+            if opts.backend != Backend::Casadi {
+                bail!(
+                    "--backend {} applies to --solver ipopt only",
+                    opts.backend.name()
+                );
+            }
+            if opts.compile.is_some() {
+                bail!("compiled NLP functions (--jit) apply to --solver ipopt only");
+            }
+        }
+        if opts.solver == Method::Qp && !horizon.affine {
+            bail!(
+                "--solver qp applies to the subspace (LTI) model only (this horizon is not affine \
+                 in its variables); use ipopt, fatrop or rti"
+            );
+        }
         let constant = constant_derivative_options(&horizon, objective, cost_plant)?;
         let opts = &ControllerOptions {
             ipopt: opts.ipopt.clone().merged(&constant),
@@ -292,9 +333,32 @@ impl Controller {
             }
             _ => None,
         };
+        let layout = match opts.solver {
+            Method::Fatrop => Some(Layout::of(&horizon).map_err(|e| {
+                anyhow!("--solver fatrop needs a stage structure, but {e}; use ipopt or rti")
+            })?),
+            // RTI uses the stage-wise layout where there is one (Hessian blocks = stages),
+            // the flat NLP otherwise (the NN).
+            Method::Rti => Layout::of(&horizon).ok(),
+            _ => None,
+        };
         let (mut cold, mut warm, nlp_fun) = match &horizon.expr {
-            HorizonExpr::Sx(sym) => solvers(sym, objective, cost_plant, opts, limits.as_ref())?,
-            HorizonExpr::Mx(sym) => solvers(sym, objective, cost_plant, opts, limits.as_ref())?,
+            HorizonExpr::Sx(sym) => solvers(
+                sym,
+                layout.as_ref(),
+                objective,
+                cost_plant,
+                opts,
+                limits.as_ref(),
+            )?,
+            HorizonExpr::Mx(sym) => solvers(
+                sym,
+                layout.as_ref(),
+                objective,
+                cost_plant,
+                opts,
+                limits.as_ref(),
+            )?,
         };
         let library = match (&opts.compile, &cold) {
             (Some(settings), Solver::Casadi(interpreted)) => {
@@ -354,6 +418,7 @@ impl Controller {
             warm_start: opts.warm_start,
             warm_duals: opts.warm_duals,
             backend: opts.backend,
+            method: opts.solver,
             retry_options: retry_options(opts),
             retry: None,
             library,
@@ -439,7 +504,10 @@ impl Controller {
         let mut sol = solver.solve(&input)?;
         let mut options = solver.options().clone();
         let mut retried = None;
-        if lams.is_some() && !(sol.status.is_success() && finite(&sol)) {
+        if self.method == Method::Ipopt
+            && lams.is_some()
+            && !(sol.status.is_success() && finite(&sol))
+        {
             // Documented retry: a failed warm solve (adaptive barrier) is repeated once from
             // the same shifted primal and dual point with the monotone barrier strategy and
             // the cold iteration limit; its iterations and time are added to the step's.
@@ -558,8 +626,10 @@ impl Controller {
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         match &self.cold {
             Solver::Casadi(s) => Ok(s.save(path)?),
-            Solver::Debian(_) => {
-                bail!("only CasADi nlpsol solvers can be saved; export the NLP instance instead")
+            Solver::Debian(_) | Solver::Staged(..) | Solver::Rti(_) => {
+                bail!(
+                    "only flat CasADi nlpsol solvers can be saved; export the NLP instance instead"
+                )
             }
         }
     }
@@ -615,6 +685,102 @@ pub fn constant_derivative_options(
     Ok(o)
 }
 
+/// The QP solver plugins `qp` (and `rti`) can use, chosen with the solver option `qpsol`; the
+/// first is the default. Measured 2026-12-17 on an exported alkylation subspace MPC step
+/// (sparse LTI form, 151 variables, 46 constraints; `scripts`-free CasADi-Python loop of 20
+/// solves from the same start, busy machine, one run): PIQP 2.8 ms (objective equal to
+/// qpOASES' to 1e-8 relative), qpOASES 11.9 ms even when its hot start needs 0 working-set
+/// changes, IPOPT 30.6 ms, OSQP 2.7 ms but 3.7 % off in the objective at its default
+/// tolerances; HPIPM refuses the NLP's layout (the output slacks follow all stages instead of
+/// sitting in their stage, so its structure detection finds no OCP).
+pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
+
+/// The plugin and CasADi options of a non-IPOPT method: its defaults with `extra` merged over
+/// them (`qpsol` picks the QP solver and is not passed on).
+///
+/// - `fatrop`: structure detection `auto` on the stage-wise NLP with its equality flags,
+///   expanded to SX, tolerance 1e-8 (IPOPT's), 500 iterations, quiet.
+/// - `qp` and `rti`: PIQP by default (sparse proximal interior point) at eps_abs 1e-9, eps_rel
+///   1e-10; qpOASES (dense active set; CasADi's interface hot-starts every solve after the
+///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout)
+///   with its residual tolerances (res_g/b/d/m_max) at 1e-10.
+pub fn method_options(method: Method, extra: &Options) -> Result<(String, Options)> {
+    let mut extra = extra.clone();
+    let plugin = match extra.0.remove("qpsol") {
+        None => QP_SOLVERS[0].to_string(),
+        Some(OptValue::Str(s)) if QP_SOLVERS.contains(&s.as_str()) => s,
+        Some(v) => bail!("unknown QP solver {v:?}; valid: {}", QP_SOLVERS.join(", ")),
+    };
+    let base = match method {
+        Method::Qp | Method::Rti => match plugin.as_str() {
+            "piqp" => Options::new().set(
+                "piqp",
+                Options::new()
+                    .set("eps_abs", 1e-9)
+                    .set("eps_rel", 1e-10)
+                    .set("verbose", false),
+            ),
+            "qpoases" => Options::new().set("printLevel", "none"),
+            _ => Options::new().set(
+                "hpipm",
+                Options::new()
+                    .set("res_g_max", 1e-10)
+                    .set("res_b_max", 1e-10)
+                    .set("res_d_max", 1e-10)
+                    .set("res_m_max", 1e-10)
+                    .set("iter_max", 200),
+            ),
+        },
+        Method::Fatrop => Options::new()
+            .set("structure_detection", "auto")
+            .set("expand", true)
+            .set("print_time", false)
+            .set("record_time", true)
+            .set(
+                "fatrop",
+                Options::new()
+                    .set("print_level", 0)
+                    .set("tol", 1e-8)
+                    .set("max_iter", 500),
+            ),
+        Method::Ipopt => Options::new(),
+    };
+    Ok((plugin, base.merged(&extra)))
+}
+
+/// RTI's settings from its options: `convexify` (project or mirror, default project),
+/// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50); the rest are the
+/// QP solver's options.
+fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
+    let mut take_f = |k: &str, d: f64| -> Result<f64> {
+        match o.0.remove(k) {
+            None => Ok(d),
+            Some(OptValue::Float(v)) => Ok(v),
+            Some(OptValue::Int(v)) => Ok(v as f64),
+            Some(v) => bail!("rti option {k}: a number expected, got {v:?}"),
+        }
+    };
+    let min_eig = take_f("min_eig", 1e-6)?;
+    let tol = take_f("tol", 1e-8)?;
+    let max_iter = take_f("max_iter", 50.0)?;
+    if !(min_eig > 0.0 && tol > 0.0 && max_iter >= 1.0) {
+        bail!("rti options: min_eig and tol must be positive, max_iter at least 1");
+    }
+    let convexify = match o.0.remove("convexify") {
+        None => Convexify::Project,
+        Some(OptValue::Str(s)) => Convexify::parse(&s)?,
+        Some(v) => bail!("rti option convexify: project or mirror, got {v:?}"),
+    };
+    Ok(RtiSettings {
+        convexify,
+        min_eig,
+        tol,
+        max_iter: max_iter as usize,
+        qpsol,
+        qp_options: o,
+    })
+}
+
 /// The retry's options: the warm options with the monotone barrier strategy and the cold
 /// iteration limit (what warm solves used before the adaptive strategy was adopted).
 fn retry_options(opts: &ControllerOptions) -> Options {
@@ -629,21 +795,79 @@ fn retry_options(opts: &ControllerOptions) -> Options {
     o
 }
 
-/// The cold and warm IPOPT solvers of a horizon: objective, slacks s >= 0 with y + s >= 0,
-/// and with `limits` (the one-stage limit function, the limits b, the penalty weight) the
-/// limit slacks t >= 0 with q(y_j) - t_j <= b.
-fn solvers<E: Expr>(
-    h: &Symbolic<E>,
+/// The objective's stage costs on the horizon's inputs u_0..u_{N-1} and outputs y_0..y_N
+/// (without the slacks' penalties); tracking with `u_target` (symbols) instead of the fixed u_s.
+fn stage_costs<E: Expr>(
+    u: &[E],
+    y: &[E],
+    u_target: Option<&[E]>,
     objective: &Objective,
     cost_plant: &dyn DynPlant,
+) -> Result<E> {
+    let n = u.len();
+    let ny = y[0].rows();
+    let mut cost = E::constant(0.0);
+    match objective {
+        Objective::Tracking {
+            outputs,
+            q,
+            r,
+            pf,
+            y_s,
+            u_s,
+            y_norm,
+            u_norm,
+        } => {
+            if outputs.len() != q.len() || outputs.len() != pf.len() || outputs.len() != y_s.len() {
+                bail!("tracking weights do not match the tracked outputs");
+            }
+            for j in 0..=n {
+                let yj = y[j].elements()?;
+                for (k, &i) in outputs.iter().enumerate() {
+                    if i >= ny {
+                        bail!("tracked output {i} does not exist (the model has {ny} outputs)");
+                    }
+                    let wgt = if j < n { q[k] } else { pf[k] };
+                    cost = cost + ((yj[i].clone() - y_s[k]) / y_norm[k]).sq() * wgt;
+                }
+                if j < n {
+                    let uj = u[j].elements()?;
+                    for m in 0..uj.len() {
+                        let dev = match u_target {
+                            Some(us) => uj[m].clone() - us[m].clone(),
+                            None => uj[m].clone() - u_s[m],
+                        };
+                        cost = cost + (dev / u_norm[m]).sq() * r[m];
+                    }
+                }
+            }
+        }
+        Objective::Economic => {
+            // l_e as one SX Function, called on every step (inlined in SX, a call node in MX).
+            let (ys, us) = (Sx::sym("y", ny, 1)?, Sx::sym("u", u[0].rows(), 1)?);
+            let l = Function::new(
+                "stage_cost",
+                &[("y", &ys), ("u", &us)],
+                &[("l", &cost_plant.stage_cost_sx(&ys, &us)?)],
+            )?;
+            for j in 0..n {
+                cost = cost + l.call(&[&y[j], &u[j]])?.remove(0);
+            }
+        }
+    }
+    Ok(cost)
+}
+
+/// With an output disturbance ([`ControllerOptions::disturbance`]): the horizon with
+/// y_j + d from `first_output` on and p = [p; d] (economic) or [p; d; u_s] (tracking, u_s the
+/// input target, returned as its elements); without one, the horizon as it is.
+fn with_disturbance<E: Expr>(
+    h: &Symbolic<E>,
+    objective: &Objective,
     opts: &ControllerOptions,
-    limits: Option<&(Function, Vec<f64>, f64)>,
-) -> Result<(Solver, Solver, Function)> {
-    let n = h.u.len();
+) -> Result<(Symbolic<E>, Option<Vec<E>>)> {
     let ny = h.y[0].rows();
     let nu = h.u[0].rows();
-    let s = E::sym("s", ny * (n + 1), 1)?;
-    let mut cost = E::constant(0.0);
     // With an output disturbance: y_j + d from `first_output` on, and the tracking input target
     // as parameters after d.
     let (y_pred, p_all, u_target) = match opts.disturbance {
@@ -671,61 +895,39 @@ fn solvers<E: Expr>(
             }
         }
     };
-    let h = &Symbolic {
+    let h = Symbolic {
         w: h.w.clone(),
         p: p_all,
         u: h.u.clone(),
         y: y_pred,
         g: h.g.clone(),
     };
-    match objective {
-        Objective::Tracking {
-            outputs,
-            q,
-            r,
-            pf,
-            y_s,
-            u_s,
-            y_norm,
-            u_norm,
-        } => {
-            if outputs.len() != q.len() || outputs.len() != pf.len() || outputs.len() != y_s.len() {
-                bail!("tracking weights do not match the tracked outputs");
-            }
-            for j in 0..=n {
-                let yj = h.y[j].elements()?;
-                for (k, &i) in outputs.iter().enumerate() {
-                    if i >= ny {
-                        bail!("tracked output {i} does not exist (the model has {ny} outputs)");
-                    }
-                    let wgt = if j < n { q[k] } else { pf[k] };
-                    cost = cost + ((yj[i].clone() - y_s[k]) / y_norm[k]).sq() * wgt;
-                }
-                if j < n {
-                    let uj = h.u[j].elements()?;
-                    for m in 0..uj.len() {
-                        let dev = match &u_target {
-                            Some(us) => uj[m].clone() - us[m].clone(),
-                            None => uj[m].clone() - u_s[m],
-                        };
-                        cost = cost + (dev / u_norm[m]).sq() * r[m];
-                    }
-                }
-            }
-        }
-        Objective::Economic => {
-            // l_e as one SX Function, called on every step (inlined in SX, a call node in MX).
-            let (ys, us) = (Sx::sym("y", ny, 1)?, Sx::sym("u", h.u[0].rows(), 1)?);
-            let l = Function::new(
-                "stage_cost",
-                &[("y", &ys), ("u", &us)],
-                &[("l", &cost_plant.stage_cost_sx(&ys, &us)?)],
-            )?;
-            for j in 0..n {
-                cost = cost + l.call(&[&h.y[j], &h.u[j]])?.remove(0);
-            }
-        }
+    Ok((h, u_target))
+}
+
+/// The cold and warm solvers of a horizon: objective, slacks s >= 0 with y + s >= 0, and with
+/// `limits` (the one-stage limit function, the limits b, the penalty weight) the limit slacks
+/// t >= 0 with q(y_j) - t_j <= b.
+fn solvers<E: Expr>(
+    h: &Symbolic<E>,
+    layout: Option<&Layout>,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
+) -> Result<(Solver, Solver, Function)> {
+    let (h, u_target) = with_disturbance(h, objective, opts)?;
+    let h = &h;
+    if opts.disturbance.is_some() && matches!(opts.solver, Method::Fatrop | Method::Rti) {
+        bail!(
+            "--estimator output-disturbance works with --solver ipopt or qp, not {}",
+            opts.solver.name()
+        );
     }
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let s = E::sym("s", ny * (n + 1), 1)?;
+    let mut cost = stage_costs(&h.u, &h.y, u_target.as_deref(), objective, cost_plant)?;
     cost = cost + s.sum() * opts.penalty;
     let y_all = E::vertcat(&h.y)?;
     let mut xs = vec![h.w.clone(), s.clone()];
@@ -748,14 +950,118 @@ fn solvers<E: Expr>(
         g: Some(&g),
         p: Some(&h.p),
     };
-    let warm_options = opts.ipopt.clone().merged(&opts.ipopt_warm);
-    let mut both = Solver::build(
-        opts.backend,
-        &nlp,
-        &[("mpc_cold", &opts.ipopt), ("mpc_warm", &warm_options)],
-    )?;
-    let warm = both.pop().expect("two solvers");
-    let cold = both.pop().expect("two solvers");
+    let (cold, warm) = match opts.solver {
+        Method::Ipopt => {
+            let warm_options = opts.ipopt.clone().merged(&opts.ipopt_warm);
+            let mut both = Solver::build(
+                opts.backend,
+                &nlp,
+                &[("mpc_cold", &opts.ipopt), ("mpc_warm", &warm_options)],
+            )?;
+            let warm = both.pop().expect("two solvers");
+            let cold = both.pop().expect("two solvers");
+            (cold, warm)
+        }
+        Method::Qp => {
+            // One QP solver for cold and warm steps: the clone shares its memory, so every
+            // step after the first hot-starts from the previous step's working set (qpOASES).
+            let (plugin, o) = method_options(Method::Qp, &opts.solver_options)?;
+            let qp = NlpSolver::qp("mpc_qp", &plugin, &nlp, &o).map_err(|e| {
+                anyhow!("--solver qp (QP solver {plugin}): {e}; the objective must be quadratic or linear in the LTI model's inputs and outputs (tracking MPC always is), otherwise use ipopt")
+            })?;
+            (Solver::Casadi(qp.clone()), Solver::Casadi(qp))
+        }
+        Method::Fatrop => {
+            let Some(layout) = layout else {
+                bail!("--solver fatrop needs a stage structure; use ipopt")
+            };
+            let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+            let (_, o) = method_options(Method::Fatrop, &opts.solver_options)?;
+            let o = o.set("equality", st.equality.clone());
+            let nlp = Nlp {
+                x: &st.x,
+                f: &st.f,
+                g: Some(&st.g),
+                p: Some(&h.p),
+            };
+            let fatrop = NlpSolver::new("mpc_fatrop", "fatrop", &nlp, &o).map_err(|e| {
+                // CasADi's message on one line, from its last "failed:" on (the reason).
+                let e = e.to_string().replace('\n', " ");
+                let reason = e.rsplit_once("failed:").map_or(e.as_str(), |(_, r)| r).trim();
+                anyhow!("--solver fatrop: structure detection failed on this transcription ({reason}); use ipopt")
+            })?;
+            (
+                Solver::Staged(fatrop.clone(), st.map.clone()),
+                Solver::Staged(fatrop, st.map),
+            )
+        }
+        Method::Rti => {
+            let (plugin, o) = method_options(Method::Rti, &opts.solver_options)?;
+            let settings = rti_settings(plugin, o)?;
+            let rti = match layout {
+                Some(layout) => {
+                    let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+                    let nlp = Nlp {
+                        x: &st.x,
+                        f: &st.f,
+                        g: Some(&st.g),
+                        p: Some(&h.p),
+                    };
+                    Rti::new(&nlp, Some(st.map), settings)?
+                }
+                None => Rti::new(&nlp, None, settings)?,
+            };
+            let rti = std::rc::Rc::new(rti);
+            (Solver::Rti(rti.clone()), Solver::Rti(rti))
+        }
+    };
     let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
     Ok((cold, warm, fun))
+}
+
+/// The NLP of [`solvers`] in the stage-wise layout ([`super::stagewise`]): the same objective
+/// and constraints on stage-wise symbols, the slacks split by stage.
+fn staged_nlp<E: Expr>(
+    h: &Symbolic<E>,
+    layout: &Layout,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
+) -> Result<StagedNlp<E>> {
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let st = stagewise::transform(h, layout)?;
+    let s: Vec<E> = (0..=n)
+        .map(|j| E::sym(&format!("s{j}"), ny, 1))
+        .collect::<casadi_ffi::Result<_>>()?;
+    let mut cost = stage_costs(&st.u, &st.y, None, objective, cost_plant)?;
+    for sj in &s {
+        cost = cost + sj.sum() * opts.penalty;
+    }
+    let lim = match limits {
+        Some((f, b, weight)) => {
+            let t: Vec<E> = (0..=n)
+                .map(|j| E::sym(&format!("t{j}"), b.len(), 1))
+                .collect::<casadi_ffi::Result<_>>()?;
+            let mut q = Vec::with_capacity(n + 1);
+            for yj in &st.y {
+                q.push(f.call(&[yj])?.remove(0));
+            }
+            for tj in &t {
+                cost = cost + tj.sum() * *weight;
+            }
+            Some((t, q, b.len()))
+        }
+        None => None,
+    };
+    stagewise::assemble(
+        &st,
+        layout,
+        ny,
+        &s,
+        lim.as_ref()
+            .map(|(t, q, nb)| (t.as_slice(), q.as_slice(), *nb)),
+        cost,
+    )
 }
