@@ -393,7 +393,8 @@ fn bench_measures_a_row_against_casadi_python() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(
-        out.contains("| alkylation | subspace | empc | 2 |"),
+        // The row: plant, model, controller, solver, then its ratio to IPOPT (itself here).
+        out.contains("| alkylation | subspace | empc | ipopt | 1.000 |"),
         "{out}"
     );
     let doc: serde_json::Value =
