@@ -130,7 +130,9 @@ def main():
         check_figure(d, f"open-loop-{p}", n + 1)
         check_figure(d, f"step-{p}", n + 1)
         for ctrl in ["mpc", "empc"]:
-            check_table(d, f"{ctrl}-{p}", n + 1)
+            # The BSM1 EMPC table has the default PI strategy as its last row.
+            pi = 1 if (p, ctrl) == ("bsm1", "empc") else 0
+            check_table(d, f"{ctrl}-{p}", n + 1 + pi)
             for v in VARS[p]:
                 check_figure(d, f"closed-loop-{p}-{ctrl}-{v}", n + 1)
             for m in ["original"] + MODELS[p]:
@@ -139,6 +141,11 @@ def main():
                     json.loads(r.read_text())["result"]["steps"]
                 except Exception as e:  # noqa: BLE001
                     bad(f"{r}: {e}")
+    if "bsm1" in plants:
+        # IWA assessment of the constant-influent scenario: PI, then every model x controller.
+        check_table(d, "iwa-bsm1-constant", 1 + 2 * (len(MODELS["bsm1"]) + 1))
+        for v in ["snh", "ntot", "kla5", "qa"]:
+            check_figure(d, f"closed-loop-bsm1-constant-{v}", 2)
     rep = d / "report.md"
     if rep.is_file():
         text = rep.read_text()

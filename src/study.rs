@@ -241,9 +241,7 @@ pub fn setup<'a>(
     train: Option<&DataSet>,
     dir: &Path,
 ) -> Result<ClosedLoopSetup<'a>> {
-    let x0 = closed_loop_start(plant);
-    let settings = crate::surrogate::StudySettings::for_plant(plant)?;
-    setup_from(
+    setup_with_estimator(
         plant,
         dist,
         model,
@@ -252,9 +250,7 @@ pub fn setup<'a>(
         ss,
         train,
         dir,
-        x0,
         EstimatorKind::None,
-        &settings,
     )
 }
 
