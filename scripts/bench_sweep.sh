@@ -50,5 +50,5 @@ if [ "$smoke" = 1 ]; then
   printf 'smoke run: the script works (ratio %.2f on 4 one-step units means nothing)\n' "$ratio"
 else
   printf 'speed-up -j 2 / -j 1: %.2f (measured %s with scripts/bench_sweep.sh on %s, %s CPUs)\n' \
-    "$ratio" "$(date -u +%F)" "$(hostname -s)" "$(nproc)"
+    "$ratio" "$(date -u +%F)" "$(hostname -s)" "$(getconf _NPROCESSORS_ONLN)"
 fi
