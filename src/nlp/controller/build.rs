@@ -1,0 +1,274 @@
+//! The solvers of a horizon: the objective's stage costs, the output disturbance, the flat NLP
+//! for IPOPT, the QP and RTI methods, and its stage-wise form for fatrop.
+use super::*;
+
+/// The objective's stage costs on the horizon's inputs u_0..u_{N-1} and outputs y_0..y_N
+/// (without the slacks' penalties); tracking with `u_target` (symbols) instead of the fixed u_s.
+fn stage_costs<E: Expr>(
+    u: &[E],
+    y: &[E],
+    u_target: Option<&[E]>,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+) -> Result<E> {
+    let n = u.len();
+    let ny = y[0].rows();
+    let mut cost = E::constant(0.0);
+    match objective {
+        Objective::Tracking {
+            outputs,
+            q,
+            r,
+            pf,
+            y_s,
+            u_s,
+            y_norm,
+            u_norm,
+        } => {
+            if outputs.len() != q.len() || outputs.len() != pf.len() || outputs.len() != y_s.len() {
+                bail!("tracking weights do not match the tracked outputs");
+            }
+            for j in 0..=n {
+                let yj = y[j].elements()?;
+                for (k, &i) in outputs.iter().enumerate() {
+                    if i >= ny {
+                        bail!("tracked output {i} does not exist (the model has {ny} outputs)");
+                    }
+                    let wgt = if j < n { q[k] } else { pf[k] };
+                    cost = cost + ((yj[i].clone() - y_s[k]) / y_norm[k]).sq() * wgt;
+                }
+                if j < n {
+                    let uj = u[j].elements()?;
+                    for m in 0..uj.len() {
+                        let dev = match u_target {
+                            Some(us) => uj[m].clone() - us[m].clone(),
+                            None => uj[m].clone() - u_s[m],
+                        };
+                        cost = cost + (dev / u_norm[m]).sq() * r[m];
+                    }
+                }
+            }
+        }
+        Objective::Economic => {
+            // l_e as one SX Function, called on every step (inlined in SX, a call node in MX).
+            let (ys, us) = (Sx::sym("y", ny, 1)?, Sx::sym("u", u[0].rows(), 1)?);
+            let l = Function::new(
+                "stage_cost",
+                &[("y", &ys), ("u", &us)],
+                &[("l", &cost_plant.stage_cost_sx(&ys, &us)?)],
+            )?;
+            for j in 0..n {
+                cost = cost + l.call(&[&y[j], &u[j]])?.remove(0);
+            }
+        }
+    }
+    Ok(cost)
+}
+
+/// With an output disturbance ([`ControllerOptions::disturbance`]): the horizon with
+/// y_j + d from `first_output` on and p = [p; d] (economic) or [p; d; u_s] (tracking, u_s the
+/// input target, returned as its elements); without one, the horizon as it is.
+fn with_disturbance<E: Expr>(
+    h: &Symbolic<E>,
+    objective: &Objective,
+    opts: &ControllerOptions,
+) -> Result<(Symbolic<E>, Option<Vec<E>>)> {
+    let ny = h.y[0].rows();
+    let nu = h.u[0].rows();
+    // With an output disturbance: y_j + d from `first_output` on, and the tracking input target
+    // as parameters after d.
+    let (y_pred, p_all, u_target) = match opts.disturbance {
+        None => (h.y.clone(), h.p.clone(), None),
+        Some(od) => {
+            let d = E::sym("d", ny, 1)?;
+            let y: Vec<E> =
+                h.y.iter()
+                    .enumerate()
+                    .map(|(j, y)| {
+                        if j >= od.first_output {
+                            y.clone() + d.clone()
+                        } else {
+                            y.clone()
+                        }
+                    })
+                    .collect();
+            match objective {
+                Objective::Tracking { .. } => {
+                    let us = E::sym("u_s", nu, 1)?;
+                    let p = E::vertcat(&[h.p.clone(), d, us.clone()])?;
+                    (y, p, Some(us.elements()?))
+                }
+                Objective::Economic => (y, E::vertcat(&[h.p.clone(), d])?, None),
+            }
+        }
+    };
+    let h = Symbolic {
+        w: h.w.clone(),
+        p: p_all,
+        u: h.u.clone(),
+        y: y_pred,
+        g: h.g.clone(),
+    };
+    Ok((h, u_target))
+}
+
+/// The cold and warm solvers of a horizon: objective, slacks s >= 0 with y + s >= 0, and with
+/// `limits` (the one-stage limit function, the limits b, the penalty weight) the limit slacks
+/// t >= 0 with q(y_j) - t_j <= b.
+pub(super) fn solvers<E: Expr>(
+    h: &Symbolic<E>,
+    layout: Option<&Layout>,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
+) -> Result<(Solver, Solver, Function)> {
+    let (h, u_target) = with_disturbance(h, objective, opts)?;
+    let h = &h;
+    if opts.disturbance.is_some() && matches!(opts.solver, Method::Fatrop | Method::Rti) {
+        bail!(
+            "--estimator output-disturbance works with --solver ipopt or qp, not {}",
+            opts.solver.name()
+        );
+    }
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let s = E::sym("s", ny * (n + 1), 1)?;
+    let mut cost = stage_costs(&h.u, &h.y, u_target.as_deref(), objective, cost_plant)?;
+    cost = cost + s.sum() * opts.penalty;
+    let y_all = E::vertcat(&h.y)?;
+    let mut xs = vec![h.w.clone(), s.clone()];
+    let mut gs = vec![h.g.clone(), y_all + s.clone()];
+    if let Some((f, b, weight)) = limits {
+        let t = E::sym("t", b.len() * (n + 1), 1)?;
+        let mut q = Vec::with_capacity(n + 1);
+        for yj in &h.y {
+            q.push(f.call(&[yj])?.remove(0));
+        }
+        cost = cost + t.sum() * *weight;
+        gs.push(E::vertcat(&q)? - t.clone());
+        xs.push(t);
+    }
+    let x = E::vertcat(&xs)?;
+    let g = E::vertcat(&gs)?;
+    let nlp = Nlp {
+        x: &x,
+        f: &cost,
+        g: Some(&g),
+        p: Some(&h.p),
+    };
+    let (cold, warm) = match opts.solver {
+        Method::Ipopt => {
+            let warm_options = opts.ipopt.clone().merged(&opts.ipopt_warm);
+            let mut both = Solver::build(
+                opts.backend,
+                &nlp,
+                &[("mpc_cold", &opts.ipopt), ("mpc_warm", &warm_options)],
+            )?;
+            let warm = both.pop().expect("two solvers");
+            let cold = both.pop().expect("two solvers");
+            (cold, warm)
+        }
+        Method::Qp => {
+            // One QP solver for cold and warm steps: the clone shares its memory, so every
+            // step after the first hot-starts from the previous step's working set (qpOASES).
+            let (plugin, o) = method_options(Method::Qp, &opts.solver_options)?;
+            let qp = NlpSolver::qp("mpc_qp", &plugin, &nlp, &o).map_err(|e| {
+                anyhow!("--solver qp (QP solver {plugin}): {e}; the objective must be quadratic or linear in the LTI model's inputs and outputs (tracking MPC always is), otherwise use ipopt")
+            })?;
+            (Solver::Casadi(qp.clone()), Solver::Casadi(qp))
+        }
+        Method::Fatrop => {
+            let Some(layout) = layout else {
+                bail!("--solver fatrop needs a stage structure; use ipopt")
+            };
+            let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+            let (_, o) = method_options(Method::Fatrop, &opts.solver_options)?;
+            let o = o.set("equality", st.equality.clone());
+            let nlp = Nlp {
+                x: &st.x,
+                f: &st.f,
+                g: Some(&st.g),
+                p: Some(&h.p),
+            };
+            let fatrop = NlpSolver::new("mpc_fatrop", "fatrop", &nlp, &o).map_err(|e| {
+                // CasADi's message on one line, from its last "failed:" on (the reason).
+                let e = e.to_string().replace('\n', " ");
+                let reason = e.rsplit_once("failed:").map_or(e.as_str(), |(_, r)| r).trim();
+                anyhow!("--solver fatrop: structure detection failed on this transcription ({reason}); use ipopt")
+            })?;
+            (
+                Solver::Staged(fatrop.clone(), st.map.clone()),
+                Solver::Staged(fatrop, st.map),
+            )
+        }
+        Method::Rti => {
+            let (plugin, o) = method_options(Method::Rti, &opts.solver_options)?;
+            let settings = rti_settings(plugin, o)?;
+            let rti = match layout {
+                Some(layout) => {
+                    let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+                    let nlp = Nlp {
+                        x: &st.x,
+                        f: &st.f,
+                        g: Some(&st.g),
+                        p: Some(&h.p),
+                    };
+                    Rti::new(&nlp, Some(st.map), settings)?
+                }
+                None => Rti::new(&nlp, None, settings)?,
+            };
+            let rti = std::rc::Rc::new(rti);
+            (Solver::Rti(rti.clone()), Solver::Rti(rti))
+        }
+    };
+    let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
+    Ok((cold, warm, fun))
+}
+
+/// The NLP of [`solvers`] in the stage-wise layout ([`super::stagewise`]): the same objective
+/// and constraints on stage-wise symbols, the slacks split by stage.
+fn staged_nlp<E: Expr>(
+    h: &Symbolic<E>,
+    layout: &Layout,
+    objective: &Objective,
+    cost_plant: &dyn DynPlant,
+    opts: &ControllerOptions,
+    limits: Option<&(Function, Vec<f64>, f64)>,
+) -> Result<StagedNlp<E>> {
+    let n = h.u.len();
+    let ny = h.y[0].rows();
+    let st = stagewise::transform(h, layout)?;
+    let s: Vec<E> = (0..=n)
+        .map(|j| E::sym(&format!("s{j}"), ny, 1))
+        .collect::<casadi_ffi::Result<_>>()?;
+    let mut cost = stage_costs(&st.u, &st.y, None, objective, cost_plant)?;
+    for sj in &s {
+        cost = cost + sj.sum() * opts.penalty;
+    }
+    let lim = match limits {
+        Some((f, b, weight)) => {
+            let t: Vec<E> = (0..=n)
+                .map(|j| E::sym(&format!("t{j}"), b.len(), 1))
+                .collect::<casadi_ffi::Result<_>>()?;
+            let mut q = Vec::with_capacity(n + 1);
+            for yj in &st.y {
+                q.push(f.call(&[yj])?.remove(0));
+            }
+            for tj in &t {
+                cost = cost + tj.sum() * *weight;
+            }
+            Some((t, q, b.len()))
+        }
+        None => None,
+    };
+    stagewise::assemble(
+        &st,
+        layout,
+        ny,
+        &s,
+        lim.as_ref()
+            .map(|(t, q, nb)| (t.as_slice(), q.as_slice(), *nb)),
+        cost,
+    )
+}
