@@ -7,22 +7,10 @@
 //! Without a cluster the test prints why and passes, unless `CI` is set: CI starts the cluster
 //! (`.ci/run`), so there the test always runs.
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_mpc-compare");
-
-fn mpc(args: &[&str], dir: &Path) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .current_dir(dir)
-        .env("OMP_NUM_THREADS", "1")
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{mpc, stderr, BIN};
 
 /// Why the cluster cannot take jobs, or None when its node is up.
 fn cluster_down() -> Option<String> {
