@@ -4,8 +4,11 @@
 //! processes spawned directly); a unit that cannot write its result fails its array task, is
 //! reported with the task's log and is the only unit re-submitted by the next run.
 //!
+//! With accounting (slurmdbd, as `scripts/slurm-local.sh` sets up) the final task states come
+//! from `sacct`, and sacct's own record of the failed task is checked against the report.
+//!
 //! Without a cluster the test prints why and passes, unless `CI` is set: CI starts the cluster
-//! (`.ci/run`), so there the test always runs.
+//! (`.ci/run`), so there the test always runs, with accounting.
 use std::path::Path;
 use std::process::Command;
 
@@ -33,6 +36,15 @@ fn cluster_down() -> Option<String> {
             (!up).then(|| format!("no node is up (sinfo: {})", states.trim()))
         }
     }
+}
+
+/// Whether the cluster keeps accounting through slurmdbd (`scontrol show config`).
+fn accounting() -> bool {
+    Command::new("scontrol")
+        .args(["show", "config"])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).contains("accounting_storage/slurmdbd"))
+        .unwrap_or(false)
 }
 
 /// unit hash -> accumulated objective, from `sweep collect`'s JSON table.
@@ -116,6 +128,27 @@ fn slurm_sweep_matches_the_local_run_and_resubmits_only_failed_units() {
         err.contains(&format!("1 units failed, e.g. {}", hashes[3])),
         "{err}"
     );
+    if std::env::var_os("CI").is_some() {
+        assert!(
+            accounting(),
+            "CI: scripts/slurm-local.sh start sets up accounting"
+        );
+    }
+    if accounting() {
+        assert!(err.contains("final task states from sacct"), "{err}");
+        let job = err
+            .split("submitted job ")
+            .nth(1)
+            .and_then(|r| r.split(':').next())
+            .unwrap();
+        let o = Command::new("sacct")
+            .args(["-n", "-P", "-X", "-j", job, "-o", "JobID,State"])
+            .output()
+            .unwrap();
+        let rows = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(rows.contains(&format!("{job}_0|COMPLETED")), "{rows}");
+        assert!(rows.contains(&format!("{job}_1|FAILED")), "{rows}");
+    }
     let script = std::fs::read_to_string(sweep.join("slurm/1-array.sh")).unwrap();
     assert!(script.contains("#SBATCH --array=0-1"), "{script}");
     assert!(script.contains("#SBATCH --time=00:20:00"), "{script}");

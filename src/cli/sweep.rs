@@ -281,6 +281,9 @@ fn run_on_slurm(dir: &std::path::Path, a: &SlurmArgs) -> Result<()> {
         },
     )?;
     bar.finish_and_clear();
+    if let Some(from) = summary.states_from {
+        eprintln!("final task states from {from}");
+    }
     for (i, state, code, log) in &summary.failed_tasks {
         eprintln!(
             "array task {i}: {state} (exit {code}), log {}",

@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::Result;
 use serde::Serialize;
 
-use super::{result_path, Manifest, Unit};
+use super::{result_path, Manifest, Unit, UnitSettings};
 use crate::report::svg::{Draw, Plot, Series};
 use crate::report::table::Table;
 use crate::reproduce::median;
@@ -116,6 +116,19 @@ fn family(model: &str) -> String {
     }
 }
 
+/// The figure series of a unit: its model family, with the solver and the estimator when they
+/// are not the defaults.
+fn series_label(s: &UnitSettings) -> String {
+    let mut label = family(&s.model);
+    if let Some(m) = &s.solver {
+        label.push_str(&format!(" {m}"));
+    }
+    if let Some(e) = &s.estimator {
+        label.push_str(&format!(" {e}"));
+    }
+    label
+}
+
 fn opt<T: ToString>(v: &Option<T>) -> String {
     v.as_ref()
         .map(|v| v.to_string())
@@ -159,6 +172,7 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
         s.pod_order = None;
         s.subspace_order = None;
         s.nn_hidden = None;
+        s.solver = None;
         by_hash
             .get(s.hash().as_str())
             .and_then(|r| r.as_ref())
@@ -201,6 +215,8 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
                         .join(",")
                 })
                 .unwrap_or_else(|| "-".into()),
+            s.solver_name().to_string(),
+            s.estimator_name().to_string(),
         ];
         match r {
             None => {
@@ -250,7 +266,7 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
                     points
                         .entry((s.plant.clone(), s.controller.clone()))
                         .or_default()
-                        .push((family(&s.model), r.mean_solve_seconds, l));
+                        .push((series_label(s), r.mean_solve_seconds, l));
                 }
             }
         }
@@ -272,6 +288,8 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
         "POD order",
         "subspace order",
         "NN hidden",
+        "solver",
+        "estimator",
         "status",
         "mean solve (s)",
         "median solve (s)",
@@ -283,7 +301,7 @@ pub fn collect(dir: &Path, manifest: &Manifest, out: &Path) -> Result<Collected>
     let mut notes = vec![
         "objective: the accumulated stage cost of the closed loop on the plant (lower is better). \
          loss vs original: (objective - objective of the unit with the original model and otherwise \
-         equal settings) / |that objective|, in percent; '-' when that unit is not in the sweep or has no result. \
+         equal settings, solved by IPOPT) / |that objective|, in percent; '-' when that unit is not in the sweep or has no result. \
          data seed, POD order, subspace order, NN hidden: '-' where the model does not use the setting."
             .to_string(),
     ];

@@ -43,6 +43,8 @@
 //! | `pod_order` | POD order of `pod-tpwl` models, 1..=nx (alkylation 25, BSM1 145) | the study's (15 / 47) |
 //! | `subspace_order` | state dimension of the `subspace` model, 1..=nx | the study's (2 / 48) |
 //! | `nn_hidden` | hidden layer sizes of the NN models, e.g. `[10, 3]` (1..=4 layers of 1..=512) | the study's (`[10, 3]` / `[40, 40]`) |
+//! | `solver` | the per-step method: `ipopt`, `fatrop`, `qp` (subspace only), `rti` (not subspace) | `ipopt` |
+//! | `estimator` | `none`, `output-disturbance` (with `ipopt` or `qp`) | `none` |
 //!
 //! The surrogate settings apply to the models that use them only: a unit of another model
 //! records `null` for them (the original model also for `data_seed`), so, as with
@@ -50,6 +52,15 @@
 //! `solve` as `--data-seed`, `--pod-order`, `--subspace-order`, `--nn-hidden` and enter the
 //! surrogate cache key ([`crate::surrogate::SurrogateOptions`]); the study's values give the
 //! study's surrogates and cache files.
+//!
+//! `solver` and `estimator` reach `solve` as `--solver` and `--estimator`. A unit at their
+//! defaults records no value for them (`null`), so it has the hash it had before these settings
+//! existed and `solver = "ipopt"` names the same unit as no `solver` at all. Combinations that
+//! `solve` refuses are rejected when planning, naming the axis: `qp` on a model other than
+//! `subspace`, `rti` on `subspace`, `max_iter`, `ipopt` or `backend = "ipopt-debian"` with a
+//! solver other than IPOPT, `output-disturbance` with `fatrop` or `rti`; drop such
+//! combinations with an `[[exclude]]` entry. The loss of a unit is measured against the
+//! original model's unit with the same settings and the reference solver IPOPT.
 //!
 //! An optional `[slurm]` table sets the resources of `sweep run --executor slurm`
 //! (`partition`, `time`, `cpus_per_task`, `mem`, `chunk` = units per array task; see
@@ -82,6 +93,8 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::nlp::backend::Method;
+use crate::surrogate::disturbance::EstimatorKind;
 use crate::surrogate::{ModelSpec, StudySettings, SurrogateOptions};
 
 pub mod collect;
@@ -109,6 +122,8 @@ pub const KEYS: &[&str] = &[
     "pod_order",
     "subspace_order",
     "nn_hidden",
+    "solver",
+    "estimator",
 ];
 
 /// The model families that take `tpwl_points`.
@@ -154,6 +169,13 @@ pub struct UnitSettings {
     pub subspace_order: Option<usize>,
     /// NN hidden layer sizes; `None` unless the model is an NN.
     pub nn_hidden: Option<Vec<usize>>,
+    /// The per-step method; `None`: IPOPT (not serialized, so the hash of a unit at the
+    /// default is the hash it had before the setting existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver: Option<String>,
+    /// The state estimator; `None`: `none` (not serialized, as `solver`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator: Option<String>,
 }
 
 impl UnitSettings {
@@ -195,6 +217,8 @@ impl UnitSettings {
             let h: Vec<String> = h.iter().map(|v| v.to_string()).collect();
             ("--nn-hidden", h.join(","))
         }));
+        flags.extend(self.solver.as_ref().map(|v| ("--solver", v.clone())));
+        flags.extend(self.estimator.as_ref().map(|v| ("--estimator", v.clone())));
         flags.push(("--out-dir", cache.display().to_string()));
         flags.push(("--out", out.display().to_string()));
         let mut a = vec!["solve".to_string()];
@@ -204,12 +228,29 @@ impl UnitSettings {
         a
     }
 
-    /// The value of setting `key` as shown in tables and matched by `exclude`.
+    /// The value of setting `key` as shown in tables and matched by `exclude` (`solver` and
+    /// `estimator` with their defaults filled in).
     pub fn value(&self, key: &str) -> Value {
-        serde_json::to_value(self)
-            .ok()
-            .and_then(|v| v.get(key).cloned())
-            .unwrap_or(Value::Null)
+        match key {
+            "solver" => Value::String(self.solver_name().into()),
+            "estimator" => Value::String(self.estimator_name().into()),
+            _ => serde_json::to_value(self)
+                .ok()
+                .and_then(|v| v.get(key).cloned())
+                .unwrap_or(Value::Null),
+        }
+    }
+
+    /// The per-step method's name (`ipopt` by default).
+    pub fn solver_name(&self) -> &str {
+        self.solver.as_deref().unwrap_or(Method::Ipopt.name())
+    }
+
+    /// The estimator's name (`none` by default).
+    pub fn estimator_name(&self) -> &str {
+        self.estimator
+            .as_deref()
+            .unwrap_or(EstimatorKind::None.name())
     }
 }
 
@@ -397,6 +438,7 @@ impl SweepSpec {
             if excluded {
                 continue;
             }
+            check_combination(&s, &c, &self.axes)?;
             let hash = s.hash();
             if seen.insert(hash.clone()) {
                 units.push(Unit { hash, settings: s });
@@ -530,6 +572,8 @@ fn check_value(key: &str, v: &Value) -> Result<()> {
             ipopt_list(v)?;
         }
         "backend" => one_of(v, &["casadi", "ipopt-debian"])?,
+        "solver" => one_of(v, &Method::NAMES)?,
+        "estimator" => one_of(v, &EstimatorKind::NAMES)?,
         "data_seed" | "pod_order" | "subspace_order" => {
             as_count(v, 0, u64::MAX)?;
         }
@@ -601,6 +645,8 @@ fn resolve(c: &BTreeMap<&str, Value>, axes: &BTreeMap<String, Value>) -> Result<
         None => crate::pipeline::STUDY_DATA_SEED,
     };
     let surrogate = spec != ModelSpec::Original;
+    let method = Method::parse(&get_str("solver", Method::Ipopt.name()))?;
+    let estimator = EstimatorKind::parse(&get_str("estimator", EstimatorKind::None.name()))?;
     Ok(UnitSettings {
         plant: plant.name().to_string(),
         model,
@@ -622,7 +668,58 @@ fn resolve(c: &BTreeMap<&str, Value>, axes: &BTreeMap<String, Value>) -> Result<
         pod_order: matches!(spec, ModelSpec::PodTpwl(_)).then_some(settings.pod_order),
         subspace_order: (spec == ModelSpec::Subspace).then_some(settings.subspace_order),
         nn_hidden: matches!(spec, ModelSpec::Nn(_)).then(|| settings.nn_hidden.clone()),
+        solver: (method != Method::Ipopt).then(|| method.name().to_string()),
+        estimator: (estimator != EstimatorKind::None).then(|| estimator.name().to_string()),
     })
+}
+
+/// The solver and estimator combinations `solve` refuses, rejected when planning naming the
+/// axis (after the `exclude` entries have dropped theirs).
+fn check_combination(
+    s: &UnitSettings,
+    c: &BTreeMap<&str, Value>,
+    axes: &BTreeMap<String, Value>,
+) -> Result<()> {
+    let name = |k: &str| {
+        if axes.contains_key(k) {
+            format!("axis '{k}'")
+        } else {
+            format!("fixed setting '{k}'")
+        }
+    };
+    let method = Method::parse(s.solver_name())?;
+    method.check_model(&s.model).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {e}; drop the combination with an [[exclude]] entry",
+            name("solver")
+        )
+    })?;
+    if method != Method::Ipopt {
+        for (key, given) in [
+            ("max_iter", c.contains_key("max_iter")),
+            ("ipopt", c.contains_key("ipopt")),
+            ("backend", s.backend != "casadi"),
+        ] {
+            if given {
+                bail!(
+                    "{}: '{key}' applies to the solver ipopt only, not {}",
+                    name(key),
+                    method.name()
+                );
+            }
+        }
+    }
+    if s.estimator_name() == EstimatorKind::OutputDisturbance.name()
+        && matches!(method, Method::Fatrop | Method::Rti)
+    {
+        bail!(
+            "{}: output-disturbance works with the solver ipopt or qp, not {}; drop the \
+             combination with an [[exclude]] entry",
+            name("estimator"),
+            method.name()
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -742,6 +839,63 @@ mod tests {
         assert!(reduced.is_subset(&mid) && mid.is_subset(&full));
     }
 
+    /// The solver and estimator axes: original x {ipopt, rti} + subspace x {ipopt, qp}, each
+    /// x {none, output-disturbance} with the rti/output-disturbance unit excluded = 7 units,
+    /// counted by hand; defaults are not serialized, so a default unit keeps the hash it had
+    /// before the settings existed (the value below is the hash of the open-question example's
+    /// first unit in a manifest planned before they were added).
+    #[test]
+    fn solver_and_estimator_axes_expand_and_keep_default_hashes() {
+        let s = spec(
+            r#"
+            [axes]
+            plant = ["alkylation"]
+            model = ["original", "subspace"]
+            solver = ["ipopt", "rti", "qp"]
+            estimator = ["none", "output-disturbance"]
+            [fixed]
+            controller = "mpc"
+            [[exclude]]
+            model = "original"
+            solver = "qp"
+            [[exclude]]
+            model = "subspace"
+            solver = "rti"
+            [[exclude]]
+            solver = "rti"
+            estimator = "output-disturbance"
+            "#,
+        );
+        let units = s.expand().unwrap();
+        assert_eq!(units.len(), 7);
+        let rti = units
+            .iter()
+            .find(|u| u.settings.solver.as_deref() == Some("rti"))
+            .unwrap();
+        let args = rti.settings.solve_args(Path::new("o.json"), Path::new("c"));
+        assert!(
+            args.windows(2).any(|w| w == ["--solver", "rti"]),
+            "{args:?}"
+        );
+        assert!(!args.iter().any(|a| a == "--estimator"), "{args:?}");
+        let default = units
+            .iter()
+            .find(|u| {
+                u.settings.model == "original"
+                    && u.settings.solver.is_none()
+                    && u.settings.estimator.is_none()
+            })
+            .unwrap();
+        assert_eq!(default.settings.value("solver"), "ipopt");
+        assert_eq!(default.settings.value("estimator"), "none");
+        let oq = SweepSpec::load(Path::new("examples/sweep_alkylation_open_question.toml"))
+            .unwrap()
+            .expand()
+            .unwrap();
+        assert_eq!(oq[0].settings.model, "original");
+        assert_eq!(oq[0].hash, "39163ddee7bc2779");
+    }
+
     #[test]
     fn rejects_bad_axes_naming_them() {
         let err = |t: &str| format!("{:#}", spec(t).expand().unwrap_err());
@@ -766,6 +920,18 @@ mod tests {
         ))
         .contains("axis 'nn_hidden'"));
         assert!(err(&format!("[axes]\n{base}tpwl_points = [2]")).contains("axis 'tpwl_points'"));
+        assert!(err(&format!("[axes]\n{base}solver = [\"qp\"]"))
+            .contains("axis 'solver': --solver qp applies to the subspace (LTI) model only"));
+        assert!(err(&format!("[axes]\n{base}solver = [\"simplex\"]"))
+            .contains("axis 'solver': unknown value 'simplex'"));
+        assert!(err(&format!(
+            "[axes]\n{base}solver = [\"rti\"]\n[fixed]\nmax_iter = 5"
+        ))
+        .contains("fixed setting 'max_iter': 'max_iter' applies to the solver ipopt only"));
+        assert!(err(&format!(
+            "[axes]\n{base}solver = [\"fatrop\"]\nestimator = [\"output-disturbance\"]"
+        ))
+        .contains("axis 'estimator': output-disturbance works with the solver ipopt or qp"));
         assert!(err(&format!(
             "[axes]\n{base}[[exclude]]\nplant = \"alkylation\""
         ))

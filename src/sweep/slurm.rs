@@ -9,9 +9,10 @@
 //! a later `sweep run` submits only the units that are neither done nor in a live job.
 //!
 //! The job is followed with `squeue` until none of its tasks is queued or running; the final
-//! state of each task comes from `sacct` when the cluster keeps accounting, otherwise from
-//! `scontrol show job` (the local cluster of `scripts/slurm-local.sh` has no accounting
-//! database).
+//! state of each task comes from `sacct` when the cluster keeps accounting (the local cluster
+//! of `scripts/slurm-local.sh` does, through slurmdbd and MariaDB), waiting up to
+//! [`SACCT_WAIT`] for the accounting records of every task to reach a final state; otherwise
+//! from `scontrol show job`. The summary says which of the two answered.
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -259,6 +260,26 @@ pub struct Summary {
     pub failed_tasks: Vec<(usize, String, String, PathBuf)>,
     /// (hash, unit log) of every submitted unit without a result at the end.
     pub failed_units: Vec<(String, PathBuf)>,
+    /// Where the final task states came from: `sacct` or `scontrol`.
+    pub states_from: Option<&'static str>,
+}
+
+/// How long to wait for slurmdbd to hold the final state of every task of a finished job
+/// (slurmctld sends its records asynchronously) before reading them from `scontrol`.
+pub const SACCT_WAIT: Duration = Duration::from_secs(15);
+
+/// States after which an array task does not change any more.
+fn is_final(state: &str) -> bool {
+    !matches!(
+        state,
+        "PENDING"
+            | "RUNNING"
+            | "COMPLETING"
+            | "CONFIGURING"
+            | "REQUEUED"
+            | "RESIZING"
+            | "SUSPENDED"
+    )
 }
 
 /// Live (queued or running) array tasks of `job_id`: task index -> state. Errors when squeue
@@ -304,9 +325,28 @@ pub fn live_tasks(job_id: &str) -> Result<BTreeMap<usize, String>> {
     Ok(live)
 }
 
-/// Final states of the array tasks of `job_id`: from sacct if the cluster keeps accounting,
-/// else from `scontrol show job`.
-pub fn final_states(job_id: &str) -> Result<BTreeMap<usize, TaskState>> {
+/// Final states of the `ntasks` array tasks of `job_id` and where they came from: from sacct
+/// once it holds a final state for every task (polled up to [`SACCT_WAIT`]), else from
+/// `scontrol show job`.
+pub fn final_states(
+    job_id: &str,
+    ntasks: usize,
+) -> Result<(BTreeMap<usize, TaskState>, &'static str)> {
+    let start = std::time::Instant::now();
+    while let Some(states) = sacct_states(job_id) {
+        if (0..ntasks).all(|i| states.get(&i).is_some_and(|s| is_final(&s.state))) {
+            return Ok((states, "sacct"));
+        }
+        if start.elapsed() > SACCT_WAIT {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    Ok((scontrol_states(job_id)?, "scontrol"))
+}
+
+/// The task states sacct holds for `job_id`; `None` when sacct does not answer (no accounting).
+fn sacct_states(job_id: &str) -> Option<BTreeMap<usize, TaskState>> {
     let mut states = BTreeMap::new();
     let sacct = Command::new("sacct")
         .args(["-n", "-P", "-X", "-j", job_id, "-o", "JobID,State,ExitCode"])
@@ -331,11 +371,15 @@ pub fn final_states(job_id: &str) -> Result<BTreeMap<usize, TaskState>> {
                     }
                 }
             }
-            if !states.is_empty() {
-                return Ok(states);
-            }
+            return Some(states);
         }
     }
+    None
+}
+
+/// The task states `scontrol show job` holds for `job_id` (finished jobs for `MinJobAge`).
+fn scontrol_states(job_id: &str) -> Result<BTreeMap<usize, TaskState>> {
+    let mut states = BTreeMap::new();
     let o = Command::new("scontrol")
         .args(["show", "job", job_id, "-o"])
         .stdin(Stdio::null())
@@ -478,7 +522,8 @@ pub fn run_slurm(
         }
         std::thread::sleep(poll);
     }
-    let states = final_states(&job_id)?;
+    let (states, from) = final_states(&job_id, tasks.len())?;
+    summary.states_from = Some(from);
     for (i, units) in tasks.iter().enumerate() {
         let (state, exit_code) = states
             .get(&i)
