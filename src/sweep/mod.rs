@@ -894,6 +894,12 @@ mod tests {
             .unwrap();
         assert_eq!(oq[0].settings.model, "original");
         assert_eq!(oq[0].hash, "39163ddee7bc2779");
+        // The shipped solver example: 9 units, counted in its comment.
+        let ex = SweepSpec::load(Path::new("examples/sweep_alkylation_solvers.toml"))
+            .unwrap()
+            .expand()
+            .unwrap();
+        assert_eq!(ex.len(), 9);
     }
 
     #[test]
