@@ -86,6 +86,20 @@ pub fn training_spec(plant: &dyn DynPlant, seed: u64) -> Result<DataSpec> {
     Ok(spec)
 }
 
+/// The training data spec of `model` with the signal drawn from `seed`: the study's
+/// ([`training_spec`]), or for an influent-input surrogate ([`crate::surrogate::INFLUENT_SUFFIX`])
+/// the same signal under the varying influent ([`DataSpec::study_influent`]).
+pub fn training_spec_for(plant: &dyn DynPlant, model: &str, seed: u64) -> Result<DataSpec> {
+    let mut spec = training_spec(plant, seed)?;
+    if crate::surrogate::influent_input(model) {
+        spec = DataSpec {
+            seed,
+            ..DataSpec::study_influent(plant, false)?
+        };
+    }
+    Ok(spec)
+}
+
 /// Load the cached data set for `spec` or generate and save it.
 pub fn ensure_data(
     plant: &dyn DynPlant,
@@ -171,11 +185,22 @@ pub fn ensure_surrogate_with(
     progress: impl FnMut(&str),
 ) -> Result<(Surrogate, f64, bool)> {
     let spec = ModelSpec::parse(model)?;
+    let wants = crate::surrogate::influent_input(model);
+    match (wants, data.spec.influent.is_some()) {
+        (true, false) => anyhow::bail!(
+            "model '{model}' takes the influent as an input and is identified on the varying-influent training data (pipeline::training_spec_for), not on the constant-influent data"
+        ),
+        (false, true) => anyhow::bail!(
+            "the varying-influent training data identify the influent-input models only: use '{model}{}'",
+            crate::surrogate::INFLUENT_SUFFIX
+        ),
+        _ => {}
+    }
     ensure_dir(&dir.join("surrogates"))?;
     let path = surrogate_path(dir, plant, model, data, settings)?;
     if path.exists() && !force {
         if let Ok(f) = Surrogate::load(&path, plant) {
-            if f.training_data_hash == data.spec.hash() {
+            if f.training_data_hash == data.spec.hash() && f.surrogate.takes_influent() == wants {
                 return Ok((f.surrogate, f.fit_seconds, true));
             }
         }
@@ -197,6 +222,10 @@ pub struct OpenLoopRow {
     pub paper: Option<f64>,
     pub fit_seconds: f64,
     pub predict_seconds: f64,
+    /// Why the open-loop prediction stopped, when it did (the error is then NaN; e.g. a model
+    /// whose simulation diverges under an input it was not identified on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
 }
 
 /// The error measure of the open-loop tables over samples `range`:
@@ -254,6 +283,7 @@ pub fn plotted_output(plant: &str) -> (usize, &'static str) {
 pub fn open_loop_study(
     plant: &dyn DynPlant,
     train: &DataSet,
+    influent_train: Option<&DataSet>,
     val: &DataSet,
     models_list: &[String],
     dir: &Path,
@@ -265,7 +295,13 @@ pub fn open_loop_study(
     let mut rows = Vec::new();
     let mut preds = Vec::new();
     for m in models_list {
-        let (s, fit_seconds, cached) = ensure_surrogate(plant, train, m, dir, force, |msg| {
+        // The influent-input models train on their own data.
+        let data = match (crate::surrogate::influent_input(m), influent_train) {
+            (true, Some(d)) => d,
+            (true, None) => anyhow::bail!("model '{m}' needs the varying-influent training data"),
+            (false, _) => train,
+        };
+        let (s, fit_seconds, cached) = ensure_surrogate(plant, data, m, dir, force, |msg| {
             log(&format!("  {m}: {msg}"))
         })?;
         log(&format!(
@@ -277,7 +313,13 @@ pub fn open_loop_study(
             }
         ));
         let t = Instant::now();
-        let p = s.predict_open_loop(val)?;
+        let (p, failure) = match s.predict_open_loop(val) {
+            Ok(p) => (Some(p), None),
+            Err(e) => {
+                log(&format!("{m}: open-loop prediction failed: {e:#}"));
+                (None, Some(format!("{e:#}")))
+            }
+        };
         rows.push(OpenLoopRow {
             model: m.clone(),
             order: s.order(),
@@ -285,6 +327,7 @@ pub fn open_loop_study(
             paper: paper_open_loop(plant.name(), m),
             fit_seconds,
             predict_seconds: t.elapsed().as_secs_f64(),
+            failure,
         });
         preds.push(p);
     }
@@ -292,21 +335,29 @@ pub fn open_loop_study(
     let start = settings.nn_window.n_past;
     let end = preds
         .iter()
+        .flatten()
         .map(|p| p.len())
         .min()
         .unwrap_or(0)
         .min(val.len());
     for (row, p) in rows.iter_mut().zip(&preds) {
-        row.error = open_loop_error(plant.name(), p, &val.y, start..end);
+        if let Some(p) = p {
+            row.error = open_loop_error(plant.name(), p, &val.y, start..end);
+        }
     }
     let metric = if plant.name() == "alkylation" {
         "NRMSE"
     } else {
         "RMSE (range-scaled)"
     };
+    let under = match &val.spec.influent {
+        Some(i) if i.variation == 0.0 => format!(", {} influent file", i.base),
+        Some(_) => ", varying influent".into(),
+        None => String::new(),
+    };
     let table = Table {
         title: format!(
-            "Open-loop prediction error, {} (validation signal, seed {})",
+            "Open-loop prediction error, {} (validation signal, seed {}{under})",
             plant.name(),
             val.spec.seed
         ),
@@ -324,7 +375,10 @@ pub fn open_loop_study(
                 vec![
                     r.model.clone(),
                     r.order.map(|o| o.to_string()).unwrap_or_else(|| "-".into()),
-                    format!("{:.4}", r.error),
+                    match &r.failure {
+                        Some(_) => "failed (see notes)".into(),
+                        None => format!("{:.4}", r.error),
+                    },
                     r.paper
                         .map(|p| format!("{p:.3}"))
                         .unwrap_or_else(|| "-".into()),
@@ -335,7 +389,7 @@ pub fn open_loop_study(
                 ]
             })
             .collect(),
-        notes: vec![format!(
+        notes: std::iter::once(format!(
             "Samples {start}..{end} of {} ({} {} sampling). {}",
             val.len(),
             val.spec.ts,
@@ -345,9 +399,19 @@ pub fn open_loop_study(
             } else {
                 "RMSE of (y_hat - y) / range(y) over the 41 outputs with a non-zero range on the validation data."
             }
-        )],
+        ))
+        .chain(rows.iter().filter_map(|r| {
+            r.failure
+                .as_ref()
+                .map(|f| format!("{}: the open-loop prediction failed: {f}", r.model))
+        }))
+        .collect(),
     };
-    table.write(out, &format!("open-loop-{}", plant.name()))?;
+    let stem = match &val.spec.influent {
+        Some(i) => format!("open-loop-{}-{}", plant.name(), i.base),
+        None => format!("open-loop-{}", plant.name()),
+    };
+    table.write(out, &stem)?;
     // Figure: the plotted output of every model against the plant.
     let (j, label) = plotted_output(plant.name());
     let t_unit = if plant.time_unit() == "s" {
@@ -372,6 +436,7 @@ pub fn open_loop_study(
         draw: Draw::Line,
     }];
     for (row, p) in rows.iter().zip(&preds) {
+        let Some(p) = p else { continue };
         series.push(Series {
             label: row.model.clone(),
             x: time(show),
@@ -386,9 +451,7 @@ pub fn open_loop_study(
         series,
         references: vec![],
     };
-    if let Some(note) =
-        crate::report::svg::write_figure(out, &format!("open-loop-{}", plant.name()), &plot)?
-    {
+    if let Some(note) = crate::report::svg::write_figure(out, &stem, &plot)? {
         log(&note);
     }
     Ok((table, rows))

@@ -149,21 +149,39 @@ pub enum InfluentUse {
     /// The original model's NLP takes the influent over the horizon as parameters
     /// ([`crate::sim::forecast::Forecast`]).
     Parameters,
-    /// The surrogate has no influent input (identified on the constant influent): its
-    /// controller predicts as if the influent were constant while the plant sees the file.
-    /// The run is carried out and the warning recorded.
+    /// The surrogate takes the influent as a measured input (the models named with
+    /// [`crate::surrogate::INFLUENT_SUFFIX`]): its prediction reads the same forecast slots of
+    /// the horizon's parameters as the original model's NLP.
+    Input,
+    /// A surrogate without influent input run under the file only on the explicit request
+    /// (`--influent-blind`): its controller predicts with the constant influent while the plant
+    /// sees the file. The warning is recorded.
     Blind { warning: String },
 }
 
-/// [`InfluentUse`] of `model`.
-pub fn influent_use(model: &str) -> Result<InfluentUse> {
+impl InfluentUse {
+    /// Whether the controller's horizon takes the influent forecast.
+    pub fn takes_forecast(&self) -> bool {
+        matches!(self, InfluentUse::Parameters | InfluentUse::Input)
+    }
+}
+
+/// [`InfluentUse`] of `model` under a dynamic influent. A surrogate identified on the constant
+/// influent is an error naming the fix (its `-influent` variant) unless `blind` asks to run it
+/// blind.
+pub fn influent_use(model: &str, blind: bool) -> Result<InfluentUse> {
+    use crate::surrogate::{influent_input, INFLUENT_SUFFIX};
     Ok(match ModelSpec::parse(model)? {
         ModelSpec::Original => InfluentUse::Parameters,
-        _ => InfluentUse::Blind {
+        _ if influent_input(model) => InfluentUse::Input,
+        _ if blind => InfluentUse::Blind {
             warning: format!(
                 "{model} was identified on the constant influent and has no influent input: its controller predicts with the constant influent while the plant sees the influent file"
             ),
         },
+        _ => bail!(
+            "model '{model}' was identified on the constant influent and has no influent input; use '{model}{INFLUENT_SUFFIX}' (identified with the influent as a measured input), or --influent-blind to run it blind"
+        ),
     })
 }
 

@@ -232,6 +232,7 @@ fn alkylation_open_loop_meets_paper_errors() {
     let (_, exact) = mpc_compare::pipeline::open_loop_study(
         &plant,
         &train,
+        None,
         &val,
         &list,
         dir.path(),

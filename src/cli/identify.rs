@@ -3,12 +3,13 @@ use anyhow::{bail, Result};
 use mpc_compare::surrogate::{ModelSpec, SURROGATE_NAMES};
 
 use super::options::{CacheArgs, SurrogateArgs};
-use super::{prepare_out_dir, training_data};
+use super::{prepare_out_dir, training_data_for};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare identify --plant alkylation --model subspace
   mpc-compare identify --plant bsm1 --model pod-tpwl-1 --out-dir results --force
-  mpc-compare identify --plant alkylation --model pod-tpwl-3 --pod-order 10 --data-seed 3";
+  mpc-compare identify --plant alkylation --model pod-tpwl-3 --pod-order 10 --data-seed 3
+  mpc-compare identify --plant bsm1 --model subspace-influent";
 
 /// Fit one surrogate on the plant's training data (generated and cached on first use).
 #[derive(clap::Args)]
@@ -17,7 +18,9 @@ pub struct Args {
     /// Plant: alkylation or bsm1.
     #[arg(long)]
     plant: String,
-    /// Model: tpwl-<S>, pod-tpwl-<S>, subspace, nn, nn-sigmoid, nn-swish.
+    /// Model: tpwl-<S>, pod-tpwl-<S>, subspace, nn, nn-sigmoid, nn-swish; for bsm1 each also
+    /// with the suffix -influent (the influent as a measured input, identified on data with a
+    /// varying influent).
     #[arg(long)]
     model: String,
     #[command(flatten)]
@@ -35,7 +38,13 @@ pub fn run(a: Args) -> Result<()> {
     let settings = a.surrogate.settings(plant.as_ref())?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
-    let train = training_data(plant.as_ref(), dir, a.surrogate.data_seed, a.cache.force)?;
+    let train = training_data_for(
+        plant.as_ref(),
+        &a.model,
+        dir,
+        a.surrogate.data_seed,
+        a.cache.force,
+    )?;
     let (s, secs, cached) = mpc_compare::pipeline::ensure_surrogate_with(
         plant.as_ref(),
         &train,

@@ -57,15 +57,28 @@ pub fn study_data(
     data_for_spec(plant, spec, dir, validation, force)
 }
 
-/// The study's training data drawn from `seed` (see [`mpc_compare::pipeline::training_spec`]).
-pub fn training_data(
+/// The training data of `model`: the study's, or the varying-influent data of an
+/// influent-input surrogate ([`mpc_compare::pipeline::training_spec_for`]).
+pub fn training_data_for(
     plant: &dyn models::DynPlant,
+    model: &str,
     dir: &Path,
     seed: u64,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::pipeline::training_spec(plant, seed)?;
+    let spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?;
     data_for_spec(plant, spec, dir, false, force)
+}
+
+/// The validation data on the dry-weather influent file (the influent-input models' open-loop
+/// table).
+pub fn influent_validation_data(
+    plant: &dyn models::DynPlant,
+    dir: &Path,
+    force: bool,
+) -> Result<mpc_compare::data::DataSet> {
+    let spec = mpc_compare::data::DataSpec::study_influent(plant, true)?;
+    data_for_spec(plant, spec, dir, true, force)
 }
 
 fn data_for_spec(

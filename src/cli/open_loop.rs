@@ -1,13 +1,14 @@
 //! `mpc-compare open-loop`: the surrogates' open-loop prediction errors beside the paper's.
 use anyhow::{bail, Result};
-use mpc_compare::surrogate::ModelSpec;
+use mpc_compare::surrogate::{ModelSpec, INFLUENT_SUFFIX};
 
 use super::options::CacheArgs;
-use super::{prepare_out_dir, study_data};
+use super::{influent_validation_data, prepare_out_dir, study_data, training_data_for};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare open-loop --plant alkylation
-  mpc-compare open-loop --plant bsm1 --models subspace,nn --out-dir results";
+  mpc-compare open-loop --plant bsm1 --models subspace,nn --out-dir results
+  mpc-compare open-loop --plant bsm1 --influent dry";
 
 /// Fit the study's surrogates and compare their open-loop predictions on a validation
 /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG/PNG).
@@ -17,21 +18,36 @@ pub struct Args {
     /// Plant: alkylation or bsm1.
     #[arg(long)]
     plant: String,
-    /// Comma-separated models (default: the study's models for the plant).
+    /// Comma-separated models (default: the study's models for the plant; with --influent dry
+    /// also their -influent variants).
     #[arg(long, value_delimiter = ',')]
     models: Option<Vec<String>>,
+    /// bsm1: validate on the dry-weather influent file (`dry`, 14 days) instead of the constant
+    /// influent; the -influent models are identified on the varying-influent training data.
+    #[arg(long)]
+    influent: Option<String>,
     #[command(flatten)]
     cache: CacheArgs,
 }
 
 pub fn run(a: Args) -> Result<()> {
     let plant = models::plant_by_name(&a.plant)?;
+    let dry = match a.influent.as_deref() {
+        None => false,
+        Some("dry") if plant.name() == "bsm1" => true,
+        Some(other) => bail!(
+            "open-loop --influent takes 'dry' (the dry-weather file) with --plant bsm1, not '{other}'"
+        ),
+    };
+    let study = mpc_compare::pipeline::study_models(plant.name());
     let list: Vec<String> = match a.models {
         Some(v) => v,
-        None => mpc_compare::pipeline::study_models(plant.name())
+        None if dry => study
             .iter()
             .map(|s| s.to_string())
+            .chain(study.iter().map(|s| format!("{s}{INFLUENT_SUFFIX}")))
             .collect(),
+        None => study.iter().map(|s| s.to_string()).collect(),
     };
     for m in &list {
         if ModelSpec::parse(m)? == ModelSpec::Original {
@@ -43,10 +59,24 @@ pub fn run(a: Args) -> Result<()> {
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
     let train = study_data(plant.as_ref(), dir, false, a.cache.force)?;
-    let val = study_data(plant.as_ref(), dir, true, a.cache.force)?;
+    let (val, influent_train) = if dry {
+        (
+            influent_validation_data(plant.as_ref(), dir, a.cache.force)?,
+            Some(training_data_for(
+                plant.as_ref(),
+                INFLUENT_SUFFIX,
+                dir,
+                mpc_compare::pipeline::STUDY_DATA_SEED,
+                a.cache.force,
+            )?),
+        )
+    } else {
+        (study_data(plant.as_ref(), dir, true, a.cache.force)?, None)
+    };
     let (table, _) = mpc_compare::pipeline::open_loop_study(
         plant.as_ref(),
         &train,
+        influent_train.as_ref(),
         &val,
         &list,
         dir,
@@ -56,9 +86,10 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     println!("{}", table.markdown());
     println!(
-        "wrote {}/open-loop-{}.{{md,csv,json,svg,png}}",
+        "wrote {}/open-loop-{}{}.{{md,csv,json,svg,png}}",
         dir.display(),
-        plant.name()
+        plant.name(),
+        if dry { "-dry" } else { "" }
     );
     Ok(())
 }

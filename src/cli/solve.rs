@@ -19,7 +19,7 @@ use mpc_compare::surrogate::ModelSpec;
 use super::options::{
     BackendArgs, CacheArgs, OutFileArgs, SolverArgs, SurrogateArgs, TranscriptionArgs,
 };
-use super::{prepare_out_dir, training_data};
+use super::{prepare_out_dir, training_data_for};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare solve --plant alkylation --controller empc --steps 5 --out run.json
@@ -100,10 +100,14 @@ pub struct Args {
 struct ScenarioArgs {
     /// BSM1 influent: constant (default), dry, rain, storm (not shipped: an error) or FILE (the
     /// layouts of `simulate --influent`). The plant integrates it; the original model's NLP
-    /// takes it over the horizon as parameters (--forecast); surrogates predict with the
-    /// constant influent (a warning, recorded in the JSON).
+    /// and the influent-input surrogates (names ending in -influent) take it over the horizon
+    /// (--forecast); a surrogate without influent input is an error unless --influent-blind.
     #[arg(long)]
     influent: Option<String>,
+    /// With a dynamic influent, run a surrogate identified on the constant influent anyway: its
+    /// controller predicts with the constant influent (a warning, recorded in the JSON).
+    #[arg(long)]
+    influent_blind: bool,
     /// How the controller forecasts a dynamic influent over its horizon: perfect (the file's
     /// values at the stage and collocation times; the default) or hold (the value measured at
     /// the step's start held).
@@ -150,8 +154,11 @@ struct InfluentChoice {
 
 fn influent_choice(a: &Args) -> Result<Option<InfluentChoice>> {
     if a.plant != "bsm1" {
-        if a.scenario.influent.is_some() || a.scenario.forecast.is_some() {
-            bail!("--influent and --forecast apply to --plant bsm1 only");
+        if a.scenario.influent.is_some()
+            || a.scenario.forecast.is_some()
+            || a.scenario.influent_blind
+        {
+            bail!("--influent, --forecast and --influent-blind apply to --plant bsm1 only");
         }
         return Ok(None);
     }
@@ -162,6 +169,9 @@ fn influent_choice(a: &Args) -> Result<Option<InfluentChoice>> {
         .unwrap_or_else(|| "constant".into());
     let influent = Influent::named(&name)?;
     let dynamic = matches!(influent, Influent::Series { .. });
+    if a.scenario.influent_blind && !dynamic {
+        bail!("--influent-blind applies to a dynamic influent (--influent dry, rain or FILE)");
+    }
     let forecast = match (&a.scenario.forecast, dynamic) {
         (Some(_), false) => {
             bail!("--forecast applies to a dynamic influent (--influent dry, rain or FILE)")
@@ -241,6 +251,14 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--pod-order, --subspace-order, --nn-hidden and --data-seed apply to surrogate models only, not 'original'");
     }
     let surrogate_settings = a.surrogate.settings(plant.as_ref())?;
+    // What the model does with a dynamic influent, checked before any data are made.
+    let influent_use = match &choice {
+        Some(c) if c.dynamic => Some(mpc_compare::study::influent_use(
+            &a.model,
+            a.scenario.influent_blind,
+        )?),
+        _ => None,
+    };
     if !Objective::NAMES.contains(&a.controller.as_str()) {
         bail!(
             "unknown controller '{}'; valid controllers: {}, pi (bsm1)",
@@ -284,7 +302,13 @@ pub fn run(a: Args) -> Result<()> {
     let train = if spec == ModelSpec::Original {
         None
     } else {
-        let train = training_data(plant.as_ref(), dir, a.surrogate.data_seed, a.cache.force)?;
+        let train = training_data_for(
+            plant.as_ref(),
+            &a.model,
+            dir,
+            a.surrogate.data_seed,
+            a.cache.force,
+        )?;
         if a.cache.force {
             // Refit now; the setup below then loads the fresh surrogate from the cache.
             mpc_compare::pipeline::ensure_surrogate_with(
@@ -304,8 +328,7 @@ pub fn run(a: Args) -> Result<()> {
         None => mpc_compare::sim::open_loop::disturbance(plant.as_ref(), None)?,
     };
     let dynamic = choice.as_ref().is_some_and(|c| c.dynamic);
-    let influent_use = mpc_compare::study::influent_use(&a.model)?;
-    if let (true, InfluentUse::Blind { warning }) = (dynamic, &influent_use) {
+    if let Some(InfluentUse::Blind { warning }) = &influent_use {
         eprintln!("warning: {warning}");
     }
     let ss = mpc_compare::study::steady_state(plant.name())?;
@@ -337,8 +360,10 @@ pub fn run(a: Args) -> Result<()> {
         estimator,
         &surrogate_settings,
     )?;
-    if let (true, InfluentUse::Parameters, Some(c)) = (dynamic, &influent_use, &choice) {
-        setup.forecast = Some(c.forecast);
+    if let (Some(u), Some(c)) = (&influent_use, &choice) {
+        if u.takes_forecast() {
+            setup.forecast = Some(c.forecast);
+        }
     }
     if let Some(h) = a.horizon {
         setup.options.horizon = h;
@@ -462,7 +487,7 @@ pub fn run(a: Args) -> Result<()> {
             "steady_state": ss,
             "controller_options": controller_options,
             "economic_objective": economic_json(&a.controller, econ, limits_on, &controller_options),
-            "influent": choice.as_ref().map(|c| influent_json(c, Some(&influent_use), &setup_forecast, window)),
+            "influent": choice.as_ref().map(|c| influent_json(c, influent_use.as_ref(), &setup_forecast, window)),
             "median_solve_seconds": median_solve,
             "assessment": assessment,
             "training_data": train.as_ref().map(|t| serde_json::json!({ "seed": t.spec.seed, "spec_hash": t.spec.hash(), "samples": t.len() })),

@@ -4,6 +4,7 @@
 //!
 //! Convention: row k holds the state x_k and output y_k at t_k = k ts and the input u_k applied
 //! on [t_k, t_{k+1}). y_k = g(x_k, u_k).
+pub mod influent;
 pub mod rng;
 pub mod signals;
 
@@ -17,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::io::{write_atomic, write_json, Provenance};
+use influent::InfluentSignal;
 use signals::{MultiLevel, PrbsWithSteps, Signal};
 
 /// How a data set was made.
@@ -31,6 +33,11 @@ pub struct DataSpec {
     /// "nominal": the published steady state.
     pub start: String,
     pub integrator: OdeOptions,
+    /// A varying BSM1 influent ([`InfluentSignal`]) instead of the caller's disturbance: the
+    /// data of the influent-input surrogates. Absent from the JSON (and so from the hash) when
+    /// `None`, so the constant-influent data sets keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub influent: Option<InfluentSignal>,
 }
 
 /// A CSV table with a header row: the time column `time_header`, then the plant's inputs,
@@ -118,7 +125,36 @@ impl DataSpec {
             signal,
             start: "nominal".into(),
             integrator: OdeOptions::default(),
+            influent: None,
         })
+    }
+
+    /// The data of the influent-input surrogates of BSM1: training, the study's training
+    /// signal (seed 1) under the varying influent [`InfluentSignal::training`]; validation,
+    /// the validation signal (seed 2) over the 14 days of the dry-weather file itself.
+    pub fn study_influent(plant: &dyn DynPlant, validation: bool) -> Result<Self> {
+        if plant.name() != "bsm1" {
+            bail!(
+                "influent-input data exist for bsm1 only, not '{}'",
+                plant.name()
+            );
+        }
+        let mut spec = Self::study(plant, validation)?;
+        if validation {
+            spec.samples = (14.0 / spec.ts).round() as usize;
+            spec.influent = Some(InfluentSignal::dry_file());
+        } else {
+            spec.influent = Some(InfluentSignal::training());
+        }
+        Ok(spec)
+    }
+
+    /// The spec's own influent ([`DataSpec::influent`]), if it has one.
+    pub fn own_disturbance(&self) -> Result<Option<models::bsm1::influent::Influent>> {
+        self.influent
+            .as_ref()
+            .map(|s| s.series(self.samples, self.ts, self.seed))
+            .transpose()
     }
 
     /// A content hash of the spec (for caching): SHA-256 of its canonical JSON.
@@ -139,6 +175,10 @@ pub struct DataSet {
     /// The state after the last input (x_N).
     pub x_final: Vec<f64>,
     pub integrator: OdeStats,
+    /// The measured disturbance d_k = d(t_k) per sample, with the spec's own influent only
+    /// ([`DataSpec::influent`]; empty otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub d: Vec<Vec<f64>>,
 }
 
 impl DataSet {
@@ -149,7 +189,8 @@ impl DataSet {
         self.u.is_empty()
     }
 
-    /// Simulate the plant under the spec's signal. `progress(k, n)` after every sample.
+    /// Simulate the plant under the spec's signal, with the disturbance `dist` or the spec's
+    /// own influent when it has one. `progress(k, n)` after every sample.
     pub fn generate(
         plant: &dyn DynPlant,
         dist: &dyn Disturbance,
@@ -171,7 +212,10 @@ impl DataSet {
             );
         }
         let u = spec.signal.generate(spec.samples, spec.seed);
-        Self::simulate_inputs(plant, dist, spec, u, progress)
+        match spec.own_disturbance()? {
+            Some(own) => Self::simulate_inputs(plant, &own, spec, u, progress),
+            None => Self::simulate_inputs(plant, dist, spec, u, progress),
+        }
     }
 
     /// Simulate the plant under the given input sequence (one row per sample) from the spec's
@@ -193,9 +237,14 @@ impl DataSet {
         let mut sim = Simulator::new(plant, spec.integrator)?;
         let mut xs = Vec::with_capacity(spec.samples);
         let mut ys = Vec::with_capacity(spec.samples);
+        let mut ds = Vec::new();
         for k in 0..spec.samples {
             let t0 = k as f64 * spec.ts;
-            ys.push(plant.output_f64(&x, &u[k], &dist.at(t0))?);
+            let d = dist.at(t0);
+            ys.push(plant.output_f64(&x, &u[k], &d)?);
+            if spec.influent.is_some() {
+                ds.push(d);
+            }
             xs.push(x.clone());
             sim.advance(&mut x, &u[k], t0, t0 + spec.ts, dist)
                 .with_context(|| format!("data sample {k}"))?;
@@ -208,6 +257,7 @@ impl DataSet {
             y: ys,
             x_final: x,
             integrator: sim.stats(),
+            d: ds,
         })
     }
 
@@ -264,7 +314,22 @@ impl DataSet {
                 self.y.len()
             );
         }
+        let nd = if self.spec.influent.is_some() {
+            if self.d.len() != n {
+                bail!(
+                    "data set has {} disturbance rows for {n} samples",
+                    self.d.len()
+                );
+            }
+            plant.nd()
+        } else {
+            if !self.d.is_empty() {
+                bail!("data set has disturbance rows but no influent in its spec");
+            }
+            0
+        };
         for (what, rows, width) in [
+            ("d", &self.d, nd),
             ("u", &self.u, plant.nu()),
             ("y", &self.y, plant.ny()),
             ("x", &self.x, plant.nx()),

@@ -153,6 +153,21 @@ impl From<crate::surrogate::Surrogate> for PredictionModel {
 }
 
 impl PredictionModel {
+    /// The model's input for the estimator from the applied input `u` and the disturbance `d`
+    /// at the step's start: [u; d_c] for a discrete-time influent-input model, u otherwise.
+    pub fn estimator_input(&self, u: &[f64], d: &[f64]) -> Vec<f64> {
+        let inf = match self {
+            PredictionModel::Lti(m) => m.influent.as_ref(),
+            PredictionModel::Nn(m) => m.influent.as_ref(),
+            PredictionModel::Continuous { .. } => None,
+        };
+        match inf {
+            Some(i) if d.len() == i.d_nominal.len() => i.extend(u, d),
+            Some(i) => i.extend_nominal(u),
+            None => u.to_vec(),
+        }
+    }
+
     pub fn name(&self) -> String {
         match self {
             PredictionModel::Continuous { model, .. } => model.name().to_string(),
@@ -304,9 +319,8 @@ impl Horizon {
                         pieces,
                         lift,
                         *bounded,
-                        n,
-                        ts,
-                        degree,
+                        (n, ts, degree),
+                        forms.disturbance,
                         u_scale,
                         (&u_lo, &u_hi),
                     );
@@ -319,7 +333,8 @@ impl Horizon {
                     (Some(lf), Some(pc)) => {
                         // The blend as functions of (x, u, v): v the lifted distances rho (the
                         // weights computed from them) or the lifted weights themselves.
-                        let (x, u) = (Sx::sym("x", nx, 1)?, Sx::sym("u", nu, 1)?);
+                        // u: the pieces' input, [u; d] for an influent-input model.
+                        let (x, u) = (Sx::sym("x", nx, 1)?, Sx::sym("u", nu + pc.nd, 1)?);
                         let v = Sx::sym("v", lf.pieces(), 1)?;
                         let (xe, ue, ve) = (x.elements()?, u.elements()?, v.elements()?);
                         let ins = [("x", &x), ("u", &u), ("v", &v)];
@@ -342,6 +357,22 @@ impl Horizon {
                             &[("y", &Sx::vertcat(&y)?)],
                         )?;
                         let (pieces, c) = (lf.pieces(), lf.sharpness);
+                        // The disturbance from p's slots (with a forecast) or the nominal one.
+                        let nd = if forms.disturbance { pc.nd } else { 0 };
+                        if nd > 0 {
+                            disturbance = Some(DisturbanceSlots {
+                                nd,
+                                times: disturbance_slot_times(n, ts, degree),
+                            });
+                        }
+                        let nominal = Sx::column(&pc.d_nominal);
+                        let ext = |u: &Sx, d: &Sx| -> Result<Sx> {
+                            Ok(match (pc.nd, nd) {
+                                (0, _) => u.clone(),
+                                (_, 0) => Sx::vertcat(&[u.clone(), nominal.clone()])?,
+                                _ => Sx::vertcat(&[u.clone(), d.clone()])?,
+                            })
+                        };
                         collocation_symbolic::<Sx>(
                             nx,
                             n,
@@ -349,9 +380,9 @@ impl Horizon {
                             degree,
                             (&sx_scale, &u_scale),
                             Some(lf),
-                            0,
-                            |x, u, v, _| Ok(f.call(&[x, u, v])?.remove(0)),
-                            |x, u, v, _| Ok(g.call(&[x, u, v])?.remove(0)),
+                            nd,
+                            |x, u, v, d| Ok(f.call(&[x, &ext(u, d)?, v])?.remove(0)),
+                            |x, u, v, d| Ok(g.call(&[x, &ext(u, d)?, v])?.remove(0)),
                             |rho| {
                                 Ok(Sx::vertcat(&crate::surrogate::tpwl::weights_of(
                                     &rho.elements()?,
@@ -406,12 +437,18 @@ impl Horizon {
                 let condensed = forms.lti.condenses(nx, nu);
                 let states_per_block = if condensed { 0 } else { nx };
                 let block = nu + states_per_block;
+                // Influent inputs with a forecast: the whole disturbance per step in p's slots.
+                let inf = m.influent.as_ref();
+                let nd = match inf {
+                    Some(i) if forms.disturbance => i.d_nominal.len(),
+                    _ => 0,
+                };
                 let (expr, ng, ny) = if nx >= LTI_MX_ORDER {
-                    let s = lti_symbolic::<Mx>(&m.model, n, &u_scale, condensed)?;
+                    let s = lti_symbolic::<Mx>(&m.model, inf, nd, n, &u_scale, condensed)?;
                     let (ng, ny) = (s.g.rows(), s.y[0].rows());
                     (HorizonExpr::Mx(s), ng, ny)
                 } else {
-                    let s = lti_symbolic::<Sx>(&m.model, n, &u_scale, condensed)?;
+                    let s = lti_symbolic::<Sx>(&m.model, inf, nd, n, &u_scale, condensed)?;
                     let (ng, ny) = (s.g.rows(), s.y[0].rows());
                     (HorizonExpr::Sx(s), ng, ny)
                 };
@@ -434,14 +471,17 @@ impl Horizon {
                     u_scale,
                     state_scale: vec![1.0; states_per_block],
                     states_per_block,
-                    np: nx,
+                    np: nx + nd * n,
                     affine: true,
                     lift: None,
                     nn_lift: None,
-                    disturbance: None,
+                    disturbance: (nd > 0).then(|| DisturbanceSlots {
+                        nd,
+                        times: (0..n).map(|k| k as f64 * ts).collect(),
+                    }),
                 })
             }
-            PredictionModel::Nn(m) => nn::horizon(m, n, u_scale, (u_lo, u_hi), forms),
+            PredictionModel::Nn(m) => nn::horizon(m, n, ts, u_scale, (u_lo, u_hi), forms),
         }
     }
 
@@ -629,13 +669,14 @@ impl Horizon {
         u: &[f64],
     ) -> Vec<f64> {
         let lti = &m.lti;
-        let us: Vec<f64> = (0..u.len())
-            .map(|j| (u[j] - m.u_ref[j]) / m.u_scale[j])
+        // Influent inputs (the columns of B beyond u) at their reference, the nominal influent.
+        let us: Vec<f64> = (0..lti.b.ncols())
+            .map(|j| u.get(j).map_or(0.0, |v| (v - m.u_ref[j]) / m.u_scale[j]))
             .collect();
         let mut x = x0.to_vec();
         let mut w = Vec::with_capacity(self.n * self.block);
         for _ in 0..self.n {
-            w.extend((0..u.len()).map(|j| u[j] / self.u_scale[j]));
+            w.extend((0..self.u_scale.len()).map(|j| u[j] / self.u_scale[j]));
             if self.states_per_block > 0 {
                 let ax = mul_vec(&lti.a, &x);
                 let bu = mul_vec(&lti.b, &us);

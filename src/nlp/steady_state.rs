@@ -317,11 +317,17 @@ impl SteadyMap {
                 (z, z0, lo, hi, xdot * Sx::column(&inv), y)
             }
             PredictionModel::Lti(m) => {
+                let inf = m.influent.clone();
                 let m = &m.model;
                 let n = m.lti.order();
                 let z = Sx::sym("x", n, 1)?;
                 let du: Vec<f64> = m.u_scale.iter().map(|s| 1.0 / s).collect();
-                let us = (u.clone() - Sx::column(&m.u_ref)) * Sx::column(&du);
+                // Influent inputs at the nominal influent.
+                let u_in = match &inf {
+                    Some(i) => Sx::vertcat(&[u.clone(), Sx::column(&i.select(&i.d_nominal))])?,
+                    None => u.clone(),
+                };
+                let us = (u_in - Sx::column(&m.u_ref)) * Sx::column(&du);
                 let mat = |a: &crate::surrogate::linalg::Mat| {
                     Sx::from_dense(a.nrows(), a.ncols(), a.as_slice())
                 };
@@ -369,13 +375,18 @@ impl SteadyMap {
                         (z.clone(), mid, z)
                     }
                 };
+                // Influent inputs at the nominal influent.
+                let u_in = match &m.influent {
+                    Some(i) => Sx::vertcat(&[u.clone(), Sx::column(&i.select(&i.d_nominal))])?,
+                    None => u.clone(),
+                };
                 let mut parts = Vec::new();
                 for _ in 0..w.n_past {
-                    parts.push(u.clone());
+                    parts.push(u_in.clone());
                     parts.push(yw.clone());
                 }
                 for _ in 1..w.n_future {
-                    parts.push(u.clone());
+                    parts.push(u_in.clone());
                 }
                 let out = m.model.predict_expr(&Sx::vertcat(&parts)?)?;
                 let y1 = out.rows_range(0..w.ny)?;

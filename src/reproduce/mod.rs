@@ -236,13 +236,22 @@ fn reproduce_plant(
         .iter()
         .map(|s| s.to_string())
         .collect();
-    let (_, open_loop) =
-        pipeline::open_loop_study(plant, &train, &val, &models, cache, out, opts.force, |m| {
+    let (_, open_loop) = pipeline::open_loop_study(
+        plant,
+        &train,
+        None,
+        &val,
+        &models,
+        cache,
+        out,
+        opts.force,
+        |m| {
             // Per-epoch NN training lines would drown the summary; the fit time is reported.
             if !m.contains(": epoch ") {
                 progress.line(&format!("{name} {m}"))
             }
-        })?;
+        },
+    )?;
     progress.task_done();
     step_response_figure(plant, dist.as_ref(), &val.spec, &models, &train, cache, out)?;
     progress.task_done();

@@ -6,8 +6,9 @@
 //!   run, with the PI strategy from the same start over the same steps;
 //! - `dry`: the IWA dry-weather file, 14 days (672 steps of 30 min), every row from the
 //!   nominal steady state ([`study::dynamic_influent_start`]), assessed over days 7-14. The
-//!   original model's NLP takes the influent with the perfect forecast; surrogates run blind
-//!   ([`study::influent_use`]), which the table notes.
+//!   original model's NLP and the surrogates take the influent with the perfect forecast, the
+//!   surrogates as their influent-input variants (`<model>-influent`, identified on the
+//!   varying-influent training data; [`study::influent_use`]).
 use std::path::Path;
 use std::time::Instant;
 
@@ -231,11 +232,25 @@ pub(super) fn dry_weather(
         t.elapsed().as_secs_f64()
     ));
     progress.task_done();
+    // The surrogates as their influent-input variants, on their own training data.
+    let names: Vec<String> = models
+        .iter()
+        .map(|m| format!("{m}{}", crate::surrogate::INFLUENT_SUFFIX))
+        .collect();
+    let influent_train = match (train, names.is_empty()) {
+        (Some(t), false) => {
+            let spec = crate::pipeline::training_spec_for(plant, &names[0], t.spec.seed)?;
+            let none = models::simulate::ConstantDisturbance(plant.nominal().d);
+            Some(crate::pipeline::ensure_data(plant, &none, &spec, cache, false, |_, _| {})?.0)
+        }
+        _ => None,
+    };
+    let train = influent_train.as_ref().or(train);
     for ctrl in super::CONTROLLERS {
-        for model in std::iter::once("original").chain(models.iter().map(String::as_str)) {
+        for model in std::iter::once("original").chain(names.iter().map(String::as_str)) {
             let bar = progress.run_bar(steps, format!("bsm1 dry weather {model} {ctrl}"));
             let t = Instant::now();
-            let use_ = study::influent_use(model)?;
+            let use_ = study::influent_use(model, false)?;
             let run = || -> Result<ClosedLoopResult> {
                 let mut setup = study::setup_from(
                     plant,
@@ -250,7 +265,7 @@ pub(super) fn dry_weather(
                     EstimatorKind::None,
                     &crate::surrogate::StudySettings::for_plant(plant)?,
                 )?;
-                if use_ == InfluentUse::Parameters {
+                if use_.takes_forecast() {
                     setup.forecast = Some(Forecast::Perfect);
                 }
                 closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))
@@ -418,10 +433,9 @@ pub(super) fn scenario_table(s: &ScenarioResult) -> Table {
             if s.influent == "constant" {
                 "Start: nominal steady state + 5 %."
             } else {
-                "Start: the nominal steady state (constant influent, default inputs). (blind): \
-                 a surrogate identified on the constant influent, predicting with it while the \
-                 plant sees the file; the original model's NLP takes the file's influent over \
-                 its horizon (perfect forecast)."
+                "Start: the nominal steady state (constant influent, default inputs). The original \
+                 model's NLP and the surrogates (their -influent variants, the influent a \
+                 measured input) take the file's influent over the horizon (perfect forecast)."
             }
         )],
     }

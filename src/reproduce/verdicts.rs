@@ -494,6 +494,7 @@ mod tests {
             paper: None,
             fit_seconds: 0.0,
             predict_seconds: 0.0,
+            failure: None,
         }
     }
 

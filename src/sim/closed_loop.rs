@@ -81,8 +81,9 @@ pub struct ClosedLoopSetup<'a> {
     /// Offset-free tracking: the steady-state target problem solved with each step's
     /// disturbance estimate (with `options.disturbance` and a tracking objective).
     pub target: Option<TargetProblem>,
-    /// The disturbance over the horizon as NLP parameters, forecast this way (original
-    /// continuous models only; `None`: the model's nominal disturbance is built in).
+    /// The disturbance over the horizon as NLP parameters, forecast this way (the original
+    /// model and the influent-input surrogates; `None`: the model's nominal disturbance is
+    /// built in).
     pub forecast: Option<Forecast>,
 }
 
@@ -189,7 +190,8 @@ pub fn run(
         let stage_cost = objective.stage_cost(plant, &y, &u)?;
         sim.advance(&mut x, &u, t, t + ts, dist)
             .with_context(|| format!("plant at step {k}"))?;
-        init.advance(&est, &y, &u);
+        // A discrete-time influent-input model's estimator also takes d(t_k).
+        init.advance(&est, &y, &model.estimator_input(&u, &dist.at(t)));
         progress(k + 1, steps, &outcome);
         records.push(StepRecord {
             k,

@@ -401,8 +401,15 @@ pub fn estimator_for(
             u0,
             t,
         )?),
-        Surrogate::Subspace(m) => Box::new(LtiDisturbanceFilter::new(&m.model, u0)?),
-        Surrogate::Nn(m) => Box::new(WindowDisturbanceFilter::new(&m.model, u0, y0, t)?),
+        Surrogate::Subspace(m) => {
+            Box::new(LtiDisturbanceFilter::new(&m.model, &s.nominal_input(u0))?)
+        }
+        Surrogate::Nn(m) => Box::new(WindowDisturbanceFilter::new(
+            &m.model,
+            &s.nominal_input(u0),
+            y0,
+            t,
+        )?),
     })
 }
 

@@ -32,6 +32,16 @@ pub fn from_rows(rows: &[Vec<f64>]) -> Result<Mat> {
     Ok(Mat::from_fn(rows.len(), cols, |i, j| rows[i][j]))
 }
 
+/// The 0 x 0 matrix (serde default of optional matrices).
+pub fn empty() -> Mat {
+    Mat::zeros(0, 0)
+}
+
+/// Whether a matrix has no entries (serde `skip_serializing_if` of optional matrices).
+pub fn is_empty(m: &Mat) -> bool {
+    m.is_empty()
+}
+
 /// The rows of a matrix.
 pub fn to_rows(m: &Mat) -> Vec<Vec<f64>> {
     (0..m.nrows())

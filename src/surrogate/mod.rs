@@ -5,6 +5,13 @@
 //! Model names: `tpwl-S`, `pod-tpwl-S` (S linearisation points), `subspace`, `nn` (= `nn-swish`),
 //! `nn-sigmoid`, `nn-swish`. Orders follow the study: POD 15 (alkylation) / 47 (BSM1), subspace
 //! 2 / 48.
+//!
+//! Each BSM1 surrogate also exists with the influent as a measured input, named with the suffix
+//! [`INFLUENT_SUFFIX`] (`tpwl-1-influent`, `subspace-influent`, ...): identified on the data of
+//! [`crate::data::DataSpec::study_influent`] (a varying influent), TPWL and POD-TPWL linearised
+//! in the influent too (B_w, D_w at every point), the subspace model and the NN with the
+//! influent channels that vary in those data as extra inputs ([`InfluentInputs`]). A new name,
+//! a new training set and so a new cache key: the constant-influent surrogates are untouched.
 pub mod disturbance;
 pub mod estimator;
 pub mod kalman;
@@ -41,12 +48,33 @@ pub enum ModelSpec {
 }
 
 /// The surrogate names `parse` accepts, for error messages.
-pub const SURROGATE_NAMES: &str = "tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish";
+pub const SURROGATE_NAMES: &str = "tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish, each also with the suffix -influent (bsm1: the influent as an input)";
 /// Every name `parse` accepts, for error messages.
-pub const MODEL_NAMES: &str = "original, tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish";
+pub const MODEL_NAMES: &str = "original, tpwl-<S>, pod-tpwl-<S> (S = number of linearisation points), subspace, nn, nn-sigmoid, nn-swish, each surrogate also with the suffix -influent (bsm1: the influent as an input)";
+
+/// Suffix of the surrogates that take the BSM1 influent as a measured input.
+pub const INFLUENT_SUFFIX: &str = "-influent";
+
+/// Whether the model `name` is an influent-input surrogate ([`INFLUENT_SUFFIX`]).
+pub fn influent_input(name: &str) -> bool {
+    name.ends_with(INFLUENT_SUFFIX)
+}
 
 impl ModelSpec {
+    /// The model family of a name; the [`INFLUENT_SUFFIX`] does not change it (the training
+    /// data do).
     pub fn parse(name: &str) -> Result<Self> {
+        match name.strip_suffix(INFLUENT_SUFFIX) {
+            Some("original") => bail!(
+                "model '{name}': the original model takes the influent already (as NLP parameters); use 'original'"
+            ),
+            Some(base) => Self::parse_base(base)
+                .map_err(|e| anyhow::anyhow!("model '{name}': {e}")),
+            None => Self::parse_base(name),
+        }
+    }
+
+    fn parse_base(name: &str) -> Result<Self> {
         let points = |s: &str| -> Result<usize> {
             match s.parse::<usize>() {
                 Ok(v) if (1..=50).contains(&v) => Ok(v),
@@ -179,12 +207,86 @@ impl StudySettings {
     }
 }
 
+/// The influent channels a discrete-time surrogate (subspace, NN) takes as inputs after the
+/// plant's: the model's input is [u; d_c] with d_c = d at `channels`, sampled at the start of
+/// each interval (d_k = d(t_k), as in the data).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InfluentInputs {
+    /// Indices into the plant's disturbance vector: the channels that vary in the training
+    /// data (the others carry no information to identify from).
+    pub channels: Vec<usize>,
+    /// The plant's nominal disturbance (the constant influent), every channel.
+    pub d_nominal: Vec<f64>,
+}
+
+impl InfluentInputs {
+    /// The channels of `data.d` whose range exceeds 1e-9 of their magnitude.
+    pub fn of(data: &DataSet, d_nominal: &[f64]) -> Result<Self> {
+        if data.d.is_empty() {
+            bail!("the data set has no disturbance rows to take influent inputs from");
+        }
+        let nd = data.d[0].len();
+        let channels: Vec<usize> = (0..nd)
+            .filter(|&j| {
+                let (lo, hi) = data
+                    .d
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |a, r| {
+                        (a.0.min(r[j]), a.1.max(r[j]))
+                    });
+                hi - lo > 1e-9 * hi.abs().max(lo.abs()).max(1e-12)
+            })
+            .collect();
+        if channels.is_empty() {
+            bail!("the influent of the training data is constant: nothing to identify its effect from");
+        }
+        Ok(InfluentInputs {
+            channels,
+            d_nominal: d_nominal.to_vec(),
+        })
+    }
+
+    /// d at the model's channels.
+    pub fn select(&self, d: &[f64]) -> Vec<f64> {
+        self.channels.iter().map(|&j| d[j]).collect()
+    }
+
+    /// The model's input [u; d_c].
+    pub fn extend(&self, u: &[f64], d: &[f64]) -> Vec<f64> {
+        let mut v = u.to_vec();
+        v.extend(self.select(d));
+        v
+    }
+
+    /// [u; d_c] at the nominal (constant) influent.
+    pub fn extend_nominal(&self, u: &[f64]) -> Vec<f64> {
+        self.extend(u, &self.d_nominal)
+    }
+}
+
+/// The model inputs of `data` for a model with `inf`: [u_k; d_c,k] with the data's own
+/// disturbance, the nominal influent when the data have none (constant influent); u_k without.
+pub fn model_inputs(inf: Option<&InfluentInputs>, data: &DataSet) -> Vec<Vec<f64>> {
+    match inf {
+        None => data.u.clone(),
+        Some(inf) => (0..data.len())
+            .map(|k| match data.d.get(k) {
+                Some(d) => inf.extend(&data.u[k], d),
+                None => inf.extend_nominal(&data.u[k]),
+            })
+            .collect(),
+    }
+}
+
 /// A discrete LTI surrogate with its name and sampling time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SubspaceSurrogate {
     pub name: String,
     pub ts: f64,
     pub model: SubspaceModel,
+    /// The influent as extra input channels (the `-influent` variant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub influent: Option<InfluentInputs>,
 }
 
 /// A multi-step NN surrogate with its name and sampling time.
@@ -193,6 +295,9 @@ pub struct NnSurrogate {
     pub name: String,
     pub ts: f64,
     pub model: NnPredictor,
+    /// The influent as extra input channels of the window (the `-influent` variant).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub influent: Option<InfluentInputs>,
 }
 
 /// Every fitted surrogate.
@@ -239,9 +344,38 @@ impl Surrogate {
         }
     }
 
+    /// Whether the surrogate takes the influent as a measured input (TPWL, POD-TPWL: linearised
+    /// in it; subspace, NN: [`InfluentInputs`]).
+    pub fn takes_influent(&self) -> bool {
+        match self {
+            Surrogate::Tpwl(m) => m.nd > 0,
+            Surrogate::PodTpwl(m) => m.nd > 0,
+            Surrogate::Subspace(m) => m.influent.is_some(),
+            Surrogate::Nn(m) => m.influent.is_some(),
+        }
+    }
+
+    /// The influent channels of a discrete-time model's input (subspace, NN), if any.
+    pub fn influent_inputs(&self) -> Option<&InfluentInputs> {
+        match self {
+            Surrogate::Subspace(m) => m.influent.as_ref(),
+            Surrogate::Nn(m) => m.influent.as_ref(),
+            _ => None,
+        }
+    }
+
+    /// The model's input for the plant input `u0` at the nominal influent ([u0; d_c] for
+    /// a discrete-time influent-input model, u0 otherwise).
+    pub fn nominal_input(&self, u0: &[f64]) -> Vec<f64> {
+        match self.influent_inputs() {
+            Some(inf) => inf.extend_nominal(u0),
+            None => u0.to_vec(),
+        }
+    }
+
     /// The model's estimator: the full state (TPWL), the POD projection (POD-TPWL), the
     /// steady-state Kalman filter (subspace) or the past window (NN; before the start the plant
-    /// is taken to have been at rest with input `u0` and output `y0`).
+    /// is taken to have been at rest with input `u0` and output `y0`, at the nominal influent).
     pub fn estimator(&self, u0: &[f64], y0: &[f64]) -> Result<Box<dyn estimator::Estimator>> {
         Ok(match self {
             Surrogate::Tpwl(_) => Box::new(estimator::FullState),
@@ -249,7 +383,7 @@ impl Surrogate {
             Surrogate::Subspace(m) => Box::new(kalman::SteadyKalmanFilter::new(&m.model)?),
             Surrogate::Nn(m) => Box::new(estimator::PastWindow::new(
                 m.model.window.n_past,
-                u0.to_vec(),
+                self.nominal_input(u0),
                 y0.to_vec(),
             )),
         })
@@ -277,6 +411,16 @@ impl Surrogate {
         mut progress: impl FnMut(&str),
     ) -> Result<Self> {
         data.validate(plant)?;
+        let influent = if data.d.is_empty() {
+            None
+        } else {
+            Some(InfluentInputs::of(data, &plant.nominal().d)?)
+        };
+        let suffix = if influent.is_some() {
+            INFLUENT_SUFFIX
+        } else {
+            ""
+        };
         match spec {
             ModelSpec::Original => {
                 bail!("'original' is the plant itself; there is nothing to identify")
@@ -293,18 +437,23 @@ impl Surrogate {
             ModelSpec::Subspace => {
                 let op = plant.nominal();
                 let y_ref = plant.output_f64(&op.x, &op.u, &op.d)?;
+                let u_ref = match &influent {
+                    Some(inf) => inf.extend_nominal(&op.u),
+                    None => op.u.clone(),
+                };
                 let model = SubspaceModel::fit(
-                    &data.u,
+                    &model_inputs(influent.as_ref(), data),
                     &data.y,
-                    &op.u,
+                    &u_ref,
                     &y_ref,
                     Some(settings.subspace_order),
                     None,
                 )?;
                 Ok(Surrogate::Subspace(SubspaceSurrogate {
-                    name: "subspace".into(),
+                    name: format!("subspace{suffix}"),
                     ts: data.spec.ts,
                     model,
+                    influent,
                 }))
             }
             ModelSpec::Nn(act) => {
@@ -318,10 +467,14 @@ impl Surrogate {
                     patience: 25,
                     holdout: 0.2,
                 };
+                let window = Window {
+                    nu: plant.nu() + influent.as_ref().map_or(0, |i| i.channels.len()),
+                    ..settings.nn_window
+                };
                 let model = NnPredictor::train(
-                    &data.u,
+                    &model_inputs(influent.as_ref(), data),
                     &data.y,
-                    settings.nn_window,
+                    window,
                     &opts,
                     |e, hold, best| {
                         progress(&format!("epoch {e}: hold-out {hold:.3e} (best {best:.3e})"))
@@ -332,9 +485,10 @@ impl Surrogate {
                     Activation::Sigmoid => "nn-sigmoid",
                 };
                 Ok(Surrogate::Nn(NnSurrogate {
-                    name: name.into(),
+                    name: format!("{name}{suffix}"),
                     ts: data.spec.ts,
                     model,
+                    influent,
                 }))
             }
         }
@@ -344,6 +498,10 @@ impl Surrogate {
     /// state (TPWL: the state; POD-TPWL: its projection; subspace: x = 0, the nominal steady
     /// state the data start from; NN: the first N_past measured samples, then its own
     /// predictions). Returns one output row per sample that the model predicts.
+    ///
+    /// An influent-input model predicts with the data's influent (the nominal one for data on
+    /// the constant influent); a model without influent inputs predicts with the constant
+    /// influent whatever the data's (blind).
     pub fn predict_open_loop(&self, data: &DataSet) -> Result<Vec<Vec<f64>>> {
         match self {
             Surrogate::Tpwl(m) => simulate_continuous(m, data.x[0].clone(), data),
@@ -355,9 +513,14 @@ impl Surrogate {
                         data.spec.start
                     );
                 }
-                Ok(m.model.simulate(&vec![0.0; m.model.lti.order()], &data.u))
+                Ok(m.model.simulate(
+                    &vec![0.0; m.model.lti.order()],
+                    &model_inputs(m.influent.as_ref(), data),
+                ))
             }
-            Surrogate::Nn(m) => Ok(m.model.rollout(&data.u, &data.y)),
+            Surrogate::Nn(m) => Ok(m
+                .model
+                .rollout(&model_inputs(m.influent.as_ref(), data), &data.y)),
         }
     }
 
@@ -410,14 +573,18 @@ fn simulate_continuous(
     data: &DataSet,
 ) -> Result<Vec<Vec<f64>>> {
     let mut sim = Simulator::new(model, OdeOptions::default())?;
-    let none = ConstantDisturbance(vec![]);
+    // The model's disturbance: none (nd = 0), the data's own influent or the nominal one.
+    let dist: Box<dyn models::simulate::Disturbance> = match data.spec.own_disturbance()? {
+        Some(own) if model.nd() > 0 => Box::new(own),
+        _ => Box::new(ConstantDisturbance(model.nominal().d)),
+    };
     let mut z = z0;
     let mut out = Vec::with_capacity(data.len());
     for k in 0..data.len() {
-        out.push(model.output_f64(&z, &data.u[k], &[])?);
         let t0 = k as f64 * data.spec.ts;
+        out.push(model.output_f64(&z, &data.u[k], &dist.at(t0))?);
         if k + 1 < data.len() {
-            sim.advance(&mut z, &data.u[k], t0, t0 + data.spec.ts, &none)
+            sim.advance(&mut z, &data.u[k], t0, t0 + data.spec.ts, dist.as_ref())
                 .with_context(|| format!("{} open loop at sample {k}", model.name()))?;
         }
     }

@@ -12,6 +12,9 @@
 //! delta_i(z) = (|z + p_i|^2 + r_i) / n,  p_i = U^T a_i,  r_i = |a_i|^2 - |p_i|^2
 //! ```
 //!
+//! With the influent as an input (nd > 0) each point adds Bwhat_i (d - d_i), Bwhat_i =
+//! U^T S^-1 B_w,i, to dz/dt and D_w,i (d - d_i) to y.
+//!
 //! so the reduced model never forms n-dimensional vectors: delta_i equals the TPWL distance of
 //! x(z) exactly, because U has orthonormal columns. As in the TPWL model the weights use the
 //! relative distances rho_i(z) = delta_i(z) - |z|^2 / n = (2 p_i . z + |p_i|^2 + r_i) / n,
@@ -22,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use super::estimator::Estimator;
 use super::linalg::{self, mul_vec, thin_svd, Mat};
-use super::tpwl::{mat_vec, weighted_sum, weights_of, AffinePieces, Signature, Tpwl, BETA};
+use super::tpwl::{hcat, mat_vec, weighted_sum, weights_of, AffinePieces, Signature, Tpwl, BETA};
 use crate::data::DataSet;
 
 /// A POD basis.
@@ -121,6 +124,21 @@ pub struct ReducedPoint {
     pub u: Vec<f64>,
     pub p: Vec<f64>,
     pub r: f64,
+    /// Bwhat_i, D_w,i and d_i with the influent as an input (0 x 0 and empty otherwise).
+    #[serde(
+        default = "linalg::empty",
+        with = "linalg::rows",
+        skip_serializing_if = "linalg::is_empty"
+    )]
+    pub bw: Mat,
+    #[serde(
+        default = "linalg::empty",
+        with = "linalg::rows",
+        skip_serializing_if = "linalg::is_empty"
+    )]
+    pub dw: Mat,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub d: Vec<f64>,
 }
 
 /// POD-TPWL: the TPWL model projected on a POD basis.
@@ -133,6 +151,11 @@ pub struct PodTpwl {
     pub points: Vec<ReducedPoint>,
     pub spacing: f64,
     pub point_samples: Vec<usize>,
+    /// Length of the disturbance input (the TPWL model's).
+    #[serde(default)]
+    pub nd: usize,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub d_nominal: Vec<f64>,
 }
 
 impl PodTpwl {
@@ -169,6 +192,13 @@ impl PodTpwl {
                     u: p.u.clone(),
                     p: pp,
                     r: r.max(0.0),
+                    bw: if tpwl.nd > 0 {
+                        &ut_sinv * &p.bw
+                    } else {
+                        linalg::empty()
+                    },
+                    dw: p.dw.clone(),
+                    d: if tpwl.nd > 0 { p.d.clone() } else { vec![] },
                 }
             })
             .collect();
@@ -180,6 +210,8 @@ impl PodTpwl {
             points,
             spacing: tpwl.spacing,
             point_samples: tpwl.point_samples.clone(),
+            nd: tpwl.nd,
+            d_nominal: tpwl.d_nominal.clone(),
         })
     }
 
@@ -205,16 +237,21 @@ impl PodTpwl {
     pub fn affine_pieces(&self) -> AffinePieces {
         let k = self.nx();
         let mut out = AffinePieces::new(vec![1.0; k], self.nx_full as f64, BETA / self.spacing);
+        out.nd = self.nd;
+        out.d_nominal = self.d_nominal.clone();
         for p in &self.points {
-            let bu = mul_vec(&p.b, &p.u);
-            let du = mul_vec(&p.dm, &p.u);
+            let (b, dm, ud) = if self.nd > 0 {
+                let mut ud = p.u.clone();
+                ud.extend(&p.d);
+                (hcat(&p.b, &p.bw), hcat(&p.dm, &p.dw), ud)
+            } else {
+                (p.b.clone(), p.dm.clone(), p.u.clone())
+            };
+            let bu = mul_vec(&b, &ud);
+            let du = mul_vec(&dm, &ud);
             out.push(
-                (&p.a, &p.b, (0..k).map(|j| p.c_vec[j] - bu[j]).collect()),
-                (
-                    &p.c,
-                    &p.dm,
-                    (0..p.g.len()).map(|j| p.g[j] - du[j]).collect(),
-                ),
+                (&p.a, &b, (0..k).map(|j| p.c_vec[j] - bu[j]).collect()),
+                (&p.c, &dm, (0..p.g.len()).map(|j| p.g[j] - du[j]).collect()),
                 p.p.clone(),
                 p.r,
             );
@@ -230,36 +267,57 @@ impl PodTpwl {
         &self,
         z: &[S],
         u: &[S],
+        d: &[S],
         deltas: &[S],
-        term: impl Fn(&ReducedPoint, &[S], &[S]) -> Vec<S>,
+        term: impl Fn(&ReducedPoint, &[S], &[S], &[S]) -> Vec<S>,
     ) -> Vec<S> {
         let terms = self.points.iter().map(|p| {
             let du: Vec<S> = (0..u.len()).map(|k| u[k].clone() - p.u[k]).collect();
-            term(p, z, &du)
+            let dd: Vec<S> = (0..self.nd).map(|k| d[k].clone() - p.d[k]).collect();
+            term(p, z, &du, &dd)
         });
         weighted_sum(self.weights_given(deltas), terms)
     }
 
-    /// dz/dt with the weights computed from given (relative) distances.
-    pub fn rhs_given<S: Scalar>(&self, z: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+    /// dz/dt with the weights computed from given (relative) distances (d: the disturbance,
+    /// read with nd > 0 only).
+    pub fn rhs_given<S: Scalar>(&self, z: &[S], u: &[S], d: &[S], deltas: &[S]) -> Vec<S> {
         let k = self.nx();
-        self.combine(z, u, deltas, |p, z, du| {
+        let nd = self.nd;
+        self.combine(z, u, d, deltas, |p, z, du, dd| {
             let az = mat_vec(&p.a, z);
             let bu = mat_vec(&p.b, du);
+            let bw = if nd > 0 { mat_vec(&p.bw, dd) } else { vec![] };
             (0..k)
-                .map(|j| az[j].clone() + bu[j].clone() + p.c_vec[j])
+                .map(|j| {
+                    let v = az[j].clone() + bu[j].clone() + p.c_vec[j];
+                    if nd > 0 {
+                        v + bw[j].clone()
+                    } else {
+                        v
+                    }
+                })
                 .collect()
         })
     }
 
     /// y with the weights computed from given distances.
-    pub fn output_given<S: Scalar>(&self, z: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+    pub fn output_given<S: Scalar>(&self, z: &[S], u: &[S], d: &[S], deltas: &[S]) -> Vec<S> {
         let ny = self.ny();
-        self.combine(z, u, deltas, |p, z, du| {
+        let nd = self.nd;
+        self.combine(z, u, d, deltas, |p, z, du, dd| {
             let cz = mat_vec(&p.c, z);
             let dy = mat_vec(&p.dm, du);
+            let dw = if nd > 0 { mat_vec(&p.dw, dd) } else { vec![] };
             (0..ny)
-                .map(|j| cz[j].clone() + dy[j].clone() + p.g[j])
+                .map(|j| {
+                    let v = cz[j].clone() + dy[j].clone() + p.g[j];
+                    if nd > 0 {
+                        v + dw[j].clone()
+                    } else {
+                        v
+                    }
+                })
                 .collect()
         })
     }
@@ -287,7 +345,7 @@ impl PlantInfo for PodTpwl {
         self.signature.output_names.len()
     }
     fn nd(&self) -> usize {
-        0
+        self.nd
     }
     fn time_unit(&self) -> &'static str {
         self.signature.time_unit()
@@ -305,7 +363,7 @@ impl PlantInfo for PodTpwl {
         OperatingPoint {
             x: vec![0.0; self.nx()],
             u: self.signature.u_nominal.clone(),
-            d: vec![],
+            d: self.d_nominal.clone(),
         }
     }
     fn input_bounds(&self) -> (Vec<f64>, Vec<f64>) {
@@ -314,13 +372,13 @@ impl PlantInfo for PodTpwl {
 }
 
 impl Plant for PodTpwl {
-    fn rhs<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+    fn rhs<S: Scalar>(&self, z: &[S], u: &[S], d: &[S]) -> Vec<S> {
         let deltas = self.deltas_if_weighted(z);
-        self.rhs_given(z, u, &deltas)
+        self.rhs_given(z, u, d, &deltas)
     }
-    fn output<S: Scalar>(&self, z: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+    fn output<S: Scalar>(&self, z: &[S], u: &[S], d: &[S]) -> Vec<S> {
         let deltas = self.deltas_if_weighted(z);
-        self.output_given(z, u, &deltas)
+        self.output_given(z, u, d, &deltas)
     }
     fn stage_cost<S: Scalar>(&self, y: &[S], u: &[S]) -> S {
         models::economic_cost(&self.signature.plant, y, u)

@@ -26,6 +26,10 @@
 //! which give the same weights and are affine in x: the weights are a softmax of affine
 //! functions, and the quadratic part drops out of the NLP's derivatives.
 //!
+//! With the influent as an input (training data with a varying disturbance, the `-influent`
+//! models) each piece gains B_w,i (d - d_i) in dx/dt and D_w,i (d - d_i) in y, the exact
+//! Jacobians in the disturbance at the point's (x_i, u_i, d_i); the weights stay functions of x.
+//!
 //! Points are chosen along the training trajectory by the distance rule: the first state is a
 //! point, and a state becomes a new point when its scaled distance to every existing point
 //! exceeds a threshold; the threshold is bisected until exactly `s` points are chosen.
@@ -90,6 +94,12 @@ pub struct Tpwl {
     pub x_nominal: Vec<f64>,
     /// Indices of the chosen points in the training data.
     pub point_samples: Vec<usize>,
+    /// Length of the disturbance input (the plant's nd with the influent as an input, else 0).
+    #[serde(default)]
+    pub nd: usize,
+    /// The plant's nominal disturbance (with nd > 0).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub d_nominal: Vec<f64>,
 }
 
 /// State scale s_k = max(|x_nominal,k|, std_k over the data, 1e-9): relative deviations for
@@ -161,16 +171,23 @@ pub fn choose_points(data: &DataSet, scale: &[f64], s: usize) -> Result<Vec<usiz
 }
 
 impl Tpwl {
-    /// Fit on the training data with `s` points; each point is linearised at (x_k, u_k).
+    /// Fit on the training data with `s` points; each point is linearised at (x_k, u_k) and
+    /// the nominal disturbance, or, when the data carry their disturbance (`data.d`), at
+    /// (x_k, u_k, d_k) and in d too.
     pub fn fit(plant: &dyn models::DynPlant, data: &DataSet, s: usize) -> Result<Self> {
         data.validate(plant)?;
         let scale = state_scale(data, &plant.nominal().x);
         let idx = choose_points(data, &scale, s)?;
-        let lin = Linearizer::new(plant)?;
+        let influent = !data.d.is_empty();
+        let lin = if influent {
+            Linearizer::with_disturbance(plant)?
+        } else {
+            Linearizer::new(plant)?
+        };
         let d = plant.nominal().d;
         let points: Vec<LinPoint> = idx
             .iter()
-            .map(|&k| lin.at(&data.x[k], &data.u[k], &d))
+            .map(|&k| lin.at(&data.x[k], &data.u[k], data.d.get(k).unwrap_or(&d)))
             .collect::<Result<_>>()?;
         let mut spacing = f64::INFINITY;
         for i in 0..points.len() {
@@ -184,8 +201,9 @@ impl Tpwl {
         if spacing <= 0.0 {
             bail!("two TPWL points coincide; the training data do not excite the plant enough");
         }
+        let suffix = if influent { super::INFLUENT_SUFFIX } else { "" };
         Ok(Tpwl {
-            name: format!("tpwl-{s}"),
+            name: format!("tpwl-{s}{suffix}"),
             signature: Signature::of(plant),
             nx: plant.nx(),
             points,
@@ -193,7 +211,18 @@ impl Tpwl {
             spacing,
             x_nominal: plant.nominal().x,
             point_samples: idx,
+            nd: if influent { plant.nd() } else { 0 },
+            d_nominal: if influent { d } else { vec![] },
         })
+    }
+
+    /// B_w,i (d - d_i) (or D_w,i (d - d_i) with `output`), zeros without disturbance input.
+    fn disturbance_term<S: Scalar>(&self, p: &LinPoint, d: &[S], output: bool) -> Option<Vec<S>> {
+        if self.nd == 0 {
+            return None;
+        }
+        let dd: Vec<S> = (0..self.nd).map(|k| d[k].clone() - p.d[k]).collect();
+        Some(mat_vec(if output { &p.dw } else { &p.bw }, &dd))
     }
 
     /// (x - x_i, u - u_i) for linearisation point `p`.
@@ -229,26 +258,35 @@ impl Tpwl {
         softmax_weights(&self.relative_deltas(x), BETA / self.spacing)
     }
 
-    /// dx/dt with the weights computed from given (relative) distances `deltas`.
-    pub fn rhs_given<S: Scalar>(&self, x: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+    /// dx/dt with the weights computed from given (relative) distances `deltas` (d: the
+    /// disturbance, read with nd > 0 only).
+    pub fn rhs_given<S: Scalar>(&self, x: &[S], u: &[S], d: &[S], deltas: &[S]) -> Vec<S> {
         let terms = self.points.iter().map(|p| {
             let (dx, du) = self.deviations(p, x, u);
             let (ax, bu) = (mat_vec(&p.a, &dx), mat_vec(&p.b, &du));
-            (0..self.nx)
+            let mut v: Vec<S> = (0..self.nx)
                 .map(|k| ax[k].clone() + bu[k].clone() + p.f[k])
-                .collect()
+                .collect();
+            if let Some(bw) = self.disturbance_term(p, d, false) {
+                v = v.into_iter().zip(bw).map(|(a, b)| a + b).collect();
+            }
+            v
         });
         weighted_sum(self.weights_given(deltas), terms)
     }
 
     /// y with the weights computed from given (relative) distances `deltas`.
-    pub fn output_given<S: Scalar>(&self, x: &[S], u: &[S], deltas: &[S]) -> Vec<S> {
+    pub fn output_given<S: Scalar>(&self, x: &[S], u: &[S], d: &[S], deltas: &[S]) -> Vec<S> {
         let terms = self.points.iter().map(|p| {
             let (dx, du) = self.deviations(p, x, u);
             let (cx, dy) = (mat_vec(&p.c, &dx), mat_vec(&p.dm, &du));
-            (0..p.g.len())
+            let mut v: Vec<S> = (0..p.g.len())
                 .map(|k| cx[k].clone() + dy[k].clone() + p.g[k])
-                .collect()
+                .collect();
+            if let Some(dw) = self.disturbance_term(p, d, true) {
+                v = v.into_iter().zip(dw).map(|(a, b)| a + b).collect();
+            }
+            v
         });
         weighted_sum(self.weights_given(deltas), terms)
     }
@@ -346,7 +384,7 @@ impl PlantInfo for Tpwl {
         self.signature.output_names.len()
     }
     fn nd(&self) -> usize {
-        0
+        self.nd
     }
     fn time_unit(&self) -> &'static str {
         self.signature.time_unit()
@@ -364,7 +402,7 @@ impl PlantInfo for Tpwl {
         OperatingPoint {
             x: self.x_nominal.clone(),
             u: self.signature.u_nominal.clone(),
-            d: vec![],
+            d: self.d_nominal.clone(),
         }
     }
     fn input_bounds(&self) -> (Vec<f64>, Vec<f64>) {
@@ -373,14 +411,14 @@ impl PlantInfo for Tpwl {
 }
 
 impl Plant for Tpwl {
-    fn rhs<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+    fn rhs<S: Scalar>(&self, x: &[S], u: &[S], d: &[S]) -> Vec<S> {
         let deltas = self.deltas_if_weighted(x);
-        self.rhs_given(x, u, &deltas)
+        self.rhs_given(x, u, d, &deltas)
     }
 
-    fn output<S: Scalar>(&self, x: &[S], u: &[S], _d: &[S]) -> Vec<S> {
+    fn output<S: Scalar>(&self, x: &[S], u: &[S], d: &[S]) -> Vec<S> {
         let deltas = self.deltas_if_weighted(x);
-        self.output_given(x, u, &deltas)
+        self.output_given(x, u, d, &deltas)
     }
 
     /// The original plant's l_e(y, u) on the surrogate's outputs.
@@ -417,6 +455,11 @@ pub struct AffinePieces {
     pub n: f64,
     /// Softmax sharpness c = beta / spacing.
     pub sharpness: f64,
+    /// The last `nd` columns of B_i and D_i act on the disturbance: the pieces' input is
+    /// [u; d] (influent-input models; 0 otherwise).
+    pub nd: usize,
+    /// The nominal disturbance (the input's last nd entries when no forecast is given).
+    pub d_nominal: Vec<f64>,
 }
 
 impl AffinePieces {
@@ -440,6 +483,8 @@ impl AffinePieces {
             r: vec![],
             n,
             sharpness,
+            nd: 0,
+            d_nominal: vec![],
         }
     }
 
@@ -474,7 +519,8 @@ impl AffinePieces {
         (l, l0)
     }
 
-    /// sum_i w_i(rho) (A_i x + B_i u + e_i) for given relative distances rho.
+    /// sum_i w_i(rho) (A_i x + B_i u + e_i) for given relative distances rho (u: the pieces'
+    /// input, [u; d] with nd > 0).
     pub fn blend_rhs<S: Scalar>(&self, x: &[S], u: &[S], rho: &[S]) -> Vec<S> {
         self.blend_rhs_weighted(x, u, self.weights_from(rho))
     }
@@ -510,21 +556,31 @@ impl AffinePieces {
 }
 
 impl Tpwl {
-    /// The model as affine pieces (see [`AffinePieces`]).
+    /// The model as affine pieces (see [`AffinePieces`]); with nd > 0 the pieces' input is
+    /// [u; d], B_i = [B_u,i B_w,i], D_i = [D_u,i D_w,i].
     pub fn affine_pieces(&self) -> AffinePieces {
         let n = self.nx;
         let q: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
         let mut out = AffinePieces::new(q.clone(), n as f64, BETA / self.spacing);
+        out.nd = self.nd;
+        out.d_nominal = self.d_nominal.clone();
         for p in &self.points {
+            let (b, dm, ud) = if self.nd > 0 {
+                let mut ud = p.u.clone();
+                ud.extend(&p.d);
+                (hcat(&p.b, &p.bw), hcat(&p.dm, &p.dw), ud)
+            } else {
+                (p.b.clone(), p.dm.clone(), p.u.clone())
+            };
             let ax = mul_vec(&p.a, &p.x);
-            let bu = mul_vec(&p.b, &p.u);
+            let bu = mul_vec(&b, &ud);
             let cx = mul_vec(&p.c, &p.x);
-            let du = mul_vec(&p.dm, &p.u);
+            let du = mul_vec(&dm, &ud);
             out.push(
-                (&p.a, &p.b, (0..n).map(|k| p.f[k] - ax[k] - bu[k]).collect()),
+                (&p.a, &b, (0..n).map(|k| p.f[k] - ax[k] - bu[k]).collect()),
                 (
                     &p.c,
-                    &p.dm,
+                    &dm,
                     (0..p.g.len()).map(|k| p.g[k] - cx[k] - du[k]).collect(),
                 ),
                 (0..n).map(|k| -p.x[k] * q[k]).collect(),
@@ -533,4 +589,16 @@ impl Tpwl {
         }
         out
     }
+}
+
+/// [a b] (equal row counts).
+pub fn hcat(a: &Mat, b: &Mat) -> Mat {
+    let ca = a.ncols();
+    Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| {
+        if j < ca {
+            a[(i, j)]
+        } else {
+            b[(i, j - ca)]
+        }
+    })
 }

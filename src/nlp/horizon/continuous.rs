@@ -48,13 +48,23 @@ pub(super) fn affine_horizon(
     pc: &AffinePieces,
     lift: Option<Lift>,
     bounded: bool,
-    n: usize,
-    ts: f64,
-    degree: usize,
+    (n, ts, degree): (usize, f64, usize),
+    disturbance: bool,
     u_scale: Vec<f64>,
     (u_lo, u_hi): (&[f64], &[f64]),
 ) -> Result<Horizon> {
     let nx = model.nx();
+    // An influent-input model's pieces take [u; d]: d from p's slots with `disturbance` (a
+    // forecast), the nominal disturbance otherwise.
+    let nd = if disturbance { pc.nd } else { 0 };
+    let nominal = Mx::column(&pc.d_nominal);
+    let ext = |u: &Mx, d: &Mx| -> Result<Mx> {
+        Ok(match (pc.nd, nd) {
+            (0, _) => u.clone(),
+            (_, 0) => Mx::vertcat(&[u.clone(), nominal.clone()])?,
+            _ => Mx::vertcat(&[u.clone(), d.clone()])?,
+        })
+    };
     let s = pc.len();
     let (a, b) = (stacked(&pc.a)?, stacked(&pc.b)?);
     let (cm, dm) = (stacked(&pc.c)?, stacked(&pc.d)?);
@@ -84,11 +94,11 @@ pub(super) fn affine_horizon(
         };
         Ok(v.reshape(rows, s)?.mtimes(&w)?)
     };
-    let rhs = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
-        blend(a.mtimes(x)? + b.mtimes(u)? + &e, nx, x, rho)
+    let rhs = |x: &Mx, u: &Mx, rho: &Mx, d: &Mx| -> Result<Mx> {
+        blend(a.mtimes(x)? + b.mtimes(&ext(u, d)?)? + &e, nx, x, rho)
     };
-    let out = |x: &Mx, u: &Mx, rho: &Mx| -> Result<Mx> {
-        blend(cm.mtimes(x)? + dm.mtimes(u)? + &h, ny, x, rho)
+    let out = |x: &Mx, u: &Mx, rho: &Mx, d: &Mx| -> Result<Mx> {
+        blend(cm.mtimes(x)? + dm.mtimes(&ext(u, d)?)? + &h, ny, x, rho)
     };
     let op = model.nominal();
     let sx_scale = state_scale(&op.x);
@@ -99,21 +109,27 @@ pub(super) fn affine_horizon(
         degree,
         (&sx_scale, &u_scale),
         lift.as_ref(),
-        0,
-        |x, u, rho, _| rhs(x, u, rho),
-        |x, u, rho, _| out(x, u, rho),
+        nd,
+        rhs,
+        out,
         |rho| softmax_mx(rho, pc.sharpness),
     )?;
-    Ok(collocation_horizon(
-        HorizonExpr::Mx(sym),
-        sx_scale,
-        u_scale,
-        (u_lo, u_hi),
-        state_lower_bounds(&op.x, bounded),
-        lift,
-        n,
-        degree,
-    ))
+    Ok(Horizon {
+        disturbance: (nd > 0).then(|| super::DisturbanceSlots {
+            nd,
+            times: disturbance_slot_times(n, ts, degree),
+        }),
+        ..collocation_horizon(
+            HorizonExpr::Mx(sym),
+            sx_scale,
+            u_scale,
+            (u_lo, u_hi),
+            state_lower_bounds(&op.x, bounded),
+            lift,
+            n,
+            degree,
+        )
+    })
 }
 
 /// Radau collocation over `n` intervals of a continuous model given as dx/dt = f(x, u, v) and
