@@ -398,3 +398,36 @@ fn bad_influent_inputs_are_one_line_errors() {
         "no data made"
     );
 }
+
+/// The diagnostics' closed-loop-region error of the discrete-time influent-input models runs
+/// them at the nominal influent: the subspace model's error equals the open-loop error measure
+/// of its own simulation on [u; d_c,nominal] rows (computed here), the NN's is finite.
+#[test]
+fn closed_loop_region_error_takes_influent_input_models() {
+    let plant = Bsm1::exact();
+    let x0 = plant.nominal().x;
+    let u: Vec<Vec<f64>> = (0..6)
+        .map(|k| vec![100.0 + 10.0 * k as f64, 18000.0])
+        .collect();
+    for name in ["subspace-influent", "nn-influent"] {
+        let s = fit(name);
+        let e = mpc_compare::diagnose::closed_loop_error(&plant, &s, &x0, &u, TS).unwrap();
+        assert!(e.is_finite(), "{name}: {e}");
+        if let Surrogate::Subspace(m) = &s {
+            let inf = m.influent.as_ref().unwrap();
+            let rows: Vec<Vec<f64>> = u.iter().map(|r| inf.extend_nominal(r)).collect();
+            let pred = m.model.simulate(&vec![0.0; m.model.lti.order()], &rows);
+            let mut sim = models::simulate::Simulator::new(&plant, Default::default()).unwrap();
+            let dist = models::simulate::ConstantDisturbance(plant.nominal().d);
+            let mut x = x0.clone();
+            let mut truth = Vec::new();
+            for (k, uk) in u.iter().enumerate() {
+                truth.push(plant.output_f64(&x, uk, &dist.0).unwrap());
+                sim.advance(&mut x, uk, k as f64 * TS, (k + 1) as f64 * TS, &dist)
+                    .unwrap();
+            }
+            let want = mpc_compare::pipeline::open_loop_error("bsm1", &pred, &truth, 0..u.len());
+            assert!((e - want).abs() <= 1e-12 * want.max(1e-12), "{e} vs {want}");
+        }
+    }
+}

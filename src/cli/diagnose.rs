@@ -11,7 +11,7 @@ use mpc_compare::nlp::horizon::PredictionModel;
 use mpc_compare::surrogate::ModelSpec;
 
 use super::options::CacheArgs;
-use super::{prepare_out_dir, study_data};
+use super::{prepare_out_dir, study_data, training_data_for};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare diagnose --plant alkylation --model subspace
@@ -107,10 +107,26 @@ pub fn run(a: Args) -> Result<()> {
     let ss = mpc_compare::study::steady_state(plant.name())?;
     let (ts, _, _) = mpc_compare::study::timing(plant.name())?;
     let mut rows: Vec<Diagnosis> = Vec::new();
+    // The influent-input models' own training data, made when first needed.
+    let mut influent_train = None;
     for m in &list {
+        let data = if mpc_compare::surrogate::influent_input(m) {
+            if influent_train.is_none() {
+                influent_train = Some(training_data_for(
+                    plant.as_ref(),
+                    m,
+                    dir,
+                    mpc_compare::pipeline::STUDY_DATA_SEED,
+                    a.cache.force,
+                )?);
+            }
+            influent_train.as_ref().expect("made above")
+        } else {
+            &train
+        };
         let (s, _, _) = mpc_compare::pipeline::ensure_surrogate(
             plant.as_ref(),
-            &train,
+            data,
             m,
             dir,
             a.cache.force,

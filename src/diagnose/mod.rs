@@ -358,16 +358,18 @@ pub fn closed_loop_error(
         Ok(out)
     };
     let truth = simulate(plant, x0.to_vec(), plant.nominal().d)?;
+    // The constant (nominal) influent, also for the influent-input models.
+    let inputs: Vec<Vec<f64>> = u.iter().map(|r| s.nominal_input(r)).collect();
     let pred = match s {
-        Surrogate::Tpwl(m) => simulate(m, x0.to_vec(), vec![])?,
-        Surrogate::PodTpwl(m) => simulate(m, m.basis.project(x0), vec![])?,
-        Surrogate::Subspace(m) => m.model.simulate(&vec![0.0; m.model.lti.order()], u),
+        Surrogate::Tpwl(m) => simulate(m, x0.to_vec(), m.d_nominal.clone())?,
+        Surrogate::PodTpwl(m) => simulate(m, m.basis.project(x0), m.d_nominal.clone())?,
+        Surrogate::Subspace(m) => m.model.simulate(&vec![0.0; m.model.lti.order()], &inputs),
         Surrogate::Nn(m) => {
             let w = m.model.window;
             let pad = w.n_past - 1;
-            let mut us = vec![u[0].clone(); pad];
-            us.extend(u.iter().cloned());
-            us.extend(vec![u[n - 1].clone(); w.n_future + 1]);
+            let mut us = vec![inputs[0].clone(); pad];
+            us.extend(inputs.iter().cloned());
+            us.extend(vec![inputs[n - 1].clone(); w.n_future + 1]);
             let ys = vec![truth[0].clone(); w.n_past];
             let y = m.model.rollout(&us, &ys);
             y[pad..].iter().take(n).cloned().collect()
