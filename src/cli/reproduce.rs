@@ -2,12 +2,14 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
+use mpc_compare::reproduce::workers::Workers;
 use mpc_compare::reproduce::{Options, CONTROLLERS, PLANTS};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare reproduce --quick
   mpc-compare reproduce --plant alkylation --out results/reproduce
-  mpc-compare reproduce --plant bsm1 --quick --dry-weather on";
+  mpc-compare reproduce --plant bsm1 --quick --dry-weather on
+  mpc-compare reproduce --plant bsm1 --dry-weather only -j 2 --out results/dry";
 
 /// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
 /// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
@@ -26,10 +28,15 @@ pub struct Args {
     /// Regenerate the data and refit every surrogate even when cached.
     #[arg(long)]
     force: bool,
-    /// The BSM1 dry-weather scenario (14 days, its own IWA table and figures): on or off
-    /// (default: on in the full run, off with --quick; --quick with on runs 6 steps).
+    /// The BSM1 dry-weather scenario (14 days, its own IWA table and figures): on, off, or
+    /// only (that scenario alone, with the training data and surrogates it needs; default: on
+    /// in the full run, off with --quick; --quick with on or only runs 6 steps).
     #[arg(long)]
     dry_weather: Option<String>,
+    /// Worker processes for the dry-weather rows (default: the online CPUs); 1 runs every row
+    /// in this process, one after the other.
+    #[arg(long, short = 'j')]
+    jobs: Option<usize>,
     /// A `solve --out` file of the BSM1 original-model EMPC with a long horizon over the same
     /// steps (e.g. `solve --plant bsm1 --controller empc --steps 48 --horizon 48`): the BSM1
     /// EMPC table gets each row's gap to it.
@@ -43,11 +50,25 @@ pub fn run(a: Args) -> Result<()> {
         p if PLANTS.contains(&p) => vec![p.to_string()],
         other => bail!("unknown plant '{other}'; valid: {}, all", PLANTS.join(", ")),
     };
-    let dry_weather = match a.dry_weather.as_deref() {
-        None => !a.quick,
-        Some("on") => true,
-        Some("off") => false,
-        Some(other) => bail!("unknown --dry-weather '{other}'; valid: on, off"),
+    let (dry_weather, dry_weather_only) = match a.dry_weather.as_deref() {
+        None => (!a.quick, false),
+        Some("on") => (true, false),
+        Some("off") => (false, false),
+        Some("only") => (true, true),
+        Some(other) => bail!("unknown --dry-weather '{other}'; valid: on, off, only"),
+    };
+    if dry_weather_only && plants.iter().any(|p| p != "bsm1") {
+        bail!("--dry-weather only needs --plant bsm1");
+    }
+    let jobs = match a.jobs {
+        Some(0) => bail!("--jobs must be at least 1"),
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let workers = if jobs > 1 {
+        Workers::processes(jobs, std::env::current_exe()?)
+    } else {
+        Workers::in_process()
     };
     if dry_weather && !plants.iter().any(|p| p == "bsm1") && a.dry_weather.is_some() {
         bail!("--dry-weather on needs --plant bsm1 or all");
@@ -58,9 +79,19 @@ pub fn run(a: Args) -> Result<()> {
         out: a.out,
         force: a.force,
         dry_weather,
+        dry_weather_only,
+        workers,
         bsm1_reference: a.bsm1_reference,
     };
     let results = mpc_compare::reproduce::run(&opts)?;
+    if opts.dry_weather_only {
+        print!(
+            "{}",
+            std::fs::read_to_string(opts.out.join("iwa-bsm1-dry.md"))?
+        );
+        println!("report: {}", opts.out.join("report.md").display());
+        return Ok(());
+    }
     for p in &results {
         for ctrl in CONTROLLERS {
             let md = std::fs::read_to_string(opts.out.join(format!("{ctrl}-{}.md", p.plant)))?;

@@ -33,6 +33,7 @@ mod report;
 pub mod scenario;
 mod tables;
 mod verdicts;
+pub mod workers;
 use figures::{closed_loop_figures, step_response_figure};
 pub(crate) use progress::Progress;
 use report::{write_manifest, write_report};
@@ -55,6 +56,11 @@ pub struct Options {
     pub force: bool,
     /// Run the BSM1 dry-weather scenario (its own table and figures; see [`scenario`]).
     pub dry_weather: bool,
+    /// Only the BSM1 dry-weather scenario (training data, surrogates, its table, figures and
+    /// runs; no open-loop or constant-influent tables).
+    pub dry_weather_only: bool,
+    /// How the dry-weather rows run: in this process or as worker processes.
+    pub workers: workers::Workers,
     /// A long-horizon original-model EMPC run over the BSM1 closed loop's steps: the BSM1 EMPC
     /// table gets each row's gap to it.
     pub bsm1_reference: Option<PathBuf>,
@@ -155,6 +161,9 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
         .with_context(|| format!("output directory {} is not writable", out.display()))?;
     let _ = std::fs::remove_file(&probe);
     let cache = out.join("cache");
+    if opts.dry_weather_only {
+        return scenario::dry_weather_only(opts, &cache, started);
+    }
     let total: u64 = opts
         .plants
         .iter()
@@ -389,7 +398,8 @@ fn reproduce_plant(
                 Some(&train),
                 cache,
                 out,
-                opts.quick,
+                scenario::dry_weather_steps(opts.quick),
+                &opts.workers,
                 progress,
             )?);
         }

@@ -11,13 +11,14 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use models::bsm1::assessment::{Assessment, Quantity, LIMITS};
 use models::bsm1::influent::Influent;
 use models::bsm1::pi::PiParams;
 use models::DynPlant;
 use serde::Serialize;
 
+use super::workers::{run_rows, RowJob, Workers};
 use super::{fmt_opt, median, Progress};
 use crate::data::DataSet;
 use crate::io::{write_json, Provenance};
@@ -198,7 +199,9 @@ fn mean_inputs<'a>(us: impl Iterator<Item = &'a [f64]>) -> Vec<f64> {
     sum.iter().map(|v| v / n).collect()
 }
 
-/// The dry-weather scenario: PI, then every model (original first) with each controller.
+/// The dry-weather scenario over `steps` steps: PI, then every model (original first) with
+/// each controller, in the reproducing process or as worker processes ([`Workers`]); the
+/// table's rows are in the same order either way.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn dry_weather(
     plant: &dyn DynPlant,
@@ -207,12 +210,12 @@ pub(super) fn dry_weather(
     train: Option<&DataSet>,
     cache: &Path,
     out: &Path,
-    quick: bool,
+    steps: usize,
+    workers: &Workers,
     progress: &Progress,
 ) -> Result<ScenarioResult> {
     let started = Instant::now();
     let dry = Influent::named("dry")?;
-    let steps = dry_weather_steps(quick);
     let (ts, _, _) = study::timing("bsm1")?;
     let window = study::evaluation_window(true, steps as f64 * ts);
     let x0 = study::dynamic_influent_start(plant);
@@ -231,39 +234,138 @@ pub(super) fn dry_weather(
         t.elapsed().as_secs_f64()
     ));
     progress.task_done();
-    for ctrl in super::CONTROLLERS {
-        for model in std::iter::once("original").chain(models.iter().map(String::as_str)) {
-            let bar = progress.run_bar(steps, format!("bsm1 dry weather {model} {ctrl}"));
-            let t = Instant::now();
-            let use_ = study::influent_use(model)?;
-            let run = || -> Result<ClosedLoopResult> {
-                let mut setup = study::setup_from(
-                    plant,
-                    &dry,
-                    model,
-                    ctrl,
-                    Some(steps),
-                    ss,
-                    train,
-                    cache,
-                    x0.clone(),
-                    EstimatorKind::None,
-                    &crate::surrogate::StudySettings::for_plant(plant)?,
-                )?;
-                if use_ == InfluentUse::Parameters {
-                    setup.forecast = Some(Forecast::Perfect);
+    let pairs: Vec<(&str, &str)> = super::CONTROLLERS
+        .iter()
+        .flat_map(|c| {
+            std::iter::once("original")
+                .chain(models.iter().map(String::as_str))
+                .map(move |m| (*c, m))
+        })
+        .collect();
+    let run_file = |model: &str, ctrl: &str| {
+        out.join("runs")
+            .join(format!("bsm1-dry-{model}-{ctrl}.json"))
+    };
+    let report = |model: &str, ctrl: &str, res: &Result<ClosedLoopResult>, wall: f64| {
+        progress.line(&format!(
+            "bsm1 dry weather {model} {ctrl}: {}",
+            match res {
+                Err(e) => format!("ERROR {e:#}"),
+                Ok(r) => format!(
+                    "sum l_e {:.0}, median solve {:.3} s, {} failures, {wall:.1} s",
+                    r.steps
+                        .iter()
+                        .map(|s| plant.stage_cost_f64(&s.y, &s.u).unwrap_or(f64::NAN))
+                        .sum::<f64>(),
+                    median(r.steps.iter().map(|s| s.outcome.solve_seconds).collect()),
+                    r.failures
+                ),
+            }
+        ));
+        progress.task_done();
+    };
+    let runs: Vec<(Result<ClosedLoopResult>, f64)> = match workers.pooled() {
+        Some(exe) => {
+            // Fit every surrogate first, so that two workers never fit the same one.
+            if let Some(train) = train {
+                let settings = crate::surrogate::StudySettings::for_plant(plant)?;
+                for m in models {
+                    crate::pipeline::ensure_surrogate_with(
+                        plant,
+                        train,
+                        m,
+                        &settings,
+                        cache,
+                        false,
+                        |_| {},
+                    )?;
                 }
-                closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))
-            };
-            let outcome = run();
-            bar.finish_and_clear();
-            let wall = t.elapsed().as_secs_f64();
-            let blind = matches!(use_, InfluentUse::Blind { .. });
-            let row = match outcome {
-                Ok(res) => {
+            }
+            std::fs::create_dir_all(out.join("logs"))
+                .with_context(|| format!("cannot create {}", out.join("logs").display()))?;
+            // The original model's rows first: they are the longest (the NLP with the influent
+            // over the horizon), so the others fill the remaining workers around them.
+            let mut order: Vec<usize> = (0..pairs.len()).collect();
+            order.sort_by_key(|&i| pairs[i].1 != "original");
+            let jobs: Vec<RowJob> = order
+                .iter()
+                .map(|&i| {
+                    let (ctrl, model) = pairs[i];
+                    RowJob {
+                        model: model.into(),
+                        controller: ctrl.into(),
+                        influent: "dry".into(),
+                        steps,
+                        run_file: run_file(model, ctrl),
+                        log_file: out
+                            .join("logs")
+                            .join(format!("bsm1-dry-{model}-{ctrl}.log")),
+                    }
+                })
+                .collect();
+            progress.line(&format!(
+                "bsm1 dry weather: {} rows on {} worker processes (logs in {})",
+                jobs.len(),
+                workers.jobs,
+                out.join("logs").display()
+            ));
+            let done = run_rows(
+                workers,
+                exe,
+                cache,
+                &jobs,
+                |_| {},
+                |i, o| {
+                    report(
+                        &jobs[i].model,
+                        &jobs[i].controller,
+                        &o.result,
+                        o.wall_seconds,
+                    )
+                },
+            )?;
+            let mut by_pair: Vec<Option<(Result<ClosedLoopResult>, f64)>> =
+                (0..pairs.len()).map(|_| None).collect();
+            for (o, &i) in done.into_iter().zip(&order) {
+                by_pair[i] = Some((o.result, o.wall_seconds));
+            }
+            by_pair
+                .into_iter()
+                .map(|o| o.expect("every row ran"))
+                .collect()
+        }
+        None => {
+            let mut runs = Vec::new();
+            for &(ctrl, model) in &pairs {
+                let bar = progress.run_bar(steps, format!("bsm1 dry weather {model} {ctrl}"));
+                let t = Instant::now();
+                let use_ = study::influent_use(model)?;
+                let run = || -> Result<ClosedLoopResult> {
+                    let mut setup = study::setup_from(
+                        plant,
+                        &dry,
+                        model,
+                        ctrl,
+                        Some(steps),
+                        ss,
+                        train,
+                        cache,
+                        x0.clone(),
+                        EstimatorKind::None,
+                        &crate::surrogate::StudySettings::for_plant(plant)?,
+                    )?;
+                    if use_ == InfluentUse::Parameters {
+                        setup.forecast = Some(Forecast::Perfect);
+                    }
+                    closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))
+                };
+                let outcome = run();
+                bar.finish_and_clear();
+                let wall = t.elapsed().as_secs_f64();
+                if let Ok(res) = &outcome {
+                    let blind = matches!(use_, InfluentUse::Blind { .. });
                     write_json(
-                        &out.join("runs")
-                            .join(format!("bsm1-dry-{model}-{ctrl}.json")),
+                        &run_file(model, ctrl),
                         &serde_json::json!({
                             "schema": crate::crosscheck::CLOSED_LOOP_SCHEMA,
                             "provenance": Provenance::collect(),
@@ -273,27 +375,26 @@ pub(super) fn dry_weather(
                             "result": res,
                         }),
                     )?;
-                    let (r, tr) = mpc_row(plant, &dry, model, ctrl, &res, window, wall, blind)?;
-                    if ctrl == "empc" {
-                        traces.push(tr);
-                    }
-                    r
                 }
-                Err(e) => error_row(ctrl, model, &e, wall),
-            };
-            progress.line(&format!(
-                "bsm1 dry weather {model} {ctrl}: {}",
-                match &row.error {
-                    Some(e) => format!("ERROR {e}"),
-                    None => format!(
-                        "sum l_e {:.0}, median solve {:.3} s, {} failures, {wall:.1} s",
-                        row.economic_cost, row.median_solve_seconds, row.failures
-                    ),
-                }
-            ));
-            rows.push(row);
-            progress.task_done();
+                report(model, ctrl, &outcome, wall);
+                runs.push((outcome, wall));
+            }
+            runs
         }
+    };
+    for (&(ctrl, model), (outcome, wall)) in pairs.iter().zip(runs) {
+        let blind = matches!(study::influent_use(model)?, InfluentUse::Blind { .. });
+        let row = match outcome {
+            Ok(res) => {
+                let (r, tr) = mpc_row(plant, &dry, model, ctrl, &res, window, wall, blind)?;
+                if ctrl == "empc" {
+                    traces.push(tr);
+                }
+                r
+            }
+            Err(e) => error_row(ctrl, model, &e, wall),
+        };
+        rows.push(row);
     }
     let result = ScenarioResult {
         influent: "dry".into(),
@@ -304,6 +405,116 @@ pub(super) fn dry_weather(
     };
     write_scenario(out, &result, &traces)?;
     Ok(result)
+}
+
+/// [`dry_weather`] with its progress as plain lines on stderr (for callers outside
+/// `reproduce`, e.g. the tests comparing the in-process and the worker-process routes).
+#[allow(clippy::too_many_arguments)]
+pub fn dry_weather_scenario(
+    plant: &dyn DynPlant,
+    models: &[String],
+    ss: &SteadyState,
+    train: Option<&DataSet>,
+    cache: &Path,
+    out: &Path,
+    steps: usize,
+    workers: &Workers,
+) -> Result<ScenarioResult> {
+    std::fs::create_dir_all(out.join("runs"))
+        .with_context(|| format!("cannot create {}", out.join("runs").display()))?;
+    let progress = Progress::new(0);
+    let res = dry_weather(
+        plant, models, ss, train, cache, out, steps, workers, &progress,
+    );
+    progress.overall.finish_and_clear();
+    res
+}
+
+/// `reproduce --dry-weather only`: the BSM1 training data and surrogates (cached), then only
+/// the dry-weather scenario; writes its table, figures and runs, `report.md` (the table and the
+/// wall time) and `manifest.json`.
+pub(super) fn dry_weather_only(
+    opts: &super::Options,
+    cache: &Path,
+    started: Instant,
+) -> Result<Vec<super::PlantResult>> {
+    if opts.plants.iter().any(|p| p != "bsm1") {
+        anyhow::bail!("--dry-weather only needs --plant bsm1");
+    }
+    let out = &opts.out;
+    let models: Vec<String> = crate::pipeline::study_models("bsm1")
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let progress = Progress::new(2 + 2 * (1 + models.len() as u64));
+    let plant = models::Bsm1::exact();
+    let dist = crate::sim::open_loop::disturbance(&plant, None)?;
+    let train = super::study_data(&plant, dist.as_ref(), cache, false, opts.force, &progress)?;
+    let settings = crate::surrogate::StudySettings::for_plant(&plant)?;
+    for m in &models {
+        let (_, secs, cached) = crate::pipeline::ensure_surrogate_with(
+            &plant,
+            &train,
+            m,
+            &settings,
+            cache,
+            opts.force,
+            |_| {},
+        )?;
+        progress.line(&format!(
+            "bsm1 {m}: {} ({secs:.1} s)",
+            if cached { "cached" } else { "fitted" }
+        ));
+    }
+    progress.task_done();
+    let ss = study::steady_state("bsm1")?;
+    let dry = dry_weather(
+        &plant,
+        &models,
+        &ss,
+        Some(&train),
+        cache,
+        out,
+        dry_weather_steps(opts.quick),
+        &opts.workers,
+        &progress,
+    )?;
+    progress.overall.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    let prov = Provenance::collect();
+    let md = std::fs::read_to_string(out.join("iwa-bsm1-dry.md"))?;
+    let mut report = format!(
+        "# mpc-compare: BSM1 dry-weather scenario\n\nGenerated by `{}` in {wall:.1} s on {} CPUs \
+         ({} worker process(es)); mpc-compare {}, CasADi {}, IPOPT {}.\n\n{md}\n",
+        prov.command.join(" "),
+        prov.machine.cpus,
+        opts.workers.jobs,
+        prov.tool_version,
+        prov.casadi_version,
+        prov.ipopt_version,
+    );
+    for fig in figure_stems("dry") {
+        report += &format!("![{fig}]({fig}.svg)\n");
+    }
+    crate::io::write_atomic(&out.join("report.md"), report.as_bytes())?;
+    let results = vec![super::PlantResult {
+        plant: "bsm1".into(),
+        steps: dry.steps,
+        open_loop: vec![],
+        runs: vec![],
+        data_specs: vec![train.spec.clone()],
+        steady_state_u: ss.u.clone(),
+        steady_state_y0: ss.y[0],
+        wall_seconds: wall,
+        baseline: None,
+        scenarios: vec![dry],
+    }];
+    super::report::write_manifest(out, opts, &results, wall)?;
+    progress.line(&format!(
+        "reproduce: BSM1 dry weather in {wall:.1} s; report {}",
+        out.join("report.md").display()
+    ));
+    Ok(results)
 }
 
 /// The constant-influent scenario from the MPC/EMPC runs already made (`runs`: model,
@@ -521,7 +732,8 @@ mod tests {
             None,
             &dir.path().join("cache"),
             dir.path(),
-            true,
+            dry_weather_steps(true),
+            &Workers::in_process(),
             &progress,
         )
         .unwrap();

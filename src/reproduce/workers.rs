@@ -1,0 +1,170 @@
+//! Closed loops of a scenario as worker processes: each row is one `mpc-compare solve` (the
+//! project's own binary, `OMP_NUM_THREADS=1`), at most `jobs` at a time, so the rows of the
+//! 14-day dry-weather scenario share the machine's cores. CasADi and MUMPS keep global state, so
+//! the rows run in separate processes, not threads.
+//!
+//! A worker writes its run file (`solve --out`, atomically) and its log; the result is read
+//! back from that file, so a row computed by a worker is the same closed loop as one computed
+//! in the reproducing process (same setup: [`crate::study::setup_from`] from the same start
+//! with the same cache; `tests/bsm1_dry_weather.rs` compares both routes).
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+
+use crate::sim::closed_loop::ClosedLoopResult;
+
+/// How the rows of a scenario run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Workers {
+    /// At most this many rows at a time; 1 runs every row in the reproducing process.
+    pub jobs: usize,
+    /// The `mpc-compare` binary the workers run (required with `jobs` > 1).
+    pub exe: Option<PathBuf>,
+}
+
+impl Workers {
+    /// Every row in the reproducing process, one after the other.
+    pub fn in_process() -> Self {
+        Workers { jobs: 1, exe: None }
+    }
+
+    /// `jobs` worker processes running `exe`.
+    pub fn processes(jobs: usize, exe: PathBuf) -> Self {
+        Workers {
+            jobs: jobs.max(1),
+            exe: Some(exe),
+        }
+    }
+
+    /// The executable, when rows run as worker processes.
+    pub fn pooled(&self) -> Option<&Path> {
+        self.exe.as_deref().filter(|_| self.jobs > 1)
+    }
+}
+
+/// One dry-weather row for a worker: `solve` of `model` with `controller` on the influent
+/// `influent` over `steps` steps, writing `run_file`.
+#[derive(Debug, Clone)]
+pub struct RowJob {
+    pub model: String,
+    pub controller: String,
+    pub influent: String,
+    pub steps: usize,
+    pub run_file: PathBuf,
+    pub log_file: PathBuf,
+}
+
+impl RowJob {
+    /// The worker's arguments (the cache is the reproduction's `cache/`).
+    pub fn args(&self, cache: &Path) -> Vec<String> {
+        vec![
+            "solve".into(),
+            "--plant".into(),
+            "bsm1".into(),
+            "--model".into(),
+            self.model.clone(),
+            "--controller".into(),
+            self.controller.clone(),
+            "--influent".into(),
+            self.influent.clone(),
+            "--steps".into(),
+            self.steps.to_string(),
+            "--out-dir".into(),
+            cache.display().to_string(),
+            "--out".into(),
+            self.run_file.display().to_string(),
+        ]
+    }
+}
+
+/// A finished row: its closed loop (or why there is none) and the worker's wall time.
+pub struct RowOutcome {
+    pub result: Result<ClosedLoopResult>,
+    pub wall_seconds: f64,
+}
+
+/// Run `jobs` (in this order of start) with at most `workers.jobs` processes; `on_done(i,
+/// outcome)` for each job as it finishes. Returns the outcomes in the order of `jobs`.
+pub fn run_rows(
+    workers: &Workers,
+    exe: &Path,
+    cache: &Path,
+    jobs: &[RowJob],
+    mut on_start: impl FnMut(usize),
+    mut on_done: impl FnMut(usize, &RowOutcome),
+) -> Result<Vec<RowOutcome>> {
+    let mut outcomes: Vec<Option<RowOutcome>> = (0..jobs.len()).map(|_| None).collect();
+    let mut next = 0;
+    let mut running: Vec<(Child, usize, Instant)> = Vec::new();
+    while next < jobs.len() || !running.is_empty() {
+        while running.len() < workers.jobs.max(1) && next < jobs.len() {
+            let job = &jobs[next];
+            // A result left by an earlier, interrupted run must not be read as this one's.
+            let _ = std::fs::remove_file(&job.run_file);
+            running.push((spawn(exe, cache, job)?, next, Instant::now()));
+            on_start(next);
+            next += 1;
+        }
+        let mut k = 0;
+        while k < running.len() {
+            match running[k].0.try_wait()? {
+                None => k += 1,
+                Some(status) => {
+                    let (_, i, t0) = running.swap_remove(k);
+                    let outcome = RowOutcome {
+                        result: read_row(&jobs[i], status.success()),
+                        wall_seconds: t0.elapsed().as_secs_f64(),
+                    };
+                    on_done(i, &outcome);
+                    outcomes[i] = Some(outcome);
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(outcomes
+        .into_iter()
+        .map(|o| o.expect("every job ran"))
+        .collect())
+}
+
+fn spawn(exe: &Path, cache: &Path, job: &RowJob) -> Result<Child> {
+    let log = std::fs::File::create(&job.log_file)
+        .with_context(|| format!("cannot create {}", job.log_file.display()))?;
+    Command::new(exe)
+        .args(job.args(cache))
+        .env("OMP_NUM_THREADS", "1")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("cannot start worker {}", exe.display()))
+}
+
+/// The closed loop a worker wrote, or the last line of its log when it failed.
+fn read_row(job: &RowJob, success: bool) -> Result<ClosedLoopResult> {
+    if !success {
+        let log = std::fs::read_to_string(&job.log_file).unwrap_or_default();
+        let last = log
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("no output");
+        bail!(
+            "worker failed ({}): {last}",
+            job.log_file
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+        );
+    }
+    let doc = crate::io::read_json(&job.run_file, "run file")?;
+    let result = doc
+        .get("result")
+        .cloned()
+        .with_context(|| format!("{}: no closed-loop result", job.run_file.display()))?;
+    serde_json::from_value(result)
+        .with_context(|| format!("{}: not a closed-loop result", job.run_file.display()))
+}
