@@ -446,15 +446,39 @@ pub(super) fn bsm1_economic_sanity(p: &PlantResult) -> Verdict {
     } else {
         "the violation times are equal; the difference is in the inputs".to_string()
     };
+    let below = |cost: f64| 100.0 * (orig.objective - cost) / cost.abs().max(1e-12);
+    let mut cheaper: Vec<String> = rows
+        .iter()
+        .filter(|r| r.model != "original" && below(r.objective) > 1.0)
+        .map(|r| {
+            format!(
+                "{} {:.2} ({:.2} %)",
+                r.model,
+                r.objective,
+                below(r.objective)
+            )
+        })
+        .collect();
+    if let Some(pi) = p.baseline.as_ref().filter(|b| b.objective.is_finite()) {
+        if pi.objective < orig.objective {
+            cheaper.push(format!(
+                "the PI strategy {:.2} ({:.2} %)",
+                pi.objective,
+                below(pi.objective)
+            ));
+        }
+    }
+    let horizon = crate::study::timing("bsm1").map(|t| t.1).unwrap_or(0);
     Verdict {
         conclusion,
         verdict: "refuted".into(),
         why: format!(
-            "{} reaches {:.2}, {:.2} % below the original's {:.2}. Measured: {d_orig}; {d_best}. Hence {reason}",
+            "{} reaches {:.2}, {:.2} % below the original's {:.2}. Cheaper than the original by more than 1 %: {}. Measured: {d_orig}; {d_best}. Hence {reason}. The cause is the horizon, not the model: the paper's N = {horizon} (5 h) stays the default of these tables, and with N = 20 (10 h, `solve --plant bsm1 --controller empc --horizon 20`) the original-model EMPC meets every limit and is the cheapest row of the 48-step constant-influent run (1045936.87, 0.60 % below the best surrogate; docs/performance.md P24, P26)",
             best.model,
             best.objective,
             100.0 * gap,
             orig.objective,
+            cheaper.join(", "),
         ),
     }
 }
@@ -533,6 +557,20 @@ mod tests {
             "subspace reaches 980.00, 2.04 % below the original's 1000.00",
         );
         assert_why(&v, "original: not assessed");
+        assert_why(&v, "more than 1 %: subspace 980.00 (2.04 %)");
+        // The PI baseline cheaper than the original is named too; N = 20 is the measured cure.
+        let mut p = plant("bsm1", vec![], rows(980.0));
+        p.baseline = Some(run(
+            "bsm1",
+            "PI (default strategy)",
+            "pi",
+            f64::NAN,
+            f64::NAN,
+            990.0,
+        ));
+        let v = bsm1_economic_sanity(&p);
+        assert_why(&v, "the PI strategy 990.00 (1.01 %)");
+        assert_why(&v, "with N = 20 (10 h");
     }
 
     fn assert_why(v: &Verdict, part: &str) {
