@@ -473,7 +473,7 @@ pub(super) fn bsm1_economic_sanity(p: &PlantResult) -> Verdict {
         conclusion,
         verdict: "refuted".into(),
         why: format!(
-            "{} reaches {:.2}, {:.2} % below the original's {:.2}. Cheaper than the original by more than 1 %: {}. Measured: {d_orig}; {d_best}. Hence {reason}. The cause is the horizon, not the model: the paper's N = {horizon} (5 h) stays the default of these tables, and with N = 20 (10 h, `solve --plant bsm1 --controller empc --horizon 20`) the original-model EMPC meets every limit and is the cheapest row of the 48-step constant-influent run (1045936.87, 0.60 % below the best surrogate; docs/performance.md P24, P26)",
+            "{} reaches {:.2}, {:.2} % below the original's {:.2}. Cheaper than the original by more than 1 %: {}. Measured: {d_orig}; {d_best}. Hence {reason}. The cause is the horizon, not the model: the paper's N = {horizon} (5 h) stays the default of these tables, and with N = 20 (10 h, `solve --plant bsm1 --controller empc --horizon 20`) the original-model EMPC meets every limit and is the cheapest row of the 48-step constant-influent run (1045936.87, 0.60 % below the best surrogate and within 0.03 % of the 24-h horizon's 1046242.21; docs/performance.md P24, P26, P31)",
             best.model,
             best.objective,
             100.0 * gap,
