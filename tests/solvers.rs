@@ -108,8 +108,6 @@ fn qp_refused_where_it_does_not_apply() {
     let e = Method::Qp.check_model("tpwl-3").unwrap_err().to_string();
     assert!(e.contains("subspace") && e.contains("ipopt"), "{e}");
     assert!(!e.contains('\n'));
-    let e = Method::Rti.check_model("subspace").unwrap_err().to_string();
-    assert!(e.contains("use qp"), "{e}");
     let cache = tempfile::tempdir().unwrap();
     let train = training_data(cache.path());
     let dist = ConstantDisturbance(vec![]);
@@ -165,18 +163,24 @@ fn fatrop_refused_without_stage_structure() {
     assert!(!e.contains('\n'), "{e}");
 }
 
-/// rti on the original model's economic MPC (stage-wise collocation NLP, exact Hessian with
-/// its stage blocks projected to eigenvalues >= 1e-6, PIQP) and on the NN's tracking MPC
-/// (flat NLP): the closed loop within the 0.5 % of IPOPT's accumulated objective. The
-/// first step's SQP converged from the cold guess; every later step is one QP, with its
-/// preparation and feedback times reported. Measured when written (4 and 3 steps at horizon 5):
-/// 6.6e-8 relative on both.
+/// rti on the original model's and TPWL-3's economic MPC (stage-wise collocation NLP, exact
+/// Hessian with its stage blocks projected to eigenvalues >= 1e-6, condensed onto the inputs
+/// and slacks, PIQP), on the NN's tracking MPC (flat NLP) and on the subspace model's economic
+/// MPC (flat condensed LTI NLP, l_e not quadratic): the closed loop within the 0.5 %
+/// of IPOPT's accumulated objective. The first step converged (IPOPT, the default cold
+/// start); every later step is one QP, with its preparation and feedback times reported.
+/// Measured when written (3 steps at horizon 5): original 6.6e-8, TPWL-3 6.5e-8 relative.
 #[test]
 fn rti_within_half_a_percent_of_ipopt() {
     let cache = tempfile::tempdir().unwrap();
     let train = training_data(cache.path());
     let dist = ConstantDisturbance(vec![]);
-    for (model, ctrl) in [("original", "empc"), ("nn", "mpc")] {
+    for (model, ctrl) in [
+        ("original", "empc"),
+        ("tpwl-3", "empc"),
+        ("nn", "mpc"),
+        ("subspace", "empc"),
+    ] {
         let run = |m: Method| {
             let s = short_loop(&dist, model, ctrl, 3, &train, cache.path(), m);
             closed_loop::run(s, |_, _, _| {}).unwrap()
@@ -197,13 +201,15 @@ fn rti_within_half_a_percent_of_ipopt() {
 }
 
 /// A QP failure (PIQP limited to one iteration) is an RTI failure like an IPOPT failure: the
-/// documented fallback applies (the held input before any solution), the loop goes on.
+/// documented fallback applies (the held input before any solution), the loop goes on. The
+/// cold step by the RTI's own SQP (`cold=sqp`), so that both steps solve QPs.
 #[test]
 fn rti_qp_failure_applies_the_fallback() {
     let cache = tempfile::tempdir().unwrap();
     let train = training_data(cache.path());
     let dist = ConstantDisturbance(vec![]);
     let mut s = short_loop(&dist, "nn", "mpc", 2, &train, cache.path(), Method::Rti);
+    s.options.solver_options.insert("cold", "sqp");
     s.options.solver_options.insert(
         "piqp",
         casadi_ffi::Options::new()
@@ -215,4 +221,106 @@ fn rti_qp_failure_applies_the_fallback() {
     assert_eq!(res.failures, 2, "both steps fall back");
     assert!(!res.steps[0].outcome.status.is_success());
     assert_eq!(res.steps[0].u, u_hold);
+}
+
+/// The largest Hessian block of `method`'s solver on the study's `model` under `ctrl` at
+/// horizon 5 (the option the RTI solver reports).
+fn largest_block(model: &str, ctrl: &str, hessian: Option<&str>) -> usize {
+    use models::PlantInfo;
+    use mpc_compare::nlp::controller::Controller;
+    use mpc_compare::nlp::horizon::{Forms, Horizon};
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let mut s = short_loop(&dist, model, ctrl, 1, &train, cache.path(), Method::Rti);
+    if let Some(h) = hessian {
+        s.options.solver_options.insert("hessian", h);
+    }
+    let o = &s.options;
+    let forms = Forms {
+        transcription: o.graph,
+        lti: o.lti_form,
+        weights: o.weights,
+        nn: o.nn,
+        disturbance: false,
+    };
+    let bounds = Alkylation.input_bounds();
+    let h = Horizon::build_with(&s.model, o.horizon, s.ts, o.degree, &bounds, forms).unwrap();
+    let c = Controller::new(h, &s.objective, &Alkylation, o).unwrap();
+    match c.solver_options().get("largest_hessian_block") {
+        Some(casadi_ffi::OptValue::Int(v)) => *v as usize,
+        other => panic!("no block size reported: {other:?}"),
+    }
+}
+
+/// RTI on TPWL-3 (lifted distances rho, 3 per collocation point): the Hessian blocks of the
+/// stage-wise NLP are single stages. By hand (alkylation nx = 25, nu = 7, degree 2, 3 pieces,
+/// one output): a stage holds its state copy [x, rho] (28), u (7), two points of 28 and the
+/// output slacks of y_k and, at the last stage, y_N (2): at most 93 variables. Before the state
+/// copy carried rho, y_k read the previous block's rho and the whole horizon was one block
+/// (5 stages, about 450 variables).
+#[test]
+fn rti_hessian_blocks_are_stages_on_tpwl() {
+    let b = largest_block("tpwl-3", "empc", None);
+    assert!(b <= 93, "largest Hessian block {b} > one stage (93)");
+    assert!(
+        b >= 63,
+        "largest Hessian block {b} smaller than a stage's own block (63)"
+    );
+}
+
+/// The condensed RTI QP ([`mpc_compare::nlp::condense`]) against the sparse one on TPWL-3
+/// EMPC: the same QP solved two ways, so the same closed loop to the QP solver's tolerance
+/// (1e-8 relative in the accumulated objective, applied inputs to 1e-4).
+#[test]
+fn rti_condensed_equals_sparse_on_tpwl() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let run = |condense: bool| {
+        let mut s = short_loop(
+            &dist,
+            "tpwl-3",
+            "empc",
+            3,
+            &train,
+            cache.path(),
+            Method::Rti,
+        );
+        s.options.solver_options.insert("condense", condense);
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let dense = run(true);
+    let sparse = run(false);
+    assert_close(&dense, &sparse, 1e-8, "condensed vs sparse");
+    for s in &dense.steps[1..] {
+        let split = s.outcome.preparation_split.expect("RTI preparation split");
+        assert!(split[2] > 0.0, "condensing time reported");
+    }
+}
+
+/// Gauss-Newton Hessian (2 J_r' J_r of the tracking residuals) on the original model's
+/// tracking MPC: within 0.5 % of IPOPT; on the economic MPC (no least-squares form) refused
+/// with a one-line error naming what works.
+#[test]
+fn rti_gauss_newton_on_tracking() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let run = |m: Method, ctrl: &str| {
+        let mut s = short_loop(&dist, "original", ctrl, 3, &train, cache.path(), m);
+        if m == Method::Rti {
+            s.options.solver_options.insert("hessian", "gauss-newton");
+        }
+        closed_loop::run(s, |_, _, _| {})
+    };
+    let ipopt = run(Method::Ipopt, "mpc").unwrap();
+    let gn = run(Method::Rti, "mpc").unwrap();
+    assert_close(&gn, &ipopt, 5e-3, "rti gauss-newton original mpc");
+    let e = match run(Method::Rti, "empc") {
+        Ok(_) => panic!("gauss-newton on the economic MPC must be refused"),
+        Err(e) => format!("{e:#}"),
+    };
+    assert!(e.contains("hessian=exact"), "{e}");
+    assert!(!e.contains('\n'), "{e}");
 }

@@ -81,19 +81,16 @@ impl Method {
     }
 
     /// Whether this method applies to a model, by the model's name (`original`, `tpwl-3`,
-    /// `subspace`, `nn`, ...): `qp` to the subspace (LTI) model only, `rti` to every model but
-    /// the subspace model (whose NLP is already a QP), IPOPT and fatrop to all. The error names
-    /// what works.
+    /// `subspace`, `nn`, ...): `qp` to the subspace (LTI) model only, IPOPT, fatrop and `rti`
+    /// to all (`rti` on the subspace model for its economic MPC, whose objective is not
+    /// quadratic; on its tracking MPC it solves the same QP as `qp`). The error names what
+    /// works.
     pub fn check_model(self, model: &str) -> Result<()> {
         let lti = model == "subspace";
         match self {
             Method::Qp if !lti => bail!(
                 "--solver qp applies to the subspace (LTI) model only, not '{model}'; \
                  use ipopt, fatrop or rti"
-            ),
-            Method::Rti if lti => bail!(
-                "--solver rti applies to the collocation and NN models; the subspace model's \
-                 NLP is a QP: use qp (or ipopt, fatrop)"
             ),
             _ => Ok(()),
         }

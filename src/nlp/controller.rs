@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
-use super::rti::{Convexify, Rti, RtiSettings};
+use super::rti::{ColdStart, Convexify, Hessian, Rti, RtiSettings};
 use super::stagewise::{self, Layout, StagedNlp};
 
 mod build;
@@ -216,6 +216,10 @@ pub struct StepOutcome {
     pub preparation_seconds: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub feedback_seconds: Option<f64>,
+    /// RTI only: the preparation split into the evaluation of the derivatives (gradient,
+    /// Jacobian, Hessian), their convexification and the condensing (seconds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preparation_split: Option<[f64; 3]>,
 }
 
 impl StepOutcome {
@@ -237,6 +241,14 @@ impl StepOutcome {
             retried_after,
             preparation_seconds: sol.t_wall.get("rti_preparation").copied(),
             feedback_seconds: sol.t_wall.get("rti_feedback").copied(),
+            preparation_split: match (
+                sol.t_wall.get("rti_derivative_evaluation"),
+                sol.t_wall.get("rti_convexification"),
+                sol.t_wall.get("rti_condensing"),
+            ) {
+                (Some(a), Some(b), Some(c)) => Some([*a, *b, *c]),
+                _ => None,
+            },
         }
     }
 }
@@ -392,6 +404,10 @@ impl Controller {
             for _ in 0..=n {
                 ubg.extend_from_slice(b);
             }
+        }
+        if let Solver::Rti(r) = &warm {
+            // The condensed QP's rows include the bounded dependent variables.
+            r.set_bounds(&lbx, &ubx)?;
         }
         let outputs = horizon.expr.function()?;
         let np = horizon.np
@@ -565,6 +581,12 @@ impl Controller {
     /// [`shift_multipliers`] with this controller's horizon length.
     fn shift_multipliers(&self, lam: &[f64], head: usize) -> Vec<f64> {
         shift_multipliers(lam, head, self.horizon.n)
+    }
+
+    /// The warm steps' solver's options as built (for RTI with its Hessian kind, condensing
+    /// and the size of its largest Hessian block).
+    pub fn solver_options(&self) -> &Options {
+        self.warm.options()
     }
 
     /// The last step's NLP solved again by the warm solver from that step's own primal and
@@ -769,12 +791,31 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
     if !(min_eig > 0.0 && tol > 0.0 && max_iter >= 1.0) {
         bail!("rti options: min_eig and tol must be positive, max_iter at least 1");
     }
+    let hessian = match o.0.remove("hessian") {
+        None => Hessian::Exact,
+        Some(OptValue::Str(s)) => Hessian::parse(&s)?,
+        Some(v) => bail!("rti option hessian: exact or gauss-newton, got {v:?}"),
+    };
+    let cold = match o.0.remove("cold") {
+        None => ColdStart::Ipopt,
+        Some(OptValue::Str(s)) => ColdStart::parse(&s)?,
+        Some(v) => bail!("rti option cold: ipopt or sqp, got {v:?}"),
+    };
+    let condense = match o.0.remove("condense") {
+        None => true,
+        Some(OptValue::Bool(b)) => b,
+        Some(OptValue::Str(s)) if s == "true" || s == "false" => s == "true",
+        Some(v) => bail!("rti option condense: true or false, got {v:?}"),
+    };
     let convexify = match o.0.remove("convexify") {
         None => Convexify::Project,
         Some(OptValue::Str(s)) => Convexify::parse(&s)?,
         Some(v) => bail!("rti option convexify: project or mirror, got {v:?}"),
     };
     Ok(RtiSettings {
+        cold,
+        condense,
+        hessian,
         convexify,
         min_eig,
         tol,

@@ -6,6 +6,7 @@
 pub mod backend;
 pub mod collocation;
 pub mod compiled;
+pub mod condense;
 pub mod controller;
 pub mod horizon;
 pub mod rti;

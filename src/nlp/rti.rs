@@ -27,6 +27,7 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 use casadi_ffi::{Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, Options, SolveStatus, Sx};
 
+use super::condense::{Factors, Structure};
 use super::stagewise::StageMap;
 use crate::surrogate::linalg::Mat;
 
@@ -88,24 +89,108 @@ fn components(n: usize, entries: &[(usize, usize)]) -> Vec<Vec<usize>> {
     groups.into_values().collect()
 }
 
+/// The QP's Hessian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hessian {
+    /// The Hessian of the Lagrangian f + lam' g, block by block made positive definite.
+    Exact,
+    /// Gauss-Newton for a least-squares objective f = |r(x)|^2 + (linear terms): 2 J_r' J_r
+    /// (positive semidefinite; no constraint curvature), its blocks convexified the same way
+    /// (which only lifts zero eigenvalues to `min_eig`).
+    GaussNewton,
+}
+
+impl Hessian {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "exact" => Ok(Hessian::Exact),
+            "gauss-newton" => Ok(Hessian::GaussNewton),
+            other => bail!("unknown rti hessian '{other}'; valid: exact, gauss-newton"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Hessian::Exact => "exact",
+            Hessian::GaussNewton => "gauss-newton",
+        }
+    }
+}
+
+/// How the first (cold) step is solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColdStart {
+    /// IPOPT on the flat NLP (converged to its tolerance), then RTI from its solution.
+    Ipopt,
+    /// Full-step SQP iterations of the RTI's QP from the cold guess (no globalisation: on
+    /// alkylation TPWL-3 EMPC at horizon 15 they did not converge in 50 iterations).
+    Sqp,
+}
+
+impl ColdStart {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "ipopt" => Ok(ColdStart::Ipopt),
+            "sqp" => Ok(ColdStart::Sqp),
+            other => bail!("unknown rti cold start '{other}'; valid: ipopt, sqp"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ColdStart::Ipopt => "ipopt",
+            ColdStart::Sqp => "sqp",
+        }
+    }
+}
+
 /// Settings of the real-time iterations.
 #[derive(Debug, Clone)]
 pub struct RtiSettings {
+    pub cold: ColdStart,
+    pub hessian: Hessian,
     pub convexify: Convexify,
     pub min_eig: f64,
     /// The cold step's SQP: stop at max |dx| <= tol (scaled variables) or after max_iter.
     pub tol: f64,
     pub max_iter: usize,
+    /// Condense the stage-wise QP onto the inputs and slacks ([`super::condense`]) when its
+    /// equality rows determine the other variables stage by stage.
+    pub condense: bool,
     /// QP solver plugin and its options.
     pub qpsol: String,
     pub qp_options: Options,
 }
 
+/// The condensed QP: its structure and its solver (built once the bounds are known).
+struct Condensed {
+    st: Structure,
+    qp: NlpSolver,
+}
+
+/// The QP data of one linearisation.
+enum Prepared {
+    /// The sparse QP's parameters.
+    Sparse(Vec<f64>),
+    /// The condensing, the convexified Hessian blocks and grad f.
+    Condensed(Box<Factors>, HessianBlocks, Vec<f64>),
+}
+
+/// Dense Hessian blocks over their variables.
+type HessianBlocks = Vec<(Vec<usize>, Mat)>;
+
 /// A built RTI solver.
 pub struct Rti {
     derivs: Function,
     fg: Function,
-    qp: NlpSolver,
+    /// The sparse QP (when not condensed).
+    qp: RefCell<Option<NlpSolver>>,
+    /// Why the QP is not condensed, when condensing was asked for.
+    cond_refused: RefCell<Option<String>>,
+    /// The condensing's structure (without bounds) when it applies, and the condensed QP.
+    cond_structure: Option<(Vec<bool>, Vec<usize>, Vec<bool>)>,
+    cond: RefCell<Option<Condensed>>,
+    j_entries: Vec<(usize, usize)>,
     /// Hessian nonzeros of the derivative Function in storage order: (row, col).
     h_entries: Vec<(usize, usize)>,
     /// The blocks and, per block, the QP Hessian parameter offset (dense blocks, column-major).
@@ -116,6 +201,8 @@ pub struct Rti {
     settings: RtiSettings,
     map: Option<StageMap>,
     p_prev: RefCell<Option<Vec<f64>>>,
+    /// The current solve's preparation times: derivatives, convexification, condensing.
+    prep_times: RefCell<[f64; 3]>,
     options: Options,
 }
 
@@ -124,32 +211,50 @@ impl Rti {
     /// first evaluated on SX symbols (its graph expanded into scalar operations), so the
     /// derivatives are SX Functions: measured on alkylation POD-TPWL-3 EMPC (horizon 5) with
     /// the derivatives taken in MX, 197 s to build and 0.26 s per step.
+    ///
+    /// `residuals`: the least-squares residuals r(x, p) of the objective (on the NLP's symbols),
+    /// required by [`Hessian::GaussNewton`].
     pub fn new<E: Expr>(
         nlp: &Nlp<'_, E>,
+        residuals: Option<&E>,
         map: Option<StageMap>,
         settings: RtiSettings,
     ) -> Result<Self> {
         let empty = E::zeros(0, 1)?;
+        let r_in = match (settings.hessian, residuals) {
+            (Hessian::GaussNewton, Some(r)) => r,
+            (Hessian::GaussNewton, None) => bail!(
+                "rti hessian=gauss-newton needs a least-squares objective (the tracking MPC);                  use hessian=exact"
+            ),
+            (Hessian::Exact, _) => &empty,
+        };
         let fun = Function::new(
             "rti_nlp",
             &[("x", nlp.x), ("p", nlp.p.unwrap_or(&empty))],
-            &[("f", nlp.f), ("g", nlp.g.unwrap_or(&empty))],
+            &[("f", nlp.f), ("g", nlp.g.unwrap_or(&empty)), ("r", r_in)],
         )?;
         let x = &Sx::sym("x", fun.nnz_in(0), 1)?;
         let p = &Sx::sym("p", fun.nnz_in(1), 1)?;
         let mut fg = fun.call(&[x, p])?;
+        let r = &fg.remove(2);
         let g = &fg.remove(1);
         let f = &fg.remove(0);
         let nx = x.rows();
         let lam = Sx::sym("lam_g", g.rows(), 1)?;
-        let lag = f.clone() + lam.dot(g)?;
+        let hess = match settings.hessian {
+            Hessian::Exact => (f.clone() + lam.dot(g)?).hessian(x)?,
+            Hessian::GaussNewton => {
+                let j = r.jacobian(x)?;
+                j.t().mtimes(&j)? * 2.0
+            }
+        };
         let derivs = Function::new(
             "rti_derivs",
             &[("x", x), ("p", p), ("lam_g", &lam)],
             &[
                 ("grad_f", &f.gradient(x)?),
                 ("jac_g", &g.jacobian(x)?),
-                ("hess_l", &lag.hessian(x)?),
+                ("hess_l", &hess),
             ],
         )?;
         let fg = Function::new("rti_fg", &[("x", x), ("p", p)], &[("f", f), ("g", g)])?;
@@ -159,14 +264,108 @@ impl Rti {
         let blocks = components(nx, &h_entries);
         let nh_qp: usize = blocks.iter().map(|b| b.len() * b.len()).sum();
         let nj = jsp.nnz();
-        // The QP over dx with its data as parameters: P = [H blocks (dense, column-major),
-        // J nonzeros, grad f].
+        let j_entries = jsp.triplets();
+        // Condensing applies when the equality rows determine the dependent variables stage
+        // by stage (checked here without bounds; the QP is built by `set_bounds`).
+        let mut cond_note = "off".to_string();
+        let cond_structure = match (&map, settings.condense) {
+            (Some(m), true) => {
+                let mut stage_of = vec![0; nx];
+                for (k, r) in m.stages.iter().enumerate() {
+                    for v in r.clone() {
+                        stage_of[v] = k;
+                    }
+                }
+                match Structure::new(
+                    &m.free,
+                    &stage_of,
+                    &m.equality,
+                    &j_entries,
+                    &vec![false; nx],
+                ) {
+                    Ok(st) => {
+                        cond_note = format!("applicable ({} free variables)", st.n_free());
+                        Some((m.free.clone(), stage_of, m.equality.clone()))
+                    }
+                    Err(e) => {
+                        cond_note = format!("not applicable ({e})");
+                        None
+                    }
+                }
+            }
+            _ => None,
+        };
+        let qp = if cond_structure.is_some() {
+            None
+        } else {
+            Some(Self::sparse_qp(
+                &blocks,
+                nh_qp,
+                &j_entries,
+                nx,
+                g.rows(),
+                &settings,
+            )?)
+        };
+        let options = settings
+            .qp_options
+            .clone()
+            .set("qpsol", settings.qpsol.as_str())
+            .set("hessian", settings.hessian.name())
+            .set("cold", settings.cold.name())
+            .set("condensed", cond_note)
+            .set(
+                "largest_hessian_block",
+                blocks.iter().map(Vec::len).max().unwrap_or(0),
+            )
+            .set(
+                "convexify",
+                match settings.convexify {
+                    Convexify::Project => "project",
+                    Convexify::Mirror => "mirror",
+                },
+            )
+            .set("min_eig", settings.min_eig)
+            .set("tol", settings.tol)
+            .set("max_iter", settings.max_iter);
+        Ok(Rti {
+            derivs,
+            fg,
+            qp: RefCell::new(qp),
+            cond_refused: RefCell::new(None),
+            cond_structure,
+            cond: RefCell::new(None),
+            j_entries,
+            h_entries,
+            blocks,
+            nh_qp,
+            nj,
+            nx,
+            settings,
+            map,
+            p_prev: RefCell::new(None),
+            prep_times: RefCell::new([0.0; 3]),
+            options,
+        })
+    }
+
+    /// The sparse QP over dx with its data as parameters: P = [H blocks (dense,
+    /// column-major), J nonzeros, grad f].
+    fn sparse_qp(
+        blocks: &[Vec<usize>],
+        nh_qp: usize,
+        j_entries: &[(usize, usize)],
+        nx: usize,
+        ng: usize,
+        settings: &RtiSettings,
+    ) -> Result<NlpSolver> {
+        let nj = j_entries.len();
         let dx = Sx::sym("dx", nx, 1)?;
         let pp = Sx::sym("P", nh_qp + nj + nx, 1)?;
         let (d, pe) = (dx.elements()?, pp.elements()?);
         let mut terms = Vec::with_capacity(nh_qp + nx);
         let mut off = 0;
-        for b in &blocks {
+        for b in blocks {
             for (cj, &c) in b.iter().enumerate() {
                 for (ri, &r) in b.iter().enumerate() {
                     terms.push(
@@ -180,8 +379,8 @@ impl Rti {
             terms.push(pe[nh_qp + nj + i].clone() * d[i].clone());
         }
         let fq = Sx::vertcat(&terms)?.sum();
-        let mut rows: Vec<Vec<Sx>> = vec![Vec::new(); g.rows()];
-        for (k, (r, c)) in jsp.triplets().into_iter().enumerate() {
+        let mut rows: Vec<Vec<Sx>> = vec![Vec::new(); ng];
+        for (k, &(r, c)) in j_entries.iter().enumerate() {
             rows[r].push(pe[nh_qp + k].clone() * d[c].clone());
         }
         let gq: Vec<Sx> = rows
@@ -199,7 +398,7 @@ impl Rti {
         } else {
             Sx::vertcat(&gq)?
         };
-        let qp = NlpSolver::qp(
+        Ok(NlpSolver::qp(
             "rti_qp",
             &settings.qpsol,
             &Nlp {
@@ -209,39 +408,93 @@ impl Rti {
                 p: Some(&pp),
             },
             &settings.qp_options,
+        )?)
+    }
+
+    /// With condensing: the structure with the bounds of the (flat) variables, and the dense
+    /// QP over the free variables, P = [reduced Hessian, reduced rows (both column-major),
+    /// reduced gradient]. Called by the controller once its bounds are known (otherwise by
+    /// the first solve); without condensing nothing to do.
+    pub fn set_bounds(&self, lbx: &[f64], ubx: &[f64]) -> Result<()> {
+        let (Some((free, stage_of, equality)), Some(m)) = (&self.cond_structure, &self.map) else {
+            return Ok(());
+        };
+        let staged = m.to_staged(&NlpInput {
+            x0: vec![],
+            p: vec![],
+            lbx: lbx.to_vec(),
+            ubx: ubx.to_vec(),
+            lbg: vec![],
+            ubg: vec![],
+            lam_x0: None,
+            lam_g0: None,
+        });
+        let bounded: Vec<bool> = (0..self.nx)
+            .map(|v| {
+                staged.lbx.get(v).is_some_and(|b| b.is_finite())
+                    || staged.ubx.get(v).is_some_and(|b| b.is_finite())
+            })
+            .collect();
+        let st = Structure::new(free, stage_of, equality, &self.j_entries, &bounded)?;
+        let (nf, nr) = (st.n_free(), st.n_rows());
+        if st.bounded_dep.len() > nf {
+            // Every bounded dependent variable is a dense row of the condensed QP: with more
+            // of them than free variables (the original plants' x >= 0 at every collocation
+            // point: 750 rows at horizon 15) the sparse QP is cheaper (measured on alkylation
+            // original MPC at horizon 15: condensed, 93 s to build and 0.64 s per step).
+            *self.cond_refused.borrow_mut() = Some(format!(
+                "{} bounded dependent variables > {nf} free ones",
+                st.bounded_dep.len()
+            ));
+            let ng = self.fg.nnz_out(1);
+            *self.qp.borrow_mut() = Some(Self::sparse_qp(
+                &self.blocks,
+                self.nh_qp,
+                &self.j_entries,
+                self.nx,
+                ng,
+                &self.settings,
+            )?);
+            return Ok(());
+        }
+        let dv = Sx::sym("dv", nf, 1)?;
+        let pp = Sx::sym("P", nf * nf + nr * nf + nf, 1)?;
+        let h = pp.rows_range(0..nf * nf)?.reshape(nf, nf)?;
+        let gr = pp.rows_range(nf * nf + nr * nf..nf * nf + nr * nf + nf)?;
+        let f = dv.t().mtimes(&h.mtimes(&dv)?)? * 0.5 + gr.dot(&dv)?;
+        let g = if nr == 0 {
+            Sx::zeros(0, 1)?
+        } else {
+            pp.rows_range(nf * nf..nf * nf + nr * nf)?
+                .reshape(nr, nf)?
+                .mtimes(&dv)?
+        };
+        let qp = NlpSolver::qp(
+            "rti_condensed_qp",
+            &self.settings.qpsol,
+            &Nlp {
+                x: &dv,
+                f: &f,
+                g: Some(&g),
+                p: Some(&pp),
+            },
+            &self.settings.qp_options,
         )?;
-        let options = settings
-            .qp_options
-            .clone()
-            .set("qpsol", settings.qpsol.as_str())
-            .set(
-                "convexify",
-                match settings.convexify {
-                    Convexify::Project => "project",
-                    Convexify::Mirror => "mirror",
-                },
-            )
-            .set("min_eig", settings.min_eig)
-            .set("tol", settings.tol)
-            .set("max_iter", settings.max_iter);
-        Ok(Rti {
-            derivs,
-            fg,
-            qp,
-            h_entries,
-            blocks,
-            nh_qp,
-            nj,
-            nx,
-            settings,
-            map,
-            p_prev: RefCell::new(None),
-            options,
-        })
+        *self.cond.borrow_mut() = Some(Condensed { st, qp });
+        Ok(())
     }
 
     pub fn options(&self) -> &Options {
         &self.options
+    }
+
+    /// Whether the QP is condensed (after [`Rti::set_bounds`]), or why not.
+    pub fn condensed(&self) -> std::result::Result<(), String> {
+        match (&*self.cond.borrow(), &*self.cond_refused.borrow()) {
+            (Some(_), _) => Ok(()),
+            (None, Some(why)) => Err(why.clone()),
+            (None, None) => Err("not applicable or not asked for".into()),
+        }
     }
 
     /// The largest Hessian block (variables), for reports.
@@ -249,9 +502,11 @@ impl Rti {
         self.blocks.iter().map(Vec::len).max().unwrap_or(0)
     }
 
-    /// Preparation at (x, p_lin, lam_g): the QP parameters except nothing of the measurement.
-    fn prepare(&self, x: &[f64], p_lin: &[f64], lam_g: &[f64]) -> Result<Vec<f64>> {
+    /// Preparation at (x, p_lin, lam_g): the QP data, nothing of the measurement.
+    fn prepare(&self, x: &[f64], p_lin: &[f64], lam_g: &[f64]) -> Result<Prepared> {
+        let t0 = Instant::now();
         let out = self.derivs.eval(&[x, p_lin, lam_g])?;
+        let t1 = Instant::now();
         let (grad, jac, hess) = (&out[0], &out[1], &out[2]);
         let mut pos = vec![usize::MAX; self.nx];
         let mut which = vec![0usize; self.nx];
@@ -269,19 +524,140 @@ impl Rti {
         for (k, &(r, c)) in self.h_entries.iter().enumerate() {
             dense[which[r]][(pos[r], pos[c])] = hess[k];
         }
+        let convexified: Vec<Mat> = dense
+            .into_iter()
+            .map(|m| {
+                let sym = (&m + m.transpose()) * 0.5;
+                convexify(&sym, self.settings.convexify, self.settings.min_eig)
+            })
+            .collect();
+        let t2 = Instant::now();
+        {
+            let mut t = self.prep_times.borrow_mut();
+            t[0] += (t1 - t0).as_secs_f64();
+            t[1] += (t2 - t1).as_secs_f64();
+        }
+        if let Some(c) = self.cond.borrow().as_ref() {
+            let blocks: Vec<(Vec<usize>, Mat)> =
+                self.blocks.iter().cloned().zip(convexified).collect();
+            let f = c.st.factor(jac, &blocks)?;
+            self.prep_times.borrow_mut()[2] += t2.elapsed().as_secs_f64();
+            return Ok(Prepared::Condensed(Box::new(f), blocks, grad.clone()));
+        }
         let mut par = Vec::with_capacity(self.nh_qp + self.nj + self.nx);
-        for m in dense {
-            let sym = (&m + m.transpose()) * 0.5;
-            let c = convexify(&sym, self.settings.convexify, self.settings.min_eig);
+        for c in convexified {
             par.extend_from_slice(c.as_slice());
         }
         par.extend_from_slice(jac);
         par.extend_from_slice(grad);
-        Ok(par)
+        Ok(Prepared::Sparse(par))
+    }
+
+    /// Feedback on the condensed QP: z0 from the equality rows at the measured p, the reduced
+    /// QP, the full step and the multipliers of every row.
+    fn feedback_condensed(
+        &self,
+        c: &Condensed,
+        x: &[f64],
+        (f, blocks, grad): (&Factors, &HessianBlocks, &[f64]),
+        input: &NlpInput,
+    ) -> Result<NlpSolution> {
+        let st = &c.st;
+        let g = self.fg.eval(&[x, &input.p])?.remove(1);
+        let ng = g.len();
+        let bound = |b: &[f64], i: usize, inf: f64| b.get(i).copied().unwrap_or(inf);
+        let r: Vec<f64> = (0..ng).map(|i| bound(&input.lbg, i, 0.0) - g[i]).collect();
+        let z0 = st.particular(f, &r)?;
+        let q = {
+            let mut t0 = vec![0.0; self.nx];
+            for (i, &v) in st.dep.iter().enumerate() {
+                t0[v] = z0[i];
+            }
+            let mut q = super::condense::block_mul(blocks, &t0, self.nx);
+            for (qi, gi) in q.iter_mut().zip(grad) {
+                *qi += gi;
+            }
+            q
+        };
+        let gr = st.reduce_gradient(f, &q);
+        let a = st.ineq_offset(f, &z0);
+        let (ninf, pinf) = (f64::NEG_INFINITY, f64::INFINITY);
+        let mut lbg = Vec::with_capacity(st.n_rows());
+        let mut ubg = Vec::with_capacity(st.n_rows());
+        for (i, &row) in st.ineq.iter().enumerate() {
+            lbg.push(bound(&input.lbg, row, ninf) - g[row] - a[i]);
+            ubg.push(bound(&input.ubg, row, pinf) - g[row] - a[i]);
+        }
+        for &dc in &st.bounded_dep {
+            let v = st.dep[dc];
+            lbg.push(bound(&input.lbx, v, ninf) - x[v] - z0[dc]);
+            ubg.push(bound(&input.ubx, v, pinf) - x[v] - z0[dc]);
+        }
+        let lbx = st
+            .free
+            .iter()
+            .map(|&v| bound(&input.lbx, v, ninf) - x[v])
+            .collect();
+        let ubx = st
+            .free
+            .iter()
+            .map(|&v| bound(&input.ubx, v, pinf) - x[v])
+            .collect();
+        let mut par = Vec::with_capacity(gr.len() * (gr.len() + 1) + f.rows.len());
+        par.extend_from_slice(f.hessian.as_slice());
+        par.extend_from_slice(f.rows.as_slice());
+        par.extend_from_slice(&gr);
+        let sol = c.qp.solve(&NlpInput {
+            x0: vec![0.0; st.n_free()],
+            p: par,
+            lbx,
+            ubx,
+            lbg,
+            ubg,
+            lam_x0: None,
+            lam_g0: None,
+        })?;
+        let dx = st.expand(f, &sol.x, &z0);
+        let mut lam_x = vec![0.0; self.nx];
+        for (i, &v) in st.free.iter().enumerate() {
+            lam_x[v] = sol.lam_x[i];
+        }
+        for (j, &dc) in st.bounded_dep.iter().enumerate() {
+            lam_x[st.dep[dc]] = sol.lam_g[st.ineq.len() + j];
+        }
+        let mut lam_g = vec![0.0; ng];
+        for (i, &row) in st.ineq.iter().enumerate() {
+            lam_g[row] = sol.lam_g[i];
+        }
+        if sol.status.is_success() {
+            let mut gq = super::condense::block_mul(blocks, &dx, self.nx);
+            for (qi, gi) in gq.iter_mut().zip(grad) {
+                *qi += gi;
+            }
+            st.equality_multipliers(f, &gq, &lam_x, &mut lam_g)?;
+        }
+        Ok(NlpSolution {
+            x: dx,
+            lam_x,
+            lam_g,
+            ..sol
+        })
     }
 
     /// Feedback: the QP at x with the measured p; its solution is (dx, lam_x, lam_g, status).
-    fn feedback(&self, x: &[f64], par: &[f64], input: &NlpInput) -> Result<NlpSolution> {
+    fn feedback(&self, x: &[f64], prep: &Prepared, input: &NlpInput) -> Result<NlpSolution> {
+        let par = match prep {
+            Prepared::Sparse(par) => par,
+            Prepared::Condensed(f, blocks, grad) => {
+                let c = self.cond.borrow();
+                let c = c.as_ref().expect("condensed QP built with the factors");
+                return self.feedback_condensed(c, x, (f, blocks, grad), input);
+            }
+        };
+        let qp = self.qp.borrow();
+        let Some(qp) = qp.as_ref() else {
+            bail!("the RTI's sparse QP was not built");
+        };
         let g = self.fg.eval(&[x, &input.p])?.remove(1);
         let shift = |b: &[f64], at: &[f64], inf: f64| -> Vec<f64> {
             if b.is_empty() {
@@ -300,12 +676,18 @@ impl Rti {
             lam_x0: None,
             lam_g0: None,
         };
-        Ok(self.qp.solve(&qin)?)
+        Ok(qp.solve(&qin)?)
     }
 
     /// One RTI step (warm: `input` carries multipliers) or the cold step's SQP (no
     /// multipliers), on the flat layout.
     pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
+        if self.cond_structure.is_some()
+            && self.cond.borrow().is_none()
+            && self.qp.borrow().is_none()
+        {
+            self.set_bounds(&input.lbx, &input.ubx)?;
+        }
         let staged;
         let input = match &self.map {
             Some(m) => {
@@ -372,6 +754,10 @@ impl Rti {
         t_wall.insert("rti_preparation".to_string(), t_prep);
         t_wall.insert("rti_feedback".to_string(), t_fb);
         t_wall.insert("nlp_derivatives".to_string(), t_fun);
+        let pt = std::mem::take(&mut *self.prep_times.borrow_mut());
+        t_wall.insert("rti_derivative_evaluation".to_string(), pt[0]);
+        t_wall.insert("rti_convexification".to_string(), pt[1]);
+        t_wall.insert("rti_condensing".to_string(), pt[2]);
         let sol = NlpSolution {
             x,
             f: fg[0][0],

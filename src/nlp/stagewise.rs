@@ -5,12 +5,13 @@
 //! function of (x_k, u_k) only).
 //!
 //! In the flat NLP the state at the start of interval k is the last collocation point
-//! Z~_{k-1,d} of block k-1, so interval k's residuals and output couple two blocks; and the
-//! output slacks follow all blocks. Here each interval k >= 1 gets a state copy X_k with the gap
-//! X_k - Z~_{k-1,d} = 0, interval k's residuals and output y_k use X_k, and stage k's
+//! P~_{k-1,d} = [Z~, V] of block k-1 (V its lifted TPWL distances, if any, which the output
+//! y_k reads), so interval k's residuals and output couple two blocks; and the output slacks
+//! follow all blocks. Here each interval k >= 1 gets a state copy X_k of the whole point with
+//! the gap X_k - P~_{k-1,d} = 0, interval k's residuals and output y_k use X_k, and stage k's
 //! "controls" are block k, the output slacks s_k (and limit slacks t_k) of y_k; y_N (a function
 //! of block N-1 only) and its slacks belong to stage N-1; stage 0 has no state (x_0 = p), stage
-//! N only X_N. The optimum is the flat NLP's (X_k equals Z~_{k-1,d}); [`StageMap`] carries
+//! N only X_N. The optimum is the flat NLP's (X_k equals P~_{k-1,d}); [`StageMap`] carries
 //! points and multipliers between the two layouts.
 use anyhow::{bail, Result};
 use casadi_ffi::{Expr, NlpInput, NlpSolution};
@@ -24,7 +25,7 @@ pub struct Layout {
     pub nu: usize,
     /// Collocation points per interval (1 for the sparse LTI form).
     pub degree: usize,
-    /// States per point (the first nx entries of a point; X_k has nx entries).
+    /// States per point (the first nx entries of a point; X_k has nx + nl entries).
     pub nx: usize,
     /// Lifted values per point after its state.
     pub nl: usize,
@@ -75,14 +76,14 @@ impl Layout {
 pub struct Staged<E: Expr> {
     /// Block k's symbols in w order: the input, then per point its state and lifted values.
     pub blocks: Vec<Vec<E>>,
-    /// X_1..X_N.
+    /// X_1..X_N, each the state and the lifted values of a collocation point.
     pub states: Vec<E>,
     /// Physical inputs u_0..u_{N-1}, outputs y_0..y_N and every interval's residuals, on the
     /// new symbols (interval k >= 1 and y_k, 1 <= k < N, on X_k).
     pub u: Vec<E>,
     pub y: Vec<E>,
     pub res: Vec<E>,
-    /// The gaps X_{k+1} - Z~_{k,d}, k = 0..N-1 (fatrop needs the form x_{k+1} - F(x_k, u_k)).
+    /// The gaps X_{k+1} - P~_{k,d}, k = 0..N-1 (fatrop needs the form x_{k+1} - F(x_k, u_k)).
     pub gaps: Vec<E>,
 }
 
@@ -90,6 +91,7 @@ pub struct Staged<E: Expr> {
 pub fn transform<E: Expr>(h: &Symbolic<E>, l: &Layout) -> Result<Staged<E>> {
     let mut blocks = Vec::with_capacity(l.n);
     let mut last_z = Vec::with_capacity(l.n);
+    let mut last_v = Vec::with_capacity(l.n);
     for k in 0..l.n {
         let mut b = vec![E::sym(&format!("u{k}"), l.nu, 1)?];
         for j in 0..l.degree {
@@ -99,22 +101,44 @@ pub fn transform<E: Expr>(h: &Symbolic<E>, l: &Layout) -> Result<Staged<E>> {
             }
             b.push(z);
             if l.nl > 0 {
-                b.push(E::sym(&format!("v{k}_{j}"), l.nl, 1)?);
+                let v = E::sym(&format!("v{k}_{j}"), l.nl, 1)?;
+                if j + 1 == l.degree {
+                    last_v.push(v.clone());
+                }
+                b.push(v);
             }
         }
         blocks.push(b);
     }
     let w_new = E::vertcat(&blocks.concat())?;
-    let states: Vec<E> = (1..=l.n)
+    // X_k: the state and, with lifted values, V_k (the lifted values the output y_k reads at
+    // the interval's start), so that no expression couples two blocks.
+    let state_z: Vec<E> = (1..=l.n)
         .map(|k| E::sym(&format!("x{k}"), l.nx, 1))
         .collect::<casadi_ffi::Result<_>>()?;
+    let state_v: Vec<E> = (1..=l.n)
+        .map(|k| E::sym(&format!("xv{k}"), l.nl, 1))
+        .collect::<casadi_ffi::Result<_>>()?;
+    let states: Vec<E> = (0..l.n)
+        .map(|k| {
+            if l.nl > 0 {
+                E::vertcat(&[state_z[k].clone(), state_v[k].clone()])
+            } else {
+                Ok(state_z[k].clone())
+            }
+        })
+        .collect::<casadi_ffi::Result<_>>()?;
     let on_new = |e: &E| e.substitute(&h.w, &w_new);
-    // Interval k >= 1 starts from X_k instead of Z~_{k-1,d}.
+    // Interval k >= 1 starts from X_k instead of the point P~_{k-1,d} = [Z~, V].
     let from_state = |e: E, k: usize| -> Result<E> {
         if k == 0 {
-            Ok(e)
+            return Ok(e);
+        }
+        let e = e.substitute(&last_z[k - 1], &state_z[k - 1])?;
+        if l.nl > 0 {
+            Ok(e.substitute(&last_v[k - 1], &state_v[k - 1])?)
         } else {
-            Ok(e.substitute(&last_z[k - 1], &states[k - 1])?)
+            Ok(e)
         }
     };
     let u = h.u.iter().map(on_new).collect::<casadi_ffi::Result<_>>()?;
@@ -129,7 +153,14 @@ pub fn transform<E: Expr>(h: &Symbolic<E>, l: &Layout) -> Result<Staged<E>> {
         res.push(from_state(e, k)?);
     }
     let gaps = (0..l.n)
-        .map(|k| Ok(states[k].clone() - last_z[k].clone()))
+        .map(|k| {
+            let last = if l.nl > 0 {
+                E::vertcat(&[last_z[k].clone(), last_v[k].clone()])?
+            } else {
+                last_z[k].clone()
+            };
+            Ok(states[k].clone() - last)
+        })
         .collect::<Result<_>>()?;
     Ok(Staged {
         blocks,
@@ -145,7 +176,7 @@ pub fn transform<E: Expr>(h: &Symbolic<E>, l: &Layout) -> Result<Staged<E>> {
 /// g = [residuals, y + s, q(y) - t].
 #[derive(Debug, Clone, PartialEq)]
 pub struct StageMap {
-    /// Flat index of every stage-wise variable; a state copy X_k points at Z~_{k-1,d}.
+    /// Flat index of every stage-wise variable; a state copy X_k points at P~_{k-1,d}.
     pub x_src: Vec<usize>,
     pub x_copy: Vec<bool>,
     /// Flat row of every stage-wise constraint; `None` for a gap.
@@ -154,6 +185,11 @@ pub struct StageMap {
     pub ng_flat: usize,
     /// The stage-wise variables of each stage (contiguous ranges, stage 0 first).
     pub stages: Vec<std::ops::Range<usize>>,
+    /// Free stage-wise variables (inputs and slacks; the others, state copies, collocation
+    /// points and lifted values, are determined by the equality rows given these).
+    pub free: Vec<bool>,
+    /// Equality rows of the stage-wise g.
+    pub equality: Vec<bool>,
 }
 
 /// The stage-wise NLP: x, g (equality flags), and the map to the flat layout.
@@ -185,11 +221,13 @@ pub fn assemble<E: Expr>(
     let mut ng_res = 0;
     let ng_flat_res = n * l.rows;
     // Slack j's variables and its constraint rows.
+    let mut free = Vec::new();
     let slack_stage = |j: usize,
                        xs: &mut Vec<E>,
                        gs: &mut Vec<E>,
                        x_src: &mut Vec<usize>,
                        x_copy: &mut Vec<bool>,
+                       free: &mut Vec<bool>,
                        g_src: &mut Vec<Option<usize>>,
                        equality: &mut Vec<bool>|
      -> Result<()> {
@@ -198,6 +236,7 @@ pub fn assemble<E: Expr>(
         for i in 0..ny {
             x_src.push(nw + j * ny + i);
             x_copy.push(false);
+            free.push(true);
             g_src.push(Some(ng_flat_res + j * ny + i));
             equality.push(false);
         }
@@ -207,6 +246,7 @@ pub fn assemble<E: Expr>(
             for i in 0..nb {
                 x_src.push(nw + (n + 1) * ny + j * nb + i);
                 x_copy.push(false);
+                free.push(true);
                 g_src.push(Some(ng_flat_res + (n + 1) * ny + j * nb + i));
                 equality.push(false);
             }
@@ -217,20 +257,22 @@ pub fn assemble<E: Expr>(
         let start = x_src.len();
         if k > 0 {
             xs.push(st.states[k - 1].clone());
-            for i in 0..l.nx {
+            for i in 0..l.nx + l.nl {
                 x_src.push(l.z_index(k - 1, l.degree - 1, i));
                 x_copy.push(true);
+                free.push(false);
             }
         }
         xs.extend(st.blocks[k].iter().cloned());
         for i in 0..l.block() {
             x_src.push(k * l.block() + i);
             x_copy.push(false);
+            free.push(i < l.nu);
         }
         // gap_k, then lincon_k: the residuals, the slacks' rows (y_N's too at the last stage).
         gs.push(st.gaps[k].clone());
-        g_src.extend(std::iter::repeat_n(None, l.nx));
-        equality.extend(std::iter::repeat_n(true, l.nx));
+        g_src.extend(std::iter::repeat_n(None, l.nx + l.nl));
+        equality.extend(std::iter::repeat_n(true, l.nx + l.nl));
         gs.push(st.res[k].clone());
         for i in 0..l.rows {
             g_src.push(Some(k * l.rows + i));
@@ -243,6 +285,7 @@ pub fn assemble<E: Expr>(
             &mut gs,
             &mut x_src,
             &mut x_copy,
+            &mut free,
             &mut g_src,
             &mut equality,
         )?;
@@ -253,6 +296,7 @@ pub fn assemble<E: Expr>(
                 &mut gs,
                 &mut x_src,
                 &mut x_copy,
+                &mut free,
                 &mut g_src,
                 &mut equality,
             )?;
@@ -261,9 +305,10 @@ pub fn assemble<E: Expr>(
     }
     let start = x_src.len();
     xs.push(st.states[n - 1].clone());
-    for i in 0..l.nx {
+    for i in 0..l.nx + l.nl {
         x_src.push(l.z_index(n - 1, l.degree - 1, i));
         x_copy.push(true);
+        free.push(false);
     }
     stages.push(start..x_src.len());
     debug_assert_eq!(ng_res, ng_flat_res);
@@ -274,6 +319,8 @@ pub fn assemble<E: Expr>(
         x_copy,
         g_src,
         stages,
+        free,
+        equality: equality.clone(),
     };
     Ok(StagedNlp {
         x: E::vertcat(&xs)?,

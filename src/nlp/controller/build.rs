@@ -2,6 +2,41 @@
 //! for IPOPT, the QP and RTI methods, and its stage-wise form for fatrop.
 use super::*;
 
+/// The tracking objective's least-squares residuals on the horizon's inputs and outputs, in
+/// the order of [`stage_costs`]: the stage costs are their sum of squares (sqrt(q_k) (y_ji -
+/// y_s,k) / y_norm,k and sqrt(r_m) (u_jm - u_s,m) / u_norm,m); `None` for the economic
+/// objective. The Gauss-Newton Hessian of [`super::super::rti`] is built on them.
+fn tracking_residuals<E: Expr>(u: &[E], y: &[E], objective: &Objective) -> Result<Option<E>> {
+    let Objective::Tracking {
+        outputs,
+        q,
+        r,
+        pf,
+        y_s,
+        u_s,
+        y_norm,
+        u_norm,
+    } = objective
+    else {
+        return Ok(None);
+    };
+    let n = u.len();
+    let mut res = Vec::new();
+    for j in 0..=n {
+        let yj = y[j].elements()?;
+        for (k, &i) in outputs.iter().enumerate() {
+            let wgt = if j < n { q[k] } else { pf[k] };
+            res.push((yj[i].clone() - y_s[k]) * (wgt.sqrt() / y_norm[k]));
+        }
+        if j < n {
+            for (m, um) in u[j].elements()?.into_iter().enumerate() {
+                res.push((um - u_s[m]) * (r[m].sqrt() / u_norm[m]));
+            }
+        }
+    }
+    Ok(Some(E::vertcat(&res)?))
+}
+
 /// The objective's stage costs on the horizon's inputs u_0..u_{N-1} and outputs y_0..y_N
 /// (without the slacks' penalties); tracking with `u_target` (symbols) instead of the fixed u_s.
 fn stage_costs<E: Expr>(
@@ -182,7 +217,7 @@ pub(super) fn solvers<E: Expr>(
             let Some(layout) = layout else {
                 bail!("--solver fatrop needs a stage structure; use ipopt")
             };
-            let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+            let (st, _) = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
             let (_, o) = method_options(Method::Fatrop, &opts.solver_options)?;
             let o = o.set("equality", st.equality.clone());
             let nlp = Nlp {
@@ -205,21 +240,33 @@ pub(super) fn solvers<E: Expr>(
         Method::Rti => {
             let (plugin, o) = method_options(Method::Rti, &opts.solver_options)?;
             let settings = rti_settings(plugin, o)?;
+            let rti_cold = settings.cold;
             let rti = match layout {
                 Some(layout) => {
-                    let st = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
+                    let (st, res) = staged_nlp(h, layout, objective, cost_plant, opts, limits)?;
                     let nlp = Nlp {
                         x: &st.x,
                         f: &st.f,
                         g: Some(&st.g),
                         p: Some(&h.p),
                     };
-                    Rti::new(&nlp, Some(st.map), settings)?
+                    Rti::new(&nlp, res.as_ref(), Some(st.map), settings)?
                 }
-                None => Rti::new(&nlp, None, settings)?,
+                None => {
+                    let res = tracking_residuals(&h.u, &h.y, objective)?;
+                    Rti::new(&nlp, res.as_ref(), None, settings)?
+                }
             };
             let rti = std::rc::Rc::new(rti);
-            (Solver::Rti(rti.clone()), Solver::Rti(rti))
+            let cold = match rti_cold {
+                ColdStart::Sqp => Solver::Rti(rti.clone()),
+                ColdStart::Ipopt => {
+                    Solver::build(opts.backend, &nlp, &[("mpc_cold", &opts.ipopt)])?
+                        .pop()
+                        .expect("one solver")
+                }
+            };
+            (cold, Solver::Rti(rti))
         }
     };
     let fun = crate::crosscheck::nlp_function(&x, &h.p, &cost, &g)?;
@@ -227,7 +274,8 @@ pub(super) fn solvers<E: Expr>(
 }
 
 /// The NLP of [`solvers`] in the stage-wise layout ([`super::stagewise`]): the same objective
-/// and constraints on stage-wise symbols, the slacks split by stage.
+/// and constraints on stage-wise symbols, the slacks split by stage; and the tracking
+/// objective's residuals on the same symbols ([`tracking_residuals`]).
 fn staged_nlp<E: Expr>(
     h: &Symbolic<E>,
     layout: &Layout,
@@ -235,10 +283,11 @@ fn staged_nlp<E: Expr>(
     cost_plant: &dyn DynPlant,
     opts: &ControllerOptions,
     limits: Option<&(Function, Vec<f64>, f64)>,
-) -> Result<StagedNlp<E>> {
+) -> Result<(StagedNlp<E>, Option<E>)> {
     let n = h.u.len();
     let ny = h.y[0].rows();
     let st = stagewise::transform(h, layout)?;
+    let residuals = tracking_residuals(&st.u, &st.y, objective)?;
     let s: Vec<E> = (0..=n)
         .map(|j| E::sym(&format!("s{j}"), ny, 1))
         .collect::<casadi_ffi::Result<_>>()?;
@@ -262,7 +311,7 @@ fn staged_nlp<E: Expr>(
         }
         None => None,
     };
-    stagewise::assemble(
+    let nlp = stagewise::assemble(
         &st,
         layout,
         ny,
@@ -270,5 +319,6 @@ fn staged_nlp<E: Expr>(
         lim.as_ref()
             .map(|(t, q, nb)| (t.as_slice(), q.as_slice(), *nb)),
         cost,
-    )
+    )?;
+    Ok((nlp, residuals))
 }
