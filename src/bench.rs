@@ -54,6 +54,11 @@ pub struct BenchRow {
     /// This row's median over IPOPT's median on the same (plant, model, controller) in the
     /// same run, when IPOPT ran too.
     pub ratio_to_ipopt: Option<f64>,
+    /// This row's accumulated objective relative to IPOPT's on the same row in the same run,
+    /// |J - J_ipopt| / max(|J_ipopt|, 1), and whether that is within the issue's tolerance for
+    /// the method ([`objective_tolerance`]).
+    pub objective_vs_ipopt: Option<f64>,
+    pub within_tolerance: Option<bool>,
     /// RTI: median preparation and feedback times per step.
     pub preparation_seconds: Option<f64>,
     pub feedback_seconds: Option<f64>,
@@ -130,7 +135,19 @@ fn extra_options_note(extra: &[(String, casadi_ffi::OptValue)]) -> String {
     format!(" Extra options on every row: {}.", kv.join(", "))
 }
 
-/// Run the benchmark; writes `bench.md`, `bench.csv`, `bench.json` into `out`.
+/// The closed-loop objective tolerance of a method against IPOPT: converged methods (fatrop,
+/// qp) 1e-6 relative, RTI 0.5 % (issue 22).
+pub fn objective_tolerance(method: crate::nlp::backend::Method) -> f64 {
+    match method {
+        crate::nlp::backend::Method::Rti => 5e-3,
+        _ => 1e-6,
+    }
+}
+
+/// Run the benchmark; writes `bench.md`, `bench.csv`, `bench.json` into `out`. A method that
+/// does not apply to a row (refused when its controller is built, e.g. fatrop without stage
+/// structure, qp on a non-quadratic objective) is left out of the table with its one-line
+/// reason in the notes.
 pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
     if let Some(b) = &opts.baseline {
         if b != "casadi-python" {
@@ -152,6 +169,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
     let cache = opts.out.join("cache");
     let progress = Progress::new(0);
     let mut rows = Vec::new();
+    let mut refused: Vec<String> = Vec::new();
     for name in &opts.plants {
         let plant = models::plant_by_name(name)?;
         let plant = plant.as_ref();
@@ -186,6 +204,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
         for ctrl in &opts.controllers {
             for model in &models {
                 let mut ipopt_median = None;
+                let mut ipopt_objective = None;
                 for &method in &opts.methods {
                     if method.check_model(model).is_err() {
                         continue;
@@ -223,8 +242,21 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     }
                     let bar = progress.run_bar(steps, format!("{name} {model} {ctrl}"));
                     let t = Instant::now();
-                    let res = closed_loop::run(setup, |k, _, _| bar.set_position(k as u64))?;
+                    let res = closed_loop::run(setup, |k, _, _| bar.set_position(k as u64));
                     bar.finish_and_clear();
+                    let res = match res {
+                        Ok(r) => r,
+                        Err(e) if method != crate::nlp::backend::Method::Ipopt => {
+                            let why = format!("{e:#}").replace('\n', " ");
+                            progress.line(&format!(
+                                "{name} {model} {ctrl} {}: not applicable: {why}",
+                                method.name()
+                            ));
+                            refused.push(format!("{name} {model} {ctrl} {}: {why}", method.name()));
+                            continue;
+                        }
+                        Err(e) => return Err(e),
+                    };
                     let times: Vec<f64> =
                         res.steps.iter().map(|s| s.outcome.solve_seconds).collect();
                     let func: f64 = res.steps.iter().map(|s| s.outcome.function_seconds).sum();
@@ -256,7 +288,10 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     let med = median(times.clone());
                     if method == crate::nlp::backend::Method::Ipopt {
                         ipopt_median = Some(med);
+                        ipopt_objective = Some(res.accumulated_objective);
                     }
+                    let objective_vs_ipopt = ipopt_objective
+                        .map(|j: f64| (res.accumulated_objective - j).abs() / j.abs().max(1.0));
                     let split = |f: fn(&crate::nlp::controller::StepOutcome) -> Option<f64>| {
                         let v: Vec<f64> = res.steps.iter().filter_map(|s| f(&s.outcome)).collect();
                         (!v.is_empty()).then(|| median(v))
@@ -267,6 +302,9 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                         controller: ctrl.clone(),
                         solver: method.name().to_string(),
                         ratio_to_ipopt: ipopt_median.map(|i| med / i),
+                        objective_vs_ipopt,
+                        within_tolerance: objective_vs_ipopt
+                            .map(|r| r <= objective_tolerance(method) && res.failures == 0),
                         preparation_seconds: split(|o| o.preparation_seconds),
                         feedback_seconds: split(|o| o.feedback_seconds),
                         accumulated_objective: res.accumulated_objective,
@@ -313,6 +351,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "median / IPOPT median",
             "RTI preparation / feedback (s)",
             "accumulated objective",
+            "objective vs IPOPT (rel.)",
             "steps",
             "min (s)",
             "median (s)",
@@ -347,6 +386,12 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                         _ => "-".into(),
                     },
                     format!("{:.6}", r.accumulated_objective),
+                    match (r.objective_vs_ipopt, r.within_tolerance) {
+                        (Some(d), Some(ok)) => {
+                            format!("{d:.1e} ({})", if ok { "within" } else { "OUTSIDE" })
+                        }
+                        _ => "-".into(),
+                    },
                     r.steps.to_string(),
                     format!("{:.4}", r.min_seconds),
                     format!("{:.4}", r.median_seconds),
@@ -377,7 +422,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                 ]
             })
             .collect(),
-        notes: vec![format!(
+        notes: std::iter::once(format!(
             "Measured on {} CPUs with OMP_NUM_THREADS={}; the NLP is built once per row (build \
              column) and every step only solves. The CasADi-Python baseline solves the row's \
              exported first-step NLP (same options) through scripts/crosscheck_casadi.py in the \
@@ -400,7 +445,15 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             } else {
                 ""
             }
-        )],
+        ))
+        .chain(std::iter::once(
+            "Objective vs IPOPT: the accumulated closed-loop objective relative to IPOPT's on \
+             the same row in this run; within = inside the tolerance of issue 22 (converged \
+             methods 1e-6, RTI 0.5 %) and no fallback."
+                .to_string(),
+        ))
+        .chain(refused.iter().map(|r| format!("Refused or failed (no row): {r}")))
+        .collect(),
     };
     table.write(&opts.out, "bench")?;
     write_json(
