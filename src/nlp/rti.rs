@@ -18,9 +18,12 @@
 //! MIRROR). The step is x = x_bar + dx, the new multipliers the QP's.
 //!
 //! Preparation (before the measurement): H, J and grad f at x_bar and the previous step's
-//! parameters, and the convexification. Feedback (after it): g(x_bar, p) at the measured p and
-//! the QP solve. The first (cold) step iterates the same full-step SQP from the cold guess with
-//! the measured p until max |dx| <= `tol` (or `max_iter`).
+//! parameters, the convexification and, on the stage-wise NLP, the condensing onto the inputs
+//! and slacks ([`super::condense`]). Feedback (after it): g(x_bar, p) at the measured p and
+//! the QP solve. The first (cold) step is IPOPT's on the flat NLP by default
+//! ([`ColdStart::Ipopt`], built by the controller); with [`ColdStart::Sqp`] it iterates the
+//! same full-step SQP from the cold guess with the measured p until max |dx| <= `tol` (or
+//! `max_iter`).
 use std::cell::RefCell;
 use std::time::Instant;
 
