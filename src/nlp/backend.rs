@@ -86,7 +86,7 @@ impl Method {
     /// quadratic; on its tracking MPC it solves the same QP as `qp`). The error names what
     /// works.
     pub fn check_model(self, model: &str) -> Result<()> {
-        let lti = model == "subspace";
+        let lti = model == "subspace" || model.starts_with("subspace-");
         match self {
             Method::Qp if !lti => bail!(
                 "--solver qp applies to the subspace (LTI) model only, not '{model}'; \

@@ -43,7 +43,7 @@
 //! | `pod_order` | POD order of `pod-tpwl` models, 1..=nx (alkylation 25, BSM1 145) | the study's (15 / 47) |
 //! | `subspace_order` | state dimension of the `subspace` model, 1..=nx | the study's (2 / 48) |
 //! | `nn_hidden` | hidden layer sizes of the NN models, e.g. `[10, 3]` (1..=4 layers of 1..=512) | the study's (`[10, 3]` / `[40, 40]`) |
-//! | `solver` | the per-step method: `ipopt`, `fatrop`, `qp` (subspace only), `rti` (not subspace) | `ipopt` |
+//! | `solver` | the per-step method: `ipopt`, `fatrop`, `qp` (subspace only), `rti` | `ipopt` |
 //! | `estimator` | `none`, `output-disturbance` (with `ipopt` or `qp`) | `none` |
 //!
 //! The surrogate settings apply to the models that use them only: a unit of another model
@@ -57,7 +57,7 @@
 //! defaults records no value for them (`null`), so it has the hash it had before these settings
 //! existed and `solver = "ipopt"` names the same unit as no `solver` at all. Combinations that
 //! `solve` refuses are rejected when planning, naming the axis: `qp` on a model other than
-//! `subspace`, `rti` on `subspace`, `max_iter`, `ipopt` or `backend = "ipopt-debian"` with a
+//! `subspace`, `max_iter`, `ipopt` or `backend = "ipopt-debian"` with a
 //! solver other than IPOPT, `output-disturbance` with `fatrop` or `rti`; drop such
 //! combinations with an `[[exclude]]` entry. The loss of a unit is measured against the
 //! original model's unit with the same settings and the reference solver IPOPT.
