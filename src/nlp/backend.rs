@@ -80,6 +80,12 @@ impl Method {
         Self::NAMES[self as usize]
     }
 
+    /// Whether this method takes the output-disturbance estimator's parameters (ipopt and qp;
+    /// fatrop's stage-wise form and rti do not carry them).
+    pub fn takes_output_disturbance(self) -> bool {
+        matches!(self, Method::Ipopt | Method::Qp)
+    }
+
     /// Whether this method applies to a model, by the model's name (`original`, `tpwl-3`,
     /// `subspace`, `nn`, ...): `qp` to the subspace (LTI) model only, IPOPT, fatrop and `rti`
     /// to all (`rti` on the subspace model for its economic MPC, whose objective is not

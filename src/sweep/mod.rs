@@ -710,7 +710,7 @@ fn check_combination(
         }
     }
     if s.estimator_name() == EstimatorKind::OutputDisturbance.name()
-        && matches!(method, Method::Fatrop | Method::Rti)
+        && !method.takes_output_disturbance()
     {
         bail!(
             "{}: output-disturbance works with the solver ipopt or qp, not {}; drop the \

@@ -160,7 +160,7 @@ pub(super) fn solvers<E: Expr>(
 ) -> Result<(Solver, Solver, Function)> {
     let (h, u_target) = with_disturbance(h, objective, opts)?;
     let h = &h;
-    if opts.disturbance.is_some() && matches!(opts.solver, Method::Fatrop | Method::Rti) {
+    if opts.disturbance.is_some() && !opts.solver.takes_output_disturbance() {
         bail!(
             "--estimator output-disturbance works with --solver ipopt or qp, not {}",
             opts.solver.name()
