@@ -632,6 +632,23 @@ int cffi_nlpsol_library(const char *name, const char *solver, const char *librar
         casadi::nlpsol(name, solver, std::string(library), opts ? opts->v : Dict())};
   });
 }
+int cffi_conic(const char *name, const char *solver, int64_t n, const int64_t *h_colind,
+               const int64_t *h_row, int64_t m, const int64_t *a_colind, const int64_t *a_row,
+               const cffi_dict *opts, cffi_function **out) {
+  return guard([&] {
+    require(name != nullptr && solver != nullptr, "null name");
+    require(n >= 0 && m >= 0 && h_colind != nullptr && a_colind != nullptr, "bad QP sizes");
+    auto ccs = [](int64_t rows, int64_t cols, const int64_t *colind, const int64_t *row) {
+      std::vector<casadi_int> ci(colind, colind + cols + 1);
+      std::vector<casadi_int> r(row, row + ci.back());
+      return Sparsity(static_cast<casadi_int>(rows), static_cast<casadi_int>(cols), ci, r);
+    };
+    std::map<std::string, Sparsity> st;
+    st["h"] = ccs(n, n, h_colind, h_row);
+    st["a"] = ccs(m, n, a_colind, a_row);
+    *out = new cffi_function{casadi::conic(name, solver, st, opts ? opts->v : Dict())};
+  });
+}
 int cffi_function_stats_json(const cffi_function *f, char **out) {
   return guard([&] {
     std::ostringstream os;

@@ -161,6 +161,13 @@ int cffi_nlpsol_codegen(const cffi_function *solver, const char *name, char **ou
 /* nlpsol(name, solver, library, opts): the NLP functions loaded from a compiled library. */
 int cffi_nlpsol_library(const char *name, const char *solver, const char *library,
                         const cffi_dict *opts, cffi_function **out);
+/* conic(name, solver, {h: H, a: A}, opts): a QP solver on given sparsities (CCS, colind of length
+ * cols + 1), H n x n (both triangles), A m x n. No symbolic derivatives are taken: the
+ * Function's inputs are conic's (h, g, a, lba, uba, lbx, ubx, x0, lam_x0, lam_a0, q, p) and its
+ * outputs (x, cost, lam_a, lam_x). */
+int cffi_conic(const char *name, const char *solver, int64_t n, const int64_t *h_colind,
+               const int64_t *h_row, int64_t m, const int64_t *a_colind, const int64_t *a_row,
+               const cffi_dict *opts, cffi_function **out);
 /* Statistics of the last evaluation (e.g. an NLP solve), as a JSON object. */
 int cffi_function_stats_json(const cffi_function *f, char **out);
 int cffi_function_repr(const cffi_function *f, char **out);

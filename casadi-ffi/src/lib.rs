@@ -34,7 +34,9 @@ mod sys;
 pub use error::{Error, Result};
 pub use expr::{call, Binary, Expr, Mx, Sx, Unary};
 pub use function::Function;
-pub use nlpsol::{ipopt_quiet_options, Nlp, NlpInput, NlpSolution, NlpSolver, SolveStatus};
+pub use nlpsol::{
+    ipopt_quiet_options, Conic, ConicInput, Nlp, NlpInput, NlpSolution, NlpSolver, SolveStatus,
+};
 pub use options::{OptValue, Options};
 pub use sparsity::Sparsity;
 

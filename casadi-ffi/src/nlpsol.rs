@@ -393,41 +393,8 @@ impl NlpSolver {
         let res = self.func.eval(&args)?;
         let t_wall_call = started.elapsed().as_secs_f64();
         let out = |k: usize| res[self.idx_out[k]].clone();
-        let stats = self.func.stats()?;
-        let mut status = stats
-            .get("return_status")
-            .map(|v| {
-                v.as_str()
-                    .map(String::from)
-                    .unwrap_or_else(|| v.to_string())
-            })
-            .map(SolveStatus::from)
-            .unwrap_or_else(|| SolveStatus::Other("no return_status in stats".into()));
-        // Other plugins (QP solvers, fatrop) speak their own status text; their `success`
-        // flag says whether it is a solution.
-        if matches!(status, SolveStatus::Other(_))
-            && stats.get("success").and_then(|v| v.as_bool()) == Some(true)
-        {
-            status = SolveStatus::SolveSucceeded;
-        }
-        let num = |k: &str| stats.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-        let mut t_wall = BTreeMap::new();
-        let mut n_call = BTreeMap::new();
-        if let Some(obj) = stats.as_object() {
-            for (k, v) in obj {
-                if let Some(name) = k.strip_prefix("t_wall_") {
-                    if name != "total" {
-                        if let Some(x) = v.as_f64() {
-                            t_wall.insert(name.to_string(), x);
-                        }
-                    }
-                } else if let Some(name) = k.strip_prefix("n_call_") {
-                    if let Some(x) = v.as_i64() {
-                        n_call.insert(name.to_string(), x);
-                    }
-                }
-            }
-        }
+        let (status, iterations, t_wall_total, t_proc_total, t_wall, n_call) =
+            solve_stats(&self.func, t_wall_call)?;
         Ok(NlpSolution {
             x: out(0),
             f: res[self.idx_out[1]].first().copied().unwrap_or(f64::NAN),
@@ -436,24 +403,221 @@ impl NlpSolver {
             lam_g: out(4),
             lam_p: out(5),
             status,
-            iterations: stats
-                .get("iter_count")
-                .and_then(|v| v.as_i64())
-                .unwrap_or(-1),
-            // QP solvers record no total: their own phases (pre-processing, solver,
-            // post-processing) summed, or the call's time when they record none (OSQP).
-            t_wall_total: if stats.get("t_wall_total").is_some() {
-                num("t_wall_total")
-            } else {
-                let phases: f64 = t_wall.values().sum();
-                if phases > 0.0 {
-                    phases
-                } else {
-                    t_wall_call
-                }
-            },
+            iterations,
+            t_wall_total,
             t_wall_call,
-            t_proc_total: num("t_proc_total"),
+            t_proc_total,
+            t_wall,
+            n_call,
+        })
+    }
+}
+
+/// The status, iteration count and timings of a solver Function's last call, from its stats.
+type Stats = (
+    SolveStatus,
+    i64,
+    f64,
+    f64,
+    BTreeMap<String, f64>,
+    BTreeMap<String, i64>,
+);
+
+fn solve_stats(func: &Function, t_wall_call: f64) -> Result<Stats> {
+    let stats = func.stats()?;
+    let mut status = stats
+        .get("return_status")
+        .map(|v| {
+            v.as_str()
+                .map(String::from)
+                .unwrap_or_else(|| v.to_string())
+        })
+        .map(SolveStatus::from)
+        .unwrap_or_else(|| SolveStatus::Other("no return_status in stats".into()));
+    // Other plugins (QP solvers, fatrop) speak their own status text; their `success`
+    // flag says whether it is a solution.
+    if matches!(status, SolveStatus::Other(_))
+        && stats.get("success").and_then(|v| v.as_bool()) == Some(true)
+    {
+        status = SolveStatus::SolveSucceeded;
+    }
+    let num = |k: &str| stats.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+    let mut t_wall = BTreeMap::new();
+    let mut n_call = BTreeMap::new();
+    if let Some(obj) = stats.as_object() {
+        for (k, v) in obj {
+            if let Some(name) = k.strip_prefix("t_wall_") {
+                if name != "total" {
+                    if let Some(x) = v.as_f64() {
+                        t_wall.insert(name.to_string(), x);
+                    }
+                }
+            } else if let Some(name) = k.strip_prefix("n_call_") {
+                if let Some(x) = v.as_i64() {
+                    n_call.insert(name.to_string(), x);
+                }
+            }
+        }
+    }
+    let iterations = stats
+        .get("iter_count")
+        .and_then(|v| v.as_i64())
+        .unwrap_or(-1);
+    // QP solvers record no total: their own phases (pre-processing, solver,
+    // post-processing) summed, or the call's time when they record none (OSQP).
+    let t_wall_total = if stats.get("t_wall_total").is_some() {
+        num("t_wall_total")
+    } else {
+        let phases: f64 = t_wall.values().sum();
+        if phases > 0.0 {
+            phases
+        } else {
+            t_wall_call
+        }
+    };
+    Ok((
+        status,
+        iterations,
+        t_wall_total,
+        num("t_proc_total"),
+        t_wall,
+        n_call,
+    ))
+}
+
+/// A QP solver on fixed sparsities (CasADi's `conic`), with the data as numbers:
+///
+/// ```text
+/// min_x 1/2 x' H x + g' x   s.t.   lba <= A x <= uba,   lbx <= x <= ubx
+/// ```
+///
+/// Unlike [`NlpSolver::qp`] no symbolic Hessian or Jacobian is taken at build (on a dense
+/// 100-variable Hessian given as parameters that took minutes in CasADi's star colouring).
+#[derive(Debug, Clone)]
+pub struct Conic {
+    func: Function,
+    h: crate::Sparsity,
+    a: crate::Sparsity,
+    options: Options,
+}
+
+/// Numerical data of one [`Conic`] solve: H and A as nonzeros of their sparsities; empty bounds
+/// mean unbounded, empty starts zero.
+#[derive(Debug, Clone, Default)]
+pub struct ConicInput<'a> {
+    pub h: &'a [f64],
+    pub g: &'a [f64],
+    pub a: &'a [f64],
+    pub lba: &'a [f64],
+    pub uba: &'a [f64],
+    pub lbx: &'a [f64],
+    pub ubx: &'a [f64],
+    pub x0: &'a [f64],
+    pub lam_x0: &'a [f64],
+    pub lam_a0: &'a [f64],
+}
+
+impl Conic {
+    /// `conic(name, solver, {h, a}, options)`; `error_on_fail` is forced to false (a failure is
+    /// a status). `h` is the full symmetric pattern (both triangles).
+    pub fn new(
+        name: &str,
+        solver: &str,
+        h: &crate::Sparsity,
+        a: &crate::Sparsity,
+        options: &Options,
+    ) -> Result<Self> {
+        let n = h.rows;
+        if h.cols != n || a.cols != n {
+            return invalid(format!(
+                "conic: H is {}x{} and A {}x{}; H must be n x n and A m x n",
+                h.rows, h.cols, a.rows, a.cols
+            ));
+        }
+        let options = options.clone().set("error_on_fail", false);
+        let cname = cstring(name)?;
+        let csolver = cstring(solver)?;
+        let raw = options.to_raw()?;
+        let ci = |v: &[usize]| v.iter().map(|&i| i as i64).collect::<Vec<i64>>();
+        let (hc, hr, ac, ar) = (ci(&h.colind), ci(&h.row), ci(&a.colind), ci(&a.row));
+        let mut out = std::ptr::null_mut();
+        // Safety: NUL-terminated strings, CCS arrays of the stated sizes and a dict that
+        // outlive the call, out-pointer.
+        let s = unsafe {
+            sys::cffi_conic(
+                cname.as_ptr(),
+                csolver.as_ptr(),
+                n as i64,
+                hc.as_ptr(),
+                hr.as_ptr(),
+                a.rows as i64,
+                ac.as_ptr(),
+                ar.as_ptr(),
+                raw.as_ptr(),
+                &mut out,
+            )
+        };
+        let func = Function::from_status(s, out)?;
+        Ok(Conic {
+            func,
+            h: h.clone(),
+            a: a.clone(),
+            options,
+        })
+    }
+
+    pub fn options(&self) -> &Options {
+        &self.options
+    }
+
+    /// Solve once: x, lam_x and lam_a (as `lam_g`) in an [`NlpSolution`] whose `f` is the QP's
+    /// cost and `g` is empty; the status from the solver's `success` flag.
+    pub fn solve(&self, d: &ConicInput) -> Result<NlpSolution> {
+        let n = self.h.rows;
+        let m = self.a.rows;
+        if d.h.len() != self.h.nnz() || d.a.len() != self.a.nnz() {
+            return invalid(format!(
+                "conic: {} H and {} A nonzeros given, {} and {} expected",
+                d.h.len(),
+                d.a.len(),
+                self.h.nnz(),
+                self.a.nnz()
+            ));
+        }
+        let g = filled(d.g, n, 0.0, "g")?;
+        let lbx = filled(d.lbx, n, f64::NEG_INFINITY, "lbx")?;
+        let ubx = filled(d.ubx, n, f64::INFINITY, "ubx")?;
+        let lba = filled(d.lba, m, f64::NEG_INFINITY, "lba")?;
+        let uba = filled(d.uba, m, f64::INFINITY, "uba")?;
+        let x0 = filled(d.x0, n, 0.0, "x0")?;
+        let lam_x0 = filled(d.lam_x0, n, 0.0, "lam_x0")?;
+        let lam_a0 = filled(d.lam_a0, m, 0.0, "lam_a0")?;
+        let names = [
+            "h", "g", "a", "lba", "uba", "lbx", "ubx", "x0", "lam_x0", "lam_a0",
+        ];
+        let data: [&[f64]; 10] = [d.h, &g, d.a, &lba, &uba, &lbx, &ubx, &x0, &lam_x0, &lam_a0];
+        let mut args: Vec<&[f64]> = vec![&[]; self.func.n_in()];
+        for (name, v) in names.iter().zip(data) {
+            args[self.func.index_in(name)?] = v;
+        }
+        let started = std::time::Instant::now();
+        let res = self.func.eval(&args)?;
+        let t_wall_call = started.elapsed().as_secs_f64();
+        let (status, iterations, t_wall_total, t_proc_total, t_wall, n_call) =
+            solve_stats(&self.func, t_wall_call)?;
+        let out = |name: &str| -> Result<Vec<f64>> { Ok(res[self.func.index_out(name)?].clone()) };
+        Ok(NlpSolution {
+            x: out("x")?,
+            f: out("cost")?.first().copied().unwrap_or(f64::NAN),
+            g: vec![],
+            lam_x: out("lam_x")?,
+            lam_g: out("lam_a")?,
+            lam_p: vec![],
+            status,
+            iterations,
+            t_wall_total,
+            t_wall_call,
+            t_proc_total,
             t_wall,
             n_call,
         })

@@ -29,6 +29,39 @@ impl Sparsity {
         }
     }
 
+    /// The pattern of the given (row, col) positions (duplicates merged); `order` maps each
+    /// input position to its nonzero index in storage order (column-major, rows ascending).
+    pub fn from_triplets(
+        rows: usize,
+        cols: usize,
+        entries: &[(usize, usize)],
+    ) -> (Self, Vec<usize>) {
+        let mut sorted: Vec<(usize, usize)> = entries.iter().map(|&(r, c)| (c, r)).collect();
+        sorted.sort_unstable();
+        sorted.dedup();
+        let mut colind = vec![0usize; cols + 1];
+        for &(c, _) in &sorted {
+            colind[c + 1] += 1;
+        }
+        for j in 0..cols {
+            colind[j + 1] += colind[j];
+        }
+        let row = sorted.iter().map(|&(_, r)| r).collect();
+        let order = entries
+            .iter()
+            .map(|&(r, c)| sorted.binary_search(&(c, r)).expect("entry present"))
+            .collect();
+        (
+            Sparsity {
+                rows,
+                cols,
+                colind,
+                row,
+            },
+            order,
+        )
+    }
+
     /// Number of structural nonzeros.
     pub fn nnz(&self) -> usize {
         self.row.len()

@@ -155,3 +155,54 @@ fn non_quadratic_objective_is_refused() {
     );
     assert!(r.unwrap_err().to_string().contains("not quadratic"));
 }
+
+/// The QP of [`small_qp`] at p = 1 given as numbers to [`Conic`] (no symbolic derivatives):
+/// f = x0^2 - 2 x0 + 1 + 2 x1^2 + x0 x1, so H = [[2, 1], [1, 4]] and g = (-2, 0) (the constant
+/// 1 dropped: the cost is f - 1 = -9/8); A = [1 1], lba = uba = 1. The hand solution of
+/// [`small_qp`]: x = (5/4, -1/4), lam = -1/4. Also with H given from triplets in another order.
+#[test]
+fn conic_on_given_sparsities_reaches_the_hand_solution() {
+    use casadi_ffi::{Conic, ConicInput, Sparsity};
+    let (hsp, order) = Sparsity::from_triplets(2, 2, &[(1, 1), (0, 0), (1, 0), (0, 1)]);
+    assert_eq!(order, vec![3, 0, 1, 2], "column-major storage order");
+    let mut h = vec![0.0; 4];
+    for (k, v) in [4.0, 2.0, 1.0, 1.0].into_iter().enumerate() {
+        h[order[k]] = v;
+    }
+    let asp = Sparsity::dense(1, 2);
+    for plugin in ["qpoases", "piqp"] {
+        let o = if plugin == "qpoases" {
+            Options::new().set("printLevel", "none")
+        } else {
+            Options::new()
+        };
+        let qp = Conic::new("small", plugin, &hsp, &asp, &o).unwrap();
+        let sol = qp
+            .solve(&ConicInput {
+                h: &h,
+                g: &[-2.0, 0.0],
+                a: &[1.0, 1.0],
+                lba: &[1.0],
+                uba: &[1.0],
+                ..Default::default()
+            })
+            .unwrap();
+        assert_eq!(sol.status, SolveStatus::SolveSucceeded, "{plugin}");
+        assert!((sol.x[0] - 1.25).abs() < 1e-7, "{plugin}: x = {:?}", sol.x);
+        assert!((sol.x[1] + 0.25).abs() < 1e-7, "{plugin}: x = {:?}", sol.x);
+        assert!((sol.f + 1.125).abs() < 1e-7, "{plugin}: cost = {}", sol.f);
+        assert!(
+            (sol.lam_g[0] + 0.25).abs() < 1e-7,
+            "{plugin}: {:?}",
+            sol.lam_g
+        );
+    }
+    let bad = Conic::new("small", "qpoases", &hsp, &asp, &Options::new()).unwrap();
+    let e = bad
+        .solve(&ConicInput {
+            h: &[1.0],
+            ..Default::default()
+        })
+        .unwrap_err();
+    assert!(e.to_string().contains("nonzeros"), "{e}");
+}

@@ -55,6 +55,11 @@ pub struct Structure {
     pub bounded_dep: Vec<usize>,
     /// Per Jacobian nonzero (storage order), where it goes.
     entries: Vec<Entry>,
+    /// The free positions that enter an equality row (the inputs; not the output slacks):
+    /// Z's only nonzero columns, stored compactly; `drive_col[f]` is free position f's column
+    /// there.
+    drive: Vec<usize>,
+    drive_col: Vec<usize>,
 }
 
 impl Structure {
@@ -152,6 +157,19 @@ impl Structure {
             entries.push(e);
         }
         let bounded_dep = (0..dep.len()).filter(|&i| bounded[dep[i]]).collect();
+        let mut drive_col = vec![usize::MAX; free_v.len()];
+        for e in &entries {
+            if let Entry::EqFree(_, _, f) = *e {
+                drive_col[f] = 0;
+            }
+        }
+        let mut drive = Vec::new();
+        for (f, c) in drive_col.iter_mut().enumerate() {
+            if *c == 0 {
+                *c = drive.len();
+                drive.push(f);
+            }
+        }
         Ok(Structure {
             n,
             free: free_v,
@@ -162,6 +180,8 @@ impl Structure {
             ineq,
             bounded_dep,
             entries,
+            drive,
+            drive_col,
         })
     }
 
@@ -179,7 +199,8 @@ impl Structure {
 pub struct Factors {
     lu: Vec<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
     lu_t: Vec<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
-    /// dx_D = z dx_F + z0 (rows: dependent positions).
+    /// dx_D = Z dx_F + z0 with Z's nonzero columns (the driving free variables) only (rows:
+    /// dependent positions).
     z: Mat,
     /// The reduced Hessian and constraint rows.
     pub hessian: Mat,
@@ -210,6 +231,7 @@ impl Structure {
     pub fn factor(&self, jac: &[f64], blocks: &[(Vec<usize>, Mat)]) -> Result<Factors> {
         let nf = self.free.len();
         let nd = self.dep.len();
+        let m = self.drive.len();
         let mut diag: Vec<Mat> = self
             .groups
             .iter()
@@ -218,7 +240,7 @@ impl Structure {
         let mut rhs: Vec<Mat> = self
             .groups
             .iter()
-            .map(|g| Mat::zeros(g.rows.len(), nf))
+            .map(|g| Mat::zeros(g.rows.len(), m))
             .collect();
         let mut lower: Vec<Vec<(usize, usize, f64)>> = vec![vec![]; self.groups.len()];
         for (k, e) in self.entries.iter().enumerate() {
@@ -226,16 +248,16 @@ impl Structure {
             match *e {
                 Entry::Diag(g, r, c) => diag[g][(r, c)] = v,
                 Entry::Lower(g, r, dc) => lower[g].push((r, dc, v)),
-                Entry::EqFree(g, r, f) => rhs[g][(r, f)] = -v,
+                Entry::EqFree(g, r, f) => rhs[g][(r, self.drive_col[f])] = -v,
                 _ => {}
             }
         }
-        let mut z = Mat::zeros(nd, nf);
+        let mut z = Mat::zeros(nd, m);
         let (mut lu, mut lu_t) = (Vec::new(), Vec::new());
         for (gi, g) in self.groups.iter().enumerate() {
             let mut b = std::mem::replace(&mut rhs[gi], Mat::zeros(0, 0));
             for &(r, dc, v) in &lower[gi] {
-                for c in 0..nf {
+                for c in 0..m {
                     b[(r, c)] -= v * z[(dc, c)];
                 }
             }
@@ -248,27 +270,84 @@ impl Structure {
             lu.push(f);
             lu_t.push(d.transpose().lu());
         }
-        // Reduced Hessian: sum over blocks of T_b' H_b T_b.
+        // The reduced Hessian sum_b T_b' H_b T_b, T = [Z; I]. A free variable that drives no
+        // equality row and is alone in its block (an output slack) only adds its own diagonal
+        // entry; the rest is one product T_A' (H T_A) over the other columns A and the rows of
+        // the blocks that touch them (a product per block cost more than the whole product
+        // with thousands of one-variable blocks: BSM1 TPWL-1 MPC, 471 free variables, most of
+        // a 3.4 s condensing).
         let mut hr = Mat::zeros(nf, nf);
-        for (vars, h) in blocks {
-            let mut t = Mat::zeros(vars.len(), nf);
-            for (i, &v) in vars.iter().enumerate() {
-                if self.dep_pos[v] != usize::MAX {
-                    t.row_mut(i).copy_from(&z.row(self.dep_pos[v]));
-                } else {
-                    t[(i, self.free_pos[v])] = 1.0;
+        let mut in_a = vec![false; nf];
+        for &f in &self.drive {
+            in_a[f] = true;
+        }
+        for (vars, _) in blocks {
+            if vars.len() > 1 {
+                for &v in vars {
+                    if self.free_pos[v] != usize::MAX {
+                        in_a[self.free_pos[v]] = true;
+                    }
                 }
             }
-            let ht = h * &t;
-            hr.gemm_tr(1.0, &t, &ht, 1.0);
         }
-        let hr = (&hr + hr.transpose()) * 0.5;
+        let a_cols: Vec<usize> = (0..nf).filter(|&f| in_a[f]).collect();
+        let mut a_col = vec![usize::MAX; nf];
+        for (i, &f) in a_cols.iter().enumerate() {
+            a_col[f] = i;
+        }
+        let na = a_cols.len();
+        let touches = |vars: &[usize]| {
+            vars.iter().any(|&v| {
+                self.dep_pos[v] != usize::MAX
+                    || (self.free_pos[v] != usize::MAX && in_a[self.free_pos[v]])
+            })
+        };
+        let nb: usize = blocks
+            .iter()
+            .filter(|(v, _)| touches(v))
+            .map(|(v, _)| v.len())
+            .sum();
+        let mut t = Mat::zeros(nb, na);
+        let mut ht = Mat::zeros(nb, na);
+        let mut at = 0;
+        for (vars, h) in blocks {
+            if !touches(vars) {
+                let f = self.free_pos[vars[0]];
+                hr[(f, f)] += h[(0, 0)];
+                continue;
+            }
+            let len = vars.len();
+            let mut tb = Mat::zeros(len, na);
+            for (i, &v) in vars.iter().enumerate() {
+                if self.dep_pos[v] != usize::MAX {
+                    let zr = z.row(self.dep_pos[v]);
+                    for (c, &f) in self.drive.iter().enumerate() {
+                        tb[(i, a_col[f])] = zr[c];
+                    }
+                } else {
+                    tb[(i, a_col[self.free_pos[v]])] = 1.0;
+                }
+            }
+            if len == 1 {
+                ht.row_mut(at).copy_from(&(tb.row(0) * h[(0, 0)]));
+            } else {
+                ht.rows_mut(at, len).copy_from(&(h * &tb));
+            }
+            t.rows_mut(at, len).copy_from(&tb);
+            at += len;
+        }
+        let ha = t.transpose() * ht;
+        for (i, &fi) in a_cols.iter().enumerate() {
+            for (j, &fj) in a_cols.iter().enumerate() {
+                hr[(fi, fj)] += 0.5 * (ha[(i, j)] + ha[(j, i)]);
+            }
+        }
         let mut rows = Mat::zeros(self.n_rows(), nf);
         for (k, e) in self.entries.iter().enumerate() {
             match *e {
                 Entry::IneqDep(i, dc) => {
-                    for c in 0..nf {
-                        rows[(i, c)] += jac[k] * z[(dc, c)];
+                    for (c, &f) in self.drive.iter().enumerate() {
+                        rows[(i, f)] += jac[k] * z[(dc, c)];
                     }
                 }
                 Entry::IneqFree(i, f) => rows[(i, f)] += jac[k],
@@ -276,7 +355,9 @@ impl Structure {
             }
         }
         for (j, &dc) in self.bounded_dep.iter().enumerate() {
-            rows.row_mut(self.ineq.len() + j).copy_from(&z.row(dc));
+            for (c, &f) in self.drive.iter().enumerate() {
+                rows[(self.ineq.len() + j, f)] = z[(dc, c)];
+            }
         }
         Ok(Factors {
             lu,
@@ -319,7 +400,8 @@ impl Structure {
     /// The full step from the reduced one: dx_D = Z dv + z0, dx_F = dv.
     pub fn expand(&self, f: &Factors, dv: &[f64], z0: &[f64]) -> Vec<f64> {
         let mut dx = vec![0.0; self.n];
-        let zd = &f.z * nalgebra::DVector::from_column_slice(dv);
+        let zd = &f.z
+            * nalgebra::DVector::from_iterator(self.drive.len(), self.drive.iter().map(|&c| dv[c]));
         for (i, &v) in self.dep.iter().enumerate() {
             dx[v] = zd[i] + z0[i];
         }
@@ -332,11 +414,12 @@ impl Structure {
     /// The reduced gradient T' q for the full QP gradient q at t0.
     pub fn reduce_gradient(&self, f: &Factors, q: &[f64]) -> Vec<f64> {
         let qd = nalgebra::DVector::from_iterator(self.dep.len(), self.dep.iter().map(|&v| q[v]));
-        let mut g = f.z.tr_mul(&qd);
-        for (i, &v) in self.free.iter().enumerate() {
-            g[i] += q[v];
+        let zq = f.z.tr_mul(&qd);
+        let mut g: Vec<f64> = self.free.iter().map(|&v| q[v]).collect();
+        for (c, &fp) in self.drive.iter().enumerate() {
+            g[fp] += zq[c];
         }
-        g.as_slice().to_vec()
+        g
     }
 
     /// J_I,D z0 for every inequality row.
@@ -449,6 +532,43 @@ mod tests {
             r[col] += jac[k] * lam_g[row];
         }
         assert!(r.iter().all(|v| v.abs() < 1e-10), "{r:?}");
+    }
+
+    /// The chain above with an output slack s (free, in no equality row, its own block with
+    /// curvature 5) and an inequality row a + s: variables [u0, a, s, u1, b]. By hand, with
+    /// T = [Z; I] over the free (u0, s, u1): Z = [[2, 0, 0], [6, 0, 1]], T'HT = [[41, 0, 6],
+    /// [0, 5, 0], [6, 0, 2]], the reduced row J_I T = (2, 1, 0); Z has two stored columns (the
+    /// driving inputs).
+    #[test]
+    fn a_slack_outside_the_equalities_adds_its_diagonal_only() {
+        let free = [true, false, true, true, false];
+        let stage = [0, 0, 0, 1, 1];
+        let eq = [true, true, false];
+        let jac_sp = [(0, 0), (0, 1), (1, 1), (2, 1), (2, 2), (1, 3), (1, 4)];
+        let jac = [-2.0, 1.0, -3.0, 1.0, 1.0, -1.0, 1.0];
+        let s = Structure::new(&free, &stage, &eq, &jac_sp, &[false; 5]).unwrap();
+        assert_eq!(s.drive, vec![0, 2]);
+        let blocks = vec![
+            (vec![0, 1, 3, 4], Mat::identity(4, 4)),
+            (vec![2], Mat::from_element(1, 1, 5.0)),
+        ];
+        let f = s.factor(&jac, &blocks).unwrap();
+        assert_eq!(f.z.ncols(), 2);
+        let want = Mat::from_row_slice(3, 3, &[41.0, 0.0, 6.0, 0.0, 5.0, 0.0, 6.0, 0.0, 2.0]);
+        assert!((&f.hessian - &want).amax() < 1e-12, "{}", f.hessian);
+        let want = Mat::from_row_slice(1, 3, &[2.0, 1.0, 0.0]);
+        assert!((&f.rows - &want).amax() < 1e-12, "{}", f.rows);
+        let z0 = s.particular(&f, &[1.0, 0.0, 0.0]).unwrap();
+        let dx = s.expand(&f, &[1.0, 7.0, 2.0], &z0);
+        // a = 2 + 1, b = 3 a + 2; the slack is its own value.
+        let want = [1.0, 3.0, 7.0, 2.0, 11.0];
+        assert!(
+            dx.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{dx:?}"
+        );
+        // T' q for q = e_b (the last variable): (6, 0, 1).
+        let g = s.reduce_gradient(&f, &[0.0, 0.0, 0.0, 0.0, 1.0]);
+        assert!((g[0] - 6.0).abs() < 1e-12 && g[1] == 0.0 && (g[2] - 1.0).abs() < 1e-12);
     }
 
     /// Two equalities on one stage's single dependent variable: not condensable.

@@ -28,7 +28,10 @@ use std::cell::RefCell;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use casadi_ffi::{Expr, Function, Nlp, NlpInput, NlpSolution, NlpSolver, Options, SolveStatus, Sx};
+use casadi_ffi::{
+    Conic, ConicInput, Expr, Function, Nlp, NlpInput, NlpSolution, Options, SolveStatus, Sparsity,
+    Sx,
+};
 
 use super::condense::{Factors, Structure};
 use super::stagewise::StageMap;
@@ -41,6 +44,10 @@ pub enum Convexify {
     Project,
     /// Eigenvalues replaced by max(|lambda|, min_eig) (acados MIRROR).
     Mirror,
+    /// The block shifted by delta I, delta = max(0, min_eig - lambda_min): every eigenvalue
+    /// moves by the same delta, so the block keeps the Hessian's sparsity (with its diagonal)
+    /// and the sparse QP its size; more damping than `project` on a strongly indefinite block.
+    Shift,
 }
 
 impl Convexify {
@@ -48,7 +55,8 @@ impl Convexify {
         match name {
             "project" => Ok(Convexify::Project),
             "mirror" => Ok(Convexify::Mirror),
-            other => bail!("unknown convexification '{other}'; valid: project, mirror"),
+            "shift" => Ok(Convexify::Shift),
+            other => bail!("unknown convexification '{other}'; valid: project, mirror, shift"),
         }
     }
 }
@@ -58,9 +66,19 @@ impl Convexify {
 /// already positive definite with every eigenvalue >= min_eig comes back unchanged (up to
 /// round-off).
 pub fn convexify(block: &Mat, how: Convexify, min_eig: f64) -> Mat {
+    if how == Convexify::Shift {
+        let n = block.nrows();
+        let low = if n == 1 {
+            block[(0, 0)]
+        } else {
+            block.clone().symmetric_eigenvalues().min()
+        };
+        let delta = (min_eig - low).max(0.0);
+        return block + Mat::identity(n, n) * delta;
+    }
     let eig = nalgebra::SymmetricEigen::new(block.clone());
     let lam = eig.eigenvalues.map(|l| match how {
-        Convexify::Project => l.max(min_eig),
+        Convexify::Project | Convexify::Shift => l.max(min_eig),
         Convexify::Mirror => l.abs().max(min_eig),
     });
     let v = &eig.eigenvectors;
@@ -90,6 +108,26 @@ fn components(n: usize, entries: &[(usize, usize)]) -> Vec<Vec<usize>> {
         groups.entry(r).or_default().push(i);
     }
     groups.into_values().collect()
+}
+
+/// The condensed QP's solver options: PIQP factors its KKT system densely
+/// (`kkt_solver=dense_cholesky`) unless told otherwise. Measured 2026-12-17 with CasADi-Python
+/// on a random dense QP of the condensed BSM1 size (470 variables, 300 dense rows): 0.59 s with
+/// the dense Cholesky against 2.48 s with PIQP's default sparse LDL' (same cost to 1e-15);
+/// qpOASES took 18.5 s.
+fn dense_qp_options(qpsol: &str, o: &Options) -> Options {
+    let mut o = o.clone();
+    if qpsol == "piqp" {
+        let mut piqp = match o.0.remove("piqp") {
+            Some(casadi_ffi::OptValue::Dict(d)) => d,
+            _ => Options::new(),
+        };
+        if piqp.get("kkt_solver").is_none() {
+            piqp.insert("kkt_solver", "dense_cholesky");
+        }
+        o.insert("piqp", casadi_ffi::OptValue::Dict(piqp));
+    }
+    o
 }
 
 /// The QP's Hessian.
@@ -168,13 +206,22 @@ pub struct RtiSettings {
 /// The condensed QP: its structure and its solver (built once the bounds are known).
 struct Condensed {
     st: Structure,
-    qp: NlpSolver,
+    qp: Conic,
+}
+
+/// The sparse QP: its solver, the Hessian entries it takes (variable pairs) and, per entry,
+/// its nonzero in the QP Hessian's sparsity.
+struct SparseQp {
+    qp: Conic,
+    entries: Vec<(usize, usize)>,
+    h_order: Vec<usize>,
+    nnz_h: usize,
 }
 
 /// The QP data of one linearisation.
 enum Prepared {
-    /// The sparse QP's parameters.
-    Sparse(Vec<f64>),
+    /// The sparse QP's Hessian (nonzeros of its sparsity), Jacobian nonzeros and grad f.
+    Sparse(Vec<f64>, Vec<f64>, Vec<f64>),
     /// The condensing, the convexified Hessian blocks and grad f.
     Condensed(Box<Factors>, HessianBlocks, Vec<f64>),
 }
@@ -187,7 +234,7 @@ pub struct Rti {
     derivs: Function,
     fg: Function,
     /// The sparse QP (when not condensed).
-    qp: RefCell<Option<NlpSolver>>,
+    qp: RefCell<Option<SparseQp>>,
     /// Why the QP is not condensed, when condensing was asked for.
     cond_refused: RefCell<Option<String>>,
     /// The condensing's structure (without bounds) when it applies, and the condensed QP.
@@ -196,10 +243,10 @@ pub struct Rti {
     j_entries: Vec<(usize, usize)>,
     /// Hessian nonzeros of the derivative Function in storage order: (row, col).
     h_entries: Vec<(usize, usize)>,
-    /// The blocks and, per block, the QP Hessian parameter offset (dense blocks, column-major).
+    /// The Hessian blocks (connected components of its sparsity).
     blocks: Vec<Vec<usize>>,
-    nh_qp: usize,
-    nj: usize,
+    /// The Jacobian's sparsity (rows of g by the variables).
+    jsp: Sparsity,
     nx: usize,
     settings: RtiSettings,
     map: Option<StageMap>,
@@ -265,8 +312,6 @@ impl Rti {
         let hsp = derivs.sparsity_out(2)?;
         let h_entries = hsp.triplets();
         let blocks = components(nx, &h_entries);
-        let nh_qp: usize = blocks.iter().map(|b| b.len() * b.len()).sum();
-        let nj = jsp.nnz();
         let j_entries = jsp.triplets();
         // Condensing applies when the equality rows determine the dependent variables stage
         // by stage (checked here without bounds; the QP is built by `set_bounds`).
@@ -301,14 +346,7 @@ impl Rti {
         let qp = if cond_structure.is_some() {
             None
         } else {
-            Some(Self::sparse_qp(
-                &blocks,
-                nh_qp,
-                &j_entries,
-                nx,
-                g.rows(),
-                &settings,
-            )?)
+            Some(Self::sparse_qp(&blocks, &h_entries, &jsp, nx, &settings)?)
         };
         let options = settings
             .qp_options
@@ -326,6 +364,7 @@ impl Rti {
                 match settings.convexify {
                     Convexify::Project => "project",
                     Convexify::Mirror => "mirror",
+                    Convexify::Shift => "shift",
                 },
             )
             .set("min_eig", settings.min_eig)
@@ -341,8 +380,7 @@ impl Rti {
             j_entries,
             h_entries,
             blocks,
-            nh_qp,
-            nj,
+            jsp,
             nx,
             settings,
             map,
@@ -352,66 +390,40 @@ impl Rti {
         })
     }
 
-    /// The sparse QP over dx with its data as parameters: P = [H blocks (dense,
-    /// column-major), J nonzeros, grad f].
+    /// The sparse QP over dx on fixed sparsities (CasADi's conic: no symbolic derivatives at
+    /// build): H the dense blocks, A the Jacobian of g.
+    /// With `shift` the Hessian keeps its own sparsity (and the diagonal); otherwise every
+    /// block is dense.
     fn sparse_qp(
         blocks: &[Vec<usize>],
-        nh_qp: usize,
-        j_entries: &[(usize, usize)],
+        h_entries: &[(usize, usize)],
+        jsp: &Sparsity,
         nx: usize,
-        ng: usize,
         settings: &RtiSettings,
-    ) -> Result<NlpSolver> {
-        let nj = j_entries.len();
-        let dx = Sx::sym("dx", nx, 1)?;
-        let pp = Sx::sym("P", nh_qp + nj + nx, 1)?;
-        let (d, pe) = (dx.elements()?, pp.elements()?);
-        let mut terms = Vec::with_capacity(nh_qp + nx);
-        let mut off = 0;
-        for b in blocks {
-            for (cj, &c) in b.iter().enumerate() {
-                for (ri, &r) in b.iter().enumerate() {
-                    terms.push(
-                        pe[off + cj * b.len() + ri].clone() * d[r].clone() * d[c].clone() * 0.5,
-                    );
+    ) -> Result<SparseQp> {
+        let mut entries = Vec::new();
+        if settings.convexify == Convexify::Shift {
+            entries.extend_from_slice(h_entries);
+            entries.extend((0..nx).map(|i| (i, i)));
+            entries.sort_unstable();
+            entries.dedup();
+        } else {
+            for b in blocks {
+                for &c in b {
+                    for &r in b {
+                        entries.push((r, c));
+                    }
                 }
             }
-            off += b.len() * b.len();
         }
-        for i in 0..nx {
-            terms.push(pe[nh_qp + nj + i].clone() * d[i].clone());
-        }
-        let fq = Sx::vertcat(&terms)?.sum();
-        let mut rows: Vec<Vec<Sx>> = vec![Vec::new(); ng];
-        for (k, &(r, c)) in j_entries.iter().enumerate() {
-            rows[r].push(pe[nh_qp + k].clone() * d[c].clone());
-        }
-        let gq: Vec<Sx> = rows
-            .into_iter()
-            .map(|t| {
-                if t.is_empty() {
-                    Ok(Sx::constant(0.0))
-                } else {
-                    Ok(Sx::vertcat(&t)?.sum())
-                }
-            })
-            .collect::<Result<_>>()?;
-        let gq = if gq.is_empty() {
-            Sx::zeros(0, 1)?
-        } else {
-            Sx::vertcat(&gq)?
-        };
-        Ok(NlpSolver::qp(
-            "rti_qp",
-            &settings.qpsol,
-            &Nlp {
-                x: &dx,
-                f: &fq,
-                g: Some(&gq),
-                p: Some(&pp),
-            },
-            &settings.qp_options,
-        )?)
+        let (hsp, h_order) = Sparsity::from_triplets(nx, nx, &entries);
+        let qp = Conic::new("rti_qp", &settings.qpsol, &hsp, jsp, &settings.qp_options)?;
+        Ok(SparseQp {
+            qp,
+            entries,
+            h_order,
+            nnz_h: hsp.nnz(),
+        })
     }
 
     /// With condensing: the structure with the bounds of the (flat) variables, and the dense
@@ -449,39 +461,23 @@ impl Rti {
                 "{} bounded dependent variables > {nf} free ones",
                 st.bounded_dep.len()
             ));
-            let ng = self.fg.nnz_out(1);
             *self.qp.borrow_mut() = Some(Self::sparse_qp(
                 &self.blocks,
-                self.nh_qp,
-                &self.j_entries,
+                &self.h_entries,
+                &self.jsp,
                 self.nx,
-                ng,
                 &self.settings,
             )?);
             return Ok(());
         }
-        let dv = Sx::sym("dv", nf, 1)?;
-        let pp = Sx::sym("P", nf * nf + nr * nf + nf, 1)?;
-        let h = pp.rows_range(0..nf * nf)?.reshape(nf, nf)?;
-        let gr = pp.rows_range(nf * nf + nr * nf..nf * nf + nr * nf + nf)?;
-        let f = dv.t().mtimes(&h.mtimes(&dv)?)? * 0.5 + gr.dot(&dv)?;
-        let g = if nr == 0 {
-            Sx::zeros(0, 1)?
-        } else {
-            pp.rows_range(nf * nf..nf * nf + nr * nf)?
-                .reshape(nr, nf)?
-                .mtimes(&dv)?
-        };
-        let qp = NlpSolver::qp(
+        // The dense QP over the free variables, on fixed dense sparsities: its data (reduced
+        // Hessian and rows, column-major) are the nonzeros as they are.
+        let qp = Conic::new(
             "rti_condensed_qp",
             &self.settings.qpsol,
-            &Nlp {
-                x: &dv,
-                f: &f,
-                g: Some(&g),
-                p: Some(&pp),
-            },
-            &self.settings.qp_options,
+            &Sparsity::dense(nf, nf),
+            &Sparsity::dense(nr, nf),
+            &dense_qp_options(&self.settings.qpsol, &self.settings.qp_options),
         )?;
         *self.cond.borrow_mut() = Some(Condensed { st, qp });
         Ok(())
@@ -547,13 +543,15 @@ impl Rti {
             self.prep_times.borrow_mut()[2] += t2.elapsed().as_secs_f64();
             return Ok(Prepared::Condensed(Box::new(f), blocks, grad.clone()));
         }
-        let mut par = Vec::with_capacity(self.nh_qp + self.nj + self.nx);
-        for c in convexified {
-            par.extend_from_slice(c.as_slice());
+        let qp = self.qp.borrow();
+        let Some(qp) = qp.as_ref() else {
+            bail!("the RTI's sparse QP was not built");
+        };
+        let mut h = vec![0.0; qp.nnz_h];
+        for (k, &(r, c)) in qp.entries.iter().enumerate() {
+            h[qp.h_order[k]] = convexified[which[r]][(pos[r], pos[c])];
         }
-        par.extend_from_slice(jac);
-        par.extend_from_slice(grad);
-        Ok(Prepared::Sparse(par))
+        Ok(Prepared::Sparse(h, jac.clone(), grad.clone()))
     }
 
     /// Feedback on the condensed QP: z0 from the equality rows at the measured p, the reduced
@@ -596,29 +594,25 @@ impl Rti {
             lbg.push(bound(&input.lbx, v, ninf) - x[v] - z0[dc]);
             ubg.push(bound(&input.ubx, v, pinf) - x[v] - z0[dc]);
         }
-        let lbx = st
+        let lbx: Vec<f64> = st
             .free
             .iter()
             .map(|&v| bound(&input.lbx, v, ninf) - x[v])
             .collect();
-        let ubx = st
+        let ubx: Vec<f64> = st
             .free
             .iter()
             .map(|&v| bound(&input.ubx, v, pinf) - x[v])
             .collect();
-        let mut par = Vec::with_capacity(gr.len() * (gr.len() + 1) + f.rows.len());
-        par.extend_from_slice(f.hessian.as_slice());
-        par.extend_from_slice(f.rows.as_slice());
-        par.extend_from_slice(&gr);
-        let sol = c.qp.solve(&NlpInput {
-            x0: vec![0.0; st.n_free()],
-            p: par,
-            lbx,
-            ubx,
-            lbg,
-            ubg,
-            lam_x0: None,
-            lam_g0: None,
+        let sol = c.qp.solve(&ConicInput {
+            h: f.hessian.as_slice(),
+            g: &gr,
+            a: f.rows.as_slice(),
+            lba: &lbg,
+            uba: &ubg,
+            lbx: &lbx,
+            ubx: &ubx,
+            ..Default::default()
         })?;
         let dx = st.expand(f, &sol.x, &z0);
         let mut lam_x = vec![0.0; self.nx];
@@ -649,8 +643,8 @@ impl Rti {
 
     /// Feedback: the QP at x with the measured p; its solution is (dx, lam_x, lam_g, status).
     fn feedback(&self, x: &[f64], prep: &Prepared, input: &NlpInput) -> Result<NlpSolution> {
-        let par = match prep {
-            Prepared::Sparse(par) => par,
+        let (h, jac, grad) = match prep {
+            Prepared::Sparse(h, jac, grad) => (h, jac, grad),
             Prepared::Condensed(f, blocks, grad) => {
                 let c = self.cond.borrow();
                 let c = c.as_ref().expect("condensed QP built with the factors");
@@ -669,17 +663,24 @@ impl Rti {
                 b.iter().zip(at).map(|(b, a)| b - a).collect()
             }
         };
-        let qin = NlpInput {
-            x0: vec![0.0; self.nx],
-            p: par.to_vec(),
-            lbx: shift(&input.lbx, x, f64::NEG_INFINITY),
-            ubx: shift(&input.ubx, x, f64::INFINITY),
-            lbg: shift(&input.lbg, &g, f64::NEG_INFINITY),
-            ubg: shift(&input.ubg, &g, f64::INFINITY),
-            lam_x0: None,
-            lam_g0: None,
-        };
-        Ok(qp.solve(&qin)?)
+        let (lbx, ubx) = (
+            shift(&input.lbx, x, f64::NEG_INFINITY),
+            shift(&input.ubx, x, f64::INFINITY),
+        );
+        let (lba, uba) = (
+            shift(&input.lbg, &g, f64::NEG_INFINITY),
+            shift(&input.ubg, &g, f64::INFINITY),
+        );
+        Ok(qp.qp.solve(&ConicInput {
+            h,
+            g: grad,
+            a: jac,
+            lba: &lba,
+            uba: &uba,
+            lbx: &lbx,
+            ubx: &ubx,
+            ..Default::default()
+        })?)
     }
 
     /// One RTI step (warm: `input` carries multipliers) or the cold step's SQP (no
@@ -803,6 +804,16 @@ mod tests {
         assert!((&m - &want).amax() < 1e-12, "{m}");
         let pd = Mat::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
         assert!((convexify(&pd, Convexify::Project, 1e-6) - &pd).amax() < 1e-12);
+        // Shifted: lambda_min = -1, delta = 1 + 1e-6 on the diagonal, off-diagonals kept;
+        // a diagonal block stays diagonal (its zeros are not filled).
+        let sh = convexify(&h, Convexify::Shift, 1e-6);
+        let want = Mat::from_row_slice(2, 2, &[2.0 + 1e-6, 2.0, 2.0, 2.0 + 1e-6]);
+        assert!((&sh - &want).amax() < 1e-12, "{sh}");
+        let d = Mat::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -2.0]);
+        let sd = convexify(&d, Convexify::Shift, 1e-6);
+        let want = Mat::from_row_slice(2, 2, &[3.0 + 1e-6, 0.0, 0.0, 1e-6]);
+        assert!((&sd - &want).amax() < 1e-12 && sd[(0, 1)] == 0.0, "{sd}");
+        assert!((convexify(&pd, Convexify::Shift, 1e-6) - &pd).amax() < 1e-12);
     }
 
     /// Components: {0, 2} linked, {1} alone, {3, 4} linked.
