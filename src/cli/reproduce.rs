@@ -9,7 +9,8 @@ const EXAMPLES: &str = "Examples:
   mpc-compare reproduce --quick
   mpc-compare reproduce --plant alkylation --out results/reproduce
   mpc-compare reproduce --plant bsm1 --quick --dry-weather on
-  mpc-compare reproduce --plant bsm1 --dry-weather only -j 2 --out results/dry";
+  mpc-compare reproduce --plant bsm1 --dry-weather only -j 2 --out results/dry
+  mpc-compare reproduce --quick --solver ipopt,qp,rti";
 
 /// The whole study: data, surrogates, open-loop and closed-loop tables for every model and
 /// controller, figures, report.md (verdicts on the paper's conclusions) and manifest.json.
@@ -42,6 +43,12 @@ pub struct Args {
     /// EMPC table gets each row's gap to it.
     #[arg(long)]
     bsm1_reference: Option<PathBuf>,
+    /// Per-step methods, comma-separated (ipopt, fatrop, qp, rti): IPOPT always runs (the
+    /// reference, the tables' own columns); each other method adds a column group (time per
+    /// step, objective, objective relative to IPOPT, failures) to the closed-loop tables, a dash
+    /// with the reason where it does not apply.
+    #[arg(long, value_delimiter = ',')]
+    solver: Vec<String>,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -73,6 +80,13 @@ pub fn run(a: Args) -> Result<()> {
     if dry_weather && !plants.iter().any(|p| p == "bsm1") && a.dry_weather.is_some() {
         bail!("--dry-weather on needs --plant bsm1 or all");
     }
+    let mut solvers = Vec::new();
+    for name in &a.solver {
+        let m = mpc_compare::nlp::backend::Method::parse(name.trim())?;
+        if m != mpc_compare::nlp::backend::Method::Ipopt && !solvers.contains(&m) {
+            solvers.push(m);
+        }
+    }
     let opts = Options {
         plants,
         quick: a.quick,
@@ -82,6 +96,7 @@ pub fn run(a: Args) -> Result<()> {
         dry_weather_only,
         workers,
         bsm1_reference: a.bsm1_reference,
+        solvers,
     };
     let results = mpc_compare::reproduce::run(&opts)?;
     if opts.dry_weather_only {

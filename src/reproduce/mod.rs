@@ -64,6 +64,9 @@ pub struct Options {
     /// A long-horizon original-model EMPC run over the BSM1 closed loop's steps: the BSM1 EMPC
     /// table gets each row's gap to it.
     pub bsm1_reference: Option<PathBuf>,
+    /// Per-step methods besides IPOPT (the reference and the tables' own columns): each adds a
+    /// column group to the closed-loop tables.
+    pub solvers: Vec<crate::nlp::backend::Method>,
 }
 
 /// Closed-loop length per plant: the study defaults ([`study::timing`]) or the quick ones.
@@ -120,6 +123,25 @@ pub struct RunRow {
     pub final_offset: Option<f64>,
     /// Set when the run could not be carried out (the rest of the row is then NaN).
     pub error: Option<String>,
+    /// The same closed loop with the other per-step methods of `reproduce --solver`.
+    pub solvers: Vec<SolverRun>,
+}
+
+/// One row's closed loop with another per-step method than IPOPT (`reproduce --solver`).
+#[derive(Debug, Clone, Serialize)]
+pub struct SolverRun {
+    pub solver: String,
+    /// Why the method was not run on this row (it does not apply, or its controller could not
+    /// be built); the numbers are then NaN.
+    pub refused: Option<String>,
+    pub mean_solve_seconds: f64,
+    pub median_solve_seconds: f64,
+    pub objective: f64,
+    /// |J - J_ipopt| / max(|J_ipopt|, 1) against the row's IPOPT loop, and whether that is
+    /// within the method's tolerance ([`crate::bench::objective_tolerance`]).
+    pub objective_vs_ipopt: f64,
+    pub within_tolerance: bool,
+    pub failures: usize,
 }
 
 /// Everything one plant produced.
@@ -292,6 +314,7 @@ fn reproduce_plant(
                 &ss,
                 &train,
                 cache,
+                crate::nlp::backend::Method::Ipopt,
                 |k| bar.set_position(k as u64),
             );
             bar.finish_and_clear();
@@ -309,7 +332,7 @@ fn reproduce_plant(
                 (Some(p), _) => (Some(p[2]), Some(p[3])),
                 _ => (None, None),
             };
-            let row = match outcome {
+            let mut row = match outcome {
                 Ok(res) => {
                     let path = out.join("runs").join(format!("{name}-{model}-{ctrl}.json"));
                     write_json(
@@ -346,6 +369,7 @@ fn reproduce_plant(
                             .then(|| final_offset(name, &ss, &res))
                             .flatten(),
                         error: None,
+                        solvers: vec![],
                     };
                     trajectories.push((model.clone(), ctrl.to_string(), res));
                     row
@@ -368,8 +392,40 @@ fn reproduce_plant(
                     paper_objective: po,
                     final_offset: None,
                     error: Some(format!("{e:#}")),
+                    solvers: vec![],
                 },
             };
+            for &method in &opts.solvers {
+                let bar =
+                    progress.run_bar(steps, format!("{name} {model} {ctrl} {}", method.name()));
+                let run = solver_run(method, model, row.objective, || {
+                    run_one(
+                        plant,
+                        dist.as_ref(),
+                        model,
+                        ctrl,
+                        steps,
+                        &ss,
+                        &train,
+                        cache,
+                        method,
+                        |k| bar.set_position(k as u64),
+                    )
+                });
+                bar.finish_and_clear();
+                progress.line(&format!(
+                    "{name} {model} {ctrl} {}: {}",
+                    method.name(),
+                    match &run.refused {
+                        Some(why) => format!("not run: {why}"),
+                        None => format!(
+                            "mean solve {:.4} s, objective {:.2} ({:.1e} from IPOPT's), {} failures",
+                            run.mean_solve_seconds, run.objective, run.objective_vs_ipopt, run.failures
+                        ),
+                    }
+                ));
+                row.solvers.push(run);
+            }
             progress.line(&run_line(&row));
             runs.push(row);
             progress.task_done();
@@ -397,6 +453,7 @@ fn reproduce_plant(
             paper_objective: None,
             final_offset: None,
             error: None,
+            solvers: vec![],
         });
         scenarios.push(constant);
         if opts.dry_weather {
@@ -447,9 +504,10 @@ pub(crate) fn run_one(
     ss: &crate::nlp::steady_state::SteadyState,
     train: &DataSet,
     cache: &Path,
+    method: crate::nlp::backend::Method,
     mut on_step: impl FnMut(usize),
 ) -> Result<ClosedLoopResult> {
-    let setup = study::setup(
+    let mut setup = study::setup(
         plant,
         dist,
         model,
@@ -459,7 +517,51 @@ pub(crate) fn run_one(
         Some(train),
         cache,
     )?;
+    setup.options.solver = method;
     closed_loop::run(setup, |k, _, _| on_step(k))
+}
+
+/// A row's closed loop with `method`: refused (with the reason, never fatal) when the method
+/// does not apply to the model or its run fails; otherwise its times, objective (against
+/// IPOPT's `ipopt_objective` on the same row) and failures.
+pub(crate) fn solver_run(
+    method: crate::nlp::backend::Method,
+    model: &str,
+    ipopt_objective: f64,
+    run: impl FnOnce() -> Result<ClosedLoopResult>,
+) -> SolverRun {
+    let refused = |why: String| SolverRun {
+        solver: method.name().into(),
+        refused: Some(why.lines().next().unwrap_or("").to_string()),
+        mean_solve_seconds: f64::NAN,
+        median_solve_seconds: f64::NAN,
+        objective: f64::NAN,
+        objective_vs_ipopt: f64::NAN,
+        within_tolerance: false,
+        failures: 0,
+    };
+    if let Err(e) = method.check_model(model) {
+        return refused(format!("{e:#}"));
+    }
+    match run() {
+        Err(e) => refused(format!("{e:#}")),
+        Ok(res) => {
+            let rel = (res.accumulated_objective - ipopt_objective).abs()
+                / ipopt_objective.abs().max(1.0);
+            SolverRun {
+                solver: method.name().into(),
+                refused: None,
+                mean_solve_seconds: res.mean_solve_seconds,
+                median_solve_seconds: median(
+                    res.steps.iter().map(|s| s.outcome.solve_seconds).collect(),
+                ),
+                objective: res.accumulated_objective,
+                objective_vs_ipopt: rel,
+                within_tolerance: rel <= crate::bench::objective_tolerance(method),
+                failures: res.failures,
+            }
+        }
+    }
 }
 
 pub(crate) fn median(mut v: Vec<f64>) -> f64 {

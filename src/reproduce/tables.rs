@@ -124,6 +124,7 @@ pub(super) fn closed_loop_table(
             }
         )],
     };
+    solver_columns(&mut table, rows);
     if let Some(r) = reference {
         table
             .columns
@@ -147,6 +148,67 @@ pub(super) fn closed_loop_table(
         ));
     }
     table
+}
+
+/// One column group per extra per-step method (`reproduce --solver`): mean solve time,
+/// accumulated objective, its difference from IPOPT's on the same row, failures. A method that
+/// does not apply to a row is a dash with the reason as a numbered note.
+fn solver_columns(table: &mut Table, rows: &[&RunRow]) {
+    let names: Vec<String> = rows
+        .iter()
+        .find(|r| !r.solvers.is_empty())
+        .map(|r| r.solvers.iter().map(|s| s.solver.clone()).collect())
+        .unwrap_or_default();
+    for name in &names {
+        for c in ["mean solve (s)", "objective", "vs IPOPT (rel.)", "failures"] {
+            table.columns.push(format!("{name} {c}"));
+        }
+    }
+    let mut reasons: Vec<String> = Vec::new();
+    for (cells, r) in table.rows.iter_mut().zip(rows) {
+        for name in &names {
+            let Some(s) = r.solvers.iter().find(|s| &s.solver == name) else {
+                cells.extend(std::iter::repeat_n("-".to_string(), 4));
+                continue;
+            };
+            if let Some(why) = &s.refused {
+                let note = format!("{name} on {}: {why}", r.model);
+                let k = match reasons.iter().position(|n| n == &note) {
+                    Some(k) => k,
+                    None => {
+                        reasons.push(note);
+                        reasons.len() - 1
+                    }
+                };
+                cells.push(format!("- [{}]", k + 1));
+                cells.extend(std::iter::repeat_n("-".to_string(), 3));
+                continue;
+            }
+            cells.push(fmt_opt(Some(s.mean_solve_seconds), 4));
+            cells.push(format!("{:.2}", s.objective));
+            cells.push(format!(
+                "{:.1e} ({})",
+                s.objective_vs_ipopt,
+                if s.within_tolerance {
+                    "within"
+                } else {
+                    "outside"
+                }
+            ));
+            cells.push(s.failures.to_string());
+        }
+    }
+    if !names.is_empty() {
+        table.notes.push(format!(
+            "Other per-step methods ({}): the same closed loop with that method instead of IPOPT; \
+             vs IPOPT: |J - J_IPOPT| / max(|J_IPOPT|, 1) of the accumulated objectives, within or \
+             outside the method's tolerance (converged methods 1e-6, rti 5e-3).",
+            names.join(", ")
+        ));
+    }
+    for (k, why) in reasons.iter().enumerate() {
+        table.notes.push(format!("[{}] Not run: {why}", k + 1));
+    }
 }
 
 /// A closed loop given as the reference of the BSM1 EMPC table (`reproduce --bsm1-reference`,
@@ -229,6 +291,7 @@ mod tests {
             paper_objective: None,
             final_offset: None,
             error: None,
+            solvers: vec![],
         }
     }
 
@@ -261,5 +324,60 @@ mod tests {
         assert_eq!(t.rows[1].last().unwrap(), "-1.00 %");
         let plain = closed_loop_table("bsm1", "empc", 3, &refs, None);
         assert_eq!(plain.columns.len() + 1, t.columns.len());
+    }
+
+    /// `reproduce --solver`: a column group per method after the paper's columns; a refused
+    /// method is a dash with a numbered note, a row without the method (the PI baseline) dashes
+    /// only; the difference from IPOPT as computed by `solver_run` (|1001 - 1000| / 1000 = 1e-3,
+    /// within rti's 5e-3).
+    #[test]
+    fn solver_column_groups() {
+        use crate::nlp::backend::Method;
+        use crate::reproduce::solver_run;
+        let ok = solver_run(Method::Rti, "tpwl-1", 1000.0, || {
+            Ok(crate::sim::closed_loop::ClosedLoopResult {
+                steps: vec![],
+                x: vec![],
+                accumulated_objective: 1001.0,
+                mean_solve_seconds: 0.01,
+                max_solve_seconds: 0.01,
+                mean_iterations: 1.0,
+                failures: 0,
+                retries: 0,
+                build_seconds: 0.0,
+                wall_seconds: 0.0,
+                initial_guess: String::new(),
+                floor: None,
+            })
+        });
+        assert!((ok.objective_vs_ipopt - 1e-3).abs() < 1e-12 && ok.within_tolerance);
+        let no = solver_run(Method::Qp, "tpwl-1", 1000.0, || {
+            unreachable!("refused first")
+        });
+        assert!(
+            no.refused.as_deref().unwrap().contains("subspace"),
+            "{no:?}"
+        );
+        let mut a = row("tpwl-1", 1000.0);
+        a.solvers = vec![ok, no];
+        let b = row("PI (default strategy)", 900.0);
+        let refs = [&a, &b];
+        let t = closed_loop_table("bsm1", "empc", 3, &refs, None);
+        let base = closed_loop_table("bsm1", "empc", 3, &[&b], None)
+            .columns
+            .len();
+        assert_eq!(t.columns.len(), base + 8);
+        assert_eq!(t.columns[base], "rti mean solve (s)");
+        assert_eq!(t.rows[0][base + 2], "1.0e-3 (within)");
+        assert_eq!(t.rows[0][base + 4], "- [1]");
+        assert!(t.rows[1][base..].iter().all(|c| c == "-"));
+        assert!(
+            t.notes
+                .iter()
+                .any(|n| n.starts_with("[1] Not run: qp on tpwl-1")),
+            "{:?}",
+            t.notes
+        );
+        assert!(t.rows.iter().all(|r| r.len() == t.columns.len()));
     }
 }

@@ -507,6 +507,7 @@ mod tests {
             paper_objective: None,
             final_offset: None,
             error: None,
+            solvers: vec![],
         }
     }
 
