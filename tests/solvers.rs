@@ -324,3 +324,74 @@ fn rti_gauss_newton_on_tracking() {
     assert!(e.contains("hessian=exact"), "{e}");
     assert!(!e.contains('\n'), "{e}");
 }
+
+/// `solve --solver X --export DIR --export-step 1` writes step 1's flat NLP and X's result on
+/// it; `nlp-solve` solves the instance with IPOPT and `crosscheck` compares the two results
+/// within the tolerances of docs/crosschecks.md: converged methods (fatrop on the original
+/// EMPC, qp on the subspace MPC) objective 1e-6 relative, x 1e-3 scaled; rti (one QP from the
+/// shifted solution) objective 5e-3, x 7e-2, constraint violation 5e-2 (measured 2026-12-17:
+/// rti 5.6e-7 / 6.4e-4 / 1.8e-2, fatrop 4.4e-9 / 2.3e-9, qp 1.8e-7 / 5.1e-4). With the
+/// default tolerances (objective 1e-8) the rti and qp results disagree (exit 1).
+#[test]
+fn exported_steps_of_each_solver_crosscheck_against_ipopt() {
+    let cache = tempfile::tempdir().unwrap();
+    let bin = || {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-compare"));
+        c.env("OMP_NUM_THREADS", "1");
+        c
+    };
+    let cases = [
+        ("original", "empc", "rti", ["5e-3", "7e-2", "5e-2"], true),
+        (
+            "original",
+            "empc",
+            "fatrop",
+            ["1e-6", "1e-3", "1e-4"],
+            false,
+        ),
+        ("subspace", "mpc", "qp", ["1e-6", "1e-3", "1e-4"], true),
+    ];
+    for (model, ctrl, solver, tol, default_fails) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let o = bin()
+            .args(["solve", "--plant", "alkylation", "--model", model])
+            .args(["--controller", ctrl, "--steps", "2", "--horizon", "5"])
+            .args(["--solver", solver, "--export-step", "1", "--export"])
+            .arg(dir.path())
+            .arg("--out-dir")
+            .arg(cache.path())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let ours = dir.path().join("step1.result.json");
+        let ipopt = dir.path().join("ipopt.json");
+        let r = mpc_compare::crosscheck::load_result(&ours).unwrap();
+        assert_eq!(r.backend, format!("mpc-compare-{solver}"));
+        let o = bin()
+            .arg("nlp-solve")
+            .arg(dir.path().join("step1.json"))
+            .arg("--out")
+            .arg(&ipopt)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let check = |tols: Option<[&str; 3]>| {
+            let mut c = bin();
+            c.arg("crosscheck").arg(&ours).arg(&ipopt);
+            if let Some([to, tx, tv]) = tols {
+                c.args(["--tol-objective", to, "--tol-x", tx, "--tol-violation", tv]);
+            }
+            let o = c.output().unwrap();
+            (
+                o.status.code(),
+                String::from_utf8_lossy(&o.stdout).into_owned(),
+            )
+        };
+        let (code, out) = check(Some(tol));
+        assert_eq!(code, Some(0), "{solver} on {model} {ctrl}:\n{out}");
+        if default_fails {
+            let (code, out) = check(None);
+            assert_eq!(code, Some(1), "{solver}: default tolerances:\n{out}");
+        }
+    }
+}

@@ -630,6 +630,13 @@ impl Controller {
         let Some((input, options, sol)) = &self.last else {
             bail!("nothing to export: the controller has not solved yet");
         };
+        // The instance is for IPOPT (`nlp-solve`): with another method, IPOPT's options of the
+        // retry (the warm options, monotone barrier); the result names the method.
+        let options = if self.method == Method::Ipopt {
+            options
+        } else {
+            &self.retry_options
+        };
         let path = crate::crosscheck::export_instance(
             dir,
             name,
@@ -638,11 +645,12 @@ impl Controller {
             input,
             options,
         )?;
-        let backend = match self.cold.backend() {
-            Backend::Casadi => "mpc-compare",
-            Backend::IpoptDebian => "ipopt-debian",
+        let backend = match (self.cold.backend(), self.method) {
+            (Backend::Casadi, Method::Ipopt) => "mpc-compare".to_string(),
+            (Backend::IpoptDebian, _) => "ipopt-debian".to_string(),
+            (Backend::Casadi, m) => format!("mpc-compare-{}", m.name()),
         };
-        let res = crate::crosscheck::result_from_solution(backend, name, input, sol);
+        let res = crate::crosscheck::result_from_solution(&backend, name, input, sol);
         crate::io::write_json(&dir.join(format!("{name}.result.json")), &res)?;
         Ok(path)
     }
@@ -773,7 +781,7 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
     Ok((plugin, base.merged(&extra)))
 }
 
-/// RTI's settings from its options: `convexify` (project or mirror, default project),
+/// RTI's settings from its options: `convexify` (project, mirror or shift, default project),
 /// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50); the rest are the
 /// QP solver's options.
 fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
@@ -810,7 +818,7 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
     let convexify = match o.0.remove("convexify") {
         None => Convexify::Project,
         Some(OptValue::Str(s)) => Convexify::parse(&s)?,
-        Some(v) => bail!("rti option convexify: project or mirror, got {v:?}"),
+        Some(v) => bail!("rti option convexify: project, mirror or shift, got {v:?}"),
     };
     Ok(RtiSettings {
         cold,
