@@ -131,6 +131,31 @@ fn dry_weather_perfect_and_hold_forecasts_differ() {
     assert_eq!(perfect.steps.len(), 4);
 }
 
+/// Dry weather from midnight with the perfect forecast, 8 steps (4 h): the original model's
+/// EMPC converges on every step. With the constant-influent NLP's flux width of the smooth
+/// settler (1 g/(m^2 d)) step 5 stopped at the iteration limit and fell back, as did every step
+/// to 17 (`solve --influent dry --steps 24`, docs/performance.md P28 and P32): its square
+/// collocation system with the inputs fixed stalled at 7.7e-3 in the TSS balance of layers
+/// 7-8, which sit on the kink of min(J_i, J_{i+1}). Measured with the forecast variant
+/// (`SettlerSmoothing::forecast`, 1000 g/(m^2 d)): 53 iterations for the cold step 0, 4-7 for
+/// the warm steps 1-7.
+#[test]
+fn dry_weather_perfect_forecast_converges_through_the_first_night() {
+    let run = dry_empc(Forecast::Perfect, 8);
+    assert_eq!(run.steps.len(), 8);
+    for s in &run.steps {
+        let o = &s.outcome;
+        assert!(!o.fallback, "step {}: fallback ({})", s.k, o.status);
+        let limit = if s.k == 0 { 150 } else { 30 };
+        assert!(
+            o.iterations <= limit,
+            "step {}: {} iterations (limit {limit})",
+            s.k,
+            o.iterations
+        );
+    }
+}
+
 /// `solve --controller pi` against the library's PI closed loop from the same start (the
 /// nominal steady state with the loops at the default inputs) on dry weather, 8 steps: the
 /// same accumulated l_e to 1e-9; and against the sampled PI route (forward-Euler integrators,

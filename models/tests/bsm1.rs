@@ -213,6 +213,49 @@ fn smooth_variant_is_close_to_exact_at_steady_state() {
     assert_eq!(smooth.output_names().len(), 41);
 }
 
+/// The forecast variant's flux width against a hand computation: at the steady state layers
+/// 5-9 hold the same TSS, so each gravity flux between them is min(J, J) = J, which the smooth
+/// min (`smooth::min`) gives as J - width / 2. The feed layer (5) therefore loses
+/// (w_forecast - w_default) / 2 less to layer 6, d(TSS_5)/dt moves by that over h; layers 6-8
+/// receive and lose the same shift (no change); layers 9-10 take the rest (the flux from 9 to
+/// 10 lies within the width of its kink as well), so the settler's TSS mass is conserved: the
+/// changes of the ten TSS rates sum to zero. No other rate moves.
+#[test]
+fn forecast_variant_shifts_the_equal_layer_fluxes_by_half_its_width() {
+    let op = Bsm1::exact().nominal();
+    let default = Bsm1::smooth();
+    let forecast = Bsm1::smooth_for_forecast();
+    let (wd, wf) = (
+        default.smoothing.unwrap().flux,
+        forecast.smoothing.unwrap().flux,
+    );
+    assert_eq!(wf, models::bsm1::settler::FORECAST_FLUX_WIDTH);
+    let fd = default.rhs_f64(&op.x, &op.u, &op.d).unwrap();
+    let ff = forecast.rhs_f64(&op.x, &op.u, &op.d).unwrap();
+    let shift = (wf - wd) / (2.0 * models::bsm1::settler::LAYER_HEIGHT);
+    let tss = |layer: usize| Bsm1::settler_index(layer, 7);
+    let change = |i: usize| ff[i] - fd[i];
+    let d5 = change(tss(5));
+    assert!(
+        (d5 - shift).abs() < 1e-3 * shift,
+        "layer 5: {d5} against the hand value {shift}"
+    );
+    for layer in 6..=8 {
+        let d = change(tss(layer));
+        assert!(d.abs() < 1e-3 * shift, "layer {layer} moved by {d}");
+    }
+    let total: f64 = (1..=10).map(|l| change(tss(l))).sum();
+    assert!(
+        total.abs() < 1e-6 * shift,
+        "TSS mass not conserved: {total}"
+    );
+    let others = (0..ff.len())
+        .filter(|&i| !(1..=10).any(|l| i == tss(l)))
+        .map(|i| change(i).abs())
+        .fold(0.0, f64::max);
+    assert!(others < 1e-9 * shift, "other rates moved by up to {others}");
+}
+
 #[test]
 fn influent_file_parsing_and_errors() {
     let text = "# t SI SS XI XS XBH XBA XP SO SNO SNH SND XND SALK Q\n\

@@ -48,10 +48,24 @@ pub trait NlpModel: DynPlant {
     fn affine_pieces(&self) -> Option<AffinePieces> {
         None
     }
+    /// The variant for NLPs that take a dynamic disturbance over the horizon as parameters,
+    /// when it differs (BSM1's smooth settler: [`models::bsm1::SettlerSmoothing::forecast`]).
+    fn for_forecast(&self) -> Option<Box<dyn NlpModel>> {
+        None
+    }
 }
 
 impl NlpModel for models::Alkylation {}
-impl NlpModel for models::Bsm1 {}
+impl NlpModel for models::Bsm1 {
+    fn for_forecast(&self) -> Option<Box<dyn NlpModel>> {
+        self.smoothing.map(|_| -> Box<dyn NlpModel> {
+            Box::new(models::Bsm1 {
+                smoothing: Some(models::bsm1::SettlerSmoothing::forecast()),
+                econ: self.econ,
+            })
+        })
+    }
+}
 
 impl NlpModel for crate::surrogate::tpwl::Tpwl {
     fn affine_pieces(&self) -> Option<AffinePieces> {

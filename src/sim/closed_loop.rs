@@ -113,6 +113,17 @@ pub fn run(
     if steps == 0 {
         bail!("the closed loop needs at least one step");
     }
+    // A model NLP on a forecast disturbance takes the model's forecast variant where it has one
+    // (BSM1: the settler's flux smoothing for moving layers, docs/performance.md P32).
+    let model = match model {
+        PredictionModel::Continuous { model, bounded } if forecast.is_some() => {
+            PredictionModel::Continuous {
+                model: model.for_forecast().unwrap_or(model),
+                bounded,
+            }
+        }
+        other => other,
+    };
     let horizon = Horizon::build_with(
         &model,
         options.horizon,

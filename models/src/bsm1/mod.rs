@@ -142,6 +142,13 @@ impl Bsm1 {
             econ: EconWeights::default(),
         }
     }
+    /// The smooth variant for NLPs on a dynamic influent ([`SettlerSmoothing::forecast`]).
+    pub fn smooth_for_forecast() -> Self {
+        Bsm1 {
+            smoothing: Some(SettlerSmoothing::forecast()),
+            econ: EconWeights::default(),
+        }
+    }
 
     /// The generic, far-from-steady start of bsm1.md §11: every reactor at
     /// (30, 5, 1000, 100, 500, 100, 100, 2, 20, 2, 1, 1, 7), settler solubles alike, settler TSS

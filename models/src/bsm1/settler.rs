@@ -17,6 +17,7 @@ const X_T: f64 = 3000.0;
 
 /// Widths of the smooth settler variant (m/d, g/(m^2 d), g/m^3). Documented defaults: the
 /// smooth steady state differs from the exact one by < 1e-3 relative in every state.
+/// [`SettlerSmoothing::forecast`] widens the flux width for NLPs on a dynamic influent.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SettlerSmoothing {
     /// Width of max(0, v) and min(v0', v) in the settling velocity.
@@ -33,6 +34,33 @@ impl Default for SettlerSmoothing {
             velocity: 0.1,
             flux: 1.0,
             threshold: 10.0,
+        }
+    }
+}
+
+/// Flux width (g/(m^2 d)) of [`SettlerSmoothing::forecast`].
+pub const FORECAST_FLUX_WIDTH: f64 = 1000.0;
+
+impl SettlerSmoothing {
+    /// The widths for NLPs that take a dynamic influent over their horizon: the flux width
+    /// [`FORECAST_FLUX_WIDTH`], the others the defaults.
+    ///
+    /// The layers below the feed sit on the kink of min(J_i, J_{i+1}): at the BSM1 steady state
+    /// layers 5-9 hold the same TSS (356 g/m^3), their gravity fluxes J = v_s X are about
+    /// 6.4e4 g/(m^2 d) and dJ/dX about 300 m/d, so the smooth min switches over about
+    /// width / 300 g/m^3 of two layers' difference: 0.003 g/m^3 with the default 1 g/(m^2 d).
+    /// Once a dynamic influent moves these layers across each other, the implicit-Euler
+    /// collocation equations at that width have no Newton-reachable solution (IPOPT stalled at
+    /// 7.7e-3 in the TSS balance of layers 7-8 even with the inputs fixed; the original model's
+    /// dry-weather MPC and EMPC fell back on 9-13 of 24 steps); at 1000 g/(m^2 d) (3 g/m^3)
+    /// every step converges (docs/performance.md P32). The cost: where J_i = J_{i+1} the smooth
+    /// min is J - width / 2, which shifts the steady-state TSS of layers 5-9 by up to 0.63 % and
+    /// l_e by 1e-5 relative. Constant-influent NLPs keep the default, so their closed loops do
+    /// not move.
+    pub fn forecast() -> Self {
+        SettlerSmoothing {
+            flux: FORECAST_FLUX_WIDTH,
+            ..SettlerSmoothing::default()
         }
     }
 }
