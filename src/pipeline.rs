@@ -219,6 +219,9 @@ pub struct OpenLoopRow {
     pub model: String,
     pub order: Option<usize>,
     pub error: f64,
+    /// The RMSE in the NN's [-1, 1] scaling ([`open_loop_error_unit`]), the measure that can be
+    /// set beside the paper's BSM1 figures.
+    pub error_unit: f64,
     pub paper: Option<f64>,
     pub fit_seconds: f64,
     pub predict_seconds: f64,
@@ -263,6 +266,50 @@ pub fn open_loop_error(
     for k in range {
         for &j in &used {
             acc += ((pred[k][j] - truth[k][j]) / (hi[j] - lo[j])).powi(2);
+            count += 1.0;
+        }
+    }
+    (acc / count).sqrt()
+}
+
+/// The open-loop error in the scaling of the NN's data (STUDY.md: "scaled data in [-1, 1]"):
+/// RMSE over samples `range` and the outputs of 2 (y_hat - y) / (max - min of that output on the
+/// training data `train_y`); outputs constant on the training data are left out, as in
+/// [`open_loop_error`]. With a validation range equal to the training range this is twice the
+/// range-scaled RMSE; it is our guess at the paper's BSM1 "open-loop RMSE", which the paper
+/// does not define.
+///
+/// ```
+/// use mpc_compare::pipeline::open_loop_error_unit;
+/// // One output spanning [0, 4] on the training data; errors 1 and -1: 2 * 1 / 4 = 0.5.
+/// let train = vec![vec![0.0], vec![4.0]];
+/// let truth = vec![vec![1.0], vec![2.0]];
+/// let pred = vec![vec![2.0], vec![1.0]];
+/// assert!((open_loop_error_unit(&pred, &truth, &train, 0..2) - 0.5).abs() < 1e-15);
+/// ```
+pub fn open_loop_error_unit(
+    pred: &[Vec<f64>],
+    truth: &[Vec<f64>],
+    train_y: &[Vec<f64>],
+    range: std::ops::Range<usize>,
+) -> f64 {
+    let ny = truth[0].len();
+    let mut lo = vec![f64::INFINITY; ny];
+    let mut hi = vec![f64::NEG_INFINITY; ny];
+    for r in train_y {
+        for j in 0..ny {
+            lo[j] = lo[j].min(r[j]);
+            hi[j] = hi[j].max(r[j]);
+        }
+    }
+    let used: Vec<usize> = (0..ny)
+        .filter(|&j| hi[j] - lo[j] > 1e-9 * hi[j].abs().max(1e-12))
+        .collect();
+    let mut acc = 0.0;
+    let mut count = 0.0;
+    for k in range {
+        for &j in &used {
+            acc += (2.0 * (pred[k][j] - truth[k][j]) / (hi[j] - lo[j])).powi(2);
             count += 1.0;
         }
     }
@@ -314,7 +361,19 @@ pub fn open_loop_study(
         ));
         let t = Instant::now();
         let (p, failure) = match s.predict_open_loop(val) {
-            Ok(p) => (Some(p), None),
+            Ok(p) => match p.iter().position(|r| r.iter().any(|v| !v.is_finite())) {
+                // A prediction that overflows without stopping its integrator diverged.
+                Some(k) => {
+                    log(&format!("{m}: open-loop prediction diverges at sample {k}"));
+                    (
+                        None,
+                        Some(format!(
+                            "the prediction is not finite from sample {k} on (diverges)"
+                        )),
+                    )
+                }
+                None => (Some(p), None),
+            },
             Err(e) => {
                 log(&format!("{m}: open-loop prediction failed: {e:#}"));
                 (None, Some(format!("{e:#}")))
@@ -324,6 +383,7 @@ pub fn open_loop_study(
             model: m.clone(),
             order: s.order(),
             error: f64::NAN,
+            error_unit: f64::NAN,
             paper: paper_open_loop(plant.name(), m),
             fit_seconds,
             predict_seconds: t.elapsed().as_secs_f64(),
@@ -343,8 +403,14 @@ pub fn open_loop_study(
     for (row, p) in rows.iter_mut().zip(&preds) {
         if let Some(p) = p {
             row.error = open_loop_error(plant.name(), p, &val.y, start..end);
+            let own = match crate::surrogate::influent_input(&row.model) {
+                true => influent_train.unwrap_or(train),
+                false => train,
+            };
+            row.error_unit = open_loop_error_unit(p, &val.y, &own.y, start..end);
         }
     }
+    let bsm1 = plant.name() == "bsm1";
     let metric = if plant.name() == "alkylation" {
         "NRMSE"
     } else {
@@ -355,49 +421,63 @@ pub fn open_loop_study(
         Some(_) => ", varying influent".into(),
         None => String::new(),
     };
+    let excitation = val.spec.excitation.label();
+    let mut columns = vec![
+        "model".into(),
+        "order".into(),
+        format!("{metric} ours"),
+        format!("{metric} paper"),
+        "ours / paper".into(),
+    ];
+    if bsm1 {
+        columns.extend(["RMSE [-1, 1] ours".into(), "[-1, 1] / paper".into()]);
+    }
+    columns.push("fit time (s)".into());
+    let ratio = |v: f64, p: Option<f64>| {
+        p.map(|p| format!("{:.2}", v / p))
+            .unwrap_or_else(|| "-".into())
+    };
     let table = Table {
         title: format!(
-            "Open-loop prediction error, {} (validation signal, seed {}{under})",
+            "Open-loop prediction error, {} (validation signal, seed {}, excitation {excitation}{under})",
             plant.name(),
             val.spec.seed
         ),
-        columns: vec![
-            "model".into(),
-            "order".into(),
-            format!("{metric} ours"),
-            format!("{metric} paper"),
-            "ours / paper".into(),
-            "fit time (s)".into(),
-        ],
+        columns,
         rows: rows
             .iter()
             .map(|r| {
-                vec![
+                let failed = r.failure.is_some();
+                let value = |v: f64| match failed {
+                    true => "failed (see notes)".to_string(),
+                    false => format!("{v:.4}"),
+                };
+                let mut row = vec![
                     r.model.clone(),
                     r.order.map(|o| o.to_string()).unwrap_or_else(|| "-".into()),
-                    match &r.failure {
-                        Some(_) => "failed (see notes)".into(),
-                        None => format!("{:.4}", r.error),
-                    },
+                    value(r.error),
                     r.paper
                         .map(|p| format!("{p:.3}"))
                         .unwrap_or_else(|| "-".into()),
-                    r.paper
-                        .map(|p| format!("{:.2}", r.error / p))
-                        .unwrap_or_else(|| "-".into()),
-                    format!("{:.2}", r.fit_seconds),
-                ]
+                    ratio(r.error, r.paper),
+                ];
+                if bsm1 {
+                    row.extend([value(r.error_unit), ratio(r.error_unit, r.paper)]);
+                }
+                row.push(format!("{:.2}", r.fit_seconds));
+                row
             })
             .collect(),
         notes: std::iter::once(format!(
-            "Samples {start}..{end} of {} ({} {} sampling). {}",
+            "Samples {start}..{end} of {} ({} {} sampling); every column on this validation signal (excitation {excitation} as the training data, seed {}). {}",
             val.len(),
             val.spec.ts,
             plant.time_unit(),
+            val.spec.seed,
             if plant.name() == "alkylation" {
                 "NRMSE = sqrt(mean((y_hat - y)^2)) / y_s, y_s = 5526 (STUDY.md)."
             } else {
-                "RMSE of (y_hat - y) / range(y) over the 41 outputs with a non-zero range on the validation data."
+                "RMSE (range-scaled): of (y_hat - y) / range(y) over the 41 outputs with a non-zero range on the validation data. RMSE [-1, 1]: of 2 (y_hat - y) / range(y) with each output's range on the training data (the NN's scaling), our guess at the paper's undefined measure."
             }
         ))
         .chain(rows.iter().filter_map(|r| {

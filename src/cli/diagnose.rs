@@ -10,7 +10,7 @@ use mpc_compare::io::{write_json, Provenance};
 use mpc_compare::nlp::horizon::PredictionModel;
 use mpc_compare::surrogate::ModelSpec;
 
-use super::options::CacheArgs;
+use super::options::{CacheArgs, DataArgs};
 use super::{prepare_out_dir, study_data, training_data_for};
 
 const EXAMPLES: &str = "Examples:
@@ -37,6 +37,8 @@ pub struct Args {
     /// Write the diagnostics (with the gain matrices) as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    data: DataArgs,
     #[command(flatten)]
     cache: CacheArgs,
 }
@@ -101,7 +103,8 @@ pub fn run(a: Args) -> Result<()> {
     }
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
-    let train = study_data(plant.as_ref(), dir, false, a.cache.force)?;
+    let excitation = a.data.excitation(plant.name())?;
+    let train = study_data(plant.as_ref(), dir, false, excitation, a.cache.force)?;
     let started = std::time::Instant::now();
     let mut reference = PlantReference::new(plant.as_ref())?;
     let ss = mpc_compare::study::steady_state(plant.name())?;
@@ -117,6 +120,7 @@ pub fn run(a: Args) -> Result<()> {
                     m,
                     dir,
                     mpc_compare::pipeline::STUDY_DATA_SEED,
+                    excitation,
                     a.cache.force,
                 )?);
             }

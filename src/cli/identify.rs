@@ -2,14 +2,15 @@
 use anyhow::{bail, Result};
 use mpc_compare::surrogate::{ModelSpec, SURROGATE_NAMES};
 
-use super::options::{CacheArgs, SurrogateArgs};
+use super::options::{CacheArgs, DataArgs, SurrogateArgs};
 use super::{prepare_out_dir, training_data_for};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare identify --plant alkylation --model subspace
   mpc-compare identify --plant bsm1 --model pod-tpwl-1 --out-dir results --force
   mpc-compare identify --plant alkylation --model pod-tpwl-3 --pod-order 10 --data-seed 3
-  mpc-compare identify --plant bsm1 --model subspace-influent";
+  mpc-compare identify --plant bsm1 --model subspace-influent
+  mpc-compare identify --plant bsm1 --model tpwl-1 --excitation wide";
 
 /// Fit one surrogate on the plant's training data (generated and cached on first use).
 #[derive(clap::Args)]
@@ -26,6 +27,8 @@ pub struct Args {
     #[command(flatten)]
     surrogate: SurrogateArgs,
     #[command(flatten)]
+    data: DataArgs,
+    #[command(flatten)]
     cache: CacheArgs,
 }
 
@@ -36,6 +39,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("'original' is the plant itself; choose a surrogate ({SURROGATE_NAMES})");
     }
     let settings = a.surrogate.settings(plant.as_ref())?;
+    let excitation = a.data.excitation(plant.name())?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
     let train = training_data_for(
@@ -43,6 +47,7 @@ pub fn run(a: Args) -> Result<()> {
         &a.model,
         dir,
         a.surrogate.data_seed,
+        excitation,
         a.cache.force,
     )?;
     let (s, secs, cached) = mpc_compare::pipeline::ensure_surrogate_with(

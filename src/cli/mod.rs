@@ -11,6 +11,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
+use mpc_compare::data::Excitation;
 use mpc_compare::numfmt::Compact;
 
 pub mod bench;
@@ -51,9 +52,10 @@ pub fn study_data(
     plant: &dyn models::DynPlant,
     dir: &Path,
     validation: bool,
+    excitation: Excitation,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::data::DataSpec::study(plant, validation)?;
+    let spec = mpc_compare::data::DataSpec::study_with(plant, validation, excitation)?;
     data_for_spec(plant, spec, dir, validation, force)
 }
 
@@ -64,9 +66,11 @@ pub fn training_data_for(
     model: &str,
     dir: &Path,
     seed: u64,
+    excitation: Excitation,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?;
+    let spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?
+        .with_excitation(plant, excitation)?;
     data_for_spec(plant, spec, dir, false, force)
 }
 
@@ -75,9 +79,10 @@ pub fn training_data_for(
 pub fn influent_validation_data(
     plant: &dyn models::DynPlant,
     dir: &Path,
+    excitation: Excitation,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::data::DataSpec::study_influent(plant, true)?;
+    let spec = mpc_compare::data::DataSpec::study_influent_with(plant, true, excitation)?;
     data_for_spec(plant, spec, dir, true, force)
 }
 

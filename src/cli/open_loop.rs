@@ -2,13 +2,14 @@
 use anyhow::{bail, Result};
 use mpc_compare::surrogate::{ModelSpec, INFLUENT_SUFFIX};
 
-use super::options::CacheArgs;
+use super::options::{CacheArgs, DataArgs};
 use super::{influent_validation_data, prepare_out_dir, study_data, training_data_for};
 
 const EXAMPLES: &str = "Examples:
   mpc-compare open-loop --plant alkylation
   mpc-compare open-loop --plant bsm1 --models subspace,nn --out-dir results
-  mpc-compare open-loop --plant bsm1 --influent dry";
+  mpc-compare open-loop --plant bsm1 --influent dry
+  mpc-compare open-loop --plant bsm1 --excitation paper:0.2";
 
 /// Fit the study's surrogates and compare their open-loop predictions on a validation
 /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG/PNG).
@@ -26,6 +27,8 @@ pub struct Args {
     /// influent; the -influent models are identified on the varying-influent training data.
     #[arg(long)]
     influent: Option<String>,
+    #[command(flatten)]
+    data: DataArgs,
     #[command(flatten)]
     cache: CacheArgs,
 }
@@ -56,22 +59,27 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
+    let excitation = a.data.excitation(plant.name())?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
-    let train = study_data(plant.as_ref(), dir, false, a.cache.force)?;
+    let train = study_data(plant.as_ref(), dir, false, excitation, a.cache.force)?;
     let (val, influent_train) = if dry {
         (
-            influent_validation_data(plant.as_ref(), dir, a.cache.force)?,
+            influent_validation_data(plant.as_ref(), dir, excitation, a.cache.force)?,
             Some(training_data_for(
                 plant.as_ref(),
                 INFLUENT_SUFFIX,
                 dir,
                 mpc_compare::pipeline::STUDY_DATA_SEED,
+                excitation,
                 a.cache.force,
             )?),
         )
     } else {
-        (study_data(plant.as_ref(), dir, true, a.cache.force)?, None)
+        (
+            study_data(plant.as_ref(), dir, true, excitation, a.cache.force)?,
+            None,
+        )
     };
     let (table, _) = mpc_compare::pipeline::open_loop_study(
         plant.as_ref(),

@@ -264,3 +264,25 @@ impl SurrogateArgs {
             || self.data_seed != mpc_compare::pipeline::STUDY_DATA_SEED
     }
 }
+
+/// The excitation of the data sets the surrogates are identified and validated on (`identify`,
+/// `open-loop`, `solve`, `diagnose`, `reproduce`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct DataArgs {
+    /// Excitation of the training and validation data: paper (the study's, the default: bsm1
+    /// a PRBS of +-10 % of each input's range around the nominal input plus PRBS steps of up to
+    /// 10 % of the PRBS range; alkylation the 5-level signal over each input's whole range),
+    /// paper:A (+-A of each input's range around the nominal input, 0 < A <= 1; alkylation: its
+    /// 5 levels within that band) or wide (bsm1: the PRBS between 20 % and 80 % of each range).
+    /// Recorded in the data spec, so each excitation has its own cached data and surrogates.
+    #[arg(long, value_name = "NAME", help_heading = "Data options")]
+    pub excitation: Option<String>,
+}
+
+impl DataArgs {
+    /// The excitation for `plant` (the study's when not given); the error names the flag.
+    pub fn excitation(&self, plant: &str) -> Result<mpc_compare::data::Excitation> {
+        mpc_compare::data::Excitation::for_plant(self.excitation.as_deref(), plant)
+            .map_err(|e| anyhow::anyhow!("--excitation: {e}"))
+    }
+}

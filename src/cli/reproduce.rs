@@ -42,6 +42,8 @@ pub struct Args {
     /// EMPC table gets each row's gap to it.
     #[arg(long)]
     bsm1_reference: Option<PathBuf>,
+    #[command(flatten)]
+    data: super::options::DataArgs,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -73,6 +75,9 @@ pub fn run(a: Args) -> Result<()> {
     if dry_weather && !plants.iter().any(|p| p == "bsm1") && a.dry_weather.is_some() {
         bail!("--dry-weather on needs --plant bsm1 or all");
     }
+    for p in &plants {
+        a.data.excitation(p)?;
+    }
     let opts = Options {
         plants,
         quick: a.quick,
@@ -82,6 +87,7 @@ pub fn run(a: Args) -> Result<()> {
         dry_weather_only,
         workers,
         bsm1_reference: a.bsm1_reference,
+        excitation: a.data.excitation,
     };
     let results = mpc_compare::reproduce::run(&opts)?;
     if opts.dry_weather_only {

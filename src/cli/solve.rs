@@ -17,7 +17,7 @@ use mpc_compare::surrogate::disturbance::EstimatorKind;
 use mpc_compare::surrogate::ModelSpec;
 
 use super::options::{
-    BackendArgs, CacheArgs, OutFileArgs, SolverArgs, SurrogateArgs, TranscriptionArgs,
+    BackendArgs, CacheArgs, DataArgs, OutFileArgs, SolverArgs, SurrogateArgs, TranscriptionArgs,
 };
 use super::{prepare_out_dir, training_data_for};
 
@@ -86,9 +86,11 @@ pub struct Args {
     #[command(flatten)]
     solver: SolverArgs,
     #[command(flatten)]
-    transcription: TranscriptionArgs,
+    transcription: Box<TranscriptionArgs>,
     #[command(flatten)]
     surrogate: Box<SurrogateArgs>,
+    #[command(flatten)]
+    data: Box<DataArgs>,
     #[command(flatten)]
     cache: CacheArgs,
     #[command(flatten)]
@@ -247,9 +249,10 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--limits and --limit-penalty apply to --controller empc only");
     }
     let spec = ModelSpec::parse(&a.model)?;
-    if spec == ModelSpec::Original && a.surrogate.given() {
-        bail!("--pod-order, --subspace-order, --nn-hidden and --data-seed apply to surrogate models only, not 'original'");
+    if spec == ModelSpec::Original && (a.surrogate.given() || a.data.excitation.is_some()) {
+        bail!("--pod-order, --subspace-order, --nn-hidden, --data-seed and --excitation apply to surrogate models only, not 'original'");
     }
+    let excitation = a.data.excitation(plant.name())?;
     let surrogate_settings = a.surrogate.settings(plant.as_ref())?;
     // What the model does with a dynamic influent, checked before any data are made.
     let influent_use = match &choice {
@@ -307,6 +310,7 @@ pub fn run(a: Args) -> Result<()> {
             &a.model,
             dir,
             a.surrogate.data_seed,
+            excitation,
             a.cache.force,
         )?;
         if a.cache.force {

@@ -38,6 +38,131 @@ pub struct DataSpec {
     /// `None`, so the constant-influent data sets keep their hashes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub influent: Option<InfluentSignal>,
+    /// Which excitation made [`DataSpec::signal`] ([`Excitation`]). Absent from the JSON (and
+    /// so from the hash) when `wide`, so the data sets made before the option existed keep
+    /// their hashes and caches.
+    #[serde(default, skip_serializing_if = "Excitation::is_wide")]
+    pub excitation: Excitation,
+}
+
+/// The excitation of the study's data sets (`--excitation`).
+///
+/// - `wide`: the signal over most of each input's range: alkylation the multi-level signal over
+///   the whole input box (the paper's), BSM1 a PRBS between 20 % and 80 % of each input's range
+///   (our choice before the option existed).
+/// - `paper:A`: the same family around the operating point (the plant's nominal input u_n):
+///   levels within u_n +- A (hi - lo), clipped to the input box [lo, hi]; BSM1 adds the study's
+///   small PRBS steps of 0 .. 0.1 x (range of the PRBS) on top, clipped to the box.
+///
+/// `paper` without an amplitude is the study's: BSM1 `paper:0.1`
+/// ([`Excitation::BSM1_PAPER_AMPLITUDE`]); alkylation `wide`, since the paper's alkylation
+/// signal already is the 5-level signal over each input's whole range.
+///
+/// ```
+/// use mpc_compare::data::Excitation;
+/// let e = Excitation::parse("paper:0.05", "bsm1").unwrap();
+/// assert_eq!(e, Excitation::Paper { amplitude: 0.05 });
+/// assert_eq!(e.label(), "paper:0.05");
+/// assert_eq!(Excitation::parse("paper", "alkylation").unwrap(), Excitation::Wide);
+/// assert!(Excitation::parse("paper:0", "bsm1").is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Excitation {
+    #[default]
+    Wide,
+    Paper {
+        /// Half-width of the excitation around the nominal input, as a fraction of each
+        /// input's range (0 < A <= 1).
+        amplitude: f64,
+    },
+}
+
+impl Excitation {
+    /// The amplitude of BSM1's `paper` excitation: +-10 % of each input's range around the
+    /// nominal input (KLa5 84 +- 24 1/d, Qa 55338 +- 9223 m3/d).
+    pub const BSM1_PAPER_AMPLITUDE: f64 = 0.1;
+    /// The names `--excitation` takes.
+    pub const NAMES: &'static str = "wide, paper or paper:A (0 < A <= 1)";
+
+    pub fn is_wide(&self) -> bool {
+        *self == Excitation::Wide
+    }
+
+    /// The paper's excitation of `plant` (`--excitation paper`): BSM1 `paper:0.1`
+    /// ([`Excitation::BSM1_PAPER_AMPLITUDE`]), alkylation `wide` (the paper's alkylation signal).
+    pub fn paper(plant: &str) -> Self {
+        match plant {
+            "bsm1" => Excitation::Paper {
+                amplitude: Self::BSM1_PAPER_AMPLITUDE,
+            },
+            _ => Excitation::Wide,
+        }
+    }
+
+    /// The default excitation of `plant`'s data sets: the paper's ([`Excitation::paper`]).
+    pub fn study(plant: &str) -> Self {
+        Self::paper(plant)
+    }
+
+    /// `wide`, `paper` (the study's for `plant`) or `paper:A`; the error names the valid forms.
+    pub fn parse(text: &str, plant: &str) -> Result<Self> {
+        let text = text.trim();
+        match text.split_once(':') {
+            None if text == "wide" => Ok(Excitation::Wide),
+            None if text == "paper" => Ok(Self::paper(plant)),
+            Some(("paper", a)) => match a.trim().parse::<f64>() {
+                Ok(amplitude) if amplitude > 0.0 && amplitude <= 1.0 => {
+                    Ok(Excitation::Paper { amplitude })
+                }
+                _ => bail!(
+                    "excitation '{text}': the amplitude A of paper:A is a number with 0 < A <= 1 (a fraction of each input's range)"
+                ),
+            },
+            _ => bail!("unknown excitation '{text}' (valid: {})", Self::NAMES),
+        }
+    }
+
+    /// [`Excitation::parse`] of `text`, or the study's excitation of `plant` when absent.
+    pub fn for_plant(text: Option<&str>, plant: &str) -> Result<Self> {
+        match text {
+            Some(t) => Self::parse(t, plant),
+            None => Ok(Self::study(plant)),
+        }
+    }
+
+    /// `wide` or `paper:A` (what [`Excitation::parse`] reads back).
+    pub fn label(&self) -> String {
+        match self {
+            Excitation::Wide => "wide".into(),
+            Excitation::Paper { amplitude } => format!("paper:{amplitude}"),
+        }
+    }
+
+    /// The range of the excitation's levels per input: the whole box, or u_n +- A (hi - lo)
+    /// clipped to it.
+    fn level_range(&self, plant: &dyn DynPlant) -> (Vec<f64>, Vec<f64>) {
+        let (lo, hi) = plant.input_bounds();
+        match self {
+            Excitation::Wide => (lo, hi),
+            Excitation::Paper { amplitude } => {
+                let un = plant.nominal().u;
+                let half: Vec<f64> = lo
+                    .iter()
+                    .zip(&hi)
+                    .map(|(l, h)| amplitude * (h - l))
+                    .collect();
+                (
+                    (0..un.len())
+                        .map(|j| (un[j] - half[j]).max(lo[j]))
+                        .collect(),
+                    (0..un.len())
+                        .map(|j| (un[j] + half[j]).min(hi[j]))
+                        .collect(),
+                )
+            }
+        }
+    }
 }
 
 /// A CSV table with a header row: the time column `time_header`, then the plant's inputs,
@@ -72,49 +197,25 @@ pub fn csv_table(
 }
 
 impl DataSpec {
-    /// The study's training data for `plant` (seed 1) or its validation data (seed 2).
+    /// The study's training data for `plant` (seed 1) or its validation data (seed 2), with
+    /// the study's excitation ([`Excitation::study`]).
     pub fn study(plant: &dyn DynPlant, validation: bool) -> Result<Self> {
+        Self::study_with(plant, validation, Excitation::study(plant.name()))
+    }
+
+    /// [`DataSpec::study`] with the given excitation; the validation data take the same
+    /// family and amplitude with seed 2.
+    pub fn study_with(
+        plant: &dyn DynPlant,
+        validation: bool,
+        excitation: Excitation,
+    ) -> Result<Self> {
         let seed = if validation { 2 } else { 1 };
-        let (lo, hi) = plant.input_bounds();
-        let (ts, samples, signal) = match plant.name() {
-            // 2-min sampling, 5000 samples, 5 levels, holds 10..16 samples (STUDY.md).
-            "alkylation" => (
-                120.0,
-                5000,
-                Signal::MultiLevel(MultiLevel {
-                    lo,
-                    hi,
-                    levels: 5,
-                    hold_min: 10,
-                    hold_max: 16,
-                }),
-            ),
-            // 30-min sampling, 5376 samples = 112 d. PRBS between 20 % and 80 % of each input's
-            // range, holds 8..48 samples (4..24 h), plus steps of up to 10 % of the PRBS range
-            // held 2..8 samples (1..4 h). The levels and holds are our choice (STUDY.md is silent).
-            "bsm1" => {
-                let at = |f: f64| {
-                    lo.iter()
-                        .zip(&hi)
-                        .map(|(l, h)| l + f * (h - l))
-                        .collect::<Vec<_>>()
-                };
-                (
-                    1.0 / 48.0,
-                    5376,
-                    Signal::PrbsWithSteps(PrbsWithSteps {
-                        lo: at(0.2),
-                        hi: at(0.8),
-                        hold_min: 8,
-                        hold_max: 48,
-                        step_fraction: 0.1,
-                        step_hold_min: 2,
-                        step_hold_max: 8,
-                        bounds_lo: lo.clone(),
-                        bounds_hi: hi.clone(),
-                    }),
-                )
-            }
+        let (ts, samples) = match plant.name() {
+            // 2-min sampling, 5000 samples (STUDY.md).
+            "alkylation" => (120.0, 5000),
+            // 30-min sampling, 5376 samples = 112 d (STUDY.md).
+            "bsm1" => (1.0 / 48.0, 5376),
             other => bail!("no study data settings for plant '{other}'"),
         };
         Ok(DataSpec {
@@ -122,10 +223,65 @@ impl DataSpec {
             ts,
             samples,
             seed,
-            signal,
+            signal: Self::study_signal(plant, excitation)?,
             start: "nominal".into(),
             integrator: OdeOptions::default(),
             influent: None,
+            excitation,
+        })
+    }
+
+    /// The spec with its signal replaced by the study's signal of `excitation` (seed, samples,
+    /// influent and the rest kept).
+    pub fn with_excitation(mut self, plant: &dyn DynPlant, excitation: Excitation) -> Result<Self> {
+        self.signal = Self::study_signal(plant, excitation)?;
+        self.excitation = excitation;
+        Ok(self)
+    }
+
+    /// The study's excitation signal of `plant`.
+    fn study_signal(plant: &dyn DynPlant, excitation: Excitation) -> Result<Signal> {
+        let (lo, hi) = plant.input_bounds();
+        let (a, b) = excitation.level_range(plant);
+        Ok(match plant.name() {
+            // 5 levels, holds 10..16 samples (STUDY.md).
+            "alkylation" => Signal::MultiLevel(MultiLevel {
+                lo: a,
+                hi: b,
+                levels: 5,
+                hold_min: 10,
+                hold_max: 16,
+            }),
+            // PRBS with holds of 8..48 samples (4..24 h), plus steps of up to 10 % of the PRBS
+            // range held 2..8 samples (1..4 h), clipped to the box. `wide`: the PRBS between
+            // 20 % and 80 % of each input's range. The holds and the wide levels are our
+            // choice (STUDY.md is silent).
+            "bsm1" => {
+                let (plo, phi) = match excitation {
+                    Excitation::Wide => {
+                        let at = |f: f64| {
+                            lo.iter()
+                                .zip(&hi)
+                                .map(|(l, h)| l + f * (h - l))
+                                .collect::<Vec<_>>()
+                        };
+                        (at(0.2), at(0.8))
+                    }
+                    Excitation::Paper { .. } => (a, b),
+                };
+                Signal::PrbsWithSteps(PrbsWithSteps {
+                    lo: plo,
+                    hi: phi,
+                    hold_min: 8,
+                    hold_max: 48,
+                    step_fraction: 0.1,
+                    step_hold_min: 2,
+                    step_hold_max: 8,
+                    bounds_lo: lo,
+                    bounds_hi: hi,
+                })
+            }
+            other => bail!("no study data settings for plant '{other}'"),
         })
     }
 
@@ -133,13 +289,22 @@ impl DataSpec {
     /// signal (seed 1) under the varying influent [`InfluentSignal::training`]; validation,
     /// the validation signal (seed 2) over the 14 days of the dry-weather file itself.
     pub fn study_influent(plant: &dyn DynPlant, validation: bool) -> Result<Self> {
+        Self::study_influent_with(plant, validation, Excitation::study(plant.name()))
+    }
+
+    /// [`DataSpec::study_influent`] with the given excitation of the inputs.
+    pub fn study_influent_with(
+        plant: &dyn DynPlant,
+        validation: bool,
+        excitation: Excitation,
+    ) -> Result<Self> {
         if plant.name() != "bsm1" {
             bail!(
                 "influent-input data exist for bsm1 only, not '{}'",
                 plant.name()
             );
         }
-        let mut spec = Self::study(plant, validation)?;
+        let mut spec = Self::study_with(plant, validation, excitation)?;
         if validation {
             spec.samples = (14.0 / spec.ts).round() as usize;
             spec.influent = Some(InfluentSignal::dry_file());

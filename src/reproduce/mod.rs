@@ -21,7 +21,7 @@ use models::simulate::Disturbance;
 use models::DynPlant;
 use serde::Serialize;
 
-use crate::data::{DataSet, DataSpec};
+use crate::data::{DataSet, DataSpec, Excitation};
 use crate::io::{write_atomic, write_json, Provenance};
 use crate::pipeline::{self, OpenLoopRow};
 use crate::sim::closed_loop::{self, ClosedLoopResult};
@@ -64,6 +64,16 @@ pub struct Options {
     /// A long-horizon original-model EMPC run over the BSM1 closed loop's steps: the BSM1 EMPC
     /// table gets each row's gap to it.
     pub bsm1_reference: Option<PathBuf>,
+    /// The data's excitation (`--excitation`: wide, paper, paper:A), resolved per plant by
+    /// [`Excitation::for_plant`]; `None`: the study's.
+    pub excitation: Option<String>,
+}
+
+impl Options {
+    /// The excitation of `plant`'s data sets.
+    pub fn excitation(&self, plant: &str) -> Result<Excitation> {
+        Excitation::for_plant(self.excitation.as_deref(), plant)
+    }
 }
 
 /// Closed-loop length per plant: the study defaults ([`study::timing`]) or the quick ones.
@@ -200,6 +210,7 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
     Ok(results)
 }
 
+/// [`study_data_with`] with the study's excitation.
 pub(crate) fn study_data(
     plant: &dyn DynPlant,
     dist: &dyn Disturbance,
@@ -208,7 +219,21 @@ pub(crate) fn study_data(
     force: bool,
     progress: &Progress,
 ) -> Result<DataSet> {
-    let spec = DataSpec::study(plant, validation)?;
+    let excitation = Excitation::study(plant.name());
+    study_data_with(plant, dist, cache, validation, excitation, force, progress)
+}
+
+/// The study's training or validation data with `excitation`, cached under `cache`.
+pub(crate) fn study_data_with(
+    plant: &dyn DynPlant,
+    dist: &dyn Disturbance,
+    cache: &Path,
+    validation: bool,
+    excitation: Excitation,
+    force: bool,
+    progress: &Progress,
+) -> Result<DataSet> {
+    let spec = DataSpec::study_with(plant, validation, excitation)?;
     let kind = if validation { "validation" } else { "training" };
     let bar = progress.run_bar(spec.samples, format!("{} {kind} data", plant.name()));
     let t = Instant::now();
@@ -238,8 +263,25 @@ fn reproduce_plant(
     let plant = models::plant_by_name(name)?;
     let plant = plant.as_ref();
     let dist = crate::sim::open_loop::disturbance(plant, None)?;
-    let train = study_data(plant, dist.as_ref(), cache, false, opts.force, progress)?;
-    let val = study_data(plant, dist.as_ref(), cache, true, opts.force, progress)?;
+    let excitation = opts.excitation(name)?;
+    let train = study_data_with(
+        plant,
+        dist.as_ref(),
+        cache,
+        false,
+        excitation,
+        opts.force,
+        progress,
+    )?;
+    let val = study_data_with(
+        plant,
+        dist.as_ref(),
+        cache,
+        true,
+        excitation,
+        opts.force,
+        progress,
+    )?;
     progress.task_done();
     let models: Vec<String> = pipeline::study_models(name)
         .iter()

@@ -242,7 +242,8 @@ pub(super) fn dry_weather(
         .collect();
     let influent_train = match (train, names.is_empty()) {
         (Some(t), false) => {
-            let spec = crate::pipeline::training_spec_for(plant, &names[0], t.spec.seed)?;
+            let spec = crate::pipeline::training_spec_for(plant, &names[0], t.spec.seed)?
+                .with_excitation(plant, t.spec.excitation)?;
             let none = models::simulate::ConstantDisturbance(plant.nominal().d);
             Some(crate::pipeline::ensure_data(plant, &none, &spec, cache, false, |_, _| {})?.0)
         }
@@ -310,6 +311,7 @@ pub(super) fn dry_weather(
                         model: model.into(),
                         controller: ctrl.into(),
                         influent: "dry".into(),
+                        excitation: train.map(|t| t.spec.excitation.label()),
                         steps,
                         run_file: run_file(model, ctrl),
                         log_file: out
@@ -467,7 +469,16 @@ pub(super) fn dry_weather_only(
     let progress = Progress::new(2 + 2 * (1 + models.len() as u64));
     let plant = models::Bsm1::exact();
     let dist = crate::sim::open_loop::disturbance(&plant, None)?;
-    let train = super::study_data(&plant, dist.as_ref(), cache, false, opts.force, &progress)?;
+    let excitation = opts.excitation("bsm1")?;
+    let train = super::study_data_with(
+        &plant,
+        dist.as_ref(),
+        cache,
+        false,
+        excitation,
+        opts.force,
+        &progress,
+    )?;
     let settings = crate::surrogate::StudySettings::for_plant(&plant)?;
     for m in &models {
         let (_, secs, cached) = crate::pipeline::ensure_surrogate_with(

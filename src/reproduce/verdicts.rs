@@ -515,6 +515,7 @@ mod tests {
             model: model.into(),
             order: None,
             error,
+            error_unit: f64::NAN,
             paper: None,
             fit_seconds: 0.0,
             predict_seconds: 0.0,

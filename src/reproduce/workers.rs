@@ -51,6 +51,8 @@ pub struct RowJob {
     pub model: String,
     pub controller: String,
     pub influent: String,
+    /// The training data's excitation (`solve --excitation`), when the row has a surrogate.
+    pub excitation: Option<String>,
     pub steps: usize,
     pub run_file: PathBuf,
     pub log_file: PathBuf,
@@ -59,7 +61,7 @@ pub struct RowJob {
 impl RowJob {
     /// The worker's arguments (the cache is the reproduction's `cache/`).
     pub fn args(&self, cache: &Path) -> Vec<String> {
-        vec![
+        let mut args: Vec<String> = vec![
             "solve".into(),
             "--plant".into(),
             "bsm1".into(),
@@ -75,7 +77,11 @@ impl RowJob {
             cache.display().to_string(),
             "--out".into(),
             self.run_file.display().to_string(),
-        ]
+        ];
+        if let (Some(e), false) = (&self.excitation, self.model == "original") {
+            args.extend(["--excitation".into(), e.clone()]);
+        }
+        args
     }
 }
 
