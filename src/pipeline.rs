@@ -469,11 +469,13 @@ pub fn open_loop_study(
             })
             .collect(),
         notes: std::iter::once(format!(
-            "Samples {start}..{end} of {} ({} {} sampling); every column on this validation signal (excitation {excitation} as the training data, seed {}). {}",
+            "Samples {start}..{end} of {} ({} {} sampling); every column on this validation signal (excitation {excitation}, seed {}; training data: excitation {}, seed {}). {}",
             val.len(),
             val.spec.ts,
             plant.time_unit(),
             val.spec.seed,
+            train.spec.excitation.label(),
+            train.spec.seed,
             if plant.name() == "alkylation" {
                 "NRMSE = sqrt(mean((y_hat - y)^2)) / y_s, y_s = 5526 (STUDY.md)."
             } else {

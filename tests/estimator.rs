@@ -111,13 +111,15 @@ fn unknown_estimator_is_a_one_line_error() {
 /// plant is far from settled after it: the original model's own deviation is 3.9e-3 at step
 /// 10). TPWL-1 with the output disturbance ends within 2e-2 of the set-points, without it
 /// 0.149 below them (measured 2026-12-17 at step 10: 0.0126 and 0.149 with `mpc-compare solve --plant
-/// bsm1 --model tpwl-1 --controller mpc --steps 10 --estimator output-disturbance|none`).
+/// bsm1 --model tpwl-1 --controller mpc --steps 10 --estimator output-disturbance|none`), with
+/// TPWL-1 identified on the `--excitation wide` data, the data of that measurement.
 #[test]
 fn bsm1_tpwl_tracking_deviation_shrinks_with_the_output_disturbance() {
     let plant = models::Bsm1::exact();
     let dist = ConstantDisturbance(plant.nominal().d);
     let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let wide = mpc_compare::data::Excitation::Wide;
+    let spec = mpc_compare::data::DataSpec::study_with(&plant, false, wide).unwrap();
     let (train, _) =
         mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
             .unwrap();

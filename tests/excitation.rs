@@ -167,6 +167,10 @@ fn excitation_names_parse_and_bad_ones_are_refused() {
 #[test]
 fn influent_data_take_the_excitation_and_keep_their_influent() {
     let bsm1 = models::Bsm1::exact();
+    // By default they keep the wide inputs they were measured with (performance.md P50).
+    let default = mpc_compare::pipeline::training_spec_for(&bsm1, "nn-influent", 1).unwrap();
+    assert_eq!(default.excitation, Excitation::INFLUENT_DEFAULT);
+    assert_eq!(default.excitation, Excitation::Wide);
     let e = Excitation::Paper { amplitude: 0.2 };
     let spec = mpc_compare::pipeline::training_spec_for(&bsm1, "subspace-influent", 3)
         .unwrap()
@@ -209,4 +213,78 @@ fn linearisation_error_shrinks_with_the_amplitude() {
     let large = tpwl1_error(Excitation::Paper { amplitude: 0.3 }, 144, dir.path());
     assert!(small.is_finite() && large.is_finite(), "{small} {large}");
     assert!(small < 0.6 * large, "+-5 %: {small}, +-30 %: {large}");
+}
+
+#[test]
+fn bad_excitation_is_a_one_line_error_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let refused = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+            .args(args)
+            .env("OMP_NUM_THREADS", "1")
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{err}");
+        lines[0].to_string()
+    };
+    let line = refused(&[
+        "open-loop",
+        "--plant",
+        "bsm1",
+        "--excitation",
+        "narrow",
+        "--out-dir",
+        out,
+    ]);
+    assert_eq!(
+        line,
+        "error: --excitation: unknown excitation 'narrow' (valid: wide, paper or paper:A (0 < A <= 1))"
+    );
+    let line = refused(&[
+        "identify",
+        "--plant",
+        "alkylation",
+        "--model",
+        "nn",
+        "--excitation",
+        "paper:2",
+        "--out-dir",
+        out,
+    ]);
+    assert!(
+        line.starts_with("error: --excitation: excitation 'paper:2': the amplitude"),
+        "{line}"
+    );
+    let line = refused(&[
+        "reproduce",
+        "--quick",
+        "--excitation",
+        "paper:0",
+        "--out",
+        out,
+    ]);
+    assert!(line.contains("0 < A <= 1"), "{line}");
+    let line = refused(&[
+        "solve",
+        "--plant",
+        "bsm1",
+        "--model",
+        "original",
+        "--controller",
+        "mpc",
+        "--excitation",
+        "wide",
+        "--out-dir",
+        out,
+    ]);
+    assert!(
+        line.contains("--excitation apply to surrogate models only"),
+        "{line}"
+    );
+    // Nothing was simulated.
+    assert!(!dir.path().join("data").exists());
 }

@@ -120,7 +120,7 @@ pub fn run(a: Args) -> Result<()> {
                     m,
                     dir,
                     mpc_compare::pipeline::STUDY_DATA_SEED,
-                    excitation,
+                    a.data.given(plant.name())?,
                     a.cache.force,
                 )?);
             }

@@ -39,7 +39,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("'original' is the plant itself; choose a surrogate ({SURROGATE_NAMES})");
     }
     let settings = a.surrogate.settings(plant.as_ref())?;
-    let excitation = a.data.excitation(plant.name())?;
+    let excitation = a.data.given(plant.name())?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
     let train = training_data_for(

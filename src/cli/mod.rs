@@ -60,17 +60,20 @@ pub fn study_data(
 }
 
 /// The training data of `model`: the study's, or the varying-influent data of an
-/// influent-input surrogate ([`mpc_compare::pipeline::training_spec_for`]).
+/// influent-input surrogate ([`mpc_compare::pipeline::training_spec_for`]), with `excitation`
+/// or the data's default.
 pub fn training_data_for(
     plant: &dyn models::DynPlant,
     model: &str,
     dir: &Path,
     seed: u64,
-    excitation: Excitation,
+    excitation: Option<Excitation>,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?
-        .with_excitation(plant, excitation)?;
+    let mut spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?;
+    if let Some(e) = excitation {
+        spec = spec.with_excitation(plant, e)?;
+    }
     data_for_spec(plant, spec, dir, false, force)
 }
 
@@ -79,9 +82,10 @@ pub fn training_data_for(
 pub fn influent_validation_data(
     plant: &dyn models::DynPlant,
     dir: &Path,
-    excitation: Excitation,
+    excitation: Option<Excitation>,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
+    let excitation = excitation.unwrap_or(Excitation::INFLUENT_DEFAULT);
     let spec = mpc_compare::data::DataSpec::study_influent_with(plant, true, excitation)?;
     data_for_spec(plant, spec, dir, true, force)
 }

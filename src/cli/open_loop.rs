@@ -60,18 +60,19 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let excitation = a.data.excitation(plant.name())?;
+    let given = a.data.given(plant.name())?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
     let train = study_data(plant.as_ref(), dir, false, excitation, a.cache.force)?;
     let (val, influent_train) = if dry {
         (
-            influent_validation_data(plant.as_ref(), dir, excitation, a.cache.force)?,
+            influent_validation_data(plant.as_ref(), dir, given, a.cache.force)?,
             Some(training_data_for(
                 plant.as_ref(),
                 INFLUENT_SUFFIX,
                 dir,
                 mpc_compare::pipeline::STUDY_DATA_SEED,
-                excitation,
+                given,
                 a.cache.force,
             )?),
         )

@@ -275,6 +275,7 @@ pub struct DataArgs {
     /// paper:A (+-A of each input's range around the nominal input, 0 < A <= 1; alkylation: its
     /// 5 levels within that band) or wide (bsm1: the PRBS between 20 % and 80 % of each range).
     /// Recorded in the data spec, so each excitation has its own cached data and surrogates.
+    /// The -influent models' data default to wide (their measured setting).
     #[arg(long, value_name = "NAME", help_heading = "Data options")]
     pub excitation: Option<String>,
 }
@@ -284,5 +285,14 @@ impl DataArgs {
     pub fn excitation(&self, plant: &str) -> Result<mpc_compare::data::Excitation> {
         mpc_compare::data::Excitation::for_plant(self.excitation.as_deref(), plant)
             .map_err(|e| anyhow::anyhow!("--excitation: {e}"))
+    }
+
+    /// The excitation for `plant` when given (`None`: each data set's own default, the
+    /// influent-input data's being `wide`).
+    pub fn given(&self, plant: &str) -> Result<Option<mpc_compare::data::Excitation>> {
+        self.excitation
+            .as_ref()
+            .map(|_| self.excitation(plant))
+            .transpose()
     }
 }

@@ -252,7 +252,7 @@ pub fn run(a: Args) -> Result<()> {
     if spec == ModelSpec::Original && (a.surrogate.given() || a.data.excitation.is_some()) {
         bail!("--pod-order, --subspace-order, --nn-hidden, --data-seed and --excitation apply to surrogate models only, not 'original'");
     }
-    let excitation = a.data.excitation(plant.name())?;
+    let excitation = a.data.given(plant.name())?;
     let surrogate_settings = a.surrogate.settings(plant.as_ref())?;
     // What the model does with a dynamic influent, checked before any data are made.
     let influent_use = match &choice {

@@ -82,6 +82,10 @@ impl Excitation {
     /// The amplitude of BSM1's `paper` excitation: +-10 % of each input's range around the
     /// nominal input (KLa5 84 +- 24 1/d, Qa 55338 +- 9223 m3/d).
     pub const BSM1_PAPER_AMPLITUDE: f64 = 0.1;
+    /// The default excitation of the inputs in the influent-input surrogates' data
+    /// ([`DataSpec::study_influent`]): `wide`, on which their identification and dry-weather
+    /// errors were measured (performance.md P50); `--excitation` given applies to them too.
+    pub const INFLUENT_DEFAULT: Excitation = Excitation::Wide;
     /// The names `--excitation` takes.
     pub const NAMES: &'static str = "wide, paper or paper:A (0 < A <= 1)";
 
@@ -287,9 +291,10 @@ impl DataSpec {
 
     /// The data of the influent-input surrogates of BSM1: training, the study's training
     /// signal (seed 1) under the varying influent [`InfluentSignal::training`]; validation,
-    /// the validation signal (seed 2) over the 14 days of the dry-weather file itself.
+    /// the validation signal (seed 2) over the 14 days of the dry-weather file itself. The
+    /// inputs' excitation is `wide` ([`Excitation::INFLUENT_DEFAULT`]).
     pub fn study_influent(plant: &dyn DynPlant, validation: bool) -> Result<Self> {
-        Self::study_influent_with(plant, validation, Excitation::study(plant.name()))
+        Self::study_influent_with(plant, validation, Excitation::INFLUENT_DEFAULT)
     }
 
     /// [`DataSpec::study_influent`] with the given excitation of the inputs.

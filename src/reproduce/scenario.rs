@@ -242,8 +242,7 @@ pub(super) fn dry_weather(
         .collect();
     let influent_train = match (train, names.is_empty()) {
         (Some(t), false) => {
-            let spec = crate::pipeline::training_spec_for(plant, &names[0], t.spec.seed)?
-                .with_excitation(plant, t.spec.excitation)?;
+            let spec = crate::pipeline::training_spec_for(plant, &names[0], t.spec.seed)?;
             let none = models::simulate::ConstantDisturbance(plant.nominal().d);
             Some(crate::pipeline::ensure_data(plant, &none, &spec, cache, false, |_, _| {})?.0)
         }
