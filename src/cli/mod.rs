@@ -11,6 +11,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
+use mpc_compare::data::Excitation;
 use mpc_compare::numfmt::Compact;
 
 pub mod bench;
@@ -51,22 +52,28 @@ pub fn study_data(
     plant: &dyn models::DynPlant,
     dir: &Path,
     validation: bool,
+    excitation: Excitation,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::data::DataSpec::study(plant, validation)?;
+    let spec = mpc_compare::data::DataSpec::study_with(plant, validation, excitation)?;
     data_for_spec(plant, spec, dir, validation, force)
 }
 
 /// The training data of `model`: the study's, or the varying-influent data of an
-/// influent-input surrogate ([`mpc_compare::pipeline::training_spec_for`]).
+/// influent-input surrogate ([`mpc_compare::pipeline::training_spec_for`]), with `excitation`
+/// or the data's default.
 pub fn training_data_for(
     plant: &dyn models::DynPlant,
     model: &str,
     dir: &Path,
     seed: u64,
+    excitation: Option<Excitation>,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?;
+    let mut spec = mpc_compare::pipeline::training_spec_for(plant, model, seed)?;
+    if let Some(e) = excitation {
+        spec = spec.with_excitation(plant, e)?;
+    }
     data_for_spec(plant, spec, dir, false, force)
 }
 
@@ -75,9 +82,11 @@ pub fn training_data_for(
 pub fn influent_validation_data(
     plant: &dyn models::DynPlant,
     dir: &Path,
+    excitation: Option<Excitation>,
     force: bool,
 ) -> Result<mpc_compare::data::DataSet> {
-    let spec = mpc_compare::data::DataSpec::study_influent(plant, true)?;
+    let excitation = excitation.unwrap_or(Excitation::INFLUENT_DEFAULT);
+    let spec = mpc_compare::data::DataSpec::study_influent_with(plant, true, excitation)?;
     data_for_spec(plant, spec, dir, true, force)
 }
 

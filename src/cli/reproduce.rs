@@ -49,6 +49,8 @@ pub struct Args {
     /// with the reason where it does not apply.
     #[arg(long, value_delimiter = ',')]
     solver: Vec<String>,
+    #[command(flatten)]
+    data: super::options::DataArgs,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -87,6 +89,9 @@ pub fn run(a: Args) -> Result<()> {
             solvers.push(m);
         }
     }
+    for p in &plants {
+        a.data.excitation(p)?;
+    }
     let opts = Options {
         plants,
         quick: a.quick,
@@ -97,6 +102,7 @@ pub fn run(a: Args) -> Result<()> {
         workers,
         bsm1_reference: a.bsm1_reference,
         solvers,
+        excitation: a.data.excitation,
     };
     let results = mpc_compare::reproduce::run(&opts)?;
     if opts.dry_weather_only {
