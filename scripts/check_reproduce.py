@@ -6,7 +6,9 @@ Usage: scripts/check_reproduce.py DIR [PLANT ...]   (default plants: alkylation 
 Checks: each table as Markdown (header + one row per model), CSV (same column count on every
 line) and JSON (columns/rows); each figure as SVG (parses as XML, has a line or path per series)
 and PNG (signature); report.md names every conclusion and embeds every figure; manifest.json
-lists the versions and the seeds; every closed-loop row completed (no "error:" cells).
+lists the versions and the seeds; every closed-loop row completed (no "error:" cells); the
+diagnostics table of each plant (one row per surrogate, every measure a number, its JSON with
+the full diagnoses) and report.md's rank correlations and diagnostics verdict on conclusion 4.
 Numbers (manifest.json) against stored values, each with its tolerance and source (NUMBERS).
 Exit code 1 with one line per problem.
 """
@@ -101,6 +103,29 @@ def check_table(d, stem, n_rows):
         bad(f"{j}: {e}")
 
 
+def check_diagnostics(d, plant, n_rows):
+    """diagnostics-<plant>.{md,csv,json}: a row per surrogate whose measures are numbers."""
+    stem = f"diagnostics-{plant}"
+    check_table(d, stem, n_rows)
+    j = d / f"{stem}.json"
+    try:
+        t = json.loads(j.read_text())
+        rows = t["diagnostics"]["rows"]
+        if sorted(r["model"] for r in rows) != sorted(MODELS[plant]):
+            bad(f"{j}: diagnosed {[r['model'] for r in rows]}, expected {MODELS[plant]}")
+        for r in rows:
+            for k in ["sign_agreement_nominal", "sign_agreement_optimum", "gain_error_nominal",
+                      "gain_error_optimum", "regret", "closed_loop_error", "empc_loss"]:
+                if not isinstance(r.get(k), (int, float)):
+                    bad(f"{j}: {r['model']} {k} = {r.get(k)!r}, not a number")
+            if not 0.0 <= r["sign_agreement_optimum"] <= 1.0:
+                bad(f"{j}: {r['model']} sign agreement {r['sign_agreement_optimum']} outside [0, 1]")
+        if len(t["diagnostics"]["correlations"]) < 5:
+            bad(f"{j}: {len(t['diagnostics']['correlations'])} rank correlations, expected >= 5")
+    except Exception as e:  # noqa: BLE001
+        bad(f"{j}: {e}")
+
+
 def check_figure(d, stem, min_series):
     svg = d / f"{stem}.svg"
     try:
@@ -141,6 +166,7 @@ def main():
                     json.loads(r.read_text())["result"]["steps"]
                 except Exception as e:  # noqa: BLE001
                     bad(f"{r}: {e}")
+        check_diagnostics(d, p, n)
     if "bsm1" in plants:
         # IWA assessment of the constant-influent scenario: PI, then every model x controller.
         check_table(d, "iwa-bsm1-constant", 1 + 2 * (len(MODELS["bsm1"]) + 1))
@@ -152,6 +178,10 @@ def main():
         for k in range(1, 7):
             if f"| {k}. " not in text:
                 bad(f"{rep}: conclusion {k} missing")
+        if "Spearman rank correlation of each diagnostic with the EMPC loss" not in text:
+            bad(f"{rep}: the diagnostics' rank correlations missing")
+        if "(economic-consistency diagnostics)" not in text:
+            bad(f"{rep}: the diagnostics verdict on conclusion 4 missing")
         for f in d.glob("*.svg"):
             if f.stem not in text:
                 bad(f"{rep}: figure {f.stem} not embedded")

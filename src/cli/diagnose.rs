@@ -5,9 +5,8 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use mpc_compare::diagnose::{self, Diagnosis, PlantReference};
+use mpc_compare::diagnose::{self, Diagnosis, EmpcRun, PlantReference};
 use mpc_compare::io::{write_json, Provenance};
-use mpc_compare::nlp::horizon::PredictionModel;
 use mpc_compare::surrogate::ModelSpec;
 
 use super::options::CacheArgs;
@@ -41,12 +40,6 @@ pub struct Args {
     cache: CacheArgs,
 }
 
-/// A diagnostic measure of a row (larger: worse), if the row has it.
-type Measure = fn(&Diagnosis) -> Option<f64>;
-
-/// (accumulated objective, x0, applied inputs) of an EMPC result file.
-type EmpcRun = (f64, Vec<f64>, Vec<Vec<f64>>);
-
 fn read_empc(path: &std::path::Path, plant: &str) -> Result<(String, EmpcRun)> {
     let v = mpc_compare::io::read_json(path, "closed-loop result")?;
     let field = |k: &str| {
@@ -74,7 +67,14 @@ fn read_empc(path: &std::path::Path, plant: &str) -> Result<(String, EmpcRun)> {
                 .collect()
         })
         .unwrap_or_default();
-    Ok((model, (j, x0, u)))
+    Ok((
+        model,
+        EmpcRun {
+            objective: j,
+            x0,
+            u,
+        },
+    ))
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -132,29 +132,14 @@ pub fn run(a: Args) -> Result<()> {
             a.cache.force,
             |_| {},
         )?;
-        let x_start = s.state_guess(&ss.x);
-        let region = runs.get(m).map(|(_, x0, u)| (x0.clone(), u.clone()));
-        let pred = PredictionModel::from(s.clone());
-        let mut d = diagnose::diagnose(m, &pred, &x_start, plant.as_ref(), &mut reference)
-            .with_context(|| format!("diagnosing {m}"))?;
-        if let Some((x0, u)) = region {
-            d.closed_loop_error = Some(diagnose::closed_loop_error(
-                plant.as_ref(),
-                &s,
-                &x0,
-                &u,
-                ts,
-            )?);
-        }
+        let d =
+            diagnose::diagnose_surrogate(m, &s, plant.as_ref(), &mut reference, &ss.x, ts, &runs)
+                .with_context(|| format!("diagnosing {m}"))?;
         eprintln!("{m}: {:.1} s", d.seconds);
         rows.push(d);
     }
     let total = started.elapsed().as_secs_f64();
-    let loss = |m: &str| -> Option<f64> {
-        let (jo, _, _) = runs.get("original")?;
-        let (jm, _, _) = runs.get(m)?;
-        Some((jm - jo) / jo.abs())
-    };
+    let loss = |m: &str| diagnose::empc_loss(&runs, m);
     println!("| model | sign agreement nominal | sign agreement u* | gain error nominal | gain error u* | regret | u*_M | closed-loop-region error | EMPC loss |");
     println!("|---|---|---|---|---|---|---|---|---|");
     let fmt = |v: Option<f64>| v.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
@@ -181,33 +166,18 @@ pub fn run(a: Args) -> Result<()> {
         rows.len()
     );
     // Rank correlations with the EMPC loss over the rows that have one.
-    let with_loss: Vec<(&Diagnosis, f64)> = rows
+    let measures: Vec<(String, Vec<Option<f64>>)> = diagnose::MEASURES
         .iter()
-        .filter_map(|d| loss(&d.model).map(|l| (d, l)))
+        .map(|(name, f)| (name.to_string(), rows.iter().map(f).collect()))
         .collect();
+    let losses: Vec<Option<f64>> = rows.iter().map(|d| d.empc_loss).collect();
     let mut correlations = serde_json::Map::new();
-    if with_loss.len() >= 3 {
-        let l: Vec<f64> = with_loss.iter().map(|(_, l)| *l).collect();
-        let measures: [(&str, Measure); 5] = [
-            ("sign disagreement at u*", |d| {
-                Some(1.0 - d.sign_agreement_optimum)
-            }),
-            ("gain error at u*", |d| Some(d.gain_error_optimum)),
-            ("gain error nominal", |d| Some(d.gain_error_nominal)),
-            ("economic regret", |d| Some(d.regret)),
-            ("closed-loop-region error", |d| d.closed_loop_error),
-        ];
-        for (name, f) in measures {
-            let vals: Option<Vec<f64>> = with_loss.iter().map(|(d, _)| f(d)).collect();
-            if let Some(v) = vals {
-                let rho = mpc_compare::reproduce::spearman(&v, &l);
-                println!(
-                    "Spearman rank correlation with the EMPC loss, {name}: {rho:.2} ({} rows)",
-                    v.len()
-                );
-                correlations.insert(name.into(), rho.into());
-            }
-        }
+    for c in diagnose::rank_correlations(&measures, &losses) {
+        println!(
+            "Spearman rank correlation with the EMPC loss, {}: {:.2} ({} rows)",
+            c.measure, c.rho, c.rows
+        );
+        correlations.insert(c.measure, c.rho.into());
     }
     if let Some(out) = &a.out {
         write_json(

@@ -237,6 +237,8 @@ pub struct Diagnosis {
     /// Open-loop error on a closed loop's operating region (the plant's error metric), if a
     /// closed loop was given.
     pub closed_loop_error: Option<f64>,
+    /// (J_M - J_original) / |J_original| of the model's EMPC run, when both runs were given.
+    pub empc_loss: Option<f64>,
     pub seconds: f64,
 }
 
@@ -323,6 +325,7 @@ pub fn diagnose(
         model_optimum,
         plant_at_model_optimum: plant_at,
         closed_loop_error: None,
+        empc_loss: None,
         seconds: t.elapsed().as_secs_f64(),
     })
 }
@@ -384,9 +387,194 @@ pub fn closed_loop_error(
     ))
 }
 
+/// An EMPC closed loop of one model: its accumulated objective, the plant's start and the
+/// applied inputs (one per step).
+#[derive(Debug, Clone)]
+pub struct EmpcRun {
+    pub objective: f64,
+    pub x0: Vec<f64>,
+    pub u: Vec<Vec<f64>>,
+}
+
+/// The EMPC loss of `model` against the original model's run: (J_M - J_o) / |J_o|.
+pub fn empc_loss(runs: &std::collections::BTreeMap<String, EmpcRun>, model: &str) -> Option<f64> {
+    let jo = runs.get("original")?.objective;
+    let jm = runs.get(model)?.objective;
+    Some((jm - jo) / jo.abs().max(1e-300))
+}
+
+/// Diagnose one fitted surrogate: (a) and (b) of [`diagnose`] from its state guess at the
+/// plant's steady state `x_s`, and with its EMPC run `run` (and the original model's in
+/// `runs`) (c) on that run's inputs and the EMPC loss.
+pub fn diagnose_surrogate(
+    name: &str,
+    s: &crate::surrogate::Surrogate,
+    plant: &dyn DynPlant,
+    reference: &mut PlantReference,
+    x_s: &[f64],
+    ts: f64,
+    runs: &std::collections::BTreeMap<String, EmpcRun>,
+) -> Result<Diagnosis> {
+    let pred = PredictionModel::from(s.clone());
+    let mut d = diagnose(name, &pred, &s.state_guess(x_s), plant, reference)?;
+    if let Some(r) = runs.get(name) {
+        d.closed_loop_error = Some(closed_loop_error(plant, s, &r.x0, &r.u, ts)?);
+        d.empc_loss = empc_loss(runs, name);
+    }
+    Ok(d)
+}
+
+/// A diagnostic measure of a row (larger: worse), if the row has it.
+pub type Measure = fn(&Diagnosis) -> Option<f64>;
+
+/// The measures whose rank correlation with the EMPC loss is reported, each oriented so that
+/// larger is worse.
+pub const MEASURES: [(&str, Measure); 5] = [
+    ("sign disagreement at u*", |d| {
+        Some(1.0 - d.sign_agreement_optimum)
+    }),
+    ("gain error at u*", |d| Some(d.gain_error_optimum)),
+    ("gain error nominal", |d| Some(d.gain_error_nominal)),
+    ("economic regret", |d| Some(d.regret)),
+    ("closed-loop-region error", |d| d.closed_loop_error),
+];
+
+/// One measure's Spearman rank correlation with the EMPC loss over `rows` rows.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Correlation {
+    pub measure: String,
+    pub rho: f64,
+    pub rows: usize,
+}
+
+/// Spearman's rho of each named measure (values per row, `None` where a row lacks it) with
+/// `loss`, over the rows that have both; measures with fewer than 3 such rows are left out.
+pub fn rank_correlations(
+    measures: &[(String, Vec<Option<f64>>)],
+    loss: &[Option<f64>],
+) -> Vec<Correlation> {
+    measures
+        .iter()
+        .filter_map(|(name, v)| {
+            let (a, b): (Vec<f64>, Vec<f64>) = v
+                .iter()
+                .zip(loss)
+                .filter_map(|(m, l)| Some(((*m)?, (*l)?)))
+                .filter(|(m, l)| m.is_finite() && l.is_finite())
+                .unzip();
+            (a.len() >= 3).then(|| Correlation {
+                measure: name.clone(),
+                rho: crate::reproduce::spearman(&a, &b),
+                rows: a.len(),
+            })
+        })
+        .collect()
+}
+
+/// The one-sided 5 % critical value of Spearman's rho for n pairs (no ties), n = 4..=12
+/// (Zar 1972, J. Am. Stat. Assoc. 67, 578, Table 1; the n <= 8 values are checked against the
+/// exact permutation distribution in the tests); beyond 12 the large-sample value
+/// 1.645 / sqrt(n - 1).
+pub fn spearman_critical_5pct(n: usize) -> Option<f64> {
+    const TABLE: [f64; 9] = [1.0, 0.900, 0.829, 0.714, 0.643, 0.600, 0.564, 0.536, 0.503];
+    match n {
+        0..=3 => None,
+        4..=12 => Some(TABLE[n - 4]),
+        _ => Some(1.645 / ((n - 1) as f64).sqrt()),
+    }
+}
+
+/// Whether rho over n pairs reaches the one-sided 5 % critical value
+/// ([`spearman_critical_5pct`], tabulated to 3 decimals: a rho within 5e-4 below it is the
+/// tabulated attainable value).
+pub fn spearman_significant(rho: f64, n: usize) -> bool {
+    spearman_critical_5pct(n).is_some_and(|k| rho >= k - 5e-4)
+}
+
 #[cfg(test)]
 mod tests {
     use super::compare_gains;
+
+    /// Every permutation of 0..n (Heap's algorithm).
+    fn permutations(n: usize) -> Vec<Vec<f64>> {
+        let mut a: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let mut c = vec![0; n];
+        let mut out = vec![a.clone()];
+        let mut i = 0;
+        while i < n {
+            if c[i] < i {
+                if i % 2 == 0 {
+                    a.swap(0, i);
+                } else {
+                    a.swap(c[i], i);
+                }
+                out.push(a.clone());
+                c[i] += 1;
+                i = 0;
+            } else {
+                c[i] = 0;
+                i += 1;
+            }
+        }
+        out
+    }
+
+    /// The tabulated critical values against the exact null distribution of rho (every
+    /// permutation equally likely): P(rho >= r_crit) <= 0.05, and the next smaller attainable
+    /// rho has a tail probability above 0.05.
+    #[test]
+    fn spearman_critical_values_match_the_permutation_distribution() {
+        for n in 4..=8 {
+            let x: Vec<f64> = (0..n).map(|i| i as f64).collect();
+            let mut rhos: Vec<f64> = permutations(n)
+                .iter()
+                .map(|p| crate::reproduce::spearman(&x, p))
+                .collect();
+            rhos.sort_by(|a, b| b.total_cmp(a));
+            let total = rhos.len() as f64;
+            let tail = |r: f64| rhos.iter().filter(|&&v| v >= r - 1e-9).count() as f64 / total;
+            let crit = super::spearman_critical_5pct(n).unwrap();
+            // The smallest attainable rho that the table declares significant.
+            let lowest = rhos
+                .iter()
+                .copied()
+                .filter(|&v| super::spearman_significant(v, n))
+                .fold(f64::INFINITY, f64::min);
+            assert!((lowest - crit).abs() < 5e-4, "n = {n}: {lowest} vs {crit}");
+            assert!(
+                tail(lowest) <= 0.05,
+                "n = {n}: P(rho >= {lowest}) = {}",
+                tail(lowest)
+            );
+            let below = rhos.iter().copied().find(|&v| v < lowest - 1e-9).unwrap();
+            assert!(tail(below) > 0.05, "n = {n}: {below} also significant");
+        }
+    }
+
+    /// Rows without a loss or a measure drop out of that measure's correlation; a measure that
+    /// orders the losses exactly has rho 1, a reversed one -1.
+    #[test]
+    fn rank_correlations_use_the_rows_that_have_both() {
+        let loss = [Some(0.1), Some(0.5), None, Some(0.3), Some(0.2)];
+        let measures = vec![
+            (
+                "same order".to_string(),
+                vec![Some(1.0), Some(9.0), Some(5.0), Some(4.0), Some(2.0)],
+            ),
+            (
+                "reversed".to_string(),
+                vec![Some(4.0), Some(1.0), Some(0.0), Some(2.0), Some(3.0)],
+            ),
+            (
+                "two rows".to_string(),
+                vec![None, None, Some(1.0), Some(1.0), Some(2.0)],
+            ),
+        ];
+        let c = super::rank_correlations(&measures, &loss);
+        assert_eq!(c.len(), 2);
+        assert_eq!((c[0].rows, c[0].rho), (4, 1.0));
+        assert!((c[1].rho + 1.0).abs() < 1e-12);
+    }
 
     /// Hand-built 2 x 2 gains: one sign flipped of three counted pairs (the fourth plant gain
     /// is zero), scaled error sqrt(4 + 0.01) / sqrt(1 + 4 + 9).

@@ -8,6 +8,8 @@
 //! - `mpc-<plant>.{md,csv,json}`, `empc-<plant>.{md,csv,json}`;
 //! - `closed-loop-<plant>-<mpc|empc>-<variable>.{svg,png}`;
 //! - `runs/<plant>-<model>-<controller>.json`: every closed loop in full;
+//! - `diagnostics-<plant>.{md,csv,json}`: the economic-consistency diagnostics of every
+//!   surrogate on the EMPC runs ([`diagnostics`]);
 //! - `report.md`, `manifest.json`.
 //!
 //! This module runs the plants, models and controllers; `tables`, `figures` and `report`
@@ -27,6 +29,7 @@ use crate::pipeline::{self, OpenLoopRow};
 use crate::sim::closed_loop::{self, ClosedLoopResult};
 use crate::study;
 
+pub mod diagnostics;
 mod figures;
 mod progress;
 mod report;
@@ -179,18 +182,15 @@ pub fn run(opts: &Options) -> Result<Vec<PlantResult>> {
         .sum();
     let progress = Progress::new(total);
     let mut results = Vec::new();
+    let mut diags = Vec::new();
     for name in &opts.plants {
-        results.push(reproduce_plant(
-            name,
-            opts,
-            &cache,
-            &progress,
-            reference.as_ref(),
-        )?);
+        let (result, diag) = reproduce_plant(name, opts, &cache, &progress, reference.as_ref())?;
+        results.push(result);
+        diags.push(diag);
     }
     progress.overall.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
-    write_report(out, opts, &results, wall)?;
+    write_report(out, opts, &results, &diags, wall)?;
     write_manifest(out, opts, &results, wall)?;
     progress.line(&format!(
         "reproduce: {} plant(s) in {wall:.1} s; report {}",
@@ -232,7 +232,7 @@ fn reproduce_plant(
     cache: &Path,
     progress: &Progress,
     reference: Option<&Reference>,
-) -> Result<PlantResult> {
+) -> Result<(PlantResult, diagnostics::PlantDiagnostics)> {
     let started = Instant::now();
     let out = &opts.out;
     let plant = models::plant_by_name(name)?;
@@ -423,7 +423,22 @@ fn reproduce_plant(
             .write(out, &format!("{ctrl}-{name}"))?;
         closed_loop_figures(plant, &ss, ctrl, &trajectories, out)?;
     }
-    Ok(PlantResult {
+    let diag = diagnostics::run(
+        plant,
+        &models,
+        &train,
+        cache,
+        &trajectories,
+        &open_loop,
+        out,
+        |m| progress.line(m),
+    )?;
+    progress.line(&format!(
+        "{name} diagnostics: {} surrogates in {:.1} s",
+        diag.rows.len(),
+        diag.seconds
+    ));
+    let result = PlantResult {
         plant: name.into(),
         steps,
         open_loop,
@@ -434,7 +449,8 @@ fn reproduce_plant(
         wall_seconds: started.elapsed().as_secs_f64(),
         baseline,
         scenarios,
-    })
+    };
+    Ok((result, diag))
 }
 
 #[allow(clippy::too_many_arguments)]

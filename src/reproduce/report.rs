@@ -23,6 +23,7 @@ pub(super) fn write_report(
     out: &Path,
     opts: &Options,
     results: &[PlantResult],
+    diags: &[super::diagnostics::PlantDiagnostics],
     wall: f64,
 ) -> Result<()> {
     let prov = Provenance::collect();
@@ -47,7 +48,15 @@ pub(super) fn write_report(
     s += "Our values stand beside the paper's (STUDY.md). Speed-up = paper's per-step time / ours. \
           Settings, defaults and the choices where the paper is silent are documented in docs/modelling.md.\n\n";
     s += "## The paper's conclusions\n\n| conclusion | verdict | why |\n|---|---|---|\n";
-    for v in verdicts(results) {
+    let mut all = verdicts(results);
+    if let Some(v) = super::diagnostics::conclusion_4(diags) {
+        let at = all
+            .iter()
+            .position(|v| v.conclusion.starts_with("4."))
+            .map_or(all.len(), |k| k + 1);
+        all.insert(at, v);
+    }
+    for v in all {
         s += &format!(
             "| {} | **{}** | {} |\n",
             v.conclusion,
@@ -94,6 +103,9 @@ pub(super) fn write_report(
             }
             s += "\n";
         }
+    }
+    if !diags.is_empty() {
+        s += &super::diagnostics::report_section(out, diags)?;
     }
     write_atomic(&out.join("report.md"), s.as_bytes())
 }
