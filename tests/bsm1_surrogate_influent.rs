@@ -49,6 +49,7 @@ fn settings(plant: &dyn DynPlant) -> StudySettings {
             n_future: 3,
             ..StudySettings::for_plant(plant).unwrap().nn_window
         },
+        ..StudySettings::for_plant(plant).unwrap()
     }
 }
 

@@ -227,6 +227,11 @@ pub struct SurrogateArgs {
     /// Hidden layer sizes of the NN predictor, comma-separated (default: the study's, 10,3 / 40,40).
     #[arg(long, value_delimiter = ',', help_heading = "Surrogate options")]
     pub nn_hidden: Option<Vec<usize>>,
+    /// How the subspace model's B and D are estimated once (A, C) are identified: projection
+    /// (PO-MOESP's, the study's) or output-error (least squares on the simulated output, with
+    /// the initial state).
+    #[arg(long, help_heading = "Surrogate options")]
+    pub subspace_bd: Option<String>,
     /// Seed of the training data's excitation signal (>= 1, not 2: the validation signal's;
     /// default: the study's, 1).
     #[arg(long, default_value_t = mpc_compare::pipeline::STUDY_DATA_SEED, help_heading = "Surrogate options")]
@@ -244,7 +249,7 @@ impl SurrogateArgs {
             subspace_order: self.subspace_order,
             nn_hidden: self.nn_hidden.clone(),
         };
-        mpc_compare::surrogate::StudySettings::for_plant(plant)?
+        let mut s = mpc_compare::surrogate::StudySettings::for_plant(plant)?
             .with_options(plant, &o)
             .map_err(|e| {
                 let flag = ["pod_order", "subspace_order", "nn_hidden"]
@@ -253,7 +258,12 @@ impl SurrogateArgs {
                     .map(|k| format!("--{}", k.replace('_', "-")))
                     .unwrap_or_default();
                 anyhow::anyhow!("{flag}: {e}")
-            })
+            })?;
+        if let Some(bd) = &self.subspace_bd {
+            s.subspace_id.bd = mpc_compare::surrogate::subspace::BdEstimate::parse(bd)
+                .map_err(|e| anyhow::anyhow!("--subspace-bd: {e}"))?;
+        }
+        Ok(s)
     }
 
     /// Whether a setting that applies to surrogates only was given.
@@ -261,6 +271,7 @@ impl SurrogateArgs {
         self.pod_order.is_some()
             || self.subspace_order.is_some()
             || self.nn_hidden.is_some()
+            || self.subspace_bd.is_some()
             || self.data_seed != mpc_compare::pipeline::STUDY_DATA_SEED
     }
 }

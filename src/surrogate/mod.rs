@@ -114,6 +114,10 @@ pub struct StudySettings {
     pub nn_window: Window,
     pub nn_hidden: Vec<usize>,
     pub nn_max_epochs: usize,
+    /// The subspace identification choices (absent from the JSON, and so from the cache key,
+    /// when PO-MOESP's defaults).
+    #[serde(default, skip_serializing_if = "subspace::IdOptions::is_default")]
+    pub subspace_id: subspace::IdOptions,
 }
 
 impl StudySettings {
@@ -131,6 +135,7 @@ impl StudySettings {
                 },
                 nn_hidden: vec![10, 3],
                 nn_max_epochs: 300,
+                subspace_id: subspace::IdOptions::default(),
             }),
             "bsm1" => Ok(StudySettings {
                 pod_order: 47,
@@ -143,6 +148,7 @@ impl StudySettings {
                 },
                 nn_hidden: vec![40, 40],
                 nn_max_epochs: 150,
+                subspace_id: subspace::IdOptions::default(),
             }),
             other => bail!("no study settings for plant '{other}'"),
         }
@@ -441,13 +447,14 @@ impl Surrogate {
                     Some(inf) => inf.extend_nominal(&op.u),
                     None => op.u.clone(),
                 };
-                let model = SubspaceModel::fit(
+                let model = SubspaceModel::fit_with(
                     &model_inputs(influent.as_ref(), data),
                     &data.y,
                     &u_ref,
                     &y_ref,
                     Some(settings.subspace_order),
                     None,
+                    &settings.subspace_id,
                 )?;
                 Ok(Surrogate::Subspace(SubspaceSurrogate {
                     name: format!("subspace{suffix}"),

@@ -89,6 +89,64 @@ fn hankel(w: &[Vec<f64>], start: usize, rows: usize, cols: usize) -> Mat {
     Mat::from_fn(rows * ch, cols, |r, j| w[start + r / ch + j][r % ch])
 }
 
+/// How B and D are estimated once (A, C) are known.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BdEstimate {
+    /// PO-MOESP's projection: Gamma^perp H_i(B, D) = Gamma^perp L31 L11^{-1} (the default).
+    #[default]
+    Projection,
+    /// Least squares on the simulated output (output error): y_k = C A^k x_0 +
+    /// sum_{j<k} C A^{k-1-j} B u_j + D u_k is linear in (x_0, B, D) for fixed (A, C); its
+    /// regressors are the responses of the model to unit entries of B, D and x_0.
+    OutputError,
+}
+
+/// Row weighting of the projection whose SVD gives the extended observability matrix.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SvdWeighting {
+    /// PO-MOESP: the SVD of L32 as it is (the default).
+    #[default]
+    Moesp,
+    /// Canonical variate analysis: L32 weighted by W^{-1/2}, W = L32 L32^T + L33 L33^T the
+    /// covariance of Y_f with U_f projected out; Gamma = W^{1/2} U_1 S_1^{1/2},
+    /// Gamma^perp = U_2^T W^{-1/2}.
+    Cva,
+}
+
+/// The identification choices of [`identify_with`]; the default is PO-MOESP as described in
+/// the module documentation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IdOptions {
+    pub bd: BdEstimate,
+    /// Identify without a direct feedthrough (D = 0).
+    pub zero_d: bool,
+    pub weighting: SvdWeighting,
+}
+
+impl IdOptions {
+    /// Whether these are PO-MOESP's choices (the default, left out of the files).
+    pub fn is_default(&self) -> bool {
+        *self == IdOptions::default()
+    }
+}
+
+impl BdEstimate {
+    pub const NAMES: [&'static str; 2] = ["projection", "output-error"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "projection" => Ok(BdEstimate::Projection),
+            "output-error" => Ok(BdEstimate::OutputError),
+            other => bail!(
+                "unknown B/D estimate '{other}'; valid: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+}
+
 /// Identify an LTI model of order `order` (or chosen at the largest gap of the singular values
 /// when `None`, up to `max_order`) with `i` block rows.
 pub fn identify(
@@ -97,6 +155,18 @@ pub fn identify(
     i: usize,
     order: Option<usize>,
     max_order: usize,
+) -> Result<Lti> {
+    identify_with(u, y, i, order, max_order, &IdOptions::default())
+}
+
+/// [`identify`] with the identification choices `opts`.
+pub fn identify_with(
+    u: &[Vec<f64>],
+    y: &[Vec<f64>],
+    i: usize,
+    order: Option<usize>,
+    max_order: usize,
+    opts: &IdOptions,
 ) -> Result<Lti> {
     let n_samples = u.len();
     if y.len() != n_samples || n_samples == 0 {
@@ -149,8 +219,29 @@ pub fn identify(
     let l31 = Mat::from_fn(ry, rm, |a, b| lmat[(rm + rw + a, b)]);
     let l32 = Mat::from_fn(ry, rw, |a, b| lmat[(rm + rw + a, rm + b)]);
 
+    // CVA: W^{-1/2} and W^{1/2} of W = L32 L32^T + L33 L33^T (symmetric eigendecomposition).
+    let weights = match opts.weighting {
+        SvdWeighting::Moesp => None,
+        SvdWeighting::Cva => {
+            let l33 = Mat::from_fn(ry, ry, |a, b| lmat[(rm + rw + a, rm + rw + b)]);
+            let w = &l32 * l32.transpose() + &l33 * l33.transpose();
+            let eig = nalgebra::SymmetricEigen::new(w);
+            let top = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+            if eig.eigenvalues.iter().any(|&v| v <= 1e-14 * top) {
+                bail!("subspace ID: the CVA weighting is singular (outputs not excited)");
+            }
+            let pow = |e: f64| {
+                let d = Mat::from_diagonal(&eig.eigenvalues.map(|v| v.powf(e)));
+                &eig.eigenvectors * d * eig.eigenvectors.transpose()
+            };
+            Some((pow(-0.5), pow(0.5)))
+        }
+    };
     // Full left singular basis of L32 (ry x ry) for Gamma and Gamma^perp.
-    let (u32_thin, s32, _) = thin_svd(&l32)?;
+    let (u32_thin, s32, _) = match &weights {
+        None => thin_svd(&l32)?,
+        Some((w_inv, _)) => thin_svd(&(w_inv * &l32))?,
+    };
     if u32_thin.ncols() < ry {
         bail!(
             "subspace ID: L32 has rank-deficient shape {}x{}",
@@ -179,7 +270,10 @@ pub fn identify(
             ry
         );
     }
-    let gamma = Mat::from_fn(ry, n, |a, b| u32_thin[(a, b)] * s32[b].sqrt());
+    let mut gamma = Mat::from_fn(ry, n, |a, b| u32_thin[(a, b)] * s32[b].sqrt());
+    if let Some((_, w_half)) = &weights {
+        gamma = w_half * gamma;
+    }
     let c = gamma.rows(0, l).into_owned();
     let mut a = lstsq(
         &gamma.rows(0, ry - l).into_owned(),
@@ -209,7 +303,21 @@ pub fn identify(
     }
     // Gamma^perp = U_2^T ((ry - n) x ry).
     let p = ry - n;
-    let gperp = Mat::from_fn(p, ry, |a_, b_| u32_thin[(b_, n + a_)]);
+    let mut gperp = Mat::from_fn(p, ry, |a_, b_| u32_thin[(b_, n + a_)]);
+    if let Some((w_inv, _)) = &weights {
+        gperp *= w_inv;
+    }
+    if opts.bd == BdEstimate::OutputError {
+        let (b, d) = output_error_bd(u, y, &a, &c, opts.zero_d)?;
+        return Ok(Lti {
+            a,
+            b,
+            c,
+            d,
+            singular_values: s32,
+            stabilized,
+        });
+    }
     // M = Gamma^perp L31 L11^{-1}: solve L11^T M^T = (Gamma^perp L31)^T (L11 lower triangular).
     let gl31 = &gperp * &l31;
     let mt = {
@@ -249,9 +357,13 @@ pub fn identify(
             }
         }
     }
-    let x = lstsq(&coef, &rhs)?;
-    let d = x.rows(0, l).into_owned();
-    let b = x.rows(l, n).into_owned();
+    let (b, d) = if opts.zero_d {
+        let coef_b = coef.columns(l, n).into_owned();
+        (lstsq(&coef_b, &rhs)?, Mat::zeros(l, m))
+    } else {
+        let x = lstsq(&coef, &rhs)?;
+        (x.rows(l, n).into_owned(), x.rows(0, l).into_owned())
+    };
     Ok(Lti {
         a,
         b,
@@ -260,6 +372,73 @@ pub fn identify(
         singular_values: s32,
         stabilized,
     })
+}
+
+/// Most regressor entries the output-error least squares builds (samples x outputs x unknowns).
+const OUTPUT_ERROR_MAX_ENTRIES: usize = 40_000_000;
+
+/// (B, D) by least squares on the simulated output for fixed (A, C), with the initial state
+/// x_0 estimated too ([`BdEstimate::OutputError`]): the regressor of an unknown entry is the
+/// output response of the model to that entry alone (B_ab: x+ = A x + e_a u_b; x0_a: the free
+/// response from e_a; D_cb: u_b in output c).
+fn output_error_bd(
+    u: &[Vec<f64>],
+    y: &[Vec<f64>],
+    a: &Mat,
+    c: &Mat,
+    zero_d: bool,
+) -> Result<(Mat, Mat)> {
+    let (n, m, l, big_n) = (a.nrows(), u[0].len(), c.nrows(), u.len());
+    let nd = if zero_d { 0 } else { l * m };
+    let unknowns = n * m + nd + n;
+    if big_n * l * unknowns > OUTPUT_ERROR_MAX_ENTRIES {
+        bail!(
+            "subspace ID: output-error least squares of {unknowns} unknowns over {big_n} samples x {l} outputs is too large (at most {OUTPUT_ERROR_MAX_ENTRIES} regressor entries)"
+        );
+    }
+    let mut phi = Mat::zeros(big_n * l, unknowns);
+    // Columns: B_ab at a * m + b, then D_cb at n m + c * m + b, then x0_a at n m + nd + a.
+    let respond = |phi: &mut Mat, col: usize, mut x: Vec<f64>, input: Option<(usize, usize)>| {
+        for k in 0..big_n {
+            let yk = mul_vec(c, &x);
+            for o in 0..l {
+                phi[(k * l + o, col)] = yk[o];
+            }
+            let mut next = mul_vec(a, &x);
+            if let Some((row, ch)) = input {
+                next[row] += u[k][ch];
+            }
+            x = next;
+        }
+    };
+    for ra in 0..n {
+        for ch in 0..m {
+            respond(&mut phi, ra * m + ch, vec![0.0; n], Some((ra, ch)));
+        }
+    }
+    if !zero_d {
+        for o in 0..l {
+            for ch in 0..m {
+                for k in 0..big_n {
+                    phi[(k * l + o, n * m + o * m + ch)] = u[k][ch];
+                }
+            }
+        }
+    }
+    for ra in 0..n {
+        let mut e = vec![0.0; n];
+        e[ra] = 1.0;
+        respond(&mut phi, n * m + nd + ra, e, None);
+    }
+    let rhs = Mat::from_fn(big_n * l, 1, |r, _| y[r / l][r % l]);
+    let theta = lstsq(&phi, &rhs)?;
+    let b = Mat::from_fn(n, m, |ra, ch| theta[(ra * m + ch, 0)]);
+    let d = if zero_d {
+        Mat::zeros(l, m)
+    } else {
+        Mat::from_fn(l, m, |o, ch| theta[(n * m + o * m + ch, 0)])
+    };
+    Ok((b, d))
 }
 
 /// The `subspace` surrogate: an identified LTI model for physical inputs/outputs around the
@@ -274,6 +453,9 @@ pub struct SubspaceModel {
     pub u_scale: Vec<f64>,
     pub y_ref: Vec<f64>,
     pub y_scale: Vec<f64>,
+    /// The identification choices (absent from the file when PO-MOESP's defaults).
+    #[serde(default, skip_serializing_if = "IdOptions::is_default")]
+    pub id_options: IdOptions,
 }
 
 fn channel_scale(rows: &[Vec<f64>], reference: &[f64]) -> Vec<f64> {
@@ -297,6 +479,19 @@ impl SubspaceModel {
         order: Option<usize>,
         block_rows: Option<usize>,
     ) -> Result<Self> {
+        Self::fit_with(u, y, u_ref, y_ref, order, block_rows, &IdOptions::default())
+    }
+
+    /// [`SubspaceModel::fit`] with the identification choices `opts`.
+    pub fn fit_with(
+        u: &[Vec<f64>],
+        y: &[Vec<f64>],
+        u_ref: &[f64],
+        y_ref: &[f64],
+        order: Option<usize>,
+        block_rows: Option<usize>,
+        opts: &IdOptions,
+    ) -> Result<Self> {
         let l = y_ref.len();
         let i = block_rows.unwrap_or_else(|| {
             let n = order.unwrap_or(10);
@@ -316,7 +511,7 @@ impl SubspaceModel {
             .iter()
             .map(|r| (0..l).map(|j| (r[j] - y_ref[j]) / y_scale[j]).collect())
             .collect();
-        let lti = identify(&us, &ys, i, order, 30)?;
+        let lti = identify_with(&us, &ys, i, order, 30, opts)?;
         Ok(SubspaceModel {
             lti,
             block_rows: i,
@@ -324,6 +519,7 @@ impl SubspaceModel {
             u_scale,
             y_ref: y_ref.to_vec(),
             y_scale,
+            id_options: *opts,
         })
     }
 
@@ -346,5 +542,105 @@ impl SubspaceModel {
                     .collect()
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::rng::Stream;
+
+    /// A known stable system: 2 states, 2 inputs, 1 output, with a direct feedthrough
+    /// (eigenvalues 0.8 and 0.5).
+    fn truth(d: f64) -> Lti {
+        Lti {
+            a: Mat::from_row_slice(2, 2, &[0.8, 0.2, 0.0, 0.5]),
+            b: Mat::from_row_slice(2, 2, &[1.0, 0.0, 0.5, -1.0]),
+            c: Mat::from_row_slice(1, 2, &[1.0, 1.0]),
+            d: Mat::from_row_slice(1, 2, &[d, 0.0]),
+            singular_values: vec![],
+            stabilized: false,
+        }
+    }
+
+    fn data(sys: &Lti) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+        let mut rng = Stream::new(5);
+        let u: Vec<Vec<f64>> = (0..600).map(|_| vec![rng.normal(), rng.normal()]).collect();
+        let y = sys.simulate(&[0.0, 0.0], &u);
+        (u, y)
+    }
+
+    /// Noise-free data of a known LTI system: the projection and the output-error estimates of
+    /// (B, D) recover its Markov parameters (similarity-invariant) to round-off, D = 0 when
+    /// asked; the output-error least squares estimates the initial state too (here 0).
+    #[test]
+    fn every_identification_choice_recovers_a_known_system() {
+        let choices = [
+            IdOptions::default(),
+            IdOptions {
+                bd: BdEstimate::OutputError,
+                ..Default::default()
+            },
+        ];
+        let sys = truth(0.3);
+        let (u, y) = data(&sys);
+        let want = sys.markov(8);
+        for opts in &choices {
+            let id = identify_with(&u, &y, 5, Some(2), 10, opts).unwrap();
+            for (k, (g, w)) in id.markov(8).iter().zip(&want).enumerate() {
+                assert!(
+                    (g - w).amax() < 1e-7,
+                    "{opts:?}: Markov parameter {k}: {g} vs {w}"
+                );
+            }
+        }
+        // D = 0 on a system without feedthrough: recovered; on one with it, D is zero.
+        let sys0 = truth(0.0);
+        let (u0, y0) = data(&sys0);
+        for bd in [BdEstimate::Projection, BdEstimate::OutputError] {
+            let opts = IdOptions {
+                bd,
+                zero_d: true,
+                ..Default::default()
+            };
+            let id = identify_with(&u0, &y0, 5, Some(2), 10, &opts).unwrap();
+            for (g, w) in id.markov(8).iter().zip(&sys0.markov(8)) {
+                assert!((g - w).amax() < 1e-7, "{bd:?}, D = 0: {g} vs {w}");
+            }
+            let forced = identify_with(&u, &y, 5, Some(2), 10, &opts).unwrap();
+            assert_eq!(forced.d, Mat::zeros(1, 2));
+        }
+    }
+
+    /// CVA needs a nonsingular output covariance: on noise-free data it is one line of error;
+    /// with white output noise (standard deviation 1e-3, the outputs' scale about 1) both
+    /// weightings recover the Markov parameters to 1e-2.
+    #[test]
+    fn cva_weighting_on_noisy_data() {
+        let sys = truth(0.3);
+        let (u, y) = data(&sys);
+        let cva = IdOptions {
+            weighting: SvdWeighting::Cva,
+            ..Default::default()
+        };
+        let e = identify_with(&u, &y, 5, Some(2), 10, &cva).unwrap_err();
+        assert!(e.to_string().contains("CVA weighting is singular"), "{e}");
+        let mut rng = Stream::new(9);
+        let noisy: Vec<Vec<f64>> = y.iter().map(|r| vec![r[0] + 1e-3 * rng.normal()]).collect();
+        for opts in [
+            cva,
+            IdOptions {
+                bd: BdEstimate::OutputError,
+                ..cva
+            },
+        ] {
+            let id = identify_with(&u, &noisy, 5, Some(2), 10, &opts).unwrap();
+            for (k, (g, w)) in id.markov(8).iter().zip(&sys.markov(8)).enumerate() {
+                assert!(
+                    (g - w).amax() < 1e-2,
+                    "{opts:?}: Markov parameter {k}: {g} vs {w}"
+                );
+            }
+        }
     }
 }
