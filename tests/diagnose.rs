@@ -78,3 +78,74 @@ fn subspace_economic_optimum_holds_q5_at_its_upper_bound() {
     assert!((gp / 103.15 - 1.0).abs() < 0.05, "plant gain {gp}");
     assert!(d.regret > 0.3 && d.regret < 0.4, "regret {}", d.regret);
 }
+
+/// The identification choice that moves the alkylation subspace model's economic optimum:
+/// B and D by least squares on the simulated output error (`--subspace-bd output-error`)
+/// lower its gain dC_C4/duQ5 from 126.2 to 101.6, below the plant's break-even 103.15 at u*,
+/// so u*_M has uQ5 = -1 and the regret falls from 0.353 to 0.0016 (measured 2026-12-17 with
+/// `cargo run --release --example subspace_search`; docs/diagnostics.md). Tolerances: the gain
+/// to 0.5 (its distance to the break-even is 1.5), the regret below 0.01. The choice is
+/// recorded in the surrogate file and its cache key; the default settings serialise without
+/// it, so the study's cache keys are those of earlier versions.
+#[test]
+fn output_error_b_and_d_lower_the_subspace_q5_gain_below_the_break_even() {
+    use mpc_compare::surrogate::subspace::BdEstimate;
+    use mpc_compare::surrogate::{StudySettings, Surrogate};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(plant.nominal().d);
+    let cache = tempfile::tempdir().unwrap();
+    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
+            .unwrap();
+    let study = StudySettings::for_plant(&plant).unwrap();
+    assert!(!serde_json::to_string(&study)
+        .unwrap()
+        .contains("subspace_id"));
+    let mut settings = study.clone();
+    settings.subspace_id.bd = BdEstimate::OutputError;
+    let (s, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
+        &plant,
+        &train,
+        "subspace",
+        &settings,
+        cache.path(),
+        false,
+        |_| {},
+    )
+    .unwrap();
+    let path =
+        mpc_compare::pipeline::surrogate_path(cache.path(), &plant, "subspace", &train, &settings)
+            .unwrap();
+    let study_path =
+        mpc_compare::pipeline::surrogate_path(cache.path(), &plant, "subspace", &train, &study)
+            .unwrap();
+    assert_ne!(path, study_path);
+    let file = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        file.contains("\"output-error\""),
+        "the choice is not in the file"
+    );
+    let Surrogate::Subspace(m) = &s else {
+        panic!("not a subspace model")
+    };
+    assert_eq!(m.model.id_options.bd, BdEstimate::OutputError);
+    let mut reference = PlantReference::new(&plant).unwrap();
+    let model = PredictionModel::from(s.clone());
+    let d = diagnose::diagnose(
+        "subspace",
+        &model,
+        &s.state_guess(&[]),
+        &plant,
+        &mut reference,
+    )
+    .unwrap();
+    let gm = d.gain_optimum[0][4];
+    assert!((gm - 101.64).abs() < 0.5, "model gain {gm}");
+    assert!(
+        (d.model_optimum.u[4] + 1.0).abs() < 1e-6,
+        "{:?}",
+        d.model_optimum.u
+    );
+    assert!(d.regret < 0.01, "regret {}", d.regret);
+}
