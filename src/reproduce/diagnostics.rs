@@ -208,6 +208,16 @@ pub fn table(p: &PlantDiagnostics) -> Table {
         .as_ref()
         .map(|o| format!("u* = {}, l_e* = {:.4} per stage", fmt_u(&o.u), o.cost))
         .unwrap_or_else(|| "the plant's optimum did not solve".into());
+    let mut notes = vec![];
+    if p.plant == "bsm1" {
+        notes.push(
+            "BSM1's closed-loop-region error scales each output by its range over the run \
+             itself (the open-loop table's measure): on a short run the outputs that barely move \
+             dominate it (values of 1e5 on 3 steps), so it is meaningful on the study's 48 steps \
+             only."
+                .to_string(),
+        );
+    }
     Table {
         title: format!("Economic-consistency diagnostics, {}", p.plant),
         columns: Table::headers(&[
@@ -236,7 +246,10 @@ pub fn table(p: &PlantDiagnostics) -> Table {
             diagnose::GAIN_STEP,
             p.seconds,
             p.rows.len()
-        )],
+        )]
+        .into_iter()
+        .chain(notes)
+        .collect(),
     }
 }
 
