@@ -7,10 +7,12 @@
 //!
 //! For each candidate (order, block rows, how B and D are estimated, D = 0, the SVD weighting,
 //! the excitation amplitude of the training signal around the nominal input) it fits the model
-//! on the seeded training data and prints its gain dC_C4/duQ5, the economic regret of its
-//! steady-state optimum, uQ5 of that optimum, the spectral radius of A and the open-loop NRMSE
-//! on the study's validation signal. With `--closed-loop`, the named candidates (and the
-//! original model) also run the study's 20-step EMPC and tracking MPC; the EMPC loss is
+//! on the seeded training data and prints its gain dC_C4/duQ5, S_14 (the 15-stage horizon's
+//! dC_C4/duQ5 for a move at stage 0, the applied input: the sum of the first 15 step-response
+//! coefficients), the economic regret of its steady-state optimum, uQ5 of that optimum, the
+//! spectral radius of A and the open-loop NRMSE on the study's validation signal. With
+//! `--closed-loop`, the named candidates (and the original model) also run the study's 20-step
+//! EMPC and tracking MPC; the EMPC loss is
 //! against the original model's EMPC.
 use std::path::PathBuf;
 
@@ -142,8 +144,8 @@ fn main() -> Result<()> {
         "plant: dC_C4/duQ5 at u* {:.2}, u* = {:?}",
         reference.gain_optimum[0][4], reference.optimum.u
     );
-    println!("| choice | dC_C4/duQ5 | regret | uQ5 of u*_M | spectral radius | open-loop NRMSE (validation) | fit (s) |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| choice | dC_C4/duQ5 | S_14 | regret | uQ5 of u*_M | spectral radius | open-loop NRMSE (validation) | fit (s) |");
+    println!("|---|---|---|---|---|---|---|---|");
     let mut fitted = Vec::new();
     for c in candidates() {
         let train = data(&plant, c.amplitude, &dir)?;
@@ -159,12 +161,14 @@ fn main() -> Result<()> {
         ) {
             Ok(m) => m,
             Err(e) => {
-                println!("| {} | error: {e:#} | | | | | |", c.label);
+                println!("| {} | error: {e:#} | | | | | | |", c.label);
                 continue;
             }
         };
         let fit = t.elapsed().as_secs_f64();
         let radius = model.lti.spectral_radius_estimate();
+        // The 15-stage horizon's dC_C4/duQ5 for a move at stage 0 (the applied input).
+        let s14 = model.step_response(4, 0, 15)[14];
         let s = Surrogate::Subspace(SubspaceSurrogate {
             name: "subspace".into(),
             ts: train.spec.ts,
@@ -188,11 +192,11 @@ fn main() -> Result<()> {
         );
         match d {
             Ok(d) => println!(
-                "| {} | {:.2} | {:.4} | {:+.3} | {:.4} | {:.4} | {:.2} |",
+                "| {} | {:.2} | {s14:.2} | {:.4} | {:+.3} | {:.4} | {:.4} | {:.2} |",
                 c.label, d.gain_optimum[0][4], d.regret, d.model_optimum.u[4], radius, nrmse, fit
             ),
             Err(e) => println!(
-                "| {} | diagnose failed: {e:#} | | | {radius:.4} | {nrmse:.4} | {fit:.2} |",
+                "| {} | diagnose failed: {e:#} | {s14:.2} | | | {radius:.4} | {nrmse:.4} | {fit:.2} |",
                 c.label
             ),
         }

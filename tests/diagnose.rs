@@ -149,3 +149,87 @@ fn output_error_b_and_d_lower_the_subspace_q5_gain_below_the_break_even() {
     );
     assert!(d.regret < 0.01, "regret {}", d.regret);
 }
+
+/// Why the output-error subspace model still holds uQ5 at +1 in the study's EMPC although its
+/// steady-state optimum has uQ5 = -1 (docs/diagnostics.md): the model is linear and l_e is
+/// linear in C_C4 at fixed F8, so the EMPC puts uQ5 at stage j of its N-stage horizon at +1
+/// exactly when 200 F8 S_{N-1-j} exceeds the heat weight 5e-4 x 5e5 = 250, S_m the model's
+/// step response (independent of the state estimate). Its complex poles make S overshoot the
+/// steady-state gain 101.64: S_14 = 103.92 is above the break-even 250 / (200 F8) = 103.15
+/// (F8 at uF4 = uF6 = 1, a hand computation from the plant's flows), S_29 = 101.70 below.
+/// So stage 0 of the 15-stage horizon, the applied input, is +1; with a 30-stage horizon it
+/// is -1. Checked against the closed loop: 3 steps apply uQ5 = +1 with the study's horizon
+/// and -1 with 30 stages (measured 2026-12-17 with `mpc-compare solve --plant alkylation
+/// --model subspace --subspace-bd output-error --controller empc [--horizon 30]`: the 20-step
+/// costs -2515.69 and -6242.82). Tolerances: S to 0.1 (the margins are 0.77 and 1.45).
+#[test]
+fn output_error_subspace_step_response_overshoot_sets_the_applied_q5() {
+    use mpc_compare::sim::closed_loop;
+    use mpc_compare::surrogate::subspace::BdEstimate;
+    use mpc_compare::surrogate::{StudySettings, Surrogate};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(plant.nominal().d);
+    let cache = tempfile::tempdir().unwrap();
+    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
+            .unwrap();
+    let mut settings = StudySettings::for_plant(&plant).unwrap();
+    settings.subspace_id.bd = BdEstimate::OutputError;
+    let (s, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
+        &plant,
+        &train,
+        "subspace",
+        &settings,
+        cache.path(),
+        false,
+        |_| {},
+    )
+    .unwrap();
+    let Surrogate::Subspace(m) = &s else {
+        panic!("not a subspace model")
+    };
+    let step = m.model.step_response(4, 0, 400);
+    let f8 = Alkylation::f8(&[1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0]);
+    let break_even = models::alkylation::ECON_BETA * models::alkylation::U_MAX[4]
+        / (models::alkylation::ECON_ALPHA * f8);
+    assert!(
+        (break_even - 103.15).abs() < 0.01,
+        "break-even {break_even}"
+    );
+    assert!(
+        (step[399] - 101.64).abs() < 0.1,
+        "steady-state gain {}",
+        step[399]
+    );
+    assert!((step[14] - 103.92).abs() < 0.1, "S_14 {}", step[14]);
+    assert!((step[29] - 101.70).abs() < 0.1, "S_29 {}", step[29]);
+    let ss = study::steady_state("alkylation").unwrap();
+    for (horizon, want) in [(15, 1.0), (30, -1.0)] {
+        let x0 = study::closed_loop_start(&plant);
+        let mut setup = study::setup_from(
+            &plant,
+            &dist,
+            "subspace",
+            "empc",
+            Some(3),
+            &ss,
+            Some(&train),
+            cache.path(),
+            x0,
+            mpc_compare::surrogate::disturbance::EstimatorKind::None,
+            &settings,
+        )
+        .unwrap();
+        setup.options.horizon = horizon;
+        let r = closed_loop::run(setup, |_, _, _| {}).unwrap();
+        for st in &r.steps {
+            assert!(
+                (st.u[4] - want).abs() < 1e-4,
+                "horizon {horizon}, step {}: uQ5 {}",
+                st.k,
+                st.u[4]
+            );
+        }
+    }
+}

@@ -470,6 +470,25 @@ fn channel_scale(rows: &[Vec<f64>], reference: &[f64]) -> Vec<f64> {
 }
 
 impl SubspaceModel {
+    /// The step response of output `output` to physical input `input`, per unit of that input:
+    /// S_m = y_scale (D + sum_{i<m} C A^i B) / u_scale for m = 0..len, the change of y_m when
+    /// the input steps at stage 0 (y_m = C x_m + D u_m). In a horizon of N stages whose cost is
+    /// linear in y, an input move at stage j changes the predicted outputs by S_{N-1-j} in sum
+    /// over the remaining stages; S_m tends to the steady-state gain as m grows.
+    pub fn step_response(&self, input: usize, output: usize, len: usize) -> Vec<f64> {
+        let lti = &self.lti;
+        let scale = self.y_scale[output] / self.u_scale[input];
+        let mut x = lti.b.column(input).into_owned();
+        let mut sum = lti.d[(output, input)];
+        let mut out = Vec::with_capacity(len);
+        for _ in 0..len {
+            out.push(sum * scale);
+            sum += (lti.c.row(output) * &x)[(0, 0)];
+            x = &lti.a * x;
+        }
+        out
+    }
+
     /// Identify from training data. `order`: fixed order, or `None` for the singular-value gap.
     pub fn fit(
         u: &[Vec<f64>],
