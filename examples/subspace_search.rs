@@ -116,6 +116,36 @@ fn data(plant: &Alkylation, amplitude: f64, dir: &std::path::Path) -> Result<Dat
     Ok(pipeline::ensure_data(plant, &dist, &spec, dir, false, |_, _| {})?.0)
 }
 
+/// The plant's S_m (m < len) for uQ5 from the steady state (x_s, u_s): the change of C_C4 at
+/// t_m per unit of a uQ5 step held from t_0, by central differences of +-0.01 (the plant has
+/// no feedthrough, so S_0 = 0); the counterpart of `SubspaceModel::step_response` (by
+/// linearity, the sum over t_0..t_m of the changes a one-stage move at t_0 causes).
+fn plant_step_response(
+    plant: &Alkylation,
+    dist: &ConstantDisturbance,
+    x_s: &[f64],
+    u_s: &[f64],
+    ts: f64,
+    len: usize,
+) -> Result<Vec<f64>> {
+    let delta = 0.01;
+    let mut ys = [vec![], vec![]];
+    for (side, sign) in [1.0, -1.0].into_iter().enumerate() {
+        let mut u = u_s.to_vec();
+        u[4] += sign * delta;
+        let mut sim = models::simulate::Simulator::new(plant, Default::default())?;
+        let mut x = x_s.to_vec();
+        for m in 0..len {
+            ys[side].push(plant.output_f64(&x, &u, &plant.nominal().d)?[0]);
+            let t = m as f64 * ts;
+            sim.advance(&mut x, &u, t, t + ts, dist)?;
+        }
+    }
+    Ok((0..len)
+        .map(|m| (ys[0][m] - ys[1][m]) / (2.0 * delta))
+        .collect())
+}
+
 fn main() -> Result<()> {
     let mut args = std::env::args().skip(1);
     let mut dir = PathBuf::from("results");
@@ -143,6 +173,12 @@ fn main() -> Result<()> {
     println!(
         "plant: dC_C4/duQ5 at u* {:.2}, u* = {:?}",
         reference.gain_optimum[0][4], reference.optimum.u
+    );
+    let ss = mpc_compare::study::steady_state("alkylation")?;
+    let plant_step = plant_step_response(&plant, &dist, &ss.x, &ss.u, val_spec.ts, 30)?;
+    println!(
+        "plant: step response from its economic steady state, S_14 {:.2}, S_29 {:.2}",
+        plant_step[14], plant_step[29]
     );
     println!("| choice | dC_C4/duQ5 | S_14 | regret | uQ5 of u*_M | spectral radius | open-loop NRMSE (validation) | fit (s) |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -207,7 +243,6 @@ fn main() -> Result<()> {
     if closed.is_empty() {
         return Ok(());
     }
-    let ss = mpc_compare::study::steady_state("alkylation")?;
     let run = |model: &str,
                ctrl: &str,
                train: Option<&DataSet>,
