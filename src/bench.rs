@@ -399,6 +399,8 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     f(r.paper_seconds, 2),
                     f(r.paper_seconds.map(|p| p / r.median_seconds), 1),
                     match (r.floor_seconds, r.floor_iterations) {
+                        // A QP backend reports no iteration count (-1).
+                        (Some(s), Some(i)) if r.floor_solved && i < 0 => format!("{s:.4}"),
                         (Some(s), Some(i)) if r.floor_solved => {
                             format!("{s:.4} ({i} it.)")
                         }
@@ -411,8 +413,16 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                             .map(|(p, s)| p / s),
                         1,
                     ),
-                    format!("{:.1}", r.mean_iterations),
-                    format!("{:.0}", 100.0 * r.function_share),
+                    if r.mean_iterations < 0.0 {
+                        "-".to_string()
+                    } else {
+                        format!("{:.1}", r.mean_iterations)
+                    },
+                    if r.function_share.is_sign_negative() {
+                        "-".to_string()
+                    } else {
+                        format!("{:.0}", 100.0 * r.function_share)
+                    },
                     format!("{:.2}", r.build_seconds),
                     r.failures.to_string(),
                     format!("{:.4}", r.first_step_seconds),
