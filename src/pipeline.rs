@@ -241,7 +241,6 @@ pub fn open_loop_error(
     truth: &[Vec<f64>],
     range: std::ops::Range<usize>,
 ) -> f64 {
-    let ny = truth[0].len();
     if plant == "alkylation" {
         let n = range.len() as f64;
         let mse: f64 = range
@@ -250,12 +249,25 @@ pub fn open_loop_error(
             / n;
         return mse.sqrt() / 5526.0;
     }
+    range_scaled_rmse(pred, truth, &truth[range.clone()], range, 1.0)
+}
+
+/// RMSE over samples `range` of `factor` (y_hat - y) / (max - min of that output over the rows
+/// `scale_rows`); outputs whose range is below 1e-9 of their magnitude are left out.
+fn range_scaled_rmse(
+    pred: &[Vec<f64>],
+    truth: &[Vec<f64>],
+    scale_rows: &[Vec<f64>],
+    range: std::ops::Range<usize>,
+    factor: f64,
+) -> f64 {
+    let ny = truth[0].len();
     let mut lo = vec![f64::INFINITY; ny];
     let mut hi = vec![f64::NEG_INFINITY; ny];
-    for k in range.clone() {
+    for r in scale_rows {
         for j in 0..ny {
-            lo[j] = lo[j].min(truth[k][j]);
-            hi[j] = hi[j].max(truth[k][j]);
+            lo[j] = lo[j].min(r[j]);
+            hi[j] = hi[j].max(r[j]);
         }
     }
     let used: Vec<usize> = (0..ny)
@@ -265,7 +277,7 @@ pub fn open_loop_error(
     let mut count = 0.0;
     for k in range {
         for &j in &used {
-            acc += ((pred[k][j] - truth[k][j]) / (hi[j] - lo[j])).powi(2);
+            acc += (factor * (pred[k][j] - truth[k][j]) / (hi[j] - lo[j])).powi(2);
             count += 1.0;
         }
     }
@@ -293,27 +305,7 @@ pub fn open_loop_error_unit(
     train_y: &[Vec<f64>],
     range: std::ops::Range<usize>,
 ) -> f64 {
-    let ny = truth[0].len();
-    let mut lo = vec![f64::INFINITY; ny];
-    let mut hi = vec![f64::NEG_INFINITY; ny];
-    for r in train_y {
-        for j in 0..ny {
-            lo[j] = lo[j].min(r[j]);
-            hi[j] = hi[j].max(r[j]);
-        }
-    }
-    let used: Vec<usize> = (0..ny)
-        .filter(|&j| hi[j] - lo[j] > 1e-9 * hi[j].abs().max(1e-12))
-        .collect();
-    let mut acc = 0.0;
-    let mut count = 0.0;
-    for k in range {
-        for &j in &used {
-            acc += (2.0 * (pred[k][j] - truth[k][j]) / (hi[j] - lo[j])).powi(2);
-            count += 1.0;
-        }
-    }
-    (acc / count).sqrt()
+    range_scaled_rmse(pred, truth, train_y, range, 2.0)
 }
 
 /// Output plotted in the open-loop figure: C_C4 (alkylation), effluent S_NH (BSM1).

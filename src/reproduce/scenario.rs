@@ -449,8 +449,9 @@ pub fn dry_weather_scenario(
     res
 }
 
-/// `reproduce --dry-weather only`: the BSM1 training data and surrogates (cached), then only
-/// the dry-weather scenario; writes its table, figures and runs, `report.md` (the table and the
+/// `reproduce --dry-weather only`: the BSM1 training data (cached; they give the seed of the
+/// influent-input variants' data, which [`dry_weather`] makes and fits), then only the
+/// dry-weather scenario; writes its table, figures and runs, `report.md` (the table and the
 /// wall time) and `manifest.json`.
 pub(super) fn dry_weather_only(
     opts: &super::Options,
@@ -478,22 +479,6 @@ pub(super) fn dry_weather_only(
         opts.force,
         &progress,
     )?;
-    let settings = crate::surrogate::StudySettings::for_plant(&plant)?;
-    for m in &models {
-        let (_, secs, cached) = crate::pipeline::ensure_surrogate_with(
-            &plant,
-            &train,
-            m,
-            &settings,
-            cache,
-            opts.force,
-            |_| {},
-        )?;
-        progress.line(&format!(
-            "bsm1 {m}: {} ({secs:.1} s)",
-            if cached { "cached" } else { "fitted" }
-        ));
-    }
     progress.task_done();
     let ss = study::steady_state("bsm1")?;
     let dry = dry_weather(
