@@ -45,10 +45,7 @@ fn subspace_economic_optimum_holds_q5_at_its_upper_bound() {
     let plant = Alkylation;
     let dist = ConstantDisturbance(plant.nominal().d);
     let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
-    let (train, _) =
-        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
-            .unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
     let (s, _, _) = mpc_compare::pipeline::ensure_surrogate(
         &plant,
         &train,
@@ -94,10 +91,7 @@ fn output_error_b_and_d_lower_the_subspace_q5_gain_below_the_break_even() {
     let plant = Alkylation;
     let dist = ConstantDisturbance(plant.nominal().d);
     let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
-    let (train, _) =
-        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
-            .unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
     let study = StudySettings::for_plant(&plant).unwrap();
     assert!(!serde_json::to_string(&study)
         .unwrap()
@@ -170,10 +164,7 @@ fn output_error_subspace_step_response_overshoot_sets_the_applied_q5() {
     let plant = Alkylation;
     let dist = ConstantDisturbance(plant.nominal().d);
     let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
-    let (train, _) =
-        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
-            .unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
     let mut settings = StudySettings::for_plant(&plant).unwrap();
     settings.subspace_id.bd = BdEstimate::OutputError;
     let (s, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
@@ -232,4 +223,16 @@ fn output_error_subspace_step_response_overshoot_sets_the_applied_q5() {
             );
         }
     }
+}
+
+/// The study's alkylation training data (seed 1), made in `cache`.
+fn study_training_data(
+    plant: &Alkylation,
+    dist: &ConstantDisturbance,
+    cache: &std::path::Path,
+) -> mpc_compare::data::DataSet {
+    let spec = mpc_compare::data::DataSpec::study(plant, false).unwrap();
+    mpc_compare::pipeline::ensure_data(plant, dist, &spec, cache, false, |_, _| {})
+        .unwrap()
+        .0
 }
