@@ -200,6 +200,47 @@ pub fn closed_loop_start(plant: &dyn DynPlant) -> Vec<f64> {
     }
 }
 
+/// The plant's own steady state at the input of `ss` (the steady state of the NLP plant,
+/// which may differ from the plant: BSM1's NLP variant smooths the settler): the plant
+/// simulated at `ss.u` from `ss.x` one day (alkylation: one hour) at a time until the largest
+/// change of a state over that time, relative to the state's scale
+/// ([`crate::nlp::state_scale`]), is below `tol`, at most 1000 pieces. Returns it as a
+/// [`SteadyState`] with the plant's outputs, the number of pieces simulated and the last
+/// piece's relative change.
+pub fn settled_state(
+    plant: &dyn DynPlant,
+    dist: &dyn Disturbance,
+    ss: &SteadyState,
+    tol: f64,
+) -> Result<(SteadyState, usize, f64)> {
+    let piece = match plant.name() {
+        "alkylation" => 3600.0,
+        _ => 1.0,
+    };
+    let scale = crate::nlp::state_scale(&ss.x);
+    let mut sim = models::simulate::Simulator::new(plant, Default::default())?;
+    let mut x = ss.x.clone();
+    let mut change = f64::INFINITY;
+    let mut pieces = 0;
+    for k in 0..1000 {
+        pieces = k + 1;
+        let before = x.clone();
+        let t = k as f64 * piece;
+        sim.advance(&mut x, &ss.u, t, t + piece, dist)?;
+        change = x
+            .iter()
+            .zip(&before)
+            .zip(&scale)
+            .map(|((a, b), s)| ((a - b) / s).abs())
+            .fold(0.0, f64::max);
+        if change < tol {
+            break;
+        }
+    }
+    let y = plant.output_f64(&x, &ss.u, &dist.at(0.0))?;
+    Ok((SteadyState { x, y, ..ss.clone() }, pieces, change))
+}
+
 /// The economic steady state on the NLP variant of the original plant.
 pub fn steady_state(plant: &str) -> Result<SteadyState> {
     let p: Box<dyn DynPlant> = nlp_plant(plant)?;
