@@ -1,13 +1,15 @@
 //! BSM1 tracking offsets where the set-point change's transient is not the question: the plant
 //! starts at rest at its own steady state at the set-point input u* (docs/performance.md P53).
-//! The original model holds it with and without the output-disturbance estimator, and a
-//! mismatched surrogate without the estimator drifts off by more than the 1e-3 bound.
+//! The original model holds it with and without the output-disturbance estimator, a
+//! mismatched surrogate without the estimator drifts off by more than the 1e-3 bound, and
+//! with the output-disturbance filter started at its fixed point for the plant at rest each
+//! surrogate family stays within it.
 use models::simulate::ConstantDisturbance;
 use models::{Bsm1, DynPlant, PlantInfo};
 use mpc_compare::nlp::steady_state::SteadyState;
 use mpc_compare::sim::closed_loop;
 use mpc_compare::study;
-use mpc_compare::surrogate::disturbance::EstimatorKind;
+use mpc_compare::surrogate::disturbance::{estimator_at_rest_for, EstimatorKind};
 use mpc_compare::surrogate::StudySettings;
 
 /// Relative deviation of XS_1, XS_2 (the worse one) from the held state's after each step.
@@ -84,3 +86,72 @@ fn bsm1_at_rest_original_holds_and_mismatched_tpwl_drifts_without_the_estimator(
     let dev = run("tpwl-1", EstimatorKind::None);
     assert!(dev[9] > 1e-3, "tpwl-1 without the estimator: {dev:?}");
 }
+
+/// The same start and loop with `--estimator output-disturbance` whose filter starts at its
+/// fixed point for the plant at rest at u* (`disturbance::estimator_at_rest_for`: the model's
+/// steady state at u*, d = the plant's output minus the model's there). Measured 2026-12-17
+/// (`cargo run --release --example bsm1_offset -- CACHE --settle-tol 1e-7`, the worst
+/// deviation over steps 1-10): TPWL-1 3.8e-8, POD-TPWL-1 8.6e-9, against 8.6e-3 / 8.7e-3 at
+/// step 10 without the estimator and 1.6e-2 / 1.4e-2 with the filter started from the
+/// measured state (d = 0). Bound: the 1e-3 at every step, and the target u_s at step
+/// 10 within 1e-4 (relative) of u*.
+#[test]
+fn bsm1_at_rest_output_disturbance_from_its_fixed_point_is_offset_free() {
+    let plant = Bsm1::exact();
+    let dist = ConstantDisturbance(plant.nominal().d);
+    let cache = tempfile::tempdir().unwrap();
+    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
+    let (train, _) =
+        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
+            .unwrap();
+    let ss = study::steady_state("bsm1").unwrap();
+    let (held, _, _) = study::settled_state(&plant, &dist, &ss, 1e-7).unwrap();
+    let settings = StudySettings::for_plant(&plant).unwrap();
+    let (ts, _, _) = study::timing("bsm1").unwrap();
+    let mut failures = vec![];
+    for model in MODELS_AT_REST {
+        let mut s = study::setup_from(
+            &plant,
+            &dist,
+            model,
+            "mpc",
+            Some(10),
+            &held,
+            Some(&train),
+            cache.path(),
+            held.x.clone(),
+            EstimatorKind::OutputDisturbance,
+            &settings,
+        )
+        .unwrap();
+        let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
+            &plant,
+            &train,
+            model,
+            &settings,
+            cache.path(),
+            false,
+            |_| {},
+        )
+        .unwrap();
+        s.init = estimator_at_rest_for(&sur, ts, &s.x_guess, &held.u, &held.u, &held.y).unwrap();
+        let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+        assert_eq!(res.failures, 0, "{model}");
+        let dev = deviations(&plant, &res, &held);
+        let worst = dev.iter().fold(0.0f64, |a, &b| a.max(b));
+        let us = res.steps.last().unwrap().target.clone().unwrap();
+        let target_off = us
+            .iter()
+            .zip(&held.u)
+            .map(|(a, b)| ((a - b) / b).abs())
+            .fold(0.0, f64::max);
+        eprintln!("{model}: worst deviation {worst:.2e}, target off u* by {target_off:.1e}");
+        if worst >= 1e-3 || target_off > 1e-4 {
+            failures.push(format!("{model}: {worst:.2e}, u_s {us:?}"));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+/// The surrogate families of the test above.
+const MODELS_AT_REST: [&str; 2] = ["tpwl-1", "pod-tpwl-1"];

@@ -209,6 +209,47 @@ impl ContinuousDisturbanceFilter {
     }
 }
 
+impl ContinuousDisturbanceFilter {
+    /// Start at the filter's fixed point for a plant at rest with input `u0` and output `y0`:
+    /// the model's steady state x_r at u0 (Newton on f(x, u0) = 0 from `x_start`, model
+    /// coordinates, the step solved with the model's Jacobian, at most 30 steps, to a residual
+    /// |f / s|_inf <= 1e-10 with s the state scale) and d = y0 - g(x_r, u0), so the first
+    /// innovation is zero and a target computed with that d returns u0 when the set-point is
+    /// y0.
+    pub fn at_rest(mut self, x_start: &[f64], u0: &[f64], y0: &[f64]) -> Result<Self> {
+        let d_nom = self.model.nominal().d;
+        let lin = Linearizer::new(self.model.as_ref())?;
+        let mut x = x_start.to_vec();
+        let mut res = f64::INFINITY;
+        for _ in 0..30 {
+            let f = self.model.rhs_f64(&x, u0, &d_nom)?;
+            res = f
+                .iter()
+                .zip(&self.x_scale)
+                .map(|(v, s)| (v / s).abs())
+                .fold(0.0, f64::max);
+            if res <= 1e-10 {
+                break;
+            }
+            let a = lin.at(&x, u0, &d_nom)?.a;
+            let Some(dx) = a.lu().solve(&DVector::from_vec(f)) else {
+                bail!("disturbance filter at rest: the model's Jacobian is singular");
+            };
+            for (xi, di) in x.iter_mut().zip(dx.iter()) {
+                *xi -= di;
+            }
+        }
+        if res.is_nan() || res > 1e-8 {
+            bail!("disturbance filter at rest: no steady state of the model at u0 (residual {res:.1e})");
+        }
+        let g = self.model.output_f64(&x, u0, &d_nom)?;
+        let d = y0.iter().zip(&g).map(|(a, b)| a - b).collect();
+        self.prior = Some((x, d));
+        self.u_prev = u0.to_vec();
+        Ok(self)
+    }
+}
+
 impl Estimator for ContinuousDisturbanceFilter {
     fn estimate(&mut self, x: &[f64], y: &[f64]) -> Vec<f64> {
         let (n, l) = (self.x_scale.len(), self.y_scale.len());
@@ -277,6 +318,29 @@ impl LtiDisturbanceFilter {
     }
 }
 
+impl LtiDisturbanceFilter {
+    /// Start at the filter's fixed point for a plant at rest with input `u0` and output `y0`:
+    /// x_r = (I - A)^-1 B u0 (scaled) and d = y0 - y_ref - y_scale (C x_r + D u0).
+    pub fn at_rest(mut self, u0: &[f64], y0: &[f64]) -> Result<Self> {
+        let m = &self.model;
+        let n = m.lti.order();
+        let us = self.scaled_u(u0);
+        let Some(x) = (Mat::identity(n, n) - &m.lti.a)
+            .lu()
+            .solve(&(&m.lti.b * &us))
+        else {
+            bail!("disturbance filter at rest: I - A of the subspace model is singular");
+        };
+        let y = &m.lti.c * &x + &m.lti.d * &us;
+        self.d_pred = (0..y0.len())
+            .map(|i| y0[i] - m.y_ref[i] - m.y_scale[i] * y[i])
+            .collect();
+        self.x_pred = x;
+        self.u_prev = u0.to_vec();
+        Ok(self)
+    }
+}
+
 impl Estimator for LtiDisturbanceFilter {
     fn estimate(&mut self, _x: &[f64], y: &[f64]) -> Vec<f64> {
         let m = &self.model;
@@ -326,6 +390,20 @@ impl WindowDisturbanceFilter {
             y_pred: None,
             d_pred: vec![0.0; l],
         })
+    }
+}
+
+impl WindowDisturbanceFilter {
+    /// Start at the filter's fixed point for a plant at rest: the window is at rest at (`u0`,
+    /// `y0`) ([`WindowDisturbanceFilter::new`] with the same values) and d = y0 - NN_1 of that
+    /// window with u0 held, so the first innovation is zero.
+    pub fn at_rest(mut self, u0: &[f64], y0: &[f64]) -> Self {
+        let est = self.estimate(&[], y0);
+        self.advance(&est, y0, u0);
+        if let Some(yp) = &self.y_pred {
+            self.d_pred = y0.iter().zip(yp).map(|(a, b)| a - b).collect();
+        }
+        self
     }
 }
 
@@ -410,6 +488,55 @@ pub fn estimator_for(
             y0,
             t,
         )?),
+    })
+}
+
+/// [`estimator_for`] started at the filter's fixed point for a plant at rest with input `u0`
+/// (the model's input, as the closed loop holds it before its first step) and output `y0`;
+/// `x_lin` also starts the search for the TPWL/POD-TPWL steady state.
+pub fn estimator_at_rest_for(
+    s: &super::Surrogate,
+    ts: f64,
+    x_lin: &[f64],
+    u_lin: &[f64],
+    u0: &[f64],
+    y0: &[f64],
+) -> Result<Box<dyn Estimator>> {
+    use super::Surrogate;
+    let t = DisturbanceTuning::default();
+    Ok(match s {
+        Surrogate::Tpwl(m) => Box::new(
+            ContinuousDisturbanceFilter::new(
+                Box::new(m.clone()),
+                StateMap::Identity,
+                ts,
+                x_lin,
+                u_lin,
+                u0,
+                t,
+            )?
+            .at_rest(x_lin, u0, y0)?,
+        ),
+        Surrogate::PodTpwl(m) => Box::new(
+            ContinuousDisturbanceFilter::new(
+                Box::new(m.clone()),
+                StateMap::Pod(m.basis.clone()),
+                ts,
+                x_lin,
+                u_lin,
+                u0,
+                t,
+            )?
+            .at_rest(x_lin, u0, y0)?,
+        ),
+        Surrogate::Subspace(m) => Box::new(
+            LtiDisturbanceFilter::new(&m.model, &s.nominal_input(u0))?
+                .at_rest(&s.nominal_input(u0), y0)?,
+        ),
+        Surrogate::Nn(m) => Box::new(
+            WindowDisturbanceFilter::new(&m.model, &s.nominal_input(u0), y0, t)?
+                .at_rest(&s.nominal_input(u0), y0),
+        ),
     })
 }
 
