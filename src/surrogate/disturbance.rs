@@ -578,6 +578,40 @@ mod tests {
         assert!((xa[2] - offset).abs() < 1e-9, "d^ = {}", xa[2]);
     }
 
+    /// The LTI filter started at rest at u0: x_r = (I - A)^-1 B u0 and d = y0 - y(x_r, u0), so
+    /// its first estimate is (x_r, d) unchanged (zero innovation). Hand computation for
+    /// A = diag(0.5, 0.8), B = (1, 2)^T, C = (1, 1), D = 0.1, u0 scaled 1: x_r = (2, 10),
+    /// y = 12.1 scaled; y_ref 5, y_scale 2, y0 = 30: d = 30 - 5 - 24.2 = 0.8.
+    #[test]
+    fn lti_filter_at_rest_starts_at_its_fixed_point() {
+        use crate::surrogate::subspace::{IdOptions, Lti, SubspaceModel};
+        let model = SubspaceModel {
+            lti: Lti {
+                a: from_rows(&[vec![0.5, 0.0], vec![0.0, 0.8]]).unwrap(),
+                b: from_rows(&[vec![1.0], vec![2.0]]).unwrap(),
+                c: from_rows(&[vec![1.0, 1.0]]).unwrap(),
+                d: from_rows(&[vec![0.1]]).unwrap(),
+                singular_values: vec![],
+                stabilized: false,
+            },
+            block_rows: 2,
+            u_ref: vec![3.0],
+            u_scale: vec![0.5],
+            y_ref: vec![5.0],
+            y_scale: vec![2.0],
+            id_options: IdOptions::default(),
+        };
+        let mut f = LtiDisturbanceFilter::new(&model, &[3.0])
+            .unwrap()
+            .at_rest(&[3.5], &[30.0])
+            .unwrap();
+        let est = f.estimate(&[], &[30.0]);
+        let want = [2.0, 10.0, 0.8];
+        for (g, w) in est.iter().zip(want) {
+            assert!((g - w).abs() < 1e-12, "{est:?}");
+        }
+    }
+
     #[test]
     fn unknown_estimator_is_a_one_line_error() {
         let e = EstimatorKind::parse("kalman").unwrap_err().to_string();
