@@ -394,6 +394,7 @@ pub fn setup_from<'a>(
         },
         ts,
         steps: steps.unwrap_or(default_steps),
+        t0: 0.0,
         x0,
         x_guess,
         u_guess: ss.u.clone(),

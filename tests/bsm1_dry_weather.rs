@@ -2,6 +2,7 @@
 //! the same closed loops as in the reproducing process, and the bad-input cases of the options.
 use mpc_compare::reproduce::scenario::dry_weather_scenario;
 use mpc_compare::reproduce::workers::Workers;
+use mpc_compare::sim::warm_up::WarmUp;
 use mpc_compare::study;
 
 fn mpc_compare() -> std::process::Command {
@@ -29,6 +30,7 @@ fn worker_processes_give_the_in_process_rows() {
             dir.path(),
             steps,
             workers,
+            WarmUp::None,
         )
         .unwrap();
         (res, dir)

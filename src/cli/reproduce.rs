@@ -38,6 +38,13 @@ pub struct Args {
     /// in this process, one after the other.
     #[arg(long, short = 'j')]
     jobs: Option<usize>,
+    /// Dry-weather scenario: `pi` runs days 0-7 under the default PI strategy (KLa5 in [0, 240])
+    /// for every row and each controller from the plant state at day 7 over days 7-14 (the IWA
+    /// window; half the steps). A deviation from the benchmark protocol, which runs every
+    /// controller over the 14 days; named in the table's caption and the manifest. `none`
+    /// (default): the protocol.
+    #[arg(long, default_value = "none")]
+    dry_warm_up: String,
     /// A `solve --out` file of the BSM1 original-model EMPC with a long horizon over the same
     /// steps (e.g. `solve --plant bsm1 --controller empc --steps 48 --horizon 48`): the BSM1
     /// EMPC table gets each row's gap to it.
@@ -68,6 +75,10 @@ pub fn run(a: Args) -> Result<()> {
     };
     if dry_weather_only && plants.iter().any(|p| p != "bsm1") {
         bail!("--dry-weather only needs --plant bsm1");
+    }
+    let dry_warm_up = mpc_compare::sim::warm_up::WarmUp::parse(&a.dry_warm_up)?;
+    if dry_warm_up != mpc_compare::sim::warm_up::WarmUp::None && !dry_weather {
+        bail!("--dry-warm-up applies to the dry-weather scenario (--dry-weather on or only)");
     }
     let jobs = match a.jobs {
         Some(0) => bail!("--jobs must be at least 1"),
@@ -100,6 +111,7 @@ pub fn run(a: Args) -> Result<()> {
         dry_weather,
         dry_weather_only,
         workers,
+        dry_warm_up,
         bsm1_reference: a.bsm1_reference,
         solvers,
         excitation: a.data.excitation,

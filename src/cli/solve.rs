@@ -12,6 +12,7 @@ use mpc_compare::nlp::backend::{Backend, Method};
 use mpc_compare::nlp::controller::Objective;
 use mpc_compare::nlp::horizon::LtiForm;
 use mpc_compare::sim::forecast::Forecast;
+use mpc_compare::sim::warm_up::WarmUp;
 use mpc_compare::study::InfluentUse;
 use mpc_compare::surrogate::disturbance::EstimatorKind;
 use mpc_compare::surrogate::ModelSpec;
@@ -53,6 +54,13 @@ pub struct Args {
     /// IPOPT iteration limit (forces failures when small; the fallback is then applied).
     #[arg(long, help_heading = "Solver options")]
     max_iter: Option<u32>,
+    /// BSM1, dynamic influent: `pi` runs days 0-7 of the file under the default PI strategy
+    /// (KLa5 in [0, 240], the scenario's PI row) and the controller from the state it leaves at
+    /// day 7 (--steps then counts from day 7; default: the rest of the file). A deviation from
+    /// the benchmark protocol, which runs the controller over all 14 days; recorded in the
+    /// JSON. `none` (default): the protocol.
+    #[arg(long, default_value = "none")]
+    warm_up: String,
     /// Radau collocation degree for continuous-time models (1..=4; default: alkylation 2, bsm1 1).
     #[arg(long, help_heading = "Transcription options")]
     degree: Option<usize>,
@@ -152,10 +160,17 @@ struct InfluentChoice {
     name: String,
     forecast: Forecast,
     steps: usize,
+    /// The warm-up before the controller's first step, and the steps it takes.
+    warm_up: WarmUp,
+    warm_steps: usize,
 }
 
 fn influent_choice(a: &Args) -> Result<Option<InfluentChoice>> {
+    let warm_up = WarmUp::parse(&a.warm_up)?;
     if a.plant != "bsm1" {
+        if warm_up != WarmUp::None {
+            bail!("--warm-up applies to --plant bsm1 only");
+        }
         if a.scenario.influent.is_some()
             || a.scenario.forecast.is_some()
             || a.scenario.influent_blind
@@ -181,22 +196,35 @@ fn influent_choice(a: &Args) -> Result<Option<InfluentChoice>> {
         (Some(f), true) => Forecast::parse(f)?,
         (None, _) => Forecast::Perfect,
     };
+    if warm_up != WarmUp::None && !dynamic {
+        bail!("--warm-up applies to a dynamic influent (--influent dry, rain or FILE)");
+    }
+    if warm_up != WarmUp::None && a.controller == "pi" {
+        bail!(
+            "--warm-up applies to --controller mpc or empc (the warm-up is the PI strategy itself)"
+        );
+    }
     let (ts, _, default_steps) = mpc_compare::study::timing("bsm1")?;
+    let warm_steps = warm_up.steps(ts);
     let steps = match (a.steps, influent.span()) {
         (Some(n), _) => n,
-        (None, Some((_, end))) => ((end / ts) + 1e-9).floor() as usize,
+        (None, Some((_, end))) => (((end / ts) + 1e-9).floor() as usize).saturating_sub(warm_steps),
         (None, None) => default_steps,
     };
     if steps == 0 {
-        bail!("--steps must be at least 1 (the influent covers less than one step)");
+        bail!(
+            "--steps must be at least 1 (the influent covers less than one step after the warm-up)"
+        );
     }
-    influent.check_covers(0.0, steps as f64 * ts)?;
+    influent.check_covers(0.0, (warm_steps + steps) as f64 * ts)?;
     Ok(Some(InfluentChoice {
         influent,
         dynamic,
         name,
         forecast,
         steps,
+        warm_up,
+        warm_steps,
     }))
 }
 
@@ -351,6 +379,20 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         mpc_compare::study::closed_loop_start(plant.as_ref())
     };
+    let warm_start = match &choice {
+        Some(c) => {
+            let (ts, _, _) = mpc_compare::study::timing("bsm1")?;
+            c.warm_up.start(plant.as_ref(), &c.influent, &x0, ts)?
+        }
+        None => None,
+    };
+    if let Some(w) = &warm_start {
+        eprintln!(
+            "warm-up (a deviation from the benchmark protocol): {} steps of the PI strategy, the controller from day {:.2}",
+            w.steps, w.t0
+        );
+    }
+    let x0 = warm_start.as_ref().map_or(x0, |w| w.x.clone());
     let mut setup = mpc_compare::study::setup_from(
         plant.as_ref(),
         dist.as_ref(),
@@ -364,6 +406,7 @@ pub fn run(a: Args) -> Result<()> {
         estimator,
         &surrogate_settings,
     )?;
+    setup.t0 = warm_start.as_ref().map_or(0.0, |w| w.t0);
     if let (Some(u), Some(c)) = (&influent_use, &choice) {
         if u.takes_forecast() {
             setup.forecast = Some(c.forecast);
@@ -437,7 +480,11 @@ pub fn run(a: Args) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let (ts, _, _) = mpc_compare::study::timing(plant.name())?;
-    let window = mpc_compare::study::evaluation_window(dynamic, res.steps.len() as f64 * ts);
+    let t0 = warm_start.as_ref().map_or(0.0, |w| w.t0);
+    let mut window =
+        mpc_compare::study::evaluation_window(dynamic, t0 + res.steps.len() as f64 * ts);
+    // After a warm-up only the controller's own samples are assessed.
+    window.0 = window.0.max(t0);
     let assessment = mpc_compare::study::assessment(plant.as_ref(), &res, dist.as_ref(), window)?;
     let mut solve_times: Vec<f64> = res.steps.iter().map(|r| r.outcome.solve_seconds).collect();
     solve_times.sort_by(f64::total_cmp);
@@ -520,6 +567,12 @@ fn influent_json(
         "forecast": forecast.map(Forecast::name),
         "model_use": model_use,
         "evaluation_window_days": [window.0, window.1],
+        "warm_up": {
+            "kind": c.warm_up.name(),
+            "steps": c.warm_steps,
+            "deviation": (c.warm_up != WarmUp::None).then_some(
+                "days 0-7 under the default PI strategy (KLa5 in [0, 240]), the controller from day 7: a deviation from the benchmark protocol"),
+        },
     })
 }
 

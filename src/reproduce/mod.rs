@@ -62,6 +62,9 @@ pub struct Options {
     /// Only the BSM1 dry-weather scenario (training data, surrogates, its table, figures and
     /// runs; no open-loop or constant-influent tables).
     pub dry_weather_only: bool,
+    /// The dry-weather controllers' common warm-up (`--dry-warm-up`, a deviation from the
+    /// benchmark protocol unless `none`).
+    pub dry_warm_up: crate::sim::warm_up::WarmUp,
     /// How the dry-weather rows run: in this process or as worker processes.
     pub workers: workers::Workers,
     /// A long-horizon original-model EMPC run over the BSM1 closed loop's steps: the BSM1 EMPC
@@ -508,6 +511,7 @@ fn reproduce_plant(
                 out,
                 scenario::dry_weather_steps(opts.quick),
                 &opts.workers,
+                opts.dry_warm_up,
                 progress,
             )?);
         }

@@ -12,6 +12,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use crate::sim::warm_up::WarmUp;
 use anyhow::{Context, Result};
 use models::bsm1::assessment::{Assessment, Quantity, LIMITS};
 use models::bsm1::influent::Influent;
@@ -58,6 +59,13 @@ pub struct ScenarioRow {
 pub struct ScenarioResult {
     pub influent: String,
     pub steps: usize,
+    /// The controllers' common warm-up (dry weather, `--dry-warm-up`; a deviation from the
+    /// benchmark protocol when not `none`): the controller rows then run `controller_steps`
+    /// steps from its end, the PI row is unchanged.
+    pub warm_up: WarmUp,
+    pub controller_steps: usize,
+    /// The controller rows' assessment window (the PI row's is `window_days`).
+    pub controller_window_days: (f64, f64),
     pub window_days: (f64, f64),
     pub rows: Vec<ScenarioRow>,
     pub wall_seconds: f64,
@@ -213,6 +221,7 @@ pub(super) fn dry_weather(
     out: &Path,
     steps: usize,
     workers: &Workers,
+    warm_up: WarmUp,
     progress: &Progress,
 ) -> Result<ScenarioResult> {
     let started = Instant::now();
@@ -220,6 +229,22 @@ pub(super) fn dry_weather(
     let (ts, _, _) = study::timing("bsm1")?;
     let window = study::evaluation_window(true, steps as f64 * ts);
     let x0 = study::dynamic_influent_start(plant);
+    // With a warm-up the controllers start where the PI strategy leaves the plant at day 7
+    // and run the rest of the scenario (in quick mode, its few steps from day 7).
+    let warm = warm_up.start(plant, &dry, &x0, ts)?;
+    let (t0, ctrl_steps) = match &warm {
+        Some(w) if steps > w.steps => (w.t0, steps - w.steps),
+        Some(w) => (w.t0, steps),
+        None => (0.0, steps),
+    };
+    let ctrl_window = match &warm {
+        Some(_) => {
+            let (a, b) = study::evaluation_window(true, t0 + ctrl_steps as f64 * ts);
+            (a.max(t0), b)
+        }
+        None => window,
+    };
+    let ctrl_x0 = warm.as_ref().map_or_else(|| x0.clone(), |w| w.x.clone());
     let mut rows = Vec::new();
     let mut traces = Vec::new();
     let t = Instant::now();
@@ -311,7 +336,8 @@ pub(super) fn dry_weather(
                         controller: ctrl.into(),
                         influent: "dry".into(),
                         excitation: train.map(|t| t.spec.excitation.label()),
-                        steps,
+                        steps: ctrl_steps,
+                        warm_up,
                         run_file: run_file(model, ctrl),
                         log_file: out
                             .join("logs")
@@ -353,7 +379,7 @@ pub(super) fn dry_weather(
         None => {
             let mut runs = Vec::new();
             for &(ctrl, model) in &pairs {
-                let bar = progress.run_bar(steps, format!("bsm1 dry weather {model} {ctrl}"));
+                let bar = progress.run_bar(ctrl_steps, format!("bsm1 dry weather {model} {ctrl}"));
                 let t = Instant::now();
                 let use_ = study::influent_use(model, false)?;
                 let run = || -> Result<ClosedLoopResult> {
@@ -362,14 +388,15 @@ pub(super) fn dry_weather(
                         &dry,
                         model,
                         ctrl,
-                        Some(steps),
+                        Some(ctrl_steps),
                         ss,
                         train,
                         cache,
-                        x0.clone(),
+                        ctrl_x0.clone(),
                         EstimatorKind::None,
                         &crate::surrogate::StudySettings::for_plant(plant)?,
                     )?;
+                    setup.t0 = t0;
                     if use_.takes_forecast() {
                         setup.forecast = Some(Forecast::Perfect);
                     }
@@ -387,7 +414,9 @@ pub(super) fn dry_weather(
                             "provenance": Provenance::collect(),
                             "plant": "bsm1", "model": model, "controller": ctrl,
                             "influent": { "name": "dry", "model_use": use_,
-                                "forecast": (!blind).then_some("perfect") },
+                                "forecast": (!blind).then_some("perfect"),
+                                "warm_up": { "kind": warm_up.name(),
+                                    "steps": warm.as_ref().map_or(0, |w| w.steps) } },
                             "result": res,
                         }),
                     )?;
@@ -405,7 +434,7 @@ pub(super) fn dry_weather(
         );
         let row = match outcome {
             Ok(res) => {
-                let (r, tr) = mpc_row(plant, &dry, model, ctrl, &res, window, wall, blind)?;
+                let (r, tr) = mpc_row(plant, &dry, model, ctrl, &res, ctrl_window, wall, blind)?;
                 if ctrl == "empc" {
                     traces.push(tr);
                 }
@@ -418,6 +447,9 @@ pub(super) fn dry_weather(
     let result = ScenarioResult {
         influent: "dry".into(),
         steps,
+        warm_up,
+        controller_steps: ctrl_steps,
+        controller_window_days: ctrl_window,
         window_days: window,
         rows,
         wall_seconds: started.elapsed().as_secs_f64(),
@@ -438,12 +470,13 @@ pub fn dry_weather_scenario(
     out: &Path,
     steps: usize,
     workers: &Workers,
+    warm_up: WarmUp,
 ) -> Result<ScenarioResult> {
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("cannot create {}", out.join("runs").display()))?;
     let progress = Progress::new(0);
     let res = dry_weather(
-        plant, models, ss, train, cache, out, steps, workers, &progress,
+        plant, models, ss, train, cache, out, steps, workers, warm_up, &progress,
     );
     progress.overall.finish_and_clear();
     res
@@ -490,6 +523,7 @@ pub(super) fn dry_weather_only(
         out,
         dry_weather_steps(opts.quick),
         &opts.workers,
+        opts.dry_warm_up,
         &progress,
     )?;
     progress.overall.finish_and_clear();
@@ -563,6 +597,9 @@ pub(super) fn constant(
     let result = ScenarioResult {
         influent: "constant".into(),
         steps,
+        warm_up: WarmUp::None,
+        controller_steps: steps,
+        controller_window_days: window,
         window_days: window,
         rows,
         wall_seconds: started.elapsed().as_secs_f64(),
@@ -635,10 +672,24 @@ pub(super) fn scenario_table(s: &ScenarioResult) -> Table {
             })
             .collect(),
         notes: vec![format!(
-            "IWA assessment (2008 criteria, trapezoid on the 30-min samples, Qe = Q0(t) - Qw) over \
+            "{}IWA assessment (2008 criteria, trapezoid on the 30-min samples, Qe = Q0(t) - Qw) over \
              the window; accumulated l_e = sum of EQ + OCI rates (alpha = beta = 1) on the plant's \
              samples, whatever the controller minimises. PI: the BSM1 default strategy (ideal \
              sensors) with KLa5 limited to the study's [0, 240]. {}",
+            match s.warm_up {
+                WarmUp::None => String::new(),
+                w => format!(
+                    "DEVIATION FROM THE BENCHMARK PROTOCOL (--dry-warm-up {}): days 0-7 run under \
+                     the PI strategy for every row; each controller row runs {} steps from the \
+                     plant state at day {:.2}, assessed over days {:.2}-{:.2}; the PI row runs the \
+                     whole scenario as without the option. ",
+                    w.name(),
+                    s.controller_steps,
+                    s.controller_window_days.0,
+                    s.controller_window_days.0,
+                    s.controller_window_days.1
+                ),
+            },
             if s.influent == "constant" {
                 "Start: nominal steady state + 5 %."
             } else {
@@ -746,6 +797,7 @@ mod tests {
             dir.path(),
             dry_weather_steps(true),
             &Workers::in_process(),
+            WarmUp::None,
             &progress,
         )
         .unwrap();

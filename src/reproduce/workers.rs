@@ -54,6 +54,8 @@ pub struct RowJob {
     /// The training data's excitation (`solve --excitation`), when the row has a surrogate.
     pub excitation: Option<String>,
     pub steps: usize,
+    /// The common warm-up before the controller (`solve --warm-up`).
+    pub warm_up: crate::sim::warm_up::WarmUp,
     pub run_file: PathBuf,
     pub log_file: PathBuf,
 }
@@ -78,6 +80,9 @@ impl RowJob {
             "--out".into(),
             self.run_file.display().to_string(),
         ];
+        if self.warm_up != crate::sim::warm_up::WarmUp::None {
+            args.extend(["--warm-up".into(), self.warm_up.name().into()]);
+        }
         if let (Some(e), false) = (&self.excitation, self.model == "original") {
             args.extend(["--excitation".into(), e.clone()]);
         }

@@ -69,6 +69,9 @@ pub struct ClosedLoopSetup<'a> {
     pub options: ControllerOptions,
     pub ts: f64,
     pub steps: usize,
+    /// Time of the first step (d): 0, or the end of a warm-up ([`super::warm_up`]); step k
+    /// is at t0 + k ts on `dist`.
+    pub t0: f64,
     pub x0: Vec<f64>,
     /// Initial guess state in model coordinates (for the first, cold solve) and input.
     pub x_guess: Vec<f64>,
@@ -102,6 +105,7 @@ pub fn run(
         options,
         ts,
         steps,
+        t0,
         x0,
         x_guess,
         u_guess,
@@ -148,7 +152,7 @@ pub fn run(
     let mut records = Vec::with_capacity(steps);
     let mut u_prev = u_guess.clone();
     for k in 0..steps {
-        let t = k as f64 * ts;
+        let t = t0 + k as f64 * ts;
         let y = plant.output_f64(&x, &u_prev, &dist.at(t))?;
         let est = init.estimate(&x, &y);
         // The horizon's own parameters: the model's initial condition, then (with a forecast)

@@ -4,3 +4,4 @@ pub mod closed_loop;
 pub mod forecast;
 pub mod open_loop;
 pub mod pi;
+pub mod warm_up;
