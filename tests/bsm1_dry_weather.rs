@@ -112,6 +112,28 @@ fn dry_weather_options_bad_input() {
             vec!["--plant", "bsm1", "--dry-weather", "sometimes"],
             "unknown --dry-weather 'sometimes'",
         ),
+        (
+            vec![
+                "--plant",
+                "bsm1",
+                "--dry-weather",
+                "only",
+                "--dry-warm-up",
+                "kalman",
+            ],
+            "unknown warm-up 'kalman'; valid: none, pi",
+        ),
+        (
+            vec![
+                "--plant",
+                "bsm1",
+                "--dry-weather",
+                "off",
+                "--dry-warm-up",
+                "pi",
+            ],
+            "--dry-warm-up applies to the dry-weather scenario",
+        ),
     ] {
         let o = mpc_compare()
             .arg("reproduce")
@@ -126,4 +148,159 @@ fn dry_weather_options_bad_input() {
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
         assert!(!out.exists(), "{args:?} wrote {}", out.display());
     }
+}
+
+/// `solve --warm-up`: an unknown name, the constant influent, another plant and the PI
+/// controller itself: one line, exit code 1, no run file.
+#[test]
+fn warm_up_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.json");
+    for (args, needle) in [
+        (
+            vec![
+                "--plant",
+                "bsm1",
+                "--controller",
+                "mpc",
+                "--influent",
+                "dry",
+                "--warm-up",
+                "p",
+            ],
+            "unknown warm-up 'p'; valid: none, pi",
+        ),
+        (
+            vec!["--plant", "bsm1", "--controller", "mpc", "--warm-up", "pi"],
+            "--warm-up applies to a dynamic influent",
+        ),
+        (
+            vec![
+                "--plant",
+                "alkylation",
+                "--controller",
+                "mpc",
+                "--warm-up",
+                "pi",
+            ],
+            "--warm-up applies to --plant bsm1 only",
+        ),
+        (
+            vec![
+                "--plant",
+                "bsm1",
+                "--controller",
+                "pi",
+                "--influent",
+                "dry",
+                "--warm-up",
+                "pi",
+            ],
+            "--warm-up applies to --controller mpc or empc",
+        ),
+        (
+            vec![
+                "--plant",
+                "bsm1",
+                "--controller",
+                "mpc",
+                "--influent",
+                "dry",
+                "--warm-up",
+                "pi",
+                "--steps",
+                "400",
+            ],
+            "influent",
+        ),
+    ] {
+        let o = mpc_compare()
+            .arg("solve")
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
+
+/// `--dry-warm-up pi` (the original model's MPC and EMPC, 2 steps from day 7, in this process):
+/// both controller rows start from the same plant state, the one the PI strategy reaches at
+/// day 7 (second route: `sim::pi::run` over 336 steps called directly, its extended state's
+/// 145 plant states), at t = 7 d, and are assessed from day 7; the PI row is the PI closed
+/// loop of the scenario's own steps from the nominal state, as without the option (the same
+/// direct route over 2 steps), and the caption names the deviation.
+#[test]
+fn warm_up_starts_every_controller_from_the_pi_state() {
+    let plant = models::Bsm1::exact();
+    let ss = study::steady_state("bsm1").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let res = dry_weather_scenario(
+        &plant,
+        &[],
+        &ss,
+        None,
+        &dir.path().join("cache"),
+        dir.path(),
+        2,
+        &Workers::in_process(),
+        WarmUp::Pi,
+    )
+    .unwrap();
+    assert!(res.rows.iter().all(|r| r.error.is_none()), "{:?}", res.rows);
+    let dry = models::bsm1::influent::Influent::named("dry").unwrap();
+    let (ts, _, _) = study::timing("bsm1").unwrap();
+    let x0 = study::dynamic_influent_start(&plant);
+    let pi = |steps| {
+        mpc_compare::sim::pi::run(
+            &models::bsm1::pi::PiParams::study_box(),
+            &plant,
+            &dry,
+            &x0,
+            ts,
+            steps,
+        )
+        .unwrap()
+    };
+    let short = pi(2);
+    let row = res.row("pi", "-").unwrap();
+    assert_eq!(row.steps, 2);
+    assert_eq!(row.economic_cost, short.accumulated_objective);
+    let week = pi(336);
+    let x7 = &week.x_end[..models::bsm1::NX];
+    for ctrl in ["mpc", "empc"] {
+        let run: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(
+                dir.path()
+                    .join(format!("runs/bsm1-dry-original-{ctrl}.json")),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(run["influent"]["warm_up"]["kind"], "pi");
+        assert_eq!(run["influent"]["warm_up"]["steps"], 336);
+        let steps = run["result"]["steps"].as_array().unwrap();
+        assert_eq!(steps.len(), 2);
+        assert!((steps[0]["t"].as_f64().unwrap() - 7.0).abs() < 1e-12);
+        let start: Vec<f64> = run["result"]["x"][0]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(start.len(), x7.len());
+        for (a, b) in start.iter().zip(x7) {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+        }
+    }
+    assert_eq!(res.controller_steps, 2);
+    assert!((res.controller_window_days.0 - 7.0).abs() < 1e-12);
+    assert!((res.controller_window_days.1 - (7.0 + 2.0 * ts)).abs() < 1e-9);
+    let md = std::fs::read_to_string(dir.path().join("iwa-bsm1-dry.md")).unwrap();
+    assert!(md.contains("DEVIATION FROM THE BENCHMARK PROTOCOL"), "{md}");
 }
