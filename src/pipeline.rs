@@ -328,9 +328,36 @@ pub fn open_loop_study(
     dir: &Path,
     out: &Path,
     force: bool,
-    mut log: impl FnMut(&str),
+    log: impl FnMut(&str),
 ) -> Result<(Table, Vec<OpenLoopRow>)> {
     let settings = StudySettings::for_plant(plant)?;
+    open_loop_study_with(
+        plant,
+        train,
+        influent_train,
+        val,
+        models_list,
+        &settings,
+        (dir, out),
+        force,
+        log,
+    )
+}
+
+/// [`open_loop_study`] with given surrogate settings (`dirs`: the cache and the output
+/// directory).
+#[allow(clippy::too_many_arguments)]
+pub fn open_loop_study_with(
+    plant: &dyn DynPlant,
+    train: &DataSet,
+    influent_train: Option<&DataSet>,
+    val: &DataSet,
+    models_list: &[String],
+    settings: &StudySettings,
+    (dir, out): (&Path, &Path),
+    force: bool,
+    mut log: impl FnMut(&str),
+) -> Result<(Table, Vec<OpenLoopRow>)> {
     let mut rows = Vec::new();
     let mut preds = Vec::new();
     for m in models_list {
@@ -340,9 +367,10 @@ pub fn open_loop_study(
             (true, None) => anyhow::bail!("model '{m}' needs the varying-influent training data"),
             (false, _) => train,
         };
-        let (s, fit_seconds, cached) = ensure_surrogate(plant, data, m, dir, force, |msg| {
-            log(&format!("  {m}: {msg}"))
-        })?;
+        let (s, fit_seconds, cached) =
+            ensure_surrogate_with(plant, data, m, settings, dir, force, |msg| {
+                log(&format!("  {m}: {msg}"))
+            })?;
         log(&format!(
             "{m}: {} in {fit_seconds:.2} s",
             if cached {

@@ -71,5 +71,18 @@ pub fn run(a: Args) -> Result<()> {
         if cached { "cached, fitted" } else { "fitted" },
         path.display()
     );
+    if let mpc_compare::surrogate::Surrogate::PodTpwl(m) = &s {
+        let eig: Vec<String> = m
+            .largest_real_eigenvalues()
+            .iter()
+            .map(|v| format!("{v:.4}"))
+            .collect();
+        println!(
+            "{} projection; largest real part of the eigenvalues of Ahat_i per point (1/{}): {}",
+            m.projection.name(),
+            models::PlantInfo::time_unit(m),
+            eig.join(", ")
+        );
+    }
     Ok(())
 }

@@ -9,7 +9,8 @@ const EXAMPLES: &str = "Examples:
   mpc-compare open-loop --plant alkylation
   mpc-compare open-loop --plant bsm1 --models subspace,nn --out-dir results
   mpc-compare open-loop --plant bsm1 --influent dry
-  mpc-compare open-loop --plant bsm1 --excitation paper:0.2";
+  mpc-compare open-loop --plant bsm1 --excitation paper:0.2
+  mpc-compare open-loop --plant bsm1 --models pod-tpwl-4 --pod-projection galerkin";
 
 /// Fit the study's surrogates and compare their open-loop predictions on a validation
 /// signal, beside the paper's values (table as Markdown/CSV/JSON, figure as SVG/PNG).
@@ -27,6 +28,10 @@ pub struct Args {
     /// influent; the -influent models are identified on the varying-influent training data.
     #[arg(long)]
     influent: Option<String>,
+    /// Left projection of the pod-tpwl models: galerkin or lyapunov (default: the study's for
+    /// the plant).
+    #[arg(long, value_name = "NAME")]
+    pod_projection: Option<String>,
     #[command(flatten)]
     data: DataArgs,
     #[command(flatten)]
@@ -82,14 +87,19 @@ pub fn run(a: Args) -> Result<()> {
             None,
         )
     };
-    let (table, _) = mpc_compare::pipeline::open_loop_study(
+    let mut settings = mpc_compare::surrogate::StudySettings::for_plant(plant.as_ref())?;
+    if let Some(p) = &a.pod_projection {
+        settings.pod_projection = mpc_compare::surrogate::pod::PodProjection::parse(p)
+            .map_err(|e| anyhow::anyhow!("--pod-projection: {e}"))?;
+    }
+    let (table, _) = mpc_compare::pipeline::open_loop_study_with(
         plant.as_ref(),
         &train,
         influent_train.as_ref(),
         &val,
         &list,
-        dir,
-        dir,
+        &settings,
+        (dir, dir),
         a.cache.force,
         |m| eprintln!("{m}"),
     )?;

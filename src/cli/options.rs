@@ -221,6 +221,11 @@ pub struct SurrogateArgs {
     /// POD order of pod-tpwl-<S> models (1..=nx; default: the study's, 15 alkylation / 47 bsm1).
     #[arg(long, help_heading = "Surrogate options")]
     pub pod_order: Option<usize>,
+    /// Left projection of pod-tpwl-<S> models: galerkin (U^T; the alkylation default) or
+    /// lyapunov (each point's Lyapunov-matrix test basis: a stable reduced Jacobian wherever the
+    /// full one is stable; the bsm1 default).
+    #[arg(long, value_name = "NAME", help_heading = "Surrogate options")]
+    pub pod_projection: Option<String>,
     /// State dimension of the subspace model (1..=nx; default: the study's, 2 / 48).
     #[arg(long, help_heading = "Surrogate options")]
     pub subspace_order: Option<usize>,
@@ -248,6 +253,12 @@ impl SurrogateArgs {
             pod_order: self.pod_order,
             subspace_order: self.subspace_order,
             nn_hidden: self.nn_hidden.clone(),
+            pod_projection: self
+                .pod_projection
+                .as_deref()
+                .map(mpc_compare::surrogate::pod::PodProjection::parse)
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--pod-projection: {e}"))?,
         };
         let mut s = mpc_compare::surrogate::StudySettings::for_plant(plant)?
             .with_options(plant, &o)
@@ -269,6 +280,7 @@ impl SurrogateArgs {
     /// Whether a setting that applies to surrogates only was given.
     pub fn given(&self) -> bool {
         self.pod_order.is_some()
+            || self.pod_projection.is_some()
             || self.subspace_order.is_some()
             || self.nn_hidden.is_some()
             || self.subspace_bd.is_some()

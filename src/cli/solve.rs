@@ -250,7 +250,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let spec = ModelSpec::parse(&a.model)?;
     if spec == ModelSpec::Original && (a.surrogate.given() || a.data.excitation.is_some()) {
-        bail!("--pod-order, --subspace-order, --nn-hidden, --data-seed and --excitation apply to surrogate models only, not 'original'");
+        bail!("--pod-order, --pod-projection, --subspace-order, --nn-hidden, --data-seed and --excitation apply to surrogate models only, not 'original'");
     }
     let excitation = a.data.given(plant.name())?;
     let surrogate_settings = a.surrogate.settings(plant.as_ref())?;

@@ -1,6 +1,7 @@
 //! Dense linear algebra on nalgebra's `DMatrix<f64>`: the row-list serialisation of the
 //! surrogate files, matrix-vector products on slices, and the factorisations the fits use
-//! (thin SVD, least squares by QR, triangular solves).
+//! (thin SVD, least squares by QR, triangular solves) and the Lyapunov equation of the
+//! stability-preserving POD projection ([`lyapunov`]).
 //!
 //! nalgebra is the matrix type; the two large factorisations of the fits, the thin SVD (POD
 //! snapshots, the subspace ID's L32) and the QR of the subspace ID's Hankel matrix, go through
@@ -165,6 +166,102 @@ pub fn lstsq(a: &Mat, b: &Mat) -> Result<Mat> {
     }
 }
 
+/// The solution P of the continuous Lyapunov equation A^T P + P A = -Q (A stable, Q symmetric;
+/// P symmetric, and positive definite when Q is), by Bartels-Stewart on the complex Schur form.
+///
+/// A = Z T Z^H (Z unitary, T upper triangular; nalgebra's Schur decomposition of A as a complex
+/// matrix, so the 2x2 blocks of the real Schur form are split). With Y = Z^H P Z the equation is
+/// T^H Y + Y T = -Z^H Q Z =: C, solved entry by entry, columns left to right and each column top
+/// to bottom:
+///
+/// ```text
+/// (conj(t_ii) + t_jj) y_ij = c_ij - sum_{k<i} conj(t_ki) y_kj - sum_{k<j} y_ik t_kj
+/// ```
+///
+/// then P = Re(Z Y Z^H), symmetrised. The divisor conj(lambda_i) + lambda_j vanishes only when
+/// two eigenvalues of A sum to zero, never for a stable A: an error then, as is a relative
+/// residual |A^T P + P A + Q|_F / (2 |A|_F |P|_F + |Q|_F) above 1e-9. O(n^3); for n = 145 a
+/// few hundredths of a second.
+///
+/// ```
+/// use mpc_compare::surrogate::linalg::{lyapunov, Mat};
+/// // A = -1: -2 p = -1, p = 1/2.
+/// let p = lyapunov(&Mat::from_element(1, 1, -1.0), &Mat::identity(1, 1)).unwrap();
+/// assert!((p[(0, 0)] - 0.5).abs() < 1e-15);
+/// ```
+pub fn lyapunov(a: &Mat, q: &Mat) -> Result<Mat> {
+    use nalgebra::Complex;
+    let n = a.nrows();
+    if a.ncols() != n || q.shape() != (n, n) {
+        bail!(
+            "Lyapunov equation: A is {}x{} and Q {}x{}, both must be n x n",
+            a.nrows(),
+            a.ncols(),
+            q.nrows(),
+            q.ncols()
+        );
+    }
+    if !a.iter().chain(q.iter()).all(|v| v.is_finite()) {
+        bail!("Lyapunov equation: A or Q has a non-finite entry");
+    }
+    if n == 0 {
+        return Ok(Mat::zeros(0, 0));
+    }
+    let ac = a.map(|v| Complex::new(v, 0.0));
+    let Some(schur) = nalgebra::Schur::try_new(ac, f64::EPSILON, 1000 * n) else {
+        bail!("Lyapunov equation: the Schur decomposition of the {n}x{n} matrix did not converge");
+    };
+    let (z, t) = schur.unpack();
+    let qc = q.map(|v| Complex::new(v, 0.0));
+    let c = -(z.adjoint() * qc * &z);
+    let mut y = nalgebra::DMatrix::<Complex<f64>>::zeros(n, n);
+    let scale = t.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    for j in 0..n {
+        for i in 0..n {
+            let mut s = c[(i, j)];
+            for k in 0..i {
+                s -= t[(k, i)].conj() * y[(k, j)];
+            }
+            for k in 0..j {
+                s -= y[(i, k)] * t[(k, j)];
+            }
+            let den = t[(i, i)].conj() + t[(j, j)];
+            if den.norm() <= 1e-14 * scale {
+                bail!(
+                    "Lyapunov equation: eigenvalues {:.3e} and {:.3e} of A sum to zero (A is not stable)",
+                    t[(i, i)],
+                    t[(j, j)]
+                );
+            }
+            y[(i, j)] = s / den;
+        }
+    }
+    let pc = &z * y * z.adjoint();
+    let p = Mat::from_fn(n, n, |i, j| 0.5 * (pc[(i, j)].re + pc[(j, i)].re));
+    let res = (a.transpose() * &p + &p * a + q).norm();
+    let rel = res / (2.0 * a.norm() * p.norm() + q.norm());
+    if !rel.is_finite() || rel > 1e-9 {
+        bail!("Lyapunov equation: relative residual {rel:.2e} exceeds 1e-9 (A badly conditioned)");
+    }
+    Ok(p)
+}
+
+/// The largest real part of the eigenvalues of a square matrix (nalgebra's real Schur form);
+/// `f64::NAN` when the decomposition does not converge.
+pub fn max_real_eigenvalue(a: &Mat) -> f64 {
+    if a.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    match nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 1000 * a.nrows()) {
+        Some(s) => s
+            .complex_eigenvalues()
+            .iter()
+            .map(|e| e.re)
+            .fold(f64::NEG_INFINITY, f64::max),
+        None => f64::NAN,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -228,5 +325,55 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert_eq!(err, "matrix row 1 has 1 values, row 0 has 2");
+    }
+
+    /// A 2x2 Lyapunov equation solved by hand: A = [[-1, 2], [0, -3]], Q = I. The three
+    /// distinct entries of A^T P + P A = -I give -2 p11 = -1, 2 p11 - 4 p12 = 0,
+    /// 4 p12 - 6 p22 = -1: p11 = 1/2, p12 = 1/4, p22 = 1/3.
+    #[test]
+    fn lyapunov_2x2_by_hand() {
+        let a = from_rows(&[vec![-1.0, 2.0], vec![0.0, -3.0]]).unwrap();
+        let p = lyapunov(&a, &Mat::identity(2, 2)).unwrap();
+        let want = from_rows(&[vec![0.5, 0.25], vec![0.25, 1.0 / 3.0]]).unwrap();
+        assert!((&p - &want).amax() < 1e-14, "{p}");
+    }
+
+    /// A stable random 50x50 matrix with complex eigenvalues (M - (rho + 1) I, rho the spectral
+    /// radius bound |M|_F): the residual of A^T P + P A = -Q is at rounding level, P is
+    /// symmetric positive definite, and a complex pair by hand ([[-1, 5], [-5, -1]], P = I/2).
+    #[test]
+    fn lyapunov_residual_on_a_random_stable_matrix() {
+        let m = random(50, 50, 11);
+        let shift = m.norm() + 1.0;
+        let a = &m - Mat::identity(50, 50) * shift;
+        let q = {
+            let r = random(50, 50, 12);
+            r.transpose() * r + Mat::identity(50, 50)
+        };
+        let t = std::time::Instant::now();
+        let p = lyapunov(&a, &q).unwrap();
+        let secs = t.elapsed().as_secs_f64();
+        let res = (a.transpose() * &p + &p * &a + &q).norm() / q.norm();
+        assert!(res < 1e-12, "relative residual {res:e}");
+        assert!((&p - p.transpose()).amax() == 0.0);
+        assert!(p.clone().cholesky().is_some(), "P > 0");
+        assert!(secs < 5.0, "{secs} s");
+        let rot = from_rows(&[vec![-1.0, 5.0], vec![-5.0, -1.0]]).unwrap();
+        let p = lyapunov(&rot, &Mat::identity(2, 2)).unwrap();
+        assert!((p - Mat::identity(2, 2) * 0.5).amax() < 1e-14);
+    }
+
+    /// An unstable A with eigenvalues summing to zero (+1 and -1) has no unique solution: a
+    /// one-line error, as is a shape mismatch.
+    #[test]
+    fn lyapunov_rejects_singular_and_misshaped_input() {
+        let a = from_rows(&[vec![1.0, 0.0], vec![0.0, -1.0]]).unwrap();
+        let err = lyapunov(&a, &Mat::identity(2, 2)).unwrap_err().to_string();
+        assert!(err.contains("sum to zero"), "{err}");
+        let err = lyapunov(&a, &Mat::identity(3, 3)).unwrap_err().to_string();
+        assert!(
+            err.contains("both must be n x n") && !err.contains('\n'),
+            "{err}"
+        );
     }
 }

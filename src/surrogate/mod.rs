@@ -4,7 +4,8 @@
 //!
 //! Model names: `tpwl-S`, `pod-tpwl-S` (S linearisation points), `subspace`, `nn` (= `nn-swish`),
 //! `nn-sigmoid`, `nn-swish`. Orders follow the study: POD 15 (alkylation) / 47 (BSM1), subspace
-//! 2 / 48.
+//! 2 / 48. POD-TPWL projects by Galerkin on alkylation (the study's) and by each point's
+//! Lyapunov matrix on BSM1 ([`pod::PodProjection`], performance.md P52).
 //!
 //! Each BSM1 surrogate also exists with the influent as a measured input, named with the suffix
 //! [`INFLUENT_SUFFIX`] (`tpwl-1-influent`, `subspace-influent`, ...): identified on the data of
@@ -33,7 +34,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::DataSet;
 use crate::io::{write_json, Provenance};
 use nn::{Activation, NnPredictor, TrainOptions, Window};
-use pod::{PodOrder, PodTpwl};
+use pod::{PodOrder, PodProjection, PodTpwl};
 use subspace::SubspaceModel;
 use tpwl::Tpwl;
 
@@ -118,6 +119,10 @@ pub struct StudySettings {
     /// when PO-MOESP's defaults).
     #[serde(default, skip_serializing_if = "subspace::IdOptions::is_default")]
     pub subspace_id: subspace::IdOptions,
+    /// The POD-TPWL projection (absent from the JSON, and so from the cache key, when
+    /// Galerkin, the study's).
+    #[serde(default, skip_serializing_if = "PodProjection::is_galerkin")]
+    pub pod_projection: PodProjection,
 }
 
 impl StudySettings {
@@ -136,6 +141,7 @@ impl StudySettings {
                 nn_hidden: vec![10, 3],
                 nn_max_epochs: 300,
                 subspace_id: subspace::IdOptions::default(),
+                pod_projection: PodProjection::Galerkin,
             }),
             "bsm1" => Ok(StudySettings {
                 pod_order: 47,
@@ -149,6 +155,9 @@ impl StudySettings {
                 nn_hidden: vec![40, 40],
                 nn_max_epochs: 150,
                 subspace_id: subspace::IdOptions::default(),
+                // The Galerkin projection has unstable reduced points at order 47 on the
+                // default and the varying-influent data (performance.md P50-P52).
+                pod_projection: PodProjection::Lyapunov,
             }),
             other => bail!("no study settings for plant '{other}'"),
         }
@@ -165,6 +174,9 @@ pub struct SurrogateOptions {
     pub subspace_order: Option<usize>,
     /// Hidden layer sizes of the NN predictor: 1..=4 layers of 1..=512 neurons.
     pub nn_hidden: Option<Vec<usize>>,
+    /// The POD-TPWL projection ([`PodProjection`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pod_projection: Option<PodProjection>,
 }
 
 /// Most hidden layers and neurons per layer an NN predictor may have.
@@ -208,6 +220,9 @@ impl StudySettings {
                 );
             }
             self.nn_hidden = h.clone();
+        }
+        if let Some(p) = o.pod_projection {
+            self.pod_projection = p;
         }
         Ok(self)
     }
@@ -434,10 +449,11 @@ impl Surrogate {
             ModelSpec::Tpwl(s) => Ok(Surrogate::Tpwl(Tpwl::fit(plant, data, *s)?)),
             ModelSpec::PodTpwl(s) => {
                 let t = Tpwl::fit(plant, data, *s)?;
-                Ok(Surrogate::PodTpwl(PodTpwl::fit(
+                Ok(Surrogate::PodTpwl(PodTpwl::fit_with(
                     &t,
                     data,
                     PodOrder::Fixed(settings.pod_order.min(plant.nx())),
+                    settings.pod_projection,
                 )?))
             }
             ModelSpec::Subspace => {

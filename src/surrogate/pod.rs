@@ -19,12 +19,42 @@
 //! x(z) exactly, because U has orthonormal columns. As in the TPWL model the weights use the
 //! relative distances rho_i(z) = delta_i(z) - |z|^2 / n = (2 p_i . z + |p_i|^2 + r_i) / n,
 //! affine in z, which give the same softmax.
+//!
+//! ## Projections ([`PodProjection`])
+//!
+//! The formulas above are the Galerkin projection (test basis = trial basis U). It does not
+//! preserve stability: a stable S^-1 A_i S can give an unstable U^T S^-1 A_i S U (BSM1 at
+//! order 47 on small-excitation or varying-influent data). The `lyapunov` projection keeps the
+//! trial basis U, the coordinates z and the distances delta_i(z), and replaces the left factor
+//! U^T by a point's own test basis: with Atil_i = S^-1 A_i S (the Jacobian in the scaled
+//! coordinates), P_i > 0 the solution of
+//!
+//! ```text
+//! Atil_i^T P_i + P_i Atil_i = -I,      M_i = U^T P_i U,      L_i = M_i^-1 U^T P_i
+//! Ahat_i = L_i Atil_i U,  Bhat_i = L_i S^-1 B_i,  chat_i = L_i S^-1 (f_i + A_i S a_i),
+//! Bwhat_i = L_i S^-1 B_w,i                                    (Chat_i, ghat_i as above)
+//! ```
+//!
+//! (test basis W_i = P_i U M_i^-1, W_i^T U = I). Then Ahat_i is stable whenever A_i is:
+//! M_i is symmetric positive definite (U has full column rank, P_i > 0) and
+//! Ahat_i^T M_i + M_i Ahat_i = U^T (Atil_i^T P_i + P_i Atil_i) U = -U^T U = -I, so M_i is a
+//! Lyapunov matrix of Ahat_i (V(z) = z^T M_i z decreases along dz/dt = Ahat_i z). Q = I in the
+//! scaled coordinates weighs every scaled state equally, as the POD snapshots do. With k = n
+//! (U square, orthogonal) L_i = U^T: both projections are the full model.
+//!
+//! A TPWL point whose own Jacobian is unstable (largest real part alpha_i >= 0 of the
+//! eigenvalues; BSM1 has such a point at `paper:0.1` with 4 points, 678 1/d, from one settler
+//! layer) has no P_i; there P_i solves the shifted equation (Atil_i - sigma_i I)^T P_i +
+//! P_i (Atil_i - sigma_i I) = -I with sigma_i = 2 alpha_i ([`lyapunov_shift`]), and the same
+//! argument gives (Ahat_i - sigma_i I)^T M_i + M_i (Ahat_i - sigma_i I) = -I: every eigenvalue
+//! of Ahat_i has real part below sigma_i. The projection bounds the reduced growth rate by the
+//! point's own; it cannot make stable what the full piece is not.
 use anyhow::{bail, Result};
 use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
 
 use super::estimator::Estimator;
-use super::linalg::{self, mul_vec, thin_svd, Mat};
+use super::linalg::{self, lyapunov, mul_vec, thin_svd, Mat};
 use super::tpwl::{hcat, mat_vec, weighted_sum, weights_of, AffinePieces, Signature, Tpwl, BETA};
 use crate::data::DataSet;
 
@@ -37,6 +67,90 @@ pub struct PodBasis {
     pub singular_values: Vec<f64>,
     pub x_ref: Vec<f64>,
     pub scale: Vec<f64>,
+}
+
+/// The left (test) factor of the POD-TPWL projection (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PodProjection {
+    /// Ahat_i = U^T S^-1 A_i S U (the study's; surrogate files without the field).
+    #[default]
+    Galerkin,
+    /// Ahat_i = (U^T P_i U)^-1 U^T P_i S^-1 A_i S U with the Lyapunov matrix P_i of each point:
+    /// stable wherever A_i is.
+    Lyapunov,
+}
+
+impl PodProjection {
+    /// The names [`PodProjection::parse`] accepts.
+    pub const NAMES: [&'static str; 2] = ["galerkin", "lyapunov"];
+
+    /// The projection of a name (`galerkin`, `lyapunov`); the error lists the valid names.
+    ///
+    /// ```
+    /// use mpc_compare::surrogate::pod::PodProjection;
+    /// assert_eq!(PodProjection::parse("lyapunov").unwrap(), PodProjection::Lyapunov);
+    /// assert!(PodProjection::parse("petrov").is_err());
+    /// ```
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "galerkin" => Ok(PodProjection::Galerkin),
+            "lyapunov" => Ok(PodProjection::Lyapunov),
+            other => bail!(
+                "unknown POD projection '{other}'; valid projections: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            PodProjection::Galerkin => "galerkin",
+            PodProjection::Lyapunov => "lyapunov",
+        }
+    }
+
+    /// Whether Galerkin (serde `skip_serializing_if`: settings keep their earlier cache keys).
+    pub fn is_galerkin(&self) -> bool {
+        *self == PodProjection::Galerkin
+    }
+
+    /// The left factor L (k x n) for the scaled Jacobian `a_scaled` = S^-1 A S and the basis
+    /// `u` (n x k, orthonormal columns): U^T (Galerkin) or (U^T P U)^-1 U^T P with
+    /// a_scaled^T P + P a_scaled = -I (Lyapunov).
+    pub fn left_factor(&self, a_scaled: &Mat, u: &Mat) -> Result<Mat> {
+        match self {
+            PodProjection::Galerkin => Ok(u.transpose()),
+            PodProjection::Lyapunov => {
+                let n = a_scaled.nrows();
+                let alpha = linalg::max_real_eigenvalue(a_scaled);
+                if !alpha.is_finite() {
+                    bail!("the eigenvalues of the Jacobian did not converge");
+                }
+                let sigma = lyapunov_shift(alpha, a_scaled.norm());
+                let shifted = a_scaled - Mat::identity(n, n) * sigma;
+                let p = lyapunov(&shifted, &Mat::identity(n, n))?;
+                let utp = u.transpose() * p;
+                let m = &utp * u;
+                let Some(chol) = m.cholesky() else {
+                    bail!("the reduced Lyapunov matrix U^T P U is not positive definite (the Lyapunov equation is too badly conditioned)");
+                };
+                Ok(chol.solve(&utp))
+            }
+        }
+    }
+}
+
+/// The shift sigma of the Lyapunov projection for a Jacobian whose eigenvalues have real parts
+/// up to `alpha` (`norm`: its Frobenius norm): 0 for a stable Jacobian, else 2 alpha (plus
+/// 1e-8 norm, so a zero eigenvalue is shifted too), which puts the shifted matrix's rightmost
+/// eigenvalue at -alpha.
+pub fn lyapunov_shift(alpha: f64, norm: f64) -> f64 {
+    if alpha < 0.0 {
+        0.0
+    } else {
+        2.0 * alpha + 1e-8 * norm.max(1.0)
+    }
 }
 
 /// How to choose the POD order.
@@ -156,22 +270,40 @@ pub struct PodTpwl {
     pub nd: usize,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub d_nominal: Vec<f64>,
+    /// The projection the reduced matrices were computed with (files without it: Galerkin).
+    #[serde(default)]
+    pub projection: PodProjection,
 }
 
 impl PodTpwl {
-    /// Project `tpwl` on a basis fitted to the same training data.
+    /// Project `tpwl` on a basis fitted to the same training data (Galerkin).
     pub fn fit(tpwl: &Tpwl, data: &DataSet, order: PodOrder) -> Result<Self> {
+        Self::fit_with(tpwl, data, order, PodProjection::Galerkin)
+    }
+
+    /// Project `tpwl` on a basis fitted to the same training data with `projection`.
+    pub fn fit_with(
+        tpwl: &Tpwl,
+        data: &DataSet,
+        order: PodOrder,
+        projection: PodProjection,
+    ) -> Result<Self> {
         let basis = PodBasis::fit(data, &tpwl.x_nominal, &tpwl.scale, order)?;
         let n = tpwl.nx;
         let k = basis.order();
         let s = &tpwl.scale;
         let su = Mat::from_fn(n, k, |i, j| s[i] * basis.u[(i, j)]);
         let ut = basis.u.transpose();
-        let ut_sinv = Mat::from_fn(k, n, |i, j| ut[(i, j)] / s[j]);
         let points = tpwl
             .points
             .iter()
-            .map(|p| {
+            .enumerate()
+            .map(|(idx, p)| {
+                let a_scaled = Mat::from_fn(n, n, |i, j| p.a[(i, j)] * s[j] / s[i]);
+                let left = projection
+                    .left_factor(&a_scaled, &basis.u)
+                    .map_err(|e| anyhow::anyhow!("POD-TPWL point {}: {e}", idx + 1))?;
+                let ut_sinv = Mat::from_fn(k, n, |i, j| left[(i, j)] / s[j]);
                 let a_i: Vec<f64> = (0..n)
                     .map(|j| (tpwl.x_nominal[j] - p.x[j]) / s[j])
                     .collect();
@@ -182,7 +314,7 @@ impl PodTpwl {
                 let r =
                     a_i.iter().map(|v| v * v).sum::<f64>() - pp.iter().map(|v| v * v).sum::<f64>();
                 let c_sa = mul_vec(&p.c, &s_a);
-                ReducedPoint {
+                Ok(ReducedPoint {
                     a: &ut_sinv * &p.a * &su,
                     b: &ut_sinv * &p.b,
                     c_vec: mul_vec(&ut_sinv, &fc),
@@ -199,9 +331,9 @@ impl PodTpwl {
                     },
                     dw: p.dw.clone(),
                     d: if tpwl.nd > 0 { p.d.clone() } else { vec![] },
-                }
+                })
             })
-            .collect();
+            .collect::<Result<Vec<_>>>()?;
         Ok(PodTpwl {
             name: format!("pod-{}", tpwl.name),
             signature: tpwl.signature.clone(),
@@ -212,7 +344,17 @@ impl PodTpwl {
             point_samples: tpwl.point_samples.clone(),
             nd: tpwl.nd,
             d_nominal: tpwl.d_nominal.clone(),
+            projection,
         })
+    }
+
+    /// The largest real part of the eigenvalues of Ahat_i at every point (1 / the model's time
+    /// unit; negative: the point's reduced Jacobian is stable).
+    pub fn largest_real_eigenvalues(&self) -> Vec<f64> {
+        self.points
+            .iter()
+            .map(|p| linalg::max_real_eigenvalue(&p.a))
+            .collect()
     }
 
     /// The relative distances of the lifted state to every point, in reduced coordinates:

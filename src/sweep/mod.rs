@@ -625,6 +625,7 @@ fn resolve(c: &BTreeMap<&str, Value>, axes: &BTreeMap<String, Value>) -> Result<
         nn_hidden: c
             .get("nn_hidden")
             .and_then(|v| serde_json::from_value::<Vec<usize>>(v.clone()).ok()),
+        pod_projection: None,
     };
     let settings = study
         .clone()
