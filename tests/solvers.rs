@@ -223,6 +223,67 @@ fn rti_qp_failure_applies_the_fallback() {
     assert_eq!(res.steps[0].u, u_hold);
 }
 
+/// RTI with HPIPM on the original model's stage-wise QP in OCP form (the collocation points
+/// eliminated per stage, `nlp::ocp_qp`): the same QP as PIQP's sparse one, so the same closed
+/// loop to the QP solvers' tolerances (1e-6 relative in the accumulated objective), and within
+/// the RTI tolerance of IPOPT (0.5 %), on the tracking and the economic MPC.
+#[test]
+fn rti_hpipm_matches_piqp_and_ipopt_on_original() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    for ctrl in ["mpc", "empc"] {
+        let run = |m: Method, qpsol: Option<&str>| {
+            let mut s = short_loop(&dist, "original", ctrl, 3, &train, cache.path(), m);
+            if let Some(q) = qpsol {
+                s.options.solver_options.insert("qpsol", q);
+            }
+            closed_loop::run(s, |_, _, _| {}).unwrap()
+        };
+        let ipopt = run(Method::Ipopt, None);
+        let piqp = run(Method::Rti, None);
+        let hpipm = run(Method::Rti, Some("hpipm"));
+        assert_close(
+            &hpipm,
+            &piqp,
+            1e-6,
+            &format!("rti hpipm vs piqp original {ctrl}"),
+        );
+        assert_close(&hpipm, &ipopt, 5e-3, &format!("rti hpipm original {ctrl}"));
+        for s in &hpipm.steps[1..] {
+            assert_eq!(s.outcome.iterations, 1, "one QP per warm step");
+        }
+    }
+}
+
+/// An HPIPM failure (one interior-point iteration allowed) applies the documented fallback
+/// like a PIQP failure: both steps of the cold-by-SQP loop fall back, the held input first.
+#[test]
+fn rti_hpipm_failure_applies_the_fallback() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let mut s = short_loop(
+        &dist,
+        "original",
+        "mpc",
+        2,
+        &train,
+        cache.path(),
+        Method::Rti,
+    );
+    s.options.solver_options.insert("cold", "sqp");
+    s.options.solver_options.insert("qpsol", "hpipm");
+    s.options
+        .solver_options
+        .insert("hpipm", casadi_ffi::Options::new().set("iter_max", 1));
+    let u_hold = s.u_guess.clone();
+    let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+    assert_eq!(res.failures, 2, "both steps fall back");
+    assert!(!res.steps[0].outcome.status.is_success());
+    assert_eq!(res.steps[0].u, u_hold);
+}
+
 /// The largest Hessian block of `method`'s solver on the study's `model` under `ctrl` at
 /// horizon 5 (the option the RTI solver reports).
 fn largest_block(model: &str, ctrl: &str, hessian: Option<&str>) -> usize {

@@ -383,6 +383,13 @@ int cffi_dict_set_dict(cffi_dict *d, const char *key, const cffi_dict *value) {
 int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *values, size_t n) {
   return guard([&] { d->v[key] = std::vector<double>(values, values + n); });
 }
+int cffi_dict_set_int_vector(cffi_dict *d, const char *key, const int64_t *values, size_t n) {
+  return guard([&] {
+    std::vector<casadi_int> v(n);
+    for (size_t i = 0; i < n; ++i) v[i] = static_cast<casadi_int>(values[i]);
+    d->v[key] = v;
+  });
+}
 int cffi_dict_set_bool_vector(cffi_dict *d, const char *key, const int *values, size_t n) {
   return guard([&] {
     std::vector<bool> v(n);

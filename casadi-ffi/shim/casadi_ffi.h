@@ -84,6 +84,7 @@ int cffi_dict_set_string(cffi_dict *d, const char *key, const char *value);
 int cffi_dict_set_dict(cffi_dict *d, const char *key, const cffi_dict *value);
 int cffi_dict_set_double_vector(cffi_dict *d, const char *key, const double *values, size_t n);
 /* A boolean vector option (e.g. fatrop's "equality"); nonzero is true. */
+int cffi_dict_set_int_vector(cffi_dict *d, const char *key, const int64_t *values, size_t n);
 int cffi_dict_set_bool_vector(cffi_dict *d, const char *key, const int *values, size_t n);
 int cffi_dict_set_string_vector(cffi_dict *d, const char *key, const char *const *values,
                                 size_t n);

@@ -17,6 +17,7 @@ pub enum OptValue {
     Str(String),
     FloatVec(Vec<f64>),
     BoolVec(Vec<bool>),
+    IntVec(Vec<i64>),
     StrVec(Vec<String>),
     Dict(Options),
 }
@@ -71,6 +72,12 @@ impl From<Vec<String>> for OptValue {
         OptValue::StrVec(v)
     }
 }
+impl From<Vec<i64>> for OptValue {
+    fn from(v: Vec<i64>) -> Self {
+        OptValue::IntVec(v)
+    }
+}
+
 impl From<Options> for OptValue {
     fn from(v: Options) -> Self {
         OptValue::Dict(v)
@@ -126,6 +133,9 @@ impl Options {
                     }
                     OptValue::FloatVec(xs) => {
                         sys::cffi_dict_set_double_vector(dp, key.as_ptr(), xs.as_ptr(), xs.len())
+                    }
+                    OptValue::IntVec(xs) => {
+                        sys::cffi_dict_set_int_vector(dp, key.as_ptr(), xs.as_ptr(), xs.len())
                     }
                     OptValue::BoolVec(bs) => {
                         let ints: Vec<i32> = bs.iter().map(|&b| b as i32).collect();

@@ -724,8 +724,9 @@ pub fn constant_derivative_options(
 /// solves from the same start, busy machine, one run): PIQP 2.8 ms (objective equal to
 /// qpOASES' to 1e-8 relative), qpOASES 11.9 ms even when its hot start needs 0 working-set
 /// changes, IPOPT 30.6 ms, OSQP 2.7 ms but 3.7 % off in the objective at its default
-/// tolerances; HPIPM refuses the NLP's layout (the output slacks follow all stages instead of
-/// sitting in their stage, so its structure detection finds no OCP).
+/// tolerances; HPIPM refuses the flat NLP's layout (the output slacks follow all stages
+/// instead of sitting in their stage, so its structure detection finds no OCP); `rti` on the
+/// stage-wise NLP gives it the OCP form with the collocation points eliminated per stage.
 pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 
 /// The plugin and CasADi options of a non-IPOPT method: its defaults with `extra` merged over
@@ -735,8 +736,13 @@ pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 ///   expanded to SX, tolerance 1e-8 (IPOPT's), 500 iterations, quiet.
 /// - `qp` and `rti`: PIQP by default (sparse proximal interior point) at eps_abs 1e-9, eps_rel
 ///   1e-10; qpOASES (dense active set; CasADi's interface hot-starts every solve after the
-///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout)
-///   with its residual tolerances (res_g/b/d/m_max) at 1e-10.
+///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout:
+///   `rti` poses its QP in HPIPM's OCP form, `nlp::ocp_qp`) with its residual tolerances
+///   (res_g/b/d/m_max) at 1e-10 and `inf` 1e6: CasADi's interface gives HPIPM a box on every
+///   variable and both sides of every row, an infinite side replaced by `inf`; with its default
+///   1e8 every alkylation original-model QP stopped at the iteration limit, with 1e3-1e6 each
+///   converged to PIQP's inputs (measured 2026-12-17, `solve --plant alkylation --controller
+///   mpc --steps 3 --solver rti --solver-option qpsol=hpipm --solver-option inf=X`, load 10).
 pub fn method_options(method: Method, extra: &Options) -> Result<(String, Options)> {
     let mut extra = extra.clone();
     let plugin = match extra.0.remove("qpsol") {
@@ -754,7 +760,7 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
                     .set("verbose", false),
             ),
             "qpoases" => Options::new().set("printLevel", "none"),
-            _ => Options::new().set(
+            _ => Options::new().set("inf", 1e6).set(
                 "hpipm",
                 Options::new()
                     .set("res_g_max", 1e-10)

@@ -9,6 +9,7 @@ pub mod compiled;
 pub mod condense;
 pub mod controller;
 pub mod horizon;
+pub mod ocp_qp;
 pub mod rti;
 pub mod stagewise;
 pub mod steady_state;

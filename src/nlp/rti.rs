@@ -34,6 +34,7 @@ use casadi_ffi::{
 };
 
 use super::condense::{Factors, Structure};
+use super::ocp_qp::{StageFactors, StageQp};
 use super::stagewise::StageMap;
 use crate::surrogate::linalg::Mat;
 
@@ -224,6 +225,8 @@ enum Prepared {
     Sparse(Vec<f64>, Vec<f64>, Vec<f64>),
     /// The condensing, the convexified Hessian blocks and grad f.
     Condensed(Box<Factors>, HessianBlocks, Vec<f64>),
+    /// HPIPM's OCP form: the stage factors and grad f.
+    Ocp(Box<StageFactors>, Vec<f64>),
 }
 
 /// Dense Hessian blocks over their variables.
@@ -240,6 +243,9 @@ pub struct Rti {
     /// The condensing's structure (without bounds) when it applies, and the condensed QP.
     cond_structure: Option<(Vec<bool>, Vec<usize>, Vec<bool>)>,
     cond: RefCell<Option<Condensed>>,
+    /// With HPIPM on the stage-wise NLP: the QP in OCP form (built by `set_bounds`).
+    ocp_route: bool,
+    ocp: RefCell<Option<StageQp>>,
     j_entries: Vec<(usize, usize)>,
     /// Hessian nonzeros of the derivative Function in storage order: (row, col).
     h_entries: Vec<(usize, usize)>,
@@ -316,7 +322,11 @@ impl Rti {
         // Condensing applies when the equality rows determine the dependent variables stage
         // by stage (checked here without bounds; the QP is built by `set_bounds`).
         let mut cond_note = "off".to_string();
-        let cond_structure = match (&map, settings.condense) {
+        let ocp_route = settings.qpsol == "hpipm" && map.is_some();
+        if ocp_route {
+            cond_note = "per stage (HPIPM's OCP form)".to_string();
+        }
+        let cond_structure = match (&map, settings.condense && !ocp_route) {
             (Some(m), true) => {
                 let mut stage_of = vec![0; nx];
                 for (k, r) in m.stages.iter().enumerate() {
@@ -343,7 +353,7 @@ impl Rti {
             }
             _ => None,
         };
-        let qp = if cond_structure.is_some() {
+        let qp = if cond_structure.is_some() || ocp_route {
             None
         } else {
             Some(Self::sparse_qp(&blocks, &h_entries, &jsp, nx, &settings)?)
@@ -377,6 +387,8 @@ impl Rti {
             cond_refused: RefCell::new(None),
             cond_structure,
             cond: RefCell::new(None),
+            ocp_route,
+            ocp: RefCell::new(None),
             j_entries,
             h_entries,
             blocks,
@@ -431,6 +443,33 @@ impl Rti {
     /// reduced gradient]. Called by the controller once its bounds are known (otherwise by
     /// the first solve); without condensing nothing to do.
     pub fn set_bounds(&self, lbx: &[f64], ubx: &[f64]) -> Result<()> {
+        if let (true, Some(m)) = (self.ocp_route, &self.map) {
+            let staged = m.to_staged(&NlpInput {
+                x0: vec![],
+                p: vec![],
+                lbx: lbx.to_vec(),
+                ubx: ubx.to_vec(),
+                lbg: vec![],
+                ubg: vec![],
+                lam_x0: None,
+                lam_g0: None,
+            });
+            let bounded: Vec<bool> = (0..self.nx)
+                .map(|v| {
+                    staged.lbx.get(v).is_some_and(|b| b.is_finite())
+                        || staged.ubx.get(v).is_some_and(|b| b.is_finite())
+                })
+                .collect();
+            let qp = StageQp::new(
+                m,
+                &self.j_entries,
+                &self.blocks,
+                &bounded,
+                &self.settings.qp_options,
+            )?;
+            *self.ocp.borrow_mut() = Some(qp);
+            return Ok(());
+        }
         let (Some((free, stage_of, equality)), Some(m)) = (&self.cond_structure, &self.map) else {
             return Ok(());
         };
@@ -535,6 +574,13 @@ impl Rti {
             let mut t = self.prep_times.borrow_mut();
             t[0] += (t1 - t0).as_secs_f64();
             t[1] += (t2 - t1).as_secs_f64();
+        }
+        if let Some(o) = self.ocp.borrow().as_ref() {
+            let blocks: Vec<(Vec<usize>, Mat)> =
+                self.blocks.iter().cloned().zip(convexified).collect();
+            let f = o.factor(jac, &blocks)?;
+            self.prep_times.borrow_mut()[2] += t2.elapsed().as_secs_f64();
+            return Ok(Prepared::Ocp(Box::new(f), grad.clone()));
         }
         if let Some(c) = self.cond.borrow().as_ref() {
             let blocks: Vec<(Vec<usize>, Mat)> =
@@ -650,6 +696,19 @@ impl Rti {
                 let c = c.as_ref().expect("condensed QP built with the factors");
                 return self.feedback_condensed(c, x, (f, blocks, grad), input);
             }
+            Prepared::Ocp(f, grad) => {
+                let o = self.ocp.borrow();
+                let o = o.as_ref().expect("OCP QP built with the factors");
+                let g = self.fg.eval(&[x, &input.p])?.remove(1);
+                return o.solve(
+                    f,
+                    x,
+                    &g,
+                    grad,
+                    (&input.lbx, &input.ubx),
+                    (&input.lbg, &input.ubg),
+                );
+            }
         };
         let qp = self.qp.borrow();
         let Some(qp) = qp.as_ref() else {
@@ -686,8 +745,9 @@ impl Rti {
     /// One RTI step (warm: `input` carries multipliers) or the cold step's SQP (no
     /// multipliers), on the flat layout.
     pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
-        if self.cond_structure.is_some()
+        if (self.cond_structure.is_some() || self.ocp_route)
             && self.cond.borrow().is_none()
+            && self.ocp.borrow().is_none()
             && self.qp.borrow().is_none()
         {
             self.set_bounds(&input.lbx, &input.ubx)?;

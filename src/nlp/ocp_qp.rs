@@ -1,0 +1,692 @@
+//! The RTI QP of the stage-wise NLP in HPIPM's optimal-control form, the collocation points
+//! eliminated stage by stage (acados-style):
+//!
+//! ```text
+//! stage k: variables X_k (state copy), U_k (inputs and slacks), D_k (collocation points,
+//!          lifted values); rows E_k (collocation residuals, equalities), gap_k
+//!          (X_{k+1} - P~_{k,d} = 0), O_k (output and limit slack rows, inequalities)
+//! J_ED dD + J_EX dX + J_EU dU = r_E   =>   dD = Z_k [dX; dU] + z0,  Z_k = -J_ED^-1 [J_EX J_EU]
+//! ```
+//!
+//! With T_k = [I; Z_k] (the stage's variables from [dX; dU]) the stage QP is
+//! min 1/2 v' T' H_k T v + (T' (H_k t0 + grad_k))' v (t0 = [0; z0]), the gap row becomes
+//! the dynamics dX_{k+1} = -(J_gap T) v - J_gap t0 + r_gap (HPIPM's x_{k+1} = A x_k + B u_k + b
+//! with A, B from J_gap T), and O_k and the finitely bounded collocation points become HPIPM's
+//! general rows C x_k + D u_k. HPIPM then solves the whole horizon by its Riccati recursion.
+//! The collocation equalities never reach HPIPM (its interior point takes equality rows
+//! only as dynamics: an equality among the general rows, lg = ug, leaves no interior).
+//! The equality multipliers follow from the full QP's stationarity in D_k:
+//! J_ED' lam_E = -(H_k dx_k + grad_k)_D - J_gap,D' lam_gap - J_O,D' lam_O - lam_x,D.
+use std::ops::Range;
+
+use anyhow::{bail, Result};
+use casadi_ffi::{Conic, ConicInput, NlpSolution, Options, Sparsity};
+
+use super::stagewise::StageMap;
+use crate::surrogate::linalg::Mat;
+
+/// Where a Jacobian nonzero goes: its stage, the row kind and local row, the local column.
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    E(usize, usize, usize),
+    Gap(usize, usize, usize),
+    O(usize, usize, usize),
+    /// The gap row's coefficient on X_{k+1} (stage k, gap index).
+    Next(usize, usize),
+}
+
+#[derive(Debug, Clone)]
+struct Stage {
+    vars: Range<usize>,
+    /// Local indices of X_k then U_k (the reduced variables), and of D_k.
+    red: Vec<usize>,
+    nxk: usize,
+    dep: Vec<usize>,
+    e_rows: Vec<usize>,
+    gap_rows: Vec<usize>,
+    o_rows: Vec<usize>,
+    /// Positions in `dep` with a finite bound.
+    bounded: Vec<usize>,
+    red_off: usize,
+    row_off: usize,
+}
+
+impl Stage {
+    fn n_rows(&self) -> usize {
+        self.gap_rows.len() + self.o_rows.len() + self.bounded.len()
+    }
+}
+
+/// The structure of the stage-wise QP in OCP form and its HPIPM solver.
+pub struct StageQp {
+    n: usize,
+    ng: usize,
+    stages: Vec<Stage>,
+    slots: Vec<Slot>,
+    h_order: Vec<usize>,
+    a_order: Vec<usize>,
+    nnz_h: usize,
+    nnz_a: usize,
+    n_red: usize,
+    n_rows: usize,
+    qp: Conic,
+    /// Stage of every Hessian block.
+    block_stage: Vec<usize>,
+}
+
+/// One linearisation's stage factors.
+pub struct StageFactors {
+    lu: Vec<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
+    lu_t: Vec<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
+    /// Z_k (|D_k| x n_k), H_k (stage-local), J_gap and J_O (stage-local columns).
+    z: Vec<Mat>,
+    h: Vec<Mat>,
+    jg: Vec<Mat>,
+    jo: Vec<Mat>,
+    /// The QP's Hessian and row nonzeros.
+    h_nz: Vec<f64>,
+    a_nz: Vec<f64>,
+}
+
+/// HPIPM's dimensions per stage: (nx, nu, ng), N + 1 entries (nu of the last one is 0).
+pub type Dims = Vec<(usize, usize, usize)>;
+
+impl StageQp {
+    /// The structure from the stage map, the Jacobian's nonzeros (row, col) in storage order,
+    /// the Hessian blocks (each inside one stage), which stage-wise variables have a finite
+    /// bound, and the QP solver's options (HPIPM's N, nx, nu, ng are added).
+    pub fn new(
+        map: &StageMap,
+        jac: &[(usize, usize)],
+        blocks: &[Vec<usize>],
+        bounded: &[bool],
+        options: &Options,
+    ) -> Result<Self> {
+        let n = map.x_src.len();
+        let ng = map.g_src.len();
+        let mut stage_of = vec![0usize; n];
+        for (k, r) in map.stages.iter().enumerate() {
+            for v in r.clone() {
+                stage_of[v] = k;
+            }
+        }
+        let mut row_stage = vec![usize::MAX; ng];
+        for &(r, c) in jac {
+            row_stage[r] = row_stage[r].min(stage_of[c]);
+        }
+        let mut stages: Vec<Stage> = map
+            .stages
+            .iter()
+            .map(|r| {
+                let mut x = vec![];
+                let mut u = vec![];
+                let mut dep = vec![];
+                for (l, v) in r.clone().enumerate() {
+                    if map.x_copy[v] {
+                        x.push(l);
+                    } else if map.free[v] {
+                        u.push(l);
+                    } else {
+                        dep.push(l);
+                    }
+                }
+                let nxk = x.len();
+                x.extend(u);
+                let bounded_d = (0..dep.len())
+                    .filter(|&i| bounded[r.start + dep[i]])
+                    .collect();
+                Stage {
+                    vars: r.clone(),
+                    red: x,
+                    nxk,
+                    dep,
+                    e_rows: vec![],
+                    gap_rows: vec![],
+                    o_rows: vec![],
+                    bounded: bounded_d,
+                    red_off: 0,
+                    row_off: 0,
+                }
+            })
+            .collect();
+        let ns = stages.len();
+        // Gap rows by the X_{k+1} entry they carry.
+        let mut gap_index = vec![usize::MAX; ng];
+        for &(r, c) in jac {
+            let gap = map.equality[r] && map.g_src[r].is_none();
+            if gap && stage_of[c] == row_stage[r] + 1 {
+                let next = &map.stages[stage_of[c]];
+                if !map.x_copy[c] {
+                    bail!("gap row {r} reads a variable of the next stage that is no state copy");
+                }
+                gap_index[r] = c - next.start;
+            }
+        }
+        for r in 0..ng {
+            if row_stage[r] == usize::MAX {
+                bail!("row {r} of the stage-wise NLP has no variable: no OCP structure");
+            }
+            let s = &mut stages[row_stage[r]];
+            if map.equality[r] && map.g_src[r].is_none() {
+                s.gap_rows.push(r);
+            } else if map.equality[r] {
+                s.e_rows.push(r);
+            } else {
+                s.o_rows.push(r);
+            }
+        }
+        for k in 0..ns {
+            let nx_next = if k + 1 < ns { stages[k + 1].nxk } else { 0 };
+            let s = &mut stages[k];
+            s.gap_rows.sort_by_key(|&r| gap_index[r]);
+            if s.gap_rows.len() != nx_next
+                || s.gap_rows
+                    .iter()
+                    .enumerate()
+                    .any(|(i, &r)| gap_index[r] != i)
+            {
+                bail!(
+                    "stage {k}: {} gap rows for {nx_next} states of the next stage: no OCP structure",
+                    s.gap_rows.len()
+                );
+            }
+            if s.e_rows.len() != s.dep.len() {
+                bail!(
+                    "stage {k}: {} equality rows for {} collocation variables: no OCP structure",
+                    s.e_rows.len(),
+                    s.dep.len()
+                );
+            }
+            if k + 1 == ns && s.red.len() != s.nxk {
+                bail!("the last stage has controls: no OCP structure");
+            }
+        }
+        let mut local_row = vec![0usize; ng];
+        for s in &stages {
+            for (i, &r) in s.e_rows.iter().enumerate() {
+                local_row[r] = i;
+            }
+            for (i, &r) in s.gap_rows.iter().enumerate() {
+                local_row[r] = i;
+            }
+            for (i, &r) in s.o_rows.iter().enumerate() {
+                local_row[r] = i;
+            }
+        }
+        let mut slots = Vec::with_capacity(jac.len());
+        for &(r, c) in jac {
+            let (k, sc) = (row_stage[r], stage_of[c]);
+            let s = &stages[k];
+            let slot = if sc == k {
+                let l = c - s.vars.start;
+                let i = local_row[r];
+                if map.equality[r] && map.g_src[r].is_none() {
+                    Slot::Gap(k, i, l)
+                } else if map.equality[r] {
+                    Slot::E(k, i, l)
+                } else {
+                    Slot::O(k, i, l)
+                }
+            } else if gap_index[r] != usize::MAX && sc == k + 1 {
+                Slot::Next(k, gap_index[r])
+            } else {
+                bail!("row {r} couples stages {k} and {sc}: no OCP structure");
+            };
+            slots.push(slot);
+        }
+        let mut block_stage = Vec::with_capacity(blocks.len());
+        for b in blocks {
+            let k = stage_of[b[0]];
+            if b.iter().any(|&v| stage_of[v] != k) {
+                bail!("a Hessian block spans two stages: no OCP structure");
+            }
+            block_stage.push(k);
+        }
+        let (mut red_off, mut row_off) = (0, 0);
+        for s in stages.iter_mut() {
+            s.red_off = red_off;
+            s.row_off = row_off;
+            red_off += s.red.len();
+            row_off += s.n_rows();
+        }
+        let (n_red, n_rows) = (red_off, row_off);
+        let mut ht = vec![];
+        let mut at = vec![];
+        for (k, s) in stages.iter().enumerate() {
+            let nk = s.red.len();
+            for j in 0..nk {
+                for i in 0..nk {
+                    ht.push((s.red_off + i, s.red_off + j));
+                }
+            }
+            for j in 0..nk {
+                for i in 0..s.n_rows() {
+                    at.push((s.row_off + i, s.red_off + j));
+                }
+            }
+            if k + 1 < ns {
+                for i in 0..s.gap_rows.len() {
+                    at.push((s.row_off + i, stages[k + 1].red_off + i));
+                }
+            }
+        }
+        let (hsp, h_order) = Sparsity::from_triplets(n_red, n_red, &ht);
+        let (asp, a_order) = Sparsity::from_triplets(n_rows, n_red, &at);
+        let dims: Vec<i64> = stages.iter().map(|s| s.nxk as i64).collect();
+        let nus: Vec<i64> = stages
+            .iter()
+            .map(|s| (s.red.len() - s.nxk) as i64)
+            .collect();
+        let ngs: Vec<i64> = stages
+            .iter()
+            .map(|s| (s.o_rows.len() + s.bounded.len()) as i64)
+            .collect();
+        let opts = options
+            .clone()
+            .set("N", (ns - 1) as i64)
+            .set("nx", dims)
+            .set("nu", nus)
+            .set("ng", ngs);
+        let qp = Conic::new("rti_ocp_qp", "hpipm", &hsp, &asp, &opts)?;
+        Ok(StageQp {
+            n,
+            ng,
+            stages,
+            slots,
+            h_order,
+            a_order,
+            nnz_h: hsp.nnz(),
+            nnz_a: asp.nnz(),
+            n_red,
+            n_rows,
+            qp,
+            block_stage,
+        })
+    }
+
+    /// HPIPM's stage dimensions (nx, nu, ng).
+    pub fn dims(&self) -> Dims {
+        self.stages
+            .iter()
+            .map(|s| (s.nxk, s.red.len() - s.nxk, s.o_rows.len() + s.bounded.len()))
+            .collect()
+    }
+
+    /// Preparation: per stage Z_k by one LU, the reduced Hessian T' H T and rows J T, from the
+    /// Jacobian's nonzeros and the convexified Hessian blocks.
+    pub fn factor(&self, jac: &[f64], blocks: &[(Vec<usize>, Mat)]) -> Result<StageFactors> {
+        let ns = self.stages.len();
+        let mut h: Vec<Mat> = self
+            .stages
+            .iter()
+            .map(|s| Mat::zeros(s.vars.len(), s.vars.len()))
+            .collect();
+        for ((vars, b), &k) in blocks.iter().zip(&self.block_stage) {
+            let st = self.stages[k].vars.start;
+            for (j, &vj) in vars.iter().enumerate() {
+                for (i, &vi) in vars.iter().enumerate() {
+                    h[k][(vi - st, vj - st)] = b[(i, j)];
+                }
+            }
+        }
+        let mut je: Vec<Mat> = self
+            .stages
+            .iter()
+            .map(|s| Mat::zeros(s.e_rows.len(), s.vars.len()))
+            .collect();
+        let mut jg: Vec<Mat> = self
+            .stages
+            .iter()
+            .map(|s| Mat::zeros(s.gap_rows.len(), s.vars.len()))
+            .collect();
+        let mut jo: Vec<Mat> = self
+            .stages
+            .iter()
+            .map(|s| Mat::zeros(s.o_rows.len(), s.vars.len()))
+            .collect();
+        let mut next: Vec<Vec<f64>> = self
+            .stages
+            .iter()
+            .map(|s| vec![0.0; s.gap_rows.len()])
+            .collect();
+        for (slot, &v) in self.slots.iter().zip(jac) {
+            match *slot {
+                Slot::E(k, i, l) => je[k][(i, l)] = v,
+                Slot::Gap(k, i, l) => jg[k][(i, l)] = v,
+                Slot::O(k, i, l) => jo[k][(i, l)] = v,
+                Slot::Next(k, i) => next[k][i] = v,
+            }
+        }
+        let mut h_nz = vec![0.0; self.nnz_h];
+        let mut a_nz = vec![0.0; self.nnz_a];
+        let (mut lu, mut lu_t, mut zs) = (vec![], vec![], vec![]);
+        let (mut hi, mut ai) = (0, 0);
+        for k in 0..ns {
+            let s = &self.stages[k];
+            let (len, nk, nd) = (s.vars.len(), s.red.len(), s.dep.len());
+            let jed = je[k].select_columns(&s.dep);
+            let jer = je[k].select_columns(&s.red);
+            let f = jed.clone().lu();
+            let z = if nd == 0 {
+                Mat::zeros(0, nk)
+            } else {
+                match f.solve(&jer) {
+                    Some(x) => -x,
+                    None => bail!("stage {k}: the collocation equations are singular"),
+                }
+            };
+            let mut t = Mat::zeros(len, nk);
+            for (j, &l) in s.red.iter().enumerate() {
+                t[(l, j)] = 1.0;
+            }
+            for (i, &l) in s.dep.iter().enumerate() {
+                t.row_mut(l).copy_from(&z.row(i));
+            }
+            let hr = t.transpose() * (&h[k] * &t);
+            for j in 0..nk {
+                for i in 0..nk {
+                    h_nz[self.h_order[hi]] = 0.5 * (hr[(i, j)] + hr[(j, i)]);
+                    hi += 1;
+                }
+            }
+            let rg = &jg[k] * &t;
+            let ro = &jo[k] * &t;
+            let ngap = s.gap_rows.len();
+            let no = s.o_rows.len();
+            for j in 0..nk {
+                for i in 0..s.n_rows() {
+                    let v = if i < ngap {
+                        rg[(i, j)]
+                    } else if i < ngap + no {
+                        ro[(i - ngap, j)]
+                    } else {
+                        z[(s.bounded[i - ngap - no], j)]
+                    };
+                    a_nz[self.a_order[ai]] = v;
+                    ai += 1;
+                }
+            }
+            if k + 1 < ns {
+                for &v in &next[k] {
+                    a_nz[self.a_order[ai]] = v;
+                    ai += 1;
+                }
+            }
+            lu_t.push(jed.transpose().lu());
+            lu.push(f);
+            zs.push(z);
+        }
+        Ok(StageFactors {
+            lu,
+            lu_t,
+            z: zs,
+            h,
+            jg,
+            jo,
+            h_nz,
+            a_nz,
+        })
+    }
+
+    /// Feedback: the QP at the stage-wise point `x` with g(x, p) = `g` at the measured p, the
+    /// gradient `grad` and the stage-wise bounds; its solution (dx, lam_x, lam_g, status) in
+    /// the stage-wise layout.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve(
+        &self,
+        f: &StageFactors,
+        x: &[f64],
+        g: &[f64],
+        grad: &[f64],
+        (lbx, ubx): (&[f64], &[f64]),
+        (lbg, ubg): (&[f64], &[f64]),
+    ) -> Result<NlpSolution> {
+        let b = |v: &[f64], i: usize, d: f64| v.get(i).copied().unwrap_or(d);
+        let (ninf, pinf) = (f64::NEG_INFINITY, f64::INFINITY);
+        let mut q = vec![0.0; self.n_red];
+        let (mut lba, mut uba) = (vec![0.0; self.n_rows], vec![0.0; self.n_rows]);
+        let (mut qlb, mut qub) = (vec![0.0; self.n_red], vec![0.0; self.n_red]);
+        let mut z0s = Vec::with_capacity(self.stages.len());
+        for (k, s) in self.stages.iter().enumerate() {
+            let st = s.vars.start;
+            let r_e = nalgebra::DVector::from_iterator(
+                s.e_rows.len(),
+                s.e_rows.iter().map(|&r| b(lbg, r, 0.0) - g[r]),
+            );
+            let z0 = if s.dep.is_empty() {
+                nalgebra::DVector::zeros(0)
+            } else {
+                match f.lu[k].solve(&r_e) {
+                    Some(z) => z,
+                    None => bail!("stage {k}: the collocation equations are singular"),
+                }
+            };
+            let mut t0 = nalgebra::DVector::zeros(s.vars.len());
+            for (i, &l) in s.dep.iter().enumerate() {
+                t0[l] = z0[i];
+            }
+            let gl =
+                nalgebra::DVector::from_iterator(s.vars.len(), s.vars.clone().map(|v| grad[v]));
+            let qf = &f.h[k] * &t0 + gl;
+            for (j, &l) in s.red.iter().enumerate() {
+                let mut v = qf[l];
+                for (i, _) in s.dep.iter().enumerate() {
+                    v += f.z[k][(i, j)] * qf[s.dep[i]];
+                }
+                q[s.red_off + j] = v;
+                qlb[s.red_off + j] = b(lbx, st + l, ninf) - x[st + l];
+                qub[s.red_off + j] = b(ubx, st + l, pinf) - x[st + l];
+            }
+            let og = &f.jg[k] * &t0;
+            let oo = &f.jo[k] * &t0;
+            for (i, &r) in s.gap_rows.iter().enumerate() {
+                let v = b(lbg, r, 0.0) - g[r] - og[i];
+                lba[s.row_off + i] = v;
+                uba[s.row_off + i] = v;
+            }
+            let ngap = s.gap_rows.len();
+            for (i, &r) in s.o_rows.iter().enumerate() {
+                lba[s.row_off + ngap + i] = b(lbg, r, ninf) - g[r] - oo[i];
+                uba[s.row_off + ngap + i] = b(ubg, r, pinf) - g[r] - oo[i];
+            }
+            let off = s.row_off + ngap + s.o_rows.len();
+            for (j, &di) in s.bounded.iter().enumerate() {
+                let v = st + s.dep[di];
+                lba[off + j] = b(lbx, v, ninf) - x[v] - z0[di];
+                uba[off + j] = b(ubx, v, pinf) - x[v] - z0[di];
+            }
+            z0s.push(z0);
+        }
+        let sol = self.qp.solve(&ConicInput {
+            h: &f.h_nz,
+            g: &q,
+            a: &f.a_nz,
+            lba: &lba,
+            uba: &uba,
+            lbx: &qlb,
+            ubx: &qub,
+            ..Default::default()
+        })?;
+        let mut dx = vec![0.0; self.n];
+        let mut lam_x = vec![0.0; self.n];
+        let mut lam_g = vec![0.0; self.ng];
+        for (k, s) in self.stages.iter().enumerate() {
+            let st = s.vars.start;
+            let v = nalgebra::DVector::from_iterator(
+                s.red.len(),
+                (0..s.red.len()).map(|j| sol.x[s.red_off + j]),
+            );
+            let dz = &f.z[k] * &v + &z0s[k];
+            let mut dxl = nalgebra::DVector::zeros(s.vars.len());
+            for (j, &l) in s.red.iter().enumerate() {
+                dxl[l] = v[j];
+                lam_x[st + l] = sol.lam_x[s.red_off + j];
+            }
+            for (i, &l) in s.dep.iter().enumerate() {
+                dxl[l] = dz[i];
+            }
+            for l in 0..s.vars.len() {
+                dx[st + l] = dxl[l];
+            }
+            let ngap = s.gap_rows.len();
+            let mut lg = nalgebra::DVector::zeros(ngap);
+            for (i, &r) in s.gap_rows.iter().enumerate() {
+                lam_g[r] = sol.lam_g[s.row_off + i];
+                lg[i] = lam_g[r];
+            }
+            let mut lo = nalgebra::DVector::zeros(s.o_rows.len());
+            for (i, &r) in s.o_rows.iter().enumerate() {
+                lam_g[r] = sol.lam_g[s.row_off + ngap + i];
+                lo[i] = lam_g[r];
+            }
+            let off = s.row_off + ngap + s.o_rows.len();
+            for (j, &di) in s.bounded.iter().enumerate() {
+                lam_x[st + s.dep[di]] = sol.lam_g[off + j];
+            }
+            if s.dep.is_empty() || !sol.status.is_success() {
+                continue;
+            }
+            let gl =
+                nalgebra::DVector::from_iterator(s.vars.len(), s.vars.clone().map(|v| grad[v]));
+            let stat = &f.h[k] * &dxl + gl + f.jg[k].tr_mul(&lg) + f.jo[k].tr_mul(&lo);
+            let rhs = nalgebra::DVector::from_iterator(
+                s.dep.len(),
+                s.dep.iter().map(|&l| -stat[l] - lam_x[st + l]),
+            );
+            let Some(le) = f.lu_t[k].solve(&rhs) else {
+                bail!("stage {k}: the collocation equations are singular");
+            };
+            for (i, &r) in s.e_rows.iter().enumerate() {
+                lam_g[r] = le[i];
+            }
+        }
+        Ok(NlpSolution {
+            x: dx,
+            lam_x,
+            lam_g,
+            ..sol
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three stages by hand: stage 0 [u0, d0], stage 1 [X1, u1, d1], stage 2 [X2]; rows
+    /// d0 - u0 = 0 (residual), X1 - d0 = 0 (gap), d1 - X1 - u1 = 0 (residual), X2 - d1 = 0
+    /// (gap), X1 + u1 <= 0.5; objective 1/2 u0^2 + 1/2 u1^2 + 1/2 (X2 - 1)^2 at x = 0.
+    /// By hand: X2 = u0 + u1 and X1 + u1 = u0 + u1 <= 0.5 is active (unconstrained 2/3), so
+    /// u0 = u1 = 1/4, d0 = X1 = 1/4, d1 = X2 = 1/2; stationarity grad f + J' lam = 0 gives
+    /// lam = (1/4, 1/4, 1/2, 1/2, 1/4). HPIPM dimensions: nx (0, 1, 1), nu (1, 1, 0), ng
+    /// (0, 1, 0). PIQP on the unpermuted six-variable QP gives the same.
+    #[test]
+    fn stage_permutation_by_hand() {
+        let map = StageMap {
+            x_src: (0..6).collect(),
+            x_copy: vec![false, false, true, false, false, true],
+            g_src: vec![Some(0), None, Some(1), None, Some(2)],
+            nx_flat: 6,
+            ng_flat: 3,
+            stages: vec![0..2, 2..5, 5..6],
+            free: vec![true, false, false, true, false, false],
+            equality: vec![true, true, true, true, false],
+        };
+        let jac_t = [
+            (0, 0, -1.0),
+            (0, 1, 1.0),
+            (1, 1, -1.0),
+            (1, 2, 1.0),
+            (2, 2, -1.0),
+            (2, 3, -1.0),
+            (2, 4, 1.0),
+            (3, 4, -1.0),
+            (3, 5, 1.0),
+            (4, 2, 1.0),
+            (4, 3, 1.0),
+        ];
+        let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
+        let vals: Vec<f64> = jac_t.iter().map(|t| t.2).collect();
+        let blocks: Vec<Vec<usize>> = (0..6).map(|v| vec![v]).collect();
+        let hd = [1.0, 0.0, 0.0, 1.0, 0.0, 1.0];
+        let mats: Vec<(Vec<usize>, Mat)> = blocks
+            .iter()
+            .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
+            .collect();
+        let tight = Options::new()
+            .set("res_g_max", 1e-12)
+            .set("res_b_max", 1e-12)
+            .set("res_d_max", 1e-12)
+            .set("res_m_max", 1e-12)
+            .set("iter_max", 100);
+        let opts = Options::new().set("hpipm", tight);
+        let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts).unwrap();
+        assert_eq!(qp.dims(), vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
+        let f = qp.factor(&vals, &mats).unwrap();
+        let grad = [0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
+        let (ninf, inf) = (f64::NEG_INFINITY, f64::INFINITY);
+        let lbg = [0.0, 0.0, 0.0, 0.0, ninf];
+        let ubg = [0.0, 0.0, 0.0, 0.0, 0.5];
+        let sol = qp
+            .solve(&f, &[0.0; 6], &[0.0; 5], &grad, (&[], &[]), (&lbg, &ubg))
+            .unwrap();
+        assert!(sol.status.is_success(), "{:?}", sol.status);
+        let want_x = [0.25, 0.25, 0.25, 0.25, 0.5, 0.5];
+        let want_l = [0.25, 0.25, 0.5, 0.5, 0.25];
+        for (a, b) in sol.x.iter().zip(want_x) {
+            assert!((a - b).abs() < 1e-8, "x {:?}", sol.x);
+        }
+        for (a, b) in sol.lam_g.iter().zip(want_l) {
+            assert!((a - b).abs() < 1e-8, "lam_g {:?}", sol.lam_g);
+        }
+        // The unpermuted QP by PIQP.
+        let (hsp, _) = Sparsity::from_triplets(6, 6, &[(0, 0), (3, 3), (5, 5)]);
+        let (asp, order) = Sparsity::from_triplets(5, 6, &jac);
+        let mut a = vec![0.0; asp.nnz()];
+        for (k, &o) in order.iter().enumerate() {
+            a[o] = vals[k];
+        }
+        let piqp = Conic::new(
+            "full",
+            "piqp",
+            &hsp,
+            &asp,
+            &Options::new().set(
+                "piqp",
+                Options::new()
+                    .set("eps_abs", 1e-11)
+                    .set("eps_rel", 1e-12)
+                    .set("verbose", false),
+            ),
+        )
+        .unwrap();
+        let full = piqp
+            .solve(&ConicInput {
+                h: &[1.0, 1.0, 1.0],
+                g: &grad,
+                a: &a,
+                lba: &lbg,
+                uba: &ubg,
+                lbx: &[ninf; 6],
+                ubx: &[inf; 6],
+                ..Default::default()
+            })
+            .unwrap();
+        for (a, b) in sol.x.iter().zip(&full.x) {
+            assert!(
+                (a - b).abs() < 1e-8,
+                "HPIPM {:?} vs PIQP {:?}",
+                sol.x,
+                full.x
+            );
+        }
+        for (a, b) in sol.lam_g.iter().zip(&full.lam_g) {
+            assert!(
+                (a - b).abs() < 1e-8,
+                "HPIPM {:?} vs PIQP {:?}",
+                sol.lam_g,
+                full.lam_g
+            );
+        }
+    }
+}
