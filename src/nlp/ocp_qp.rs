@@ -579,7 +579,8 @@ mod tests {
     /// By hand: X2 = u0 + u1 and X1 + u1 = u0 + u1 <= 0.5 is active (unconstrained 2/3), so
     /// u0 = u1 = 1/4, d0 = X1 = 1/4, d1 = X2 = 1/2; stationarity grad f + J' lam = 0 gives
     /// lam = (1/4, 1/4, 1/2, 1/2, 1/4). HPIPM dimensions: nx (0, 1, 1), nu (1, 1, 0), ng
-    /// (0, 1, 0). PIQP on the unpermuted six-variable QP gives the same.
+    /// (0, 1, 0). PIQP on the unpermuted six-variable QP (the same 1e-6 curvatures) gives the
+    /// same to 1e-8.
     #[test]
     fn stage_permutation_by_hand() {
         let map = StageMap {
@@ -608,18 +609,21 @@ mod tests {
         let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
         let vals: Vec<f64> = jac_t.iter().map(|t| t.2).collect();
         let blocks: Vec<Vec<usize>> = (0..6).map(|v| vec![v]).collect();
-        let hd = [1.0, 0.0, 0.0, 1.0, 0.0, 1.0];
+        // The zero curvatures raised to 1e-6, as RTI's convexification does.
+        let hd = [1.0, 1e-6, 1e-6, 1.0, 1e-6, 1.0];
         let mats: Vec<(Vec<usize>, Mat)> = blocks
             .iter()
             .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
             .collect();
         let tight = Options::new()
-            .set("res_g_max", 1e-12)
-            .set("res_b_max", 1e-12)
-            .set("res_d_max", 1e-12)
-            .set("res_m_max", 1e-12)
-            .set("iter_max", 100);
-        let opts = Options::new().set("hpipm", tight);
+            .set("res_g_max", 1e-10)
+            .set("res_b_max", 1e-10)
+            .set("res_d_max", 1e-10)
+            .set("res_m_max", 1e-10)
+            .set("iter_max", 200);
+        // `inf` as the controller sets it (with CasADi's default 1e8 HPIPM stops at its
+        // iteration limit here too).
+        let opts = Options::new().set("inf", 1e6).set("hpipm", tight);
         let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts).unwrap();
         assert_eq!(qp.dims(), vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
         let f = qp.factor(&vals, &mats).unwrap();
@@ -633,14 +637,16 @@ mod tests {
         assert!(sol.status.is_success(), "{:?}", sol.status);
         let want_x = [0.25, 0.25, 0.25, 0.25, 0.5, 0.5];
         let want_l = [0.25, 0.25, 0.5, 0.5, 0.25];
+        // The hand solution is of the unregularised QP: 1e-5 (the 1e-6 curvatures move it).
         for (a, b) in sol.x.iter().zip(want_x) {
-            assert!((a - b).abs() < 1e-8, "x {:?}", sol.x);
+            assert!((a - b).abs() < 1e-5, "x {:?}", sol.x);
         }
         for (a, b) in sol.lam_g.iter().zip(want_l) {
-            assert!((a - b).abs() < 1e-8, "lam_g {:?}", sol.lam_g);
+            assert!((a - b).abs() < 1e-5, "lam_g {:?}", sol.lam_g);
         }
         // The unpermuted QP by PIQP.
-        let (hsp, _) = Sparsity::from_triplets(6, 6, &[(0, 0), (3, 3), (5, 5)]);
+        let diag: Vec<(usize, usize)> = (0..6).map(|i| (i, i)).collect();
+        let (hsp, _) = Sparsity::from_triplets(6, 6, &diag);
         let (asp, order) = Sparsity::from_triplets(5, 6, &jac);
         let mut a = vec![0.0; asp.nnz()];
         for (k, &o) in order.iter().enumerate() {
@@ -662,7 +668,7 @@ mod tests {
         .unwrap();
         let full = piqp
             .solve(&ConicInput {
-                h: &[1.0, 1.0, 1.0],
+                h: &hd,
                 g: &grad,
                 a: &a,
                 lba: &lbg,

@@ -19,8 +19,9 @@
 //!
 //! Preparation (before the measurement): H, J and grad f at x_bar and the previous step's
 //! parameters, the convexification and, on the stage-wise NLP, the condensing onto the inputs
-//! and slacks ([`super::condense`]). Feedback (after it): g(x_bar, p) at the measured p and
-//! the QP solve. The first (cold) step is IPOPT's on the flat NLP by default
+//! and slacks ([`super::condense`]) or, with `qpsol=hpipm`, the per-stage elimination of the
+//! collocation points into HPIPM's optimal-control form ([`super::ocp_qp`]). Feedback (after
+//! it): g(x_bar, p) at the measured p and the QP solve. The first (cold) step is IPOPT's on the flat NLP by default
 //! ([`ColdStart::Ipopt`], built by the controller); with [`ColdStart::Sqp`] it iterates the
 //! same full-step SQP from the cold guess with the measured p until max |dx| <= `tol` (or
 //! `max_iter`).
@@ -76,6 +77,20 @@ pub fn convexify(block: &Mat, how: Convexify, min_eig: f64) -> Mat {
         };
         let delta = (min_eig - low).max(0.0);
         return block + Mat::identity(n, n) * delta;
+    }
+    // A block whose eigenvalues are all above min_eig is returned as it is (B - min_eig I has
+    // a Cholesky factor): no eigen-decomposition, and no round-off from V diag V'.
+    let n = block.nrows();
+    if n == 1 {
+        let l = block[(0, 0)];
+        let c = match how {
+            Convexify::Mirror => l.abs().max(min_eig),
+            _ => l.max(min_eig),
+        };
+        return Mat::from_element(1, 1, c);
+    }
+    if (block - Mat::identity(n, n) * min_eig).cholesky().is_some() {
+        return block.clone();
     }
     let eig = nalgebra::SymmetricEigen::new(block.clone());
     let lam = eig.eigenvalues.map(|l| match how {
