@@ -738,11 +738,13 @@ pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 ///   1e-10; qpOASES (dense active set; CasADi's interface hot-starts every solve after the
 ///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout:
 ///   `rti` poses its QP in HPIPM's OCP form, `nlp::ocp_qp`) with its residual tolerances
-///   (res_g/b/d/m_max) at 1e-10 and `inf` 1e6: CasADi's interface gives HPIPM a box on every
+///   (res_g/b/d/m_max) at 1e-10 and `inf` 1e4: CasADi's interface gives HPIPM a box on every
 ///   variable and both sides of every row, an infinite side replaced by `inf`; with its default
 ///   1e8 every alkylation original-model QP stopped at the iteration limit, with 1e3-1e6 each
-///   converged to PIQP's inputs (measured 2026-12-17, `solve --plant alkylation --controller
-///   mpc --steps 3 --solver rti --solver-option qpsol=hpipm --solver-option inf=X`, load 10).
+///   converged to PIQP's inputs; on the BSM1 original MPC and EMPC 1e6 stopped at the limit,
+///   1e3 and 1e4 converged (measured 2026-12-17, `solve --plant P --controller C --steps 3
+///   --solver rti --solver-option qpsol=hpipm --solver-option inf=X`, load 7-10;
+///   docs/performance.md P48).
 pub fn method_options(method: Method, extra: &Options) -> Result<(String, Options)> {
     let mut extra = extra.clone();
     let plugin = match extra.0.remove("qpsol") {
@@ -760,7 +762,7 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
                     .set("verbose", false),
             ),
             "qpoases" => Options::new().set("printLevel", "none"),
-            _ => Options::new().set("inf", 1e6).set(
+            _ => Options::new().set("inf", 1e4).set(
                 "hpipm",
                 Options::new()
                     .set("res_g_max", 1e-10)

@@ -623,7 +623,7 @@ mod tests {
             .set("iter_max", 200);
         // `inf` as the controller sets it (with CasADi's default 1e8 HPIPM stops at its
         // iteration limit here too).
-        let opts = Options::new().set("inf", 1e6).set("hpipm", tight);
+        let opts = Options::new().set("inf", 1e4).set("hpipm", tight);
         let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts).unwrap();
         assert_eq!(qp.dims(), vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
         let f = qp.factor(&vals, &mats).unwrap();
