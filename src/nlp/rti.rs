@@ -101,6 +101,26 @@ pub fn convexify(block: &Mat, how: Convexify, min_eig: f64) -> Mat {
     v * Mat::from_diagonal(&lam) * v.transpose()
 }
 
+/// Which of the `nx` stage-wise variables carry a finite bound, given the flat bounds.
+fn bounded_staged(m: &StageMap, nx: usize, lbx: &[f64], ubx: &[f64]) -> Vec<bool> {
+    let staged = m.to_staged(&NlpInput {
+        x0: vec![],
+        p: vec![],
+        lbx: lbx.to_vec(),
+        ubx: ubx.to_vec(),
+        lbg: vec![],
+        ubg: vec![],
+        lam_x0: None,
+        lam_g0: None,
+    });
+    (0..nx)
+        .map(|v| {
+            staged.lbx.get(v).is_some_and(|b| b.is_finite())
+                || staged.ubx.get(v).is_some_and(|b| b.is_finite())
+        })
+        .collect()
+}
+
 /// The connected components of a symmetric sparsity (variables linked by a nonzero), each
 /// sorted; variables without any entry are components of their own.
 fn components(n: usize, entries: &[(usize, usize)]) -> Vec<Vec<usize>> {
@@ -459,22 +479,7 @@ impl Rti {
     /// the first solve); without condensing nothing to do.
     pub fn set_bounds(&self, lbx: &[f64], ubx: &[f64]) -> Result<()> {
         if let (true, Some(m)) = (self.ocp_route, &self.map) {
-            let staged = m.to_staged(&NlpInput {
-                x0: vec![],
-                p: vec![],
-                lbx: lbx.to_vec(),
-                ubx: ubx.to_vec(),
-                lbg: vec![],
-                ubg: vec![],
-                lam_x0: None,
-                lam_g0: None,
-            });
-            let bounded: Vec<bool> = (0..self.nx)
-                .map(|v| {
-                    staged.lbx.get(v).is_some_and(|b| b.is_finite())
-                        || staged.ubx.get(v).is_some_and(|b| b.is_finite())
-                })
-                .collect();
+            let bounded = bounded_staged(m, self.nx, lbx, ubx);
             let qp = StageQp::new(
                 m,
                 &self.j_entries,
@@ -488,22 +493,7 @@ impl Rti {
         let (Some((free, stage_of, equality)), Some(m)) = (&self.cond_structure, &self.map) else {
             return Ok(());
         };
-        let staged = m.to_staged(&NlpInput {
-            x0: vec![],
-            p: vec![],
-            lbx: lbx.to_vec(),
-            ubx: ubx.to_vec(),
-            lbg: vec![],
-            ubg: vec![],
-            lam_x0: None,
-            lam_g0: None,
-        });
-        let bounded: Vec<bool> = (0..self.nx)
-            .map(|v| {
-                staged.lbx.get(v).is_some_and(|b| b.is_finite())
-                    || staged.ubx.get(v).is_some_and(|b| b.is_finite())
-            })
-            .collect();
+        let bounded = bounded_staged(m, self.nx, lbx, ubx);
         let st = Structure::new(free, stage_of, equality, &self.j_entries, &bounded)?;
         let (nf, nr) = (st.n_free(), st.n_rows());
         if st.bounded_dep.len() > nf {
