@@ -458,37 +458,7 @@ pub fn estimator_for(
     u0: &[f64],
     y0: &[f64],
 ) -> Result<Box<dyn Estimator>> {
-    use super::Surrogate;
-    let t = DisturbanceTuning::default();
-    Ok(match s {
-        Surrogate::Tpwl(m) => Box::new(ContinuousDisturbanceFilter::new(
-            Box::new(m.clone()),
-            StateMap::Identity,
-            ts,
-            x_lin,
-            u_lin,
-            u0,
-            t,
-        )?),
-        Surrogate::PodTpwl(m) => Box::new(ContinuousDisturbanceFilter::new(
-            Box::new(m.clone()),
-            StateMap::Pod(m.basis.clone()),
-            ts,
-            x_lin,
-            u_lin,
-            u0,
-            t,
-        )?),
-        Surrogate::Subspace(m) => {
-            Box::new(LtiDisturbanceFilter::new(&m.model, &s.nominal_input(u0))?)
-        }
-        Surrogate::Nn(m) => Box::new(WindowDisturbanceFilter::new(
-            &m.model,
-            &s.nominal_input(u0),
-            y0,
-            t,
-        )?),
-    })
+    filter_for(s, ts, x_lin, u_lin, u0, y0, false)
 }
 
 /// [`estimator_for`] started at the filter's fixed point for a plant at rest with input `u0`
@@ -502,41 +472,48 @@ pub fn estimator_at_rest_for(
     u0: &[f64],
     y0: &[f64],
 ) -> Result<Box<dyn Estimator>> {
+    filter_for(s, ts, x_lin, u_lin, u0, y0, true)
+}
+
+/// Both starts of [`estimator_for`] and [`estimator_at_rest_for`].
+fn filter_for(
+    s: &super::Surrogate,
+    ts: f64,
+    x_lin: &[f64],
+    u_lin: &[f64],
+    u0: &[f64],
+    y0: &[f64],
+    at_rest: bool,
+) -> Result<Box<dyn Estimator>> {
     use super::Surrogate;
     let t = DisturbanceTuning::default();
+    let continuous = |model: Box<dyn DynPlant>, map: StateMap| -> Result<Box<dyn Estimator>> {
+        let f = ContinuousDisturbanceFilter::new(model, map, ts, x_lin, u_lin, u0, t)?;
+        Ok(Box::new(if at_rest {
+            f.at_rest(x_lin, u0, y0)?
+        } else {
+            f
+        }))
+    };
     Ok(match s {
-        Surrogate::Tpwl(m) => Box::new(
-            ContinuousDisturbanceFilter::new(
-                Box::new(m.clone()),
-                StateMap::Identity,
-                ts,
-                x_lin,
-                u_lin,
-                u0,
-                t,
-            )?
-            .at_rest(x_lin, u0, y0)?,
-        ),
-        Surrogate::PodTpwl(m) => Box::new(
-            ContinuousDisturbanceFilter::new(
-                Box::new(m.clone()),
-                StateMap::Pod(m.basis.clone()),
-                ts,
-                x_lin,
-                u_lin,
-                u0,
-                t,
-            )?
-            .at_rest(x_lin, u0, y0)?,
-        ),
-        Surrogate::Subspace(m) => Box::new(
-            LtiDisturbanceFilter::new(&m.model, &s.nominal_input(u0))?
-                .at_rest(&s.nominal_input(u0), y0)?,
-        ),
-        Surrogate::Nn(m) => Box::new(
-            WindowDisturbanceFilter::new(&m.model, &s.nominal_input(u0), y0, t)?
-                .at_rest(&s.nominal_input(u0), y0),
-        ),
+        Surrogate::Tpwl(m) => continuous(Box::new(m.clone()), StateMap::Identity)?,
+        Surrogate::PodTpwl(m) => continuous(Box::new(m.clone()), StateMap::Pod(m.basis.clone()))?,
+        Surrogate::Subspace(m) => {
+            let f = LtiDisturbanceFilter::new(&m.model, &s.nominal_input(u0))?;
+            Box::new(if at_rest {
+                f.at_rest(&s.nominal_input(u0), y0)?
+            } else {
+                f
+            })
+        }
+        Surrogate::Nn(m) => {
+            let f = WindowDisturbanceFilter::new(&m.model, &s.nominal_input(u0), y0, t)?;
+            Box::new(if at_rest {
+                f.at_rest(&s.nominal_input(u0), y0)
+            } else {
+                f
+            })
+        }
     })
 }
 
