@@ -135,18 +135,7 @@ fn dry_weather_options_bad_input() {
             "--dry-warm-up applies to the dry-weather scenario",
         ),
     ] {
-        let o = mpc_compare()
-            .arg("reproduce")
-            .args(&args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
-        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+        assert_one_line_error("reproduce", &args, needle, &out);
     }
 }
 
@@ -214,18 +203,7 @@ fn warm_up_bad_input() {
             "influent",
         ),
     ] {
-        let o = mpc_compare()
-            .arg("solve")
-            .args(&args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
-        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+        assert_one_line_error("solve", &args, needle, &out);
     }
 }
 
@@ -303,4 +281,21 @@ fn warm_up_starts_every_controller_from_the_pi_state() {
     assert!((res.controller_window_days.1 - (7.0 + 2.0 * ts)).abs() < 1e-9);
     let md = std::fs::read_to_string(dir.path().join("iwa-bsm1-dry.md")).unwrap();
     assert!(md.contains("DEVIATION FROM THE BENCHMARK PROTOCOL"), "{md}");
+}
+
+/// `mpc-compare SUB ARGS --out OUT` fails with exit code 1 and a one-line error containing
+/// `needle`, and writes nothing at `out`.
+fn assert_one_line_error(sub: &str, args: &[&str], needle: &str, out: &std::path::Path) {
+    let o = mpc_compare()
+        .arg(sub)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+    assert!(err.contains(needle), "{args:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    assert!(!out.exists(), "{args:?} wrote {}", out.display());
 }

@@ -37,17 +37,19 @@ fn deviations(
         .collect()
 }
 
-/// 10 steps (5 h) of the study's BSM1 tracking MPC from the plant at rest at u* (the plant
-/// simulated at u* from the NLP's economic steady state until no state changes by 1e-7 of its
-/// scale over a day), the set-points the plant's outputs there. Measured 2026-12-17
-/// (`cargo run --release --example bsm1_offset`, settled to 1e-9): the original model stays
-/// within 9.2e-8 without the estimator and 2.4e-7 with it (bound 1e-5: the 1e-7 settling
-/// leaves a drift of that order over 5 h); TPWL-1 (linearised at the nominal point, 0.28 of the
-/// Qa range above u*) without the estimator drifts to 8.6e-3 at step 10 (bound: above 1e-3),
-/// because its prediction from the measured state moves the inputs off u* (89.06, 28477 at
-/// step 10).
-#[test]
-fn bsm1_at_rest_original_holds_and_mismatched_tpwl_drifts_without_the_estimator() {
+/// The study's BSM1 training data (in a fresh cache) and the plant at rest at u*: simulated
+/// at u* from the NLP's economic steady state until no state changes by 1e-7 of its scale
+/// over a day (asserted).
+struct AtRest {
+    plant: Bsm1,
+    dist: ConstantDisturbance,
+    cache: tempfile::TempDir,
+    train: mpc_compare::data::DataSet,
+    held: SteadyState,
+    settings: StudySettings,
+}
+
+fn at_rest() -> AtRest {
     let plant = Bsm1::exact();
     let dist = ConstantDisturbance(plant.nominal().d);
     let cache = tempfile::tempdir().unwrap();
@@ -59,6 +61,35 @@ fn bsm1_at_rest_original_holds_and_mismatched_tpwl_drifts_without_the_estimator(
     let (held, _, change) = study::settled_state(&plant, &dist, &ss, 1e-7).unwrap();
     assert!(change < 1e-7, "the plant did not settle: {change:e}");
     let settings = StudySettings::for_plant(&plant).unwrap();
+    AtRest {
+        plant,
+        dist,
+        cache,
+        train,
+        held,
+        settings,
+    }
+}
+
+/// 10 steps (5 h) of the study's BSM1 tracking MPC from the plant at rest at u* (the plant
+/// simulated at u* from the NLP's economic steady state until no state changes by 1e-7 of its
+/// scale over a day), the set-points the plant's outputs there. Measured 2026-12-17
+/// (`cargo run --release --example bsm1_offset`, settled to 1e-9): the original model stays
+/// within 9.2e-8 without the estimator and 2.4e-7 with it (bound 1e-5: the 1e-7 settling
+/// leaves a drift of that order over 5 h); TPWL-1 (linearised at the nominal point, 0.28 of the
+/// Qa range above u*) without the estimator drifts to 8.6e-3 at step 10 (bound: above 1e-3),
+/// because its prediction from the measured state moves the inputs off u* (89.06, 28477 at
+/// step 10).
+#[test]
+fn bsm1_at_rest_original_holds_and_mismatched_tpwl_drifts_without_the_estimator() {
+    let AtRest {
+        plant,
+        dist,
+        cache,
+        train,
+        held,
+        settings,
+    } = at_rest();
     let run = |model: &str, kind: EstimatorKind| {
         let s = study::setup_from(
             &plant,
@@ -97,16 +128,14 @@ fn bsm1_at_rest_original_holds_and_mismatched_tpwl_drifts_without_the_estimator(
 /// 10 within 1e-4 (relative) of u*.
 #[test]
 fn bsm1_at_rest_output_disturbance_from_its_fixed_point_is_offset_free() {
-    let plant = Bsm1::exact();
-    let dist = ConstantDisturbance(plant.nominal().d);
-    let cache = tempfile::tempdir().unwrap();
-    let spec = mpc_compare::data::DataSpec::study(&plant, false).unwrap();
-    let (train, _) =
-        mpc_compare::pipeline::ensure_data(&plant, &dist, &spec, cache.path(), false, |_, _| {})
-            .unwrap();
-    let ss = study::steady_state("bsm1").unwrap();
-    let (held, _, _) = study::settled_state(&plant, &dist, &ss, 1e-7).unwrap();
-    let settings = StudySettings::for_plant(&plant).unwrap();
+    let AtRest {
+        plant,
+        dist,
+        cache,
+        train,
+        held,
+        settings,
+    } = at_rest();
     let (ts, _, _) = study::timing("bsm1").unwrap();
     let mut failures = vec![];
     for model in MODELS_AT_REST {
