@@ -247,33 +247,59 @@ pub(super) fn dry_weather(
     let ctrl_x0 = warm.as_ref().map_or_else(|| x0.clone(), |w| w.x.clone());
     let mut rows = Vec::new();
     let mut traces = Vec::new();
-    let t = Instant::now();
-    match pi_row(plant, &dry, &x0, steps, window) {
-        Ok((r, tr)) => {
-            rows.push(r);
-            traces.push(tr);
-        }
-        Err(e) => rows.push(error_row("pi", "-", &e, t.elapsed().as_secs_f64())),
-    }
-    progress.line(&format!(
-        "bsm1 dry weather pi: {:.1} s",
-        t.elapsed().as_secs_f64()
-    ));
-    progress.task_done();
     // The surrogates as their influent-input variants, on their own training data.
     let names: Vec<String> = models
         .iter()
         .map(|m| format!("{m}{}", crate::surrogate::INFLUENT_SUFFIX))
         .collect();
-    let influent_train = match (train, names.is_empty()) {
-        (Some(t), false) => {
-            let spec = crate::pipeline::training_spec_for(plant, &names[0], t.spec.seed)?;
-            let none = models::simulate::ConstantDisturbance(plant.nominal().d);
-            Some(crate::pipeline::ensure_data(plant, &none, &spec, cache, false, |_, _| {})?.0)
-        }
+    let influent_spec = match (train, names.is_empty()) {
+        (Some(t), false) => Some(crate::pipeline::training_spec_for(
+            plant,
+            &names[0],
+            t.spec.seed,
+        )?),
         _ => None,
     };
-    let train = influent_train.as_ref().or(train);
+    let excitation = influent_spec
+        .as_ref()
+        .map(|s| s.excitation.label())
+        .or_else(|| train.map(|t| t.spec.excitation.label()));
+    // The PI row, the influent-input variants' training data and, with `fit`, their fits:
+    // in this process before the rows, or, with workers, while the first rows run.
+    let mut pi = None;
+    let mut influent_train = None;
+    let mut prepare = |fit: bool| -> Result<()> {
+        let t = Instant::now();
+        pi = Some(match pi_row(plant, &dry, &x0, steps, window) {
+            Ok((r, tr)) => (r, Some(tr)),
+            Err(e) => (error_row("pi", "-", &e, t.elapsed().as_secs_f64()), None),
+        });
+        progress.line(&format!(
+            "bsm1 dry weather pi: {:.1} s",
+            t.elapsed().as_secs_f64()
+        ));
+        progress.task_done();
+        if let Some(spec) = &influent_spec {
+            let none = models::simulate::ConstantDisturbance(plant.nominal().d);
+            influent_train =
+                Some(crate::pipeline::ensure_data(plant, &none, spec, cache, false, |_, _| {})?.0);
+        }
+        if let (true, Some(train)) = (fit, influent_train.as_ref().or(train)) {
+            let settings = crate::surrogate::StudySettings::for_plant(plant)?;
+            for m in &names {
+                crate::pipeline::ensure_surrogate_with(
+                    plant,
+                    train,
+                    m,
+                    &settings,
+                    cache,
+                    false,
+                    |_| {},
+                )?;
+            }
+        }
+        Ok(())
+    };
     let pairs: Vec<(&str, &str)> = super::CONTROLLERS
         .iter()
         .flat_map(|c| {
@@ -306,27 +332,9 @@ pub(super) fn dry_weather(
     };
     let runs: Vec<(Result<ClosedLoopResult>, f64)> = match workers.pooled() {
         Some(exe) => {
-            // Fit every surrogate first, so that two workers never fit the same one.
-            if let Some(train) = train {
-                let settings = crate::surrogate::StudySettings::for_plant(plant)?;
-                for m in &names {
-                    crate::pipeline::ensure_surrogate_with(
-                        plant,
-                        train,
-                        m,
-                        &settings,
-                        cache,
-                        false,
-                        |_| {},
-                    )?;
-                }
-            }
             std::fs::create_dir_all(out.join("logs"))
                 .with_context(|| format!("cannot create {}", out.join("logs").display()))?;
-            // The original model's rows first: they are the longest (the NLP with the influent
-            // over the horizon), so the others fill the remaining workers around them.
-            let mut order: Vec<usize> = (0..pairs.len()).collect();
-            order.sort_by_key(|&i| pairs[i].1 != "original");
+            let order = start_order(&pairs, workers.jobs);
             let jobs: Vec<RowJob> = order
                 .iter()
                 .map(|&i| {
@@ -335,13 +343,14 @@ pub(super) fn dry_weather(
                         model: model.into(),
                         controller: ctrl.into(),
                         influent: "dry".into(),
-                        excitation: train.map(|t| t.spec.excitation.label()),
+                        excitation: excitation.clone(),
                         steps: ctrl_steps,
                         warm_up,
                         run_file: run_file(model, ctrl),
                         log_file: out
                             .join("logs")
                             .join(format!("bsm1-dry-{model}-{ctrl}.log")),
+                        needs_preparation: model != "original",
                     }
                 })
                 .collect();
@@ -356,7 +365,7 @@ pub(super) fn dry_weather(
                 exe,
                 cache,
                 &jobs,
-                |_| {},
+                || prepare(true),
                 |i, o| {
                     report(
                         &jobs[i].model,
@@ -377,6 +386,8 @@ pub(super) fn dry_weather(
                 .collect()
         }
         None => {
+            prepare(false)?;
+            let train = influent_train.as_ref().or(train);
             let mut runs = Vec::new();
             for &(ctrl, model) in &pairs {
                 let bar = progress.run_bar(ctrl_steps, format!("bsm1 dry weather {model} {ctrl}"));
@@ -404,7 +415,10 @@ pub(super) fn dry_weather(
                 };
                 let outcome = run();
                 bar.finish_and_clear();
-                let wall = t.elapsed().as_secs_f64();
+                // The closed loop's own wall time, as a worker's row reports it.
+                let wall = outcome
+                    .as_ref()
+                    .map_or_else(|_| t.elapsed().as_secs_f64(), |r| r.wall_seconds);
                 if let Ok(res) = &outcome {
                     let blind = matches!(use_, InfluentUse::Blind { .. });
                     write_json(
@@ -427,6 +441,9 @@ pub(super) fn dry_weather(
             runs
         }
     };
+    let (pi_row, pi_trace) = pi.context("the PI row did not run")?;
+    rows.push(pi_row);
+    traces.extend(pi_trace);
     for (&(ctrl, model), (outcome, wall)) in pairs.iter().zip(runs) {
         let blind = matches!(
             study::influent_use(model, false)?,
@@ -456,6 +473,49 @@ pub(super) fn dry_weather(
     };
     write_scenario(out, &result, &traces)?;
     Ok(result)
+}
+
+/// A dry-weather row's expected wall time (s, one worker): the row times of the full
+/// 672-step run of docs/performance.md P37, by family (TPWL/POD-TPWL about 150 s plus 70 s per
+/// linearisation point). Only the rows' start order depends on it.
+fn expected_row_seconds(ctrl: &str, model: &str) -> f64 {
+    let family = model
+        .strip_suffix(crate::surrogate::INFLUENT_SUFFIX)
+        .unwrap_or(model);
+    let empc = ctrl == "empc";
+    let points = family
+        .strip_prefix("pod-tpwl-")
+        .or_else(|| family.strip_prefix("tpwl-"))
+        .and_then(|s| s.parse::<f64>().ok());
+    match (family, points) {
+        ("original", _) if empc => 574.0,
+        ("original", _) => 133.0,
+        (_, Some(s)) => 150.0 + 70.0 * s,
+        ("subspace", _) => 60.0,
+        _ if empc => 181.0,
+        _ => 55.0,
+    }
+}
+
+/// The rows' start order (indices into `pairs`): longest expected first, so the short rows
+/// fill the last minutes of the workers; the original model's rows need no surrogate, so up
+/// to `jobs - 1` of them (the longest) start before the surrogates are fitted, which takes
+/// the remaining core.
+fn start_order(pairs: &[(&str, &str)], jobs: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..pairs.len()).collect();
+    let cost = |i: &usize| expected_row_seconds(pairs[*i].0, pairs[*i].1);
+    order.sort_by(|a, b| cost(b).total_cmp(&cost(a)));
+    let early: Vec<usize> = order
+        .iter()
+        .copied()
+        .filter(|&i| pairs[i].1 == "original")
+        .take(jobs.saturating_sub(1).max(1))
+        .collect();
+    early
+        .iter()
+        .copied()
+        .chain(order.into_iter().filter(|i| !early.contains(i)))
+        .collect()
 }
 
 /// [`dry_weather`] with its progress as plain lines on stderr (for callers outside
@@ -776,6 +836,55 @@ fn scenario_figures(out: &Path, s: &ScenarioResult, traces: &[Trace]) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The start order of the 14 dry-weather rows (P37's row times: the original EMPC 574 s,
+    /// POD-TPWL-5 about 500 s, ..., subspace about 60 s): with two workers the original EMPC
+    /// alone before the fits, then longest first, the original MPC (133 s) among the short rows;
+    /// with three workers both original rows first.
+    #[test]
+    fn rows_start_longest_first_with_the_original_rows_before_the_fits() {
+        let models = [
+            "original",
+            "tpwl-1-influent",
+            "pod-tpwl-1-influent",
+            "pod-tpwl-4-influent",
+            "pod-tpwl-5-influent",
+            "subspace-influent",
+            "nn-influent",
+        ];
+        let pairs: Vec<(&str, &str)> = ["mpc", "empc"]
+            .iter()
+            .flat_map(|c| models.iter().map(move |m| (*c, *m)))
+            .collect();
+        let names = |order: Vec<usize>| -> Vec<String> {
+            order
+                .iter()
+                .map(|&i| format!("{}/{}", pairs[i].1, pairs[i].0))
+                .collect()
+        };
+        let two = names(start_order(&pairs, 2));
+        assert_eq!(two.len(), 14);
+        assert_eq!(two[0], "original/empc");
+        assert!(two[1].starts_with("pod-tpwl-5-influent"), "{two:?}");
+        assert!(two[3].starts_with("pod-tpwl-4-influent"), "{two:?}");
+        let pos = |v: &[String], s: &str| v.iter().position(|x| x == s).unwrap();
+        assert!(
+            pos(&two, "original/mpc") > pos(&two, "nn-influent/empc"),
+            "{two:?}"
+        );
+        let mut last: Vec<&str> = two[11..].iter().map(String::as_str).collect();
+        last.sort();
+        assert_eq!(
+            last,
+            [
+                "nn-influent/mpc",
+                "subspace-influent/empc",
+                "subspace-influent/mpc"
+            ]
+        );
+        let three = names(start_order(&pairs, 3));
+        assert_eq!(&three[..2], ["original/empc", "original/mpc"]);
+    }
 
     /// The dry-weather scenario with the original model only, in quick mode (6 steps): the
     /// PI row's cost is the PI closed loop's (second route: `sim::pi::run` called directly),

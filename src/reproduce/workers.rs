@@ -58,6 +58,8 @@ pub struct RowJob {
     pub warm_up: crate::sim::warm_up::WarmUp,
     pub run_file: PathBuf,
     pub log_file: PathBuf,
+    /// The row needs the preparation of [`run_rows`] (its surrogate fitted) before it starts.
+    pub needs_preparation: bool,
 }
 
 impl RowJob {
@@ -98,25 +100,50 @@ pub struct RowOutcome {
 
 /// Run `jobs` (in this order of start) with at most `workers.jobs` processes; `on_done(i,
 /// outcome)` for each job as it finishes. Returns the outcomes in the order of `jobs`.
+///
+/// `prepare` runs once, in this process, as soon as every job before the first one that
+/// [`RowJob::needs_preparation`] has started (first, if none does), while those workers run (so fitting the
+/// surrogates overlaps the original model's rows instead of idling the other cores); the jobs
+/// that need it start after it. If it fails, the running workers are stopped and its error
+/// returned.
 pub fn run_rows(
     workers: &Workers,
     exe: &Path,
     cache: &Path,
     jobs: &[RowJob],
-    mut on_start: impl FnMut(usize),
+    prepare: impl FnOnce() -> Result<()>,
     mut on_done: impl FnMut(usize, &RowOutcome),
 ) -> Result<Vec<RowOutcome>> {
     let mut outcomes: Vec<Option<RowOutcome>> = (0..jobs.len()).map(|_| None).collect();
     let mut next = 0;
     let mut running: Vec<(Child, usize, Instant)> = Vec::new();
+    let mut prepare = Some(prepare);
+    if !jobs.iter().any(|j| j.needs_preparation) {
+        if let Some(p) = prepare.take() {
+            p()?;
+        }
+    }
     while next < jobs.len() || !running.is_empty() {
-        while running.len() < workers.jobs.max(1) && next < jobs.len() {
+        while running.len() < workers.jobs.max(1)
+            && next < jobs.len()
+            && (prepare.is_none() || !jobs[next].needs_preparation)
+        {
             let job = &jobs[next];
             // A result left by an earlier, interrupted run must not be read as this one's.
             let _ = std::fs::remove_file(&job.run_file);
             running.push((spawn(exe, cache, job)?, next, Instant::now()));
-            on_start(next);
             next += 1;
+        }
+        let waiting = next < jobs.len() && jobs[next].needs_preparation;
+        if let (true, Some(p)) = (waiting, prepare.take()) {
+            if let Err(e) = p() {
+                for (child, _, _) in &mut running {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                }
+                return Err(e);
+            }
+            continue;
         }
         let mut k = 0;
         while k < running.len() {
@@ -124,9 +151,16 @@ pub fn run_rows(
                 None => k += 1,
                 Some(status) => {
                     let (_, i, t0) = running.swap_remove(k);
+                    let result = read_row(&jobs[i], status.success());
+                    // The closed loop's own wall time: a worker that ends while `prepare`
+                    // runs is collected only after it.
+                    let wall_seconds = match &result {
+                        Ok(r) => r.wall_seconds,
+                        Err(_) => t0.elapsed().as_secs_f64(),
+                    };
                     let outcome = RowOutcome {
-                        result: read_row(&jobs[i], status.success()),
-                        wall_seconds: t0.elapsed().as_secs_f64(),
+                        result,
+                        wall_seconds,
                     };
                     on_done(i, &outcome);
                     outcomes[i] = Some(outcome);
