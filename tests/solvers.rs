@@ -224,9 +224,10 @@ fn rti_qp_failure_applies_the_fallback() {
 }
 
 /// RTI with HPIPM on the original model's stage-wise QP in OCP form (the collocation points
-/// eliminated per stage, `nlp::ocp_qp`): the same QP as PIQP's sparse one, so the same closed
-/// loop to the QP solvers' tolerances (1e-6 relative in the accumulated objective), and within
-/// the RTI tolerance of IPOPT (0.5 %), on the tracking and the economic MPC.
+/// eliminated per stage, `nlp::ocp_qp`) with the stage-wise blocks convexified
+/// (`convexify_at=full`): the same QP as PIQP's sparse one, so the same closed loop to the QP
+/// solvers' tolerances (1e-6 relative in the accumulated objective), and within the RTI
+/// tolerance of IPOPT (0.5 %), on the tracking and the economic MPC.
 #[test]
 fn rti_hpipm_matches_piqp_and_ipopt_on_original() {
     let cache = tempfile::tempdir().unwrap();
@@ -237,6 +238,7 @@ fn rti_hpipm_matches_piqp_and_ipopt_on_original() {
             let mut s = short_loop(&dist, "original", ctrl, 3, &train, cache.path(), m);
             if let Some(q) = qpsol {
                 s.options.solver_options.insert("qpsol", q);
+                s.options.solver_options.insert("convexify_at", "full");
             }
             closed_loop::run(s, |_, _, _| {}).unwrap()
         };
@@ -455,4 +457,65 @@ fn exported_steps_of_each_solver_crosscheck_against_ipopt() {
             assert_eq!(code, Some(1), "{solver}: default tolerances:\n{out}");
         }
     }
+}
+
+/// HPIPM's default on the OCP form convexifies each stage's reduced Hessian after the
+/// elimination (`convexify_at=reduced`, `nlp::ocp_qp`): a different QP from the stage-wise
+/// blocks' convexification, still one QP per warm step and within the RTI tolerance of IPOPT
+/// (0.5 %) on the original model's tracking and economic MPC; the solver reports where it
+/// convexified.
+#[test]
+fn rti_hpipm_reduced_convexification_within_tolerance() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    for ctrl in ["mpc", "empc"] {
+        let setup = |m: Method| short_loop(&dist, "original", ctrl, 3, &train, cache.path(), m);
+        let ipopt = closed_loop::run(setup(Method::Ipopt), |_, _, _| {}).unwrap();
+        let mut s = setup(Method::Rti);
+        s.options.solver_options.insert("qpsol", "hpipm");
+        let reduced = closed_loop::run(s, |_, _, _| {}).unwrap();
+        assert_close(
+            &reduced,
+            &ipopt,
+            5e-3,
+            &format!("rti reduced original {ctrl}"),
+        );
+        for s in &reduced.steps[1..] {
+            assert_eq!(s.outcome.iterations, 1, "one QP per warm step");
+        }
+    }
+}
+
+/// `convexify_at`: an unknown value, and `reduced` where there is no OCP form (PIQP's sparse
+/// QP), are one-line errors naming what works.
+#[test]
+fn rti_convexify_at_bad_input() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let err = |opts: &[(&str, &str)]| {
+        let mut s = short_loop(
+            &dist,
+            "original",
+            "mpc",
+            1,
+            &train,
+            cache.path(),
+            Method::Rti,
+        );
+        for (k, v) in opts {
+            s.options.solver_options.insert(k, *v);
+        }
+        format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err())
+    };
+    let e = err(&[("qpsol", "hpipm"), ("convexify_at", "stage")]);
+    assert!(e.contains("'stage'") && e.contains("full, reduced"), "{e}");
+    assert!(!e.contains('\n'), "{e}");
+    let e = err(&[("convexify_at", "reduced")]);
+    assert!(
+        e.contains("qpsol=hpipm") && e.contains("convexify_at=full"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'), "{e}");
 }

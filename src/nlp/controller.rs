@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
-use super::rti::{ColdStart, Convexify, Hessian, Rti, RtiSettings};
+use super::rti::{ColdStart, Convexify, ConvexifyAt, Hessian, Rti, RtiSettings};
 use super::stagewise::{self, Layout, StagedNlp};
 
 mod build;
@@ -790,6 +790,7 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
 }
 
 /// RTI's settings from its options: `convexify` (project, mirror or shift, default project),
+/// `convexify_at` (full or reduced; default reduced on HPIPM's OCP form, full elsewhere),
 /// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50); the rest are the
 /// QP solver's options.
 fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
@@ -828,11 +829,17 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
         Some(OptValue::Str(s)) => Convexify::parse(&s)?,
         Some(v) => bail!("rti option convexify: project, mirror or shift, got {v:?}"),
     };
+    let convexify_at = match o.0.remove("convexify_at") {
+        None => None,
+        Some(OptValue::Str(s)) => Some(ConvexifyAt::parse(&s)?),
+        Some(v) => bail!("rti option convexify_at: full or reduced, got {v:?}"),
+    };
     Ok(RtiSettings {
         cold,
         condense,
         hessian,
         convexify,
+        convexify_at,
         min_eig,
         tol,
         max_iter: max_iter as usize,

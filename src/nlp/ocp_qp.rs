@@ -17,11 +17,32 @@
 //! only as dynamics: an equality among the general rows, lg = ug, leaves no interior).
 //! The equality multipliers follow from the full QP's stationarity in D_k:
 //! J_ED' lam_E = -(H_k dx_k + grad_k)_D - J_gap,D' lam_gap - J_O,D' lam_O - lam_x,D.
+//!
+//! Convexification. H_k is the stage's block of the Lagrangian Hessian, indefinite in general
+//! (constraint curvature). Either its blocks come convexified (`convexify_at=full`: the about
+//! 80 variables of an alkylation stage) or H_k comes as it is and the REDUCED stage Hessian is
+//! convexified after the elimination (`convexify_at=reduced`, as acados does for condensed
+//! stages; about 32 variables per alkylation stage):
+//!
+//! ```text
+//! Hr_k = T' H_k T,   Hr~_k = convexify(Hr_k) = Hr_k + Delta_k,
+//! H~_k = H_k + S' Delta_k S      (S selects [dX; dU] from the stage's variables: S T = I, S t0 = 0)
+//! ```
+//!
+//! The QP solved is then exactly the full stage-wise QP with the Hessian H~_k in place of H_k:
+//! T' H~_k T = Hr_k + (S T)' Delta_k (S T) = Hr~_k; its reduced gradient
+//! T' (H~_k t0 + grad_k) = T' (H_k t0 + grad_k) + Delta_k S t0 = T' (H_k t0 + grad_k), so the
+//! gradient is the one of H_k; and H~_k differs from H_k only in the rows of [dX; dU], so the
+//! D_k rows of the stationarity, from which lam_E follows, read (H~_k dx)_D = (H_k dx)_D: the
+//! multiplier recovery uses H_k as it is. On the null space of the stage's collocation
+//! equations (dD = Z_k [dX; dU]) the curvature is Hr~_k >= min_eig; H~_k itself may stay
+//! indefinite in the directions the equalities exclude, which the QP never sees.
 use std::ops::Range;
 
 use anyhow::{bail, Result};
 use casadi_ffi::{Conic, ConicInput, NlpSolution, Options, Sparsity};
 
+use super::rti::{convexify, Convexify};
 use super::stagewise::StageMap;
 use crate::surrogate::linalg::Mat;
 
@@ -86,6 +107,8 @@ pub struct StageFactors {
     /// The QP's Hessian and row nonzeros.
     h_nz: Vec<f64>,
     a_nz: Vec<f64>,
+    /// Seconds spent convexifying the reduced stage Hessians (0 without).
+    pub t_convexify: f64,
 }
 
 /// HPIPM's dimensions per stage: (nx, nu, ng), N + 1 entries (nu of the last one is 0).
@@ -313,8 +336,15 @@ impl StageQp {
     }
 
     /// Preparation: per stage Z_k by one LU, the reduced Hessian T' H T and rows J T, from the
-    /// Jacobian's nonzeros and the convexified Hessian blocks.
-    pub fn factor(&self, jac: &[f64], blocks: &[(Vec<usize>, Mat)]) -> Result<StageFactors> {
+    /// Jacobian's nonzeros and the Hessian blocks: convexified already (`reduced` None), or as
+    /// they are, and then each stage's T' H T convexified by `reduced` = (how, min_eig) (the
+    /// module header's algebra).
+    pub fn factor(
+        &self,
+        jac: &[f64],
+        blocks: &[(Vec<usize>, Mat)],
+        reduced: Option<(Convexify, f64)>,
+    ) -> Result<StageFactors> {
         let ns = self.stages.len();
         let mut h: Vec<Mat> = self
             .stages
@@ -361,6 +391,7 @@ impl StageQp {
         let mut a_nz = vec![0.0; self.nnz_a];
         let (mut lu, mut lu_t, mut zs) = (vec![], vec![], vec![]);
         let (mut hi, mut ai) = (0, 0);
+        let mut t_convexify = 0.0;
         for k in 0..ns {
             let s = &self.stages[k];
             let (len, nk, nd) = (s.vars.len(), s.red.len(), s.dep.len());
@@ -383,9 +414,16 @@ impl StageQp {
                 t.row_mut(l).copy_from(&z.row(i));
             }
             let hr = t.transpose() * (&h[k] * &t);
+            let mut hr = (&hr + hr.transpose()) * 0.5;
+            if let (Some((how, min_eig)), true) = (reduced, nk > 0) {
+                let t0 = std::time::Instant::now();
+                let c = convexify(&hr, how, min_eig);
+                hr = (&c + c.transpose()) * 0.5;
+                t_convexify += t0.elapsed().as_secs_f64();
+            }
             for j in 0..nk {
                 for i in 0..nk {
-                    h_nz[self.h_order[hi]] = 0.5 * (hr[(i, j)] + hr[(j, i)]);
+                    h_nz[self.h_order[hi]] = hr[(i, j)];
                     hi += 1;
                 }
             }
@@ -425,6 +463,7 @@ impl StageQp {
             jo,
             h_nz,
             a_nz,
+            t_convexify,
         })
     }
 
@@ -626,7 +665,7 @@ mod tests {
         let opts = Options::new().set("inf", 1e4).set("hpipm", tight);
         let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts).unwrap();
         assert_eq!(qp.dims(), vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
-        let f = qp.factor(&vals, &mats).unwrap();
+        let f = qp.factor(&vals, &mats, None).unwrap();
         let grad = [0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
         let (ninf, inf) = (f64::NEG_INFINITY, f64::INFINITY);
         let lbg = [0.0, 0.0, 0.0, 0.0, ninf];
@@ -694,5 +733,180 @@ mod tests {
                 full.lam_g
             );
         }
+    }
+
+    /// Each stage's reduced Hessian as HPIPM gets it (the nonzeros in `new`'s order).
+    fn reduced_hessians(qp: &StageQp, f: &StageFactors) -> Vec<Mat> {
+        let mut idx = 0;
+        qp.stages
+            .iter()
+            .map(|s| {
+                let nk = s.red.len();
+                let mut m = Mat::zeros(nk, nk);
+                for j in 0..nk {
+                    for i in 0..nk {
+                        m[(i, j)] = f.h_nz[qp.h_order[idx]];
+                        idx += 1;
+                    }
+                }
+                m
+            })
+            .collect()
+    }
+
+    /// Two stages: stage 0 the inputs `nu` then one collocation variable d, stage 1 the state
+    /// copy X1; rows d - sum(u) = 0 (residual) and X1 - d = 0 (gap); one Hessian block per
+    /// stage. Solved at x = 0 with tight HPIPM tolerances.
+    fn two_stage(nu: usize) -> (StageQp, Vec<f64>, Vec<Vec<usize>>) {
+        let n = nu + 2;
+        let map = StageMap {
+            x_src: (0..n).collect(),
+            x_copy: (0..n).map(|v| v == nu + 1).collect(),
+            g_src: vec![Some(0), None],
+            nx_flat: n,
+            ng_flat: 1,
+            stages: vec![0..nu + 1, nu + 1..n],
+            free: (0..n).map(|v| v < nu).collect(),
+            equality: vec![true, true],
+        };
+        let mut jac_t: Vec<(usize, usize, f64)> = (0..nu).map(|v| (0, v, -1.0)).collect();
+        jac_t.extend([(0, nu, 1.0), (1, nu, -1.0), (1, nu + 1, 1.0)]);
+        let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
+        let vals = jac_t.iter().map(|t| t.2).collect();
+        let blocks = vec![(0..=nu).collect(), vec![nu + 1]];
+        let tight = Options::new()
+            .set("res_g_max", 1e-10)
+            .set("res_b_max", 1e-10)
+            .set("res_d_max", 1e-10)
+            .set("res_m_max", 1e-10)
+            .set("iter_max", 200);
+        let opts = Options::new().set("inf", 1e4).set("hpipm", tight);
+        let qp = StageQp::new(&map, &jac, &blocks, &vec![false; n], &opts).unwrap();
+        (qp, vals, blocks)
+    }
+
+    fn solve_two_stage(qp: &StageQp, f: &StageFactors, grad: &[f64]) -> NlpSolution {
+        let n = grad.len();
+        let sol = qp
+            .solve(
+                f,
+                &vec![0.0; n],
+                &[0.0; 2],
+                grad,
+                (&[], &[]),
+                (&[0.0; 2], &[0.0; 2]),
+            )
+            .unwrap();
+        assert!(sol.status.is_success(), "{:?}", sol.status);
+        sol
+    }
+
+    /// Full Hessian indefinite, reduced one positive definite. Stage 0 [u, d] with
+    /// H_0 = diag(1, -1/2) (eigenvalue -1/2), d = u: T = [1; 1], T' H_0 T = 1/2 > 0, so the
+    /// reduced route leaves it as it is; stage 1 H_1 = [1]. With grad = (-1, 0, 0) the QP
+    /// min 1/4 u^2 + 1/2 u^2 - u has u = d = X1 = 2/3 and, from grad + H dx + J' lam = 0,
+    /// lam = (u - 1, -X1) = (-1/3, -2/3) (the d row: -1/3 - 1/3 + 2/3 = 0): the NLP's own QP.
+    /// The full route projects H_0 to diag(1, 1e-6) first: reduced 1 + 1e-6, u = 1 / (2 + 1e-6).
+    #[test]
+    fn reduced_convexification_keeps_a_positive_definite_reduced_hessian() {
+        let (qp, vals, blocks) = two_stage(1);
+        let raw = [
+            Mat::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -0.5]),
+            Mat::from_element(1, 1, 1.0),
+        ];
+        let grad = [-1.0, 0.0, 0.0];
+        let mats: Vec<(Vec<usize>, Mat)> = blocks.iter().cloned().zip(raw.clone()).collect();
+        let f = qp
+            .factor(&vals, &mats, Some((Convexify::Project, 1e-6)))
+            .unwrap();
+        let hr = reduced_hessians(&qp, &f);
+        assert!((hr[0][(0, 0)] - 0.5).abs() < 1e-14, "{}", hr[0]);
+        assert!((hr[1][(0, 0)] - 1.0).abs() < 1e-14, "{}", hr[1]);
+        let sol = solve_two_stage(&qp, &f, &grad);
+        for (a, b) in sol.x.iter().zip([2.0 / 3.0; 3]) {
+            assert!((a - b).abs() < 1e-8, "x {:?}", sol.x);
+        }
+        for (a, b) in sol.lam_g.iter().zip([-1.0 / 3.0, -2.0 / 3.0]) {
+            assert!((a - b).abs() < 1e-8, "lam_g {:?}", sol.lam_g);
+        }
+        // The full route: the blocks convexified before the elimination.
+        let full: Vec<(Vec<usize>, Mat)> = blocks
+            .iter()
+            .cloned()
+            .zip(raw.iter().map(|m| convexify(m, Convexify::Project, 1e-6)))
+            .collect();
+        let f = qp.factor(&vals, &full, None).unwrap();
+        let hr = reduced_hessians(&qp, &f);
+        assert!((hr[0][(0, 0)] - (1.0 + 1e-6)).abs() < 1e-14, "{}", hr[0]);
+        let sol = solve_two_stage(&qp, &f, &grad);
+        assert!(
+            (sol.x[0] - 1.0 / (2.0 + 1e-6)).abs() < 1e-8,
+            "x {:?}",
+            sol.x
+        );
+    }
+
+    /// Reduced Hessian indefinite. Stage 0 [ua, ub, d] with H_0 = diag(1, 1, -1) and
+    /// d = ua + ub: T = [I; 1 1], T' H_0 T = I - [1 1; 1 1] = [0 -1; -1 0], eigenvalues -1
+    /// ((1, 1)/sqrt 2) and 1 ((1, -1)/sqrt 2). Projected to min_eig 1e-6:
+    /// 1 ww' + 1e-6 vv' = [1/2 + e, -1/2 + e; -1/2 + e, 1/2 + e] (e = 5e-7), eigenvalues 1
+    /// and 1e-6. With H_1 = [1] (X1 = ua + ub) and grad = (-1, 0, 0, 0) the reduced QP has the
+    /// Hessian [3/2 + e, 1/2 + e; 1/2 + e, 3/2 + e] and gradient (-1, 0): by Cramer's rule
+    /// ua = (3/2 + e) / (2 + 2e), ub = -(1/2 + e) / (2 + 2e). The multipliers satisfy the full
+    /// QP's stationarity with H~ = H + S' Delta S, Delta = Hr~ - Hr on (ua, ub) only (the
+    /// module header's algebra).
+    #[test]
+    fn reduced_convexification_clips_an_indefinite_reduced_hessian() {
+        let (qp, vals, blocks) = two_stage(2);
+        let h0 = Mat::from_diagonal(&nalgebra::DVector::from_vec(vec![1.0, 1.0, -1.0]));
+        let raw = [h0.clone(), Mat::from_element(1, 1, 1.0)];
+        let mats: Vec<(Vec<usize>, Mat)> = blocks.iter().cloned().zip(raw.clone()).collect();
+        let f = qp
+            .factor(&vals, &mats, Some((Convexify::Project, 1e-6)))
+            .unwrap();
+        let hr = reduced_hessians(&qp, &f);
+        let e = 5e-7;
+        let want = Mat::from_row_slice(2, 2, &[0.5 + e, -0.5 + e, -0.5 + e, 0.5 + e]);
+        assert!((&hr[0] - &want).amax() < 1e-12, "{}", hr[0]);
+        let mut eig: Vec<f64> = hr[0]
+            .clone()
+            .symmetric_eigenvalues()
+            .iter()
+            .copied()
+            .collect();
+        eig.sort_by(f64::total_cmp);
+        assert!(
+            (eig[0] - 1e-6).abs() < 1e-12 && (eig[1] - 1.0).abs() < 1e-12,
+            "{eig:?}"
+        );
+        let grad = [-1.0, 0.0, 0.0, 0.0];
+        let sol = solve_two_stage(&qp, &f, &grad);
+        let (ua, ub) = ((1.5 + e) / (2.0 + 2.0 * e), -(0.5 + e) / (2.0 + 2.0 * e));
+        let want_x = [ua, ub, ua + ub, ua + ub];
+        for (a, b) in sol.x.iter().zip(want_x) {
+            assert!((a - b).abs() < 1e-8, "x {:?} vs {want_x:?}", sol.x);
+        }
+        // Stationarity of the full QP with H~: grad + H~ dx + J' lam_g = 0 in every variable.
+        let mut ht = Mat::zeros(4, 4);
+        ht.view_mut((0, 0), (3, 3)).copy_from(&h0);
+        ht[(3, 3)] = 1.0;
+        let delta = &want - Mat::from_row_slice(2, 2, &[0.0, -1.0, -1.0, 0.0]);
+        let mut hd = ht.view_mut((0, 0), (2, 2));
+        hd += &delta;
+        let j = Mat::from_row_slice(2, 4, &[-1.0, -1.0, 1.0, 0.0, 0.0, 0.0, -1.0, 1.0]);
+        let dx = nalgebra::DVector::from_column_slice(&sol.x);
+        let lam = nalgebra::DVector::from_column_slice(&sol.lam_g);
+        let res = &ht * dx + nalgebra::DVector::from_column_slice(&grad) + j.transpose() * lam;
+        assert!(res.amax() < 1e-8, "stationarity {res}");
+        // The full route clips H_0 to diag(1, 1, 1e-6) instead: reduced I + 1e-6 [1 1; 1 1].
+        let full: Vec<(Vec<usize>, Mat)> = blocks
+            .iter()
+            .cloned()
+            .zip(raw.iter().map(|m| convexify(m, Convexify::Project, 1e-6)))
+            .collect();
+        let f = qp.factor(&vals, &full, None).unwrap();
+        let hr = reduced_hessians(&qp, &f);
+        let want = Mat::from_row_slice(2, 2, &[1.0 + 1e-6, 1e-6, 1e-6, 1.0 + 1e-6]);
+        assert!((&hr[0] - &want).amax() < 1e-12, "{}", hr[0]);
     }
 }

@@ -63,6 +63,34 @@ impl Convexify {
     }
 }
 
+/// Where the Lagrangian Hessian is convexified on HPIPM's OCP route ([`super::ocp_qp`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConvexifyAt {
+    /// Each block of the stage-wise Hessian (a whole stage: state copy, inputs, slacks,
+    /// collocation points and lifted values), before the elimination.
+    Full,
+    /// Each stage's reduced Hessian T' H T over the state copy, inputs and slacks, after the
+    /// elimination of the collocation points (only on the OCP route).
+    Reduced,
+}
+
+impl ConvexifyAt {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "full" => Ok(ConvexifyAt::Full),
+            "reduced" => Ok(ConvexifyAt::Reduced),
+            other => bail!("unknown rti convexify_at '{other}'; valid: full, reduced"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ConvexifyAt::Full => "full",
+            ConvexifyAt::Reduced => "reduced",
+        }
+    }
+}
+
 /// A symmetric block V diag(lambda) V' made positive definite: V diag(c(lambda)) V' with
 /// c = max(lambda, min_eig) (project) or max(|lambda|, min_eig) (mirror). A block that is
 /// already positive definite with every eigenvalue >= min_eig comes back unchanged (up to
@@ -227,6 +255,9 @@ pub struct RtiSettings {
     pub cold: ColdStart,
     pub hessian: Hessian,
     pub convexify: Convexify,
+    /// Where to convexify: None is the default of the route (reduced on HPIPM's OCP form, full
+    /// elsewhere); `Reduced` off the OCP route is refused.
+    pub convexify_at: Option<ConvexifyAt>,
     pub min_eig: f64,
     /// The cold step's SQP: stop at max |dx| <= tol (scaled variables) or after max_iter.
     pub tol: f64,
@@ -280,6 +311,8 @@ pub struct Rti {
     cond: RefCell<Option<Condensed>>,
     /// With HPIPM on the stage-wise NLP: the QP in OCP form (built by `set_bounds`).
     ocp_route: bool,
+    /// Convexify each stage's reduced Hessian (OCP route) instead of the stage-wise blocks.
+    reduced: bool,
     ocp: RefCell<Option<StageQp>>,
     j_entries: Vec<(usize, usize)>,
     /// Hessian nonzeros of the derivative Function in storage order: (row, col).
@@ -361,6 +394,14 @@ impl Rti {
         if ocp_route {
             cond_note = "per stage (HPIPM's OCP form)".to_string();
         }
+        let convexify_at = match (settings.convexify_at, ocp_route) {
+            (Some(ConvexifyAt::Reduced), false) => bail!(
+                "rti convexify_at=reduced needs qpsol=hpipm on a stage-wise NLP (the OCP form); use convexify_at=full"
+            ),
+            (Some(at), _) => at,
+            (None, true) => ConvexifyAt::Reduced,
+            (None, false) => ConvexifyAt::Full,
+        };
         let cond_structure = match (&map, settings.condense && !ocp_route) {
             (Some(m), true) => {
                 let mut stage_of = vec![0; nx];
@@ -412,6 +453,7 @@ impl Rti {
                     Convexify::Shift => "shift",
                 },
             )
+            .set("convexify_at", convexify_at.name())
             .set("min_eig", settings.min_eig)
             .set("tol", settings.tol)
             .set("max_iter", settings.max_iter);
@@ -423,6 +465,7 @@ impl Rti {
             cond_structure,
             cond: RefCell::new(None),
             ocp_route,
+            reduced: convexify_at == ConvexifyAt::Reduced,
             ocp: RefCell::new(None),
             j_entries,
             h_entries,
@@ -567,11 +610,19 @@ impl Rti {
         for (k, &(r, c)) in self.h_entries.iter().enumerate() {
             dense[which[r]][(pos[r], pos[c])] = hess[k];
         }
+        // With the reduced convexification the blocks go to the elimination as they are
+        // (symmetrised) and each stage's T' H T is convexified there.
+        let reduced = self.reduced && self.ocp.borrow().is_some();
+        let how = (self.settings.convexify, self.settings.min_eig);
         let convexified: Vec<Mat> = dense
             .into_iter()
             .map(|m| {
                 let sym = (&m + m.transpose()) * 0.5;
-                convexify(&sym, self.settings.convexify, self.settings.min_eig)
+                if reduced {
+                    sym
+                } else {
+                    convexify(&sym, how.0, how.1)
+                }
             })
             .collect();
         let t2 = Instant::now();
@@ -583,8 +634,10 @@ impl Rti {
         if let Some(o) = self.ocp.borrow().as_ref() {
             let blocks: Vec<(Vec<usize>, Mat)> =
                 self.blocks.iter().cloned().zip(convexified).collect();
-            let f = o.factor(jac, &blocks)?;
-            self.prep_times.borrow_mut()[2] += t2.elapsed().as_secs_f64();
+            let f = o.factor(jac, &blocks, reduced.then_some(how))?;
+            let mut t = self.prep_times.borrow_mut();
+            t[1] += f.t_convexify;
+            t[2] += t2.elapsed().as_secs_f64() - f.t_convexify;
             return Ok(Prepared::Ocp(Box::new(f), grad.clone()));
         }
         if let Some(c) = self.cond.borrow().as_ref() {
