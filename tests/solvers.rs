@@ -459,11 +459,10 @@ fn exported_steps_of_each_solver_crosscheck_against_ipopt() {
     }
 }
 
-/// HPIPM's default on the OCP form convexifies each stage's reduced Hessian after the
-/// elimination (`convexify_at=reduced`, `nlp::ocp_qp`): a different QP from the stage-wise
-/// blocks' convexification, still one QP per warm step and within the RTI tolerance of IPOPT
-/// (0.5 %) on the original model's tracking and economic MPC; the solver reports where it
-/// convexified.
+/// HPIPM on the OCP form with each stage's reduced Hessian convexified after the elimination
+/// (`convexify_at=reduced`, `nlp::ocp_qp`; what `auto` picks on alkylation): a different QP
+/// from the stage-wise blocks' convexification, still one QP per warm step and within the RTI
+/// tolerance of IPOPT (0.5 %) on the original model's tracking and economic MPC.
 #[test]
 fn rti_hpipm_reduced_convexification_within_tolerance() {
     let cache = tempfile::tempdir().unwrap();
@@ -474,6 +473,7 @@ fn rti_hpipm_reduced_convexification_within_tolerance() {
         let ipopt = closed_loop::run(setup(Method::Ipopt), |_, _, _| {}).unwrap();
         let mut s = setup(Method::Rti);
         s.options.solver_options.insert("qpsol", "hpipm");
+        s.options.solver_options.insert("convexify_at", "reduced");
         let reduced = closed_loop::run(s, |_, _, _| {}).unwrap();
         assert_close(
             &reduced,
@@ -510,7 +510,10 @@ fn rti_convexify_at_bad_input() {
         format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err())
     };
     let e = err(&[("qpsol", "hpipm"), ("convexify_at", "stage")]);
-    assert!(e.contains("'stage'") && e.contains("full, reduced"), "{e}");
+    assert!(
+        e.contains("'stage'") && e.contains("full, reduced, auto"),
+        "{e}"
+    );
     assert!(!e.contains('\n'), "{e}");
     let e = err(&[("convexify_at", "reduced")]);
     assert!(

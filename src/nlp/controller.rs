@@ -790,7 +790,8 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
 }
 
 /// RTI's settings from its options: `convexify` (project, mirror or shift, default project),
-/// `convexify_at` (full or reduced; default reduced on HPIPM's OCP form, full elsewhere),
+/// `convexify_at` (full, reduced or auto, the default: the cheaper on HPIPM's OCP form, full
+/// elsewhere),
 /// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50); the rest are the
 /// QP solver's options.
 fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
@@ -831,8 +832,8 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
     };
     let convexify_at = match o.0.remove("convexify_at") {
         None => None,
-        Some(OptValue::Str(s)) => Some(ConvexifyAt::parse(&s)?),
-        Some(v) => bail!("rti option convexify_at: full or reduced, got {v:?}"),
+        Some(OptValue::Str(s)) => ConvexifyAt::parse(&s)?,
+        Some(v) => bail!("rti option convexify_at: full, reduced or auto, got {v:?}"),
     };
     Ok(RtiSettings {
         cold,

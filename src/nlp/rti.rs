@@ -75,11 +75,13 @@ pub enum ConvexifyAt {
 }
 
 impl ConvexifyAt {
-    pub fn parse(name: &str) -> Result<Self> {
+    /// `full`, `reduced`, or `auto` (None: the route's default, see [`RtiSettings`]).
+    pub fn parse(name: &str) -> Result<Option<Self>> {
         match name {
-            "full" => Ok(ConvexifyAt::Full),
-            "reduced" => Ok(ConvexifyAt::Reduced),
-            other => bail!("unknown rti convexify_at '{other}'; valid: full, reduced"),
+            "full" => Ok(Some(ConvexifyAt::Full)),
+            "reduced" => Ok(Some(ConvexifyAt::Reduced)),
+            "auto" => Ok(None),
+            other => bail!("unknown rti convexify_at '{other}'; valid: full, reduced, auto"),
         }
     }
 
@@ -127,6 +129,24 @@ pub fn convexify(block: &Mat, how: Convexify, min_eig: f64) -> Mat {
     });
     let v = &eig.eigenvectors;
     v * Mat::from_diagonal(&lam) * v.transpose()
+}
+
+/// The eigen-decompositions' sizes cubed, summed: over the Hessian blocks of more than one
+/// variable (full) and over the stages' reduced Hessians, the state copy, inputs and slacks of
+/// each stage (reduced). The cheaper place to convexify on HPIPM's OCP route.
+fn convexify_costs(m: &StageMap, blocks: &[Vec<usize>]) -> (f64, f64) {
+    let cube = |n: usize| (n as f64).powi(3);
+    let full = blocks
+        .iter()
+        .filter(|b| b.len() > 1)
+        .map(|b| cube(b.len()))
+        .sum();
+    let reduced = m
+        .stages
+        .iter()
+        .map(|r| cube(r.clone().filter(|&v| m.x_copy[v] || m.free[v]).count()))
+        .sum();
+    (full, reduced)
 }
 
 /// Which of the `nx` stage-wise variables carry a finite bound, given the flat bounds.
@@ -255,8 +275,12 @@ pub struct RtiSettings {
     pub cold: ColdStart,
     pub hessian: Hessian,
     pub convexify: Convexify,
-    /// Where to convexify: None is the default of the route (reduced on HPIPM's OCP form, full
-    /// elsewhere); `Reduced` off the OCP route is refused.
+    /// Where to convexify: None (`auto`) is the route's default: on HPIPM's OCP form the
+    /// cheaper of the two by the sizes of the eigen-decompositions (`convexify_costs`:
+    /// reduced on the alkylation original rows, about 33 variables per stage against blocks
+    /// of about 80; full on BSM1's, whose reduced stages of the 145 states are larger than
+    /// its blocks; docs/performance.md P54), full elsewhere; `Reduced` off the OCP route is
+    /// refused.
     pub convexify_at: Option<ConvexifyAt>,
     pub min_eig: f64,
     /// The cold step's SQP: stop at max |dx| <= tol (scaled variables) or after max_iter.
@@ -399,7 +423,15 @@ impl Rti {
                 "rti convexify_at=reduced needs qpsol=hpipm on a stage-wise NLP (the OCP form); use convexify_at=full"
             ),
             (Some(at), _) => at,
-            (None, true) => ConvexifyAt::Reduced,
+            (None, true) => {
+                let m = map.as_ref().expect("the OCP route has a stage map");
+                let (full, reduced) = convexify_costs(m, &blocks);
+                if reduced < full {
+                    ConvexifyAt::Reduced
+                } else {
+                    ConvexifyAt::Full
+                }
+            }
             (None, false) => ConvexifyAt::Full,
         };
         let cond_structure = match (&map, settings.condense && !ocp_route) {
@@ -932,6 +964,24 @@ mod tests {
         let want = Mat::from_row_slice(2, 2, &[3.0 + 1e-6, 0.0, 0.0, 1e-6]);
         assert!((&sd - &want).amax() < 1e-12 && sd[(0, 1)] == 0.0, "{sd}");
         assert!((convexify(&pd, Convexify::Shift, 1e-6) - &pd).amax() < 1e-12);
+    }
+
+    /// Two stages [u, d, d'] and [X, u']: reduced sizes 1 and 2 (1 + 8 = 9); blocks {0, 1, 2}
+    /// and {3, 4} (27 + 8 = 35); a one-variable block costs no eigen-decomposition.
+    #[test]
+    fn convexify_costs_by_hand() {
+        let m = StageMap {
+            x_src: (0..6).collect(),
+            x_copy: vec![false, false, false, true, false, false],
+            g_src: vec![],
+            nx_flat: 6,
+            ng_flat: 0,
+            stages: vec![0..3, 3..6],
+            free: vec![true, false, false, false, true, false],
+            equality: vec![],
+        };
+        let blocks = vec![vec![0, 1, 2], vec![3, 4], vec![5]];
+        assert_eq!(convexify_costs(&m, &blocks), (35.0, 9.0));
     }
 
     /// Components: {0, 2} linked, {1} alone, {3, 4} linked.
