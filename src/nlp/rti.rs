@@ -63,6 +63,36 @@ impl Convexify {
     }
 }
 
+/// Where the Lagrangian Hessian is convexified on HPIPM's OCP route ([`super::ocp_qp`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConvexifyAt {
+    /// Each block of the stage-wise Hessian (a whole stage: state copy, inputs, slacks,
+    /// collocation points and lifted values), before the elimination.
+    Full,
+    /// Each stage's reduced Hessian T' H T over the state copy, inputs and slacks, after the
+    /// elimination of the collocation points (only on the OCP route).
+    Reduced,
+}
+
+impl ConvexifyAt {
+    /// `full`, `reduced`, or `auto` (None: the route's default, see [`RtiSettings`]).
+    pub fn parse(name: &str) -> Result<Option<Self>> {
+        match name {
+            "full" => Ok(Some(ConvexifyAt::Full)),
+            "reduced" => Ok(Some(ConvexifyAt::Reduced)),
+            "auto" => Ok(None),
+            other => bail!("unknown rti convexify_at '{other}'; valid: full, reduced, auto"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ConvexifyAt::Full => "full",
+            ConvexifyAt::Reduced => "reduced",
+        }
+    }
+}
+
 /// A symmetric block V diag(lambda) V' made positive definite: V diag(c(lambda)) V' with
 /// c = max(lambda, min_eig) (project) or max(|lambda|, min_eig) (mirror). A block that is
 /// already positive definite with every eigenvalue >= min_eig comes back unchanged (up to
@@ -99,6 +129,24 @@ pub fn convexify(block: &Mat, how: Convexify, min_eig: f64) -> Mat {
     });
     let v = &eig.eigenvectors;
     v * Mat::from_diagonal(&lam) * v.transpose()
+}
+
+/// The eigen-decompositions' sizes cubed, summed: over the Hessian blocks of more than one
+/// variable (full) and over the stages' reduced Hessians, the state copy, inputs and slacks of
+/// each stage (reduced). The cheaper place to convexify on HPIPM's OCP route.
+fn convexify_costs(m: &StageMap, blocks: &[Vec<usize>]) -> (f64, f64) {
+    let cube = |n: usize| (n as f64).powi(3);
+    let full = blocks
+        .iter()
+        .filter(|b| b.len() > 1)
+        .map(|b| cube(b.len()))
+        .sum();
+    let reduced = m
+        .stages
+        .iter()
+        .map(|r| cube(r.clone().filter(|&v| m.x_copy[v] || m.free[v]).count()))
+        .sum();
+    (full, reduced)
 }
 
 /// Which of the `nx` stage-wise variables carry a finite bound, given the flat bounds.
@@ -227,6 +275,13 @@ pub struct RtiSettings {
     pub cold: ColdStart,
     pub hessian: Hessian,
     pub convexify: Convexify,
+    /// Where to convexify: None (`auto`) is the route's default: on HPIPM's OCP form the
+    /// cheaper of the two by the sizes of the eigen-decompositions (`convexify_costs`:
+    /// reduced on the alkylation original rows, about 33 variables per stage against blocks
+    /// of about 80; full on BSM1's, whose reduced stages of the 145 states are larger than
+    /// its blocks; docs/performance.md P54), full elsewhere; `Reduced` off the OCP route is
+    /// refused.
+    pub convexify_at: Option<ConvexifyAt>,
     pub min_eig: f64,
     /// The cold step's SQP: stop at max |dx| <= tol (scaled variables) or after max_iter.
     pub tol: f64,
@@ -280,6 +335,8 @@ pub struct Rti {
     cond: RefCell<Option<Condensed>>,
     /// With HPIPM on the stage-wise NLP: the QP in OCP form (built by `set_bounds`).
     ocp_route: bool,
+    /// Convexify each stage's reduced Hessian (OCP route) instead of the stage-wise blocks.
+    reduced: bool,
     ocp: RefCell<Option<StageQp>>,
     j_entries: Vec<(usize, usize)>,
     /// Hessian nonzeros of the derivative Function in storage order: (row, col).
@@ -361,6 +418,22 @@ impl Rti {
         if ocp_route {
             cond_note = "per stage (HPIPM's OCP form)".to_string();
         }
+        let convexify_at = match (settings.convexify_at, ocp_route) {
+            (Some(ConvexifyAt::Reduced), false) => bail!(
+                "rti convexify_at=reduced needs qpsol=hpipm on a stage-wise NLP (the OCP form); use convexify_at=full"
+            ),
+            (Some(at), _) => at,
+            (None, true) => {
+                let m = map.as_ref().expect("the OCP route has a stage map");
+                let (full, reduced) = convexify_costs(m, &blocks);
+                if reduced < full {
+                    ConvexifyAt::Reduced
+                } else {
+                    ConvexifyAt::Full
+                }
+            }
+            (None, false) => ConvexifyAt::Full,
+        };
         let cond_structure = match (&map, settings.condense && !ocp_route) {
             (Some(m), true) => {
                 let mut stage_of = vec![0; nx];
@@ -412,6 +485,7 @@ impl Rti {
                     Convexify::Shift => "shift",
                 },
             )
+            .set("convexify_at", convexify_at.name())
             .set("min_eig", settings.min_eig)
             .set("tol", settings.tol)
             .set("max_iter", settings.max_iter);
@@ -423,6 +497,7 @@ impl Rti {
             cond_structure,
             cond: RefCell::new(None),
             ocp_route,
+            reduced: convexify_at == ConvexifyAt::Reduced,
             ocp: RefCell::new(None),
             j_entries,
             h_entries,
@@ -567,11 +642,19 @@ impl Rti {
         for (k, &(r, c)) in self.h_entries.iter().enumerate() {
             dense[which[r]][(pos[r], pos[c])] = hess[k];
         }
+        // With the reduced convexification the blocks go to the elimination as they are
+        // (symmetrised) and each stage's T' H T is convexified there.
+        let reduced = self.reduced && self.ocp.borrow().is_some();
+        let how = (self.settings.convexify, self.settings.min_eig);
         let convexified: Vec<Mat> = dense
             .into_iter()
             .map(|m| {
                 let sym = (&m + m.transpose()) * 0.5;
-                convexify(&sym, self.settings.convexify, self.settings.min_eig)
+                if reduced {
+                    sym
+                } else {
+                    convexify(&sym, how.0, how.1)
+                }
             })
             .collect();
         let t2 = Instant::now();
@@ -583,8 +666,10 @@ impl Rti {
         if let Some(o) = self.ocp.borrow().as_ref() {
             let blocks: Vec<(Vec<usize>, Mat)> =
                 self.blocks.iter().cloned().zip(convexified).collect();
-            let f = o.factor(jac, &blocks)?;
-            self.prep_times.borrow_mut()[2] += t2.elapsed().as_secs_f64();
+            let f = o.factor(jac, &blocks, reduced.then_some(how))?;
+            let mut t = self.prep_times.borrow_mut();
+            t[1] += f.t_convexify;
+            t[2] += t2.elapsed().as_secs_f64() - f.t_convexify;
             return Ok(Prepared::Ocp(Box::new(f), grad.clone()));
         }
         if let Some(c) = self.cond.borrow().as_ref() {
@@ -879,6 +964,24 @@ mod tests {
         let want = Mat::from_row_slice(2, 2, &[3.0 + 1e-6, 0.0, 0.0, 1e-6]);
         assert!((&sd - &want).amax() < 1e-12 && sd[(0, 1)] == 0.0, "{sd}");
         assert!((convexify(&pd, Convexify::Shift, 1e-6) - &pd).amax() < 1e-12);
+    }
+
+    /// Two stages [u, d, d'] and [X, u']: reduced sizes 1 and 2 (1 + 8 = 9); blocks {0, 1, 2}
+    /// and {3, 4} (27 + 8 = 35); a one-variable block costs no eigen-decomposition.
+    #[test]
+    fn convexify_costs_by_hand() {
+        let m = StageMap {
+            x_src: (0..6).collect(),
+            x_copy: vec![false, false, false, true, false, false],
+            g_src: vec![],
+            nx_flat: 6,
+            ng_flat: 0,
+            stages: vec![0..3, 3..6],
+            free: vec![true, false, false, false, true, false],
+            equality: vec![],
+        };
+        let blocks = vec![vec![0, 1, 2], vec![3, 4], vec![5]];
+        assert_eq!(convexify_costs(&m, &blocks), (35.0, 9.0));
     }
 
     /// Components: {0, 2} linked, {1} alone, {3, 4} linked.
