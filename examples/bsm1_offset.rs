@@ -45,6 +45,12 @@ fn main() -> Result<()> {
     .to_vec();
     let mut steps: usize = 10;
     let mut tol: f64 = 1e-9;
+    let mut starts: Vec<String> = ["none", "output-disturbance", "at-rest"]
+        .map(String::from)
+        .to_vec();
+    let mut detail = false;
+    let mut warm_first = false;
+    let mut export: Option<PathBuf> = None;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--models" => {
@@ -55,6 +61,17 @@ fn main() -> Result<()> {
                     .map(String::from)
                     .collect()
             }
+            "--estimators" => {
+                starts = args
+                    .next()
+                    .context("--estimators needs a list")?
+                    .split(',')
+                    .map(String::from)
+                    .collect()
+            }
+            "--detail" => detail = true,
+            "--warm-first" => warm_first = true,
+            "--export" => export = Some(PathBuf::from(args.next().context("--export needs a directory")?)),
             "--steps" => steps = args.next().context("--steps needs a number")?.parse()?,
             "--settle-tol" => {
                 tol = args
@@ -94,11 +111,13 @@ fn main() -> Result<()> {
     println!("|---|---|---|---|---|---|---|");
     let (ts, _, _) = study::timing("bsm1")?;
     for model in &models {
-        for (kind, at_rest) in [
-            (EstimatorKind::None, false),
-            (EstimatorKind::OutputDisturbance, false),
-            (EstimatorKind::OutputDisturbance, true),
-        ] {
+        for start in &starts {
+            let (kind, at_rest) = match start.as_str() {
+                "none" => (EstimatorKind::None, false),
+                "output-disturbance" => (EstimatorKind::OutputDisturbance, false),
+                "at-rest" => (EstimatorKind::OutputDisturbance, true),
+                other => bail!("unknown estimator start '{other}'; valid: none, output-disturbance, at-rest"),
+            };
             let t = std::time::Instant::now();
             let mut s = study::setup_from(
                 &plant,
@@ -139,6 +158,17 @@ fn main() -> Result<()> {
                     )?;
                     estimator_at_rest_for(&sur, ts, &s.x_guess, &held.u, &held.u, &held.y)?
                 };
+            }
+            if warm_first && at_rest {
+                s.options.ipopt = s.options.ipopt.clone().merged(&s.options.ipopt_warm);
+            }
+            if let Some(dir) = &export {
+                let dir = dir.join(format!("{model}-{start}"));
+                std::fs::create_dir_all(&dir)?;
+                s.export = Some((dir, 0));
+            }
+            if detail && at_rest {
+                check_rest(&mut s, &held, &tracked)?;
             }
             let label = if at_rest {
                 "output-disturbance at rest"
@@ -193,7 +223,72 @@ fn main() -> Result<()> {
             );
             let per_step: Vec<String> = dev.iter().map(|v| format!("{v:.1e}")).collect();
             println!("  per step: {}; u: {:?}", per_step.join(" "), last.u);
+            if detail {
+                for (k, r) in res.steps.iter().enumerate() {
+                    let d = r.disturbance.as_ref().map(|d| {
+                        tracked.iter().map(|&i| d[i.min(d.len() - 1)]).collect::<Vec<_>>()
+                    });
+                    println!(
+                        "  step {k}: u ({:.6}, {:.3}), u_s {}, d {}, deviation after {:.2e}, objective {:.3e} ({}, {} iterations)",
+                        r.u[0],
+                        r.u[1],
+                        fmt(&r.target),
+                        fmt(&d),
+                        dev[k],
+                        r.outcome.objective,
+                        r.outcome.status,
+                        r.outcome.iterations
+                    );
+                }
+            }
         }
     }
+    Ok(())
+}
+
+/// The controller's horizon at the filter's start for the plant at rest: the model's state
+/// x_r and d from the filter's first estimate (zero innovation), the model simulated from x_r
+/// with u* held as the horizon's point; prints the model's |f(x_r, u*) / s|_inf, the largest
+/// scaled dynamics residual of the horizon there and the largest relative deviation of a
+/// predicted tracked output plus d from the set-point.
+fn check_rest(
+    s: &mut mpc_compare::sim::closed_loop::ClosedLoopSetup<'_>,
+    held: &mpc_compare::nlp::steady_state::SteadyState,
+    tracked: &[usize],
+) -> Result<()> {
+    use mpc_compare::nlp::horizon::{Forms, Horizon, PredictionModel};
+    let PredictionModel::Continuous { model, .. } = &s.model else {
+        return Ok(());
+    };
+    let est = s.init.estimate(&held.x, &held.y);
+    let nx = model.nx();
+    let (xr, d) = est.split_at(nx);
+    let (ts, n, _) = study::timing("bsm1")?;
+    let h = Horizon::build_with(
+        &s.model,
+        n,
+        ts,
+        s.options.degree,
+        &s.plant.input_bounds(),
+        Forms::default(),
+    )?;
+    let scale = mpc_compare::nlp::state_scale(&model.nominal().x);
+    let f = model.rhs_f64(xr, &held.u, &model.nominal().d)?;
+    let fres = f
+        .iter()
+        .zip(&scale)
+        .map(|(v, s)| (v / s).abs())
+        .fold(0.0, f64::max);
+    let w = h.simulated_guess(model.as_ref(), xr, &held.u, ts, s.options.degree)?;
+    let out = h.expr.function()?.eval(&[&w, xr])?;
+    let gres = out[0].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let ny = h.ny;
+    let ydev = (0..=n)
+        .flat_map(|j| tracked.iter().map(move |&i| (j, i)))
+        .map(|(j, i)| ((out[1][j * ny + i] + d[i] - held.y[i]) / held.y[i]).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "  at rest: |f(x_r, u*)/s| {fres:.1e}, horizon residual at the rest trajectory {gres:.1e}, predicted tracked outputs + d off the set-point by {ydev:.1e}"
+    );
     Ok(())
 }
