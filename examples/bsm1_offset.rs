@@ -25,7 +25,8 @@ use models::{Bsm1, DynPlant, PlantInfo};
 use mpc_compare::sim::closed_loop;
 use mpc_compare::study;
 use mpc_compare::surrogate::disturbance::{
-    estimator_at_rest_for, ContinuousDisturbanceFilter, DisturbanceTuning, EstimatorKind, StateMap,
+    estimator_at_rest_for, ContinuousDisturbanceFilter, DisturbanceTuning, EstimatorKind,
+    LtiDisturbanceFilter, StateMap,
 };
 use mpc_compare::surrogate::StudySettings;
 
@@ -50,6 +51,7 @@ fn main() -> Result<()> {
         .to_vec();
     let mut detail = false;
     let mut warm_first = false;
+    let mut subspace_qd: Option<f64> = None;
     let mut export: Option<PathBuf> = None;
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -71,7 +73,18 @@ fn main() -> Result<()> {
             }
             "--detail" => detail = true,
             "--warm-first" => warm_first = true,
-            "--export" => export = Some(PathBuf::from(args.next().context("--export needs a directory")?)),
+            "--subspace-qd" => {
+                subspace_qd = Some(
+                    args.next()
+                        .context("--subspace-qd needs a number")?
+                        .parse()?,
+                )
+            }
+            "--export" => {
+                export = Some(PathBuf::from(
+                    args.next().context("--export needs a directory")?,
+                ))
+            }
             "--steps" => steps = args.next().context("--steps needs a number")?.parse()?,
             "--settle-tol" => {
                 tol = args
@@ -116,7 +129,9 @@ fn main() -> Result<()> {
                 "none" => (EstimatorKind::None, false),
                 "output-disturbance" => (EstimatorKind::OutputDisturbance, false),
                 "at-rest" => (EstimatorKind::OutputDisturbance, true),
-                other => bail!("unknown estimator start '{other}'; valid: none, output-disturbance, at-rest"),
+                other => bail!(
+                    "unknown estimator start '{other}'; valid: none, output-disturbance, at-rest"
+                ),
             };
             let t = std::time::Instant::now();
             let mut s = study::setup_from(
@@ -156,7 +171,22 @@ fn main() -> Result<()> {
                         false,
                         |_| {},
                     )?;
-                    estimator_at_rest_for(&sur, ts, &s.x_guess, &held.u, &held.u, &held.y)?
+                    match (&sur, subspace_qd) {
+                        (mpc_compare::surrogate::Surrogate::Subspace(m), Some(q_d)) => Box::new(
+                            LtiDisturbanceFilter::with_tuning(
+                                &m.model,
+                                &held.u,
+                                DisturbanceTuning {
+                                    q_d,
+                                    ..LtiDisturbanceFilter::TUNING
+                                },
+                            )?
+                            .at_rest(&held.u, &held.y)?,
+                        ),
+                        _ => {
+                            estimator_at_rest_for(&sur, ts, &s.x_guess, &held.u, &held.u, &held.y)?
+                        }
+                    }
                 };
             }
             if warm_first && at_rest {
@@ -226,7 +256,10 @@ fn main() -> Result<()> {
             if detail {
                 for (k, r) in res.steps.iter().enumerate() {
                     let d = r.disturbance.as_ref().map(|d| {
-                        tracked.iter().map(|&i| d[i.min(d.len() - 1)]).collect::<Vec<_>>()
+                        tracked
+                            .iter()
+                            .map(|&i| d[i.min(d.len() - 1)])
+                            .collect::<Vec<_>>()
                     });
                     println!(
                         "  step {k}: u ({:.6}, {:.3}), u_s {}, d {}, deviation after {:.2e}, objective {:.3e} ({}, {} iterations)",

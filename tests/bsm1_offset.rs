@@ -9,7 +9,7 @@ use models::{Bsm1, DynPlant, PlantInfo};
 use mpc_compare::nlp::steady_state::SteadyState;
 use mpc_compare::sim::closed_loop;
 use mpc_compare::study;
-use mpc_compare::surrogate::disturbance::{estimator_at_rest_for, EstimatorKind};
+use mpc_compare::surrogate::disturbance::{at_rest_for_model, EstimatorKind};
 use mpc_compare::surrogate::StudySettings;
 
 /// Relative deviation of XS_1, XS_2 (the worse one) from the held state's after each step.
@@ -118,60 +118,86 @@ fn bsm1_at_rest_original_holds_and_mismatched_tpwl_drifts_without_the_estimator(
     assert!(dev[9] > 1e-3, "tpwl-1 without the estimator: {dev:?}");
 }
 
-/// The same start and loop with `--estimator output-disturbance` whose filter starts at its
-/// fixed point for the plant at rest at u* (`disturbance::estimator_at_rest_for`: the model's
-/// steady state at u*, d = the plant's output minus the model's there). Measured 2026-12-17
-/// (`cargo run --release --example bsm1_offset -- CACHE --settle-tol 1e-7`, the worst
-/// deviation over steps 1-10): TPWL-1 3.8e-8, POD-TPWL-1 8.6e-9, against 8.6e-3 / 8.7e-3 at
-/// step 10 without the estimator and 1.6e-2 / 1.4e-2 with the filter started from the
-/// measured state (d = 0). Bound: the 1e-3 at every step, and the target u_s at step
-/// 10 within 1e-4 (relative) of u*.
+/// The loop of [`at_rest`] with `--estimator output-disturbance --estimator-start rest`, as
+/// `mpc-compare solve` builds it: the filter at its fixed point for the plant at rest at u*
+/// (`disturbance::at_rest_for_model`: the model's steady state at u*, d = the plant's output
+/// minus the model's there) and, with `warm_first`, the first NLP started from that rest
+/// trajectory with the warm-start options (the cold iteration limit kept).
+fn at_rest_loop(
+    f: &AtRest,
+    model: &str,
+    steps: usize,
+    warm_first: bool,
+) -> closed_loop::ClosedLoopResult {
+    let (ts, _, _) = study::timing("bsm1").unwrap();
+    let mut s = study::setup_from(
+        &f.plant,
+        &f.dist,
+        model,
+        "mpc",
+        Some(steps),
+        &f.held,
+        Some(&f.train),
+        f.cache.path(),
+        f.held.x.clone(),
+        EstimatorKind::OutputDisturbance,
+        &f.settings,
+    )
+    .unwrap();
+    let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
+        &f.plant,
+        &f.train,
+        model,
+        &f.settings,
+        f.cache.path(),
+        false,
+        |_| {},
+    )
+    .unwrap();
+    s.init = at_rest_for_model(
+        Some(&sur),
+        || unreachable!("a surrogate"),
+        ts,
+        &sur.state_guess(&f.held.x),
+        &f.held.u,
+        &f.held.y,
+    )
+    .unwrap();
+    if warm_first {
+        start_first_solve_warm(&mut s);
+    }
+    closed_loop::run(s, |_, _, _| {}).unwrap()
+}
+
+/// The first NLP solved with the warm-start options, the cold iteration limit kept (as
+/// `solve --estimator-start rest` does).
+fn start_first_solve_warm(s: &mut closed_loop::ClosedLoopSetup<'_>) {
+    let max_iter = s.options.ipopt.get("ipopt.max_iter").cloned().unwrap();
+    s.options.ipopt = s.options.ipopt.clone().merged(&s.options.ipopt_warm);
+    s.options.ipopt.insert("ipopt.max_iter", max_iter);
+}
+
+/// 10 steps with the filter started at rest and the first solve from the rest trajectory
+/// (`--estimator-start rest`). Measured 2026-12-17 (`cargo run --release --example
+/// bsm1_offset -- CACHE --settle-tol 1e-7 --estimators at-rest --warm-first --models M`, the
+/// worst deviation over steps 1-10): TPWL-1 3.8e-8 (P53), POD-TPWL-1 2.3e-10 (P53),
+/// POD-TPWL-4 3.1e-10, POD-TPWL-5 6.4e-10, against 6.9e-3 / 2.7e-3 at step 10 without the
+/// estimator (P53) and 2.9e-3 / 6.4e-3 with the filter at rest but the first solve cold
+/// (docs/performance.md P55). Bound: the 1e-3 at every step, and the target u_s at
+/// step 10 within 1e-4 (relative) of u*.
 #[test]
 fn bsm1_at_rest_output_disturbance_from_its_fixed_point_is_offset_free() {
-    let AtRest {
-        plant,
-        dist,
-        cache,
-        train,
-        held,
-        settings,
-    } = at_rest();
-    let (ts, _, _) = study::timing("bsm1").unwrap();
+    let f = at_rest();
     let mut failures = vec![];
     for model in MODELS_AT_REST {
-        let mut s = study::setup_from(
-            &plant,
-            &dist,
-            model,
-            "mpc",
-            Some(10),
-            &held,
-            Some(&train),
-            cache.path(),
-            held.x.clone(),
-            EstimatorKind::OutputDisturbance,
-            &settings,
-        )
-        .unwrap();
-        let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
-            &plant,
-            &train,
-            model,
-            &settings,
-            cache.path(),
-            false,
-            |_| {},
-        )
-        .unwrap();
-        s.init = estimator_at_rest_for(&sur, ts, &s.x_guess, &held.u, &held.u, &held.y).unwrap();
-        let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+        let res = at_rest_loop(&f, model, 10, true);
         assert_eq!(res.failures, 0, "{model}");
-        let dev = deviations(&plant, &res, &held);
+        let dev = deviations(&f.plant, &res, &f.held);
         let worst = dev.iter().fold(0.0f64, |a, &b| a.max(b));
         let us = res.steps.last().unwrap().target.clone().unwrap();
         let target_off = us
             .iter()
-            .zip(&held.u)
+            .zip(&f.held.u)
             .map(|(a, b)| ((a - b) / b).abs())
             .fold(0.0, f64::max);
         eprintln!("{model}: worst deviation {worst:.2e}, target off u* by {target_off:.1e}");
@@ -182,5 +208,90 @@ fn bsm1_at_rest_output_disturbance_from_its_fixed_point_is_offset_free() {
     assert!(failures.is_empty(), "{failures:?}");
 }
 
-/// The surrogate families of the test above.
-const MODELS_AT_REST: [&str; 2] = ["tpwl-1", "pod-tpwl-1"];
+/// The surrogate families of the test above (the subspace model and the NN do not meet the
+/// bound from rest: docs/performance.md P55).
+const MODELS_AT_REST: [&str; 4] = ["tpwl-1", "pod-tpwl-1", "pod-tpwl-4", "pod-tpwl-5"];
+
+/// Why the first solve of the at-rest start is warm: on POD-TPWL-4 the rest trajectory is the
+/// optimum of step 0 (objective 4e-23 there, evaluated on the exported NLP, P55), but IPOPT
+/// started cold from it (its barrier pushes the start off the bounds) ends in another local
+/// optimum (objective 1.136, KLa5 98.15 instead of u*'s 90.86, measured 2026-12-17 with
+/// `--estimators at-rest --steps 1`); started with the warm-start options it stays (3
+/// iterations, KLa5 90.86005). Bounds: the cold first input more than 5 % off u*, the warm one
+/// within 1e-6 (relative).
+#[test]
+fn bsm1_pod_tpwl_4_cold_first_solve_leaves_the_rest_optimum() {
+    let f = at_rest();
+    let off = |warm: bool| {
+        let res = at_rest_loop(&f, "pod-tpwl-4", 1, warm);
+        res.steps[0]
+            .u
+            .iter()
+            .zip(&f.held.u)
+            .map(|(a, b)| ((a - b) / b).abs())
+            .fold(0.0, f64::max)
+    };
+    let (cold, warm) = (off(false), off(true));
+    assert!(cold > 0.05, "cold first solve: u off u* by {cold:e}");
+    assert!(warm < 1e-6, "warm first solve: u off u* by {warm:e}");
+}
+
+/// The measured reason the subspace row is not offset-free from rest (P55): with the LTI
+/// filter's disturbance covariance q_d = 1 the disturbance/target loop oscillates and grows
+/// (the model's steady-state gains 2.3-6x smaller than the plant's make its loop gain above
+/// 2), with q_d = 1e-4 it holds. Measured 2026-12-17 (`--estimators at-rest --warm-first
+/// --models subspace [--subspace-qd 1e-4]`): step 10 2.5e-3 against 3.2e-7 (worst of steps
+/// 1-10 4.4e-7). Bounds: above 1e-3 at step 10 with q_d = 1, below 1e-5 at every step with
+/// 1e-4.
+#[test]
+fn bsm1_subspace_at_rest_holds_only_with_a_smaller_disturbance_gain() {
+    use mpc_compare::surrogate::disturbance::{DisturbanceTuning, LtiDisturbanceFilter};
+    let f = at_rest();
+    let run = |q_d: f64| {
+        let mut s = study::setup_from(
+            &f.plant,
+            &f.dist,
+            "subspace",
+            "mpc",
+            Some(10),
+            &f.held,
+            Some(&f.train),
+            f.cache.path(),
+            f.held.x.clone(),
+            EstimatorKind::OutputDisturbance,
+            &f.settings,
+        )
+        .unwrap();
+        let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
+            &f.plant,
+            &f.train,
+            "subspace",
+            &f.settings,
+            f.cache.path(),
+            false,
+            |_| {},
+        )
+        .unwrap();
+        let mpc_compare::surrogate::Surrogate::Subspace(m) = &sur else {
+            unreachable!("the subspace model")
+        };
+        let tuning = DisturbanceTuning {
+            q_d,
+            ..LtiDisturbanceFilter::TUNING
+        };
+        s.init = Box::new(
+            LtiDisturbanceFilter::with_tuning(&m.model, &f.held.u, tuning)
+                .unwrap()
+                .at_rest(&f.held.u, &f.held.y)
+                .unwrap(),
+        );
+        start_first_solve_warm(&mut s);
+        let res = closed_loop::run(s, |_, _, _| {}).unwrap();
+        assert_eq!(res.failures, 0, "q_d {q_d}");
+        deviations(&f.plant, &res, &f.held)
+    };
+    let default = run(LtiDisturbanceFilter::TUNING.q_d);
+    assert!(default[9] > 1e-3, "q_d = 1: {default:?}");
+    let small = run(1e-4);
+    assert!(small.iter().all(|v| *v < 1e-5), "q_d = 1e-4: {small:?}");
+}

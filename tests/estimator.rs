@@ -154,3 +154,44 @@ fn bsm1_tpwl_tracking_deviation_shrinks_with_the_output_disturbance() {
         offsets[1]
     );
 }
+
+/// `--estimator-start`: an unknown start and the at-rest start without the output-disturbance
+/// estimator are one-line errors (non-zero exit) before any data are generated.
+#[test]
+fn bad_estimator_start_is_a_one_line_error() {
+    let cases: [(&[&str], &str); 2] = [
+        (
+            &[
+                "--estimator",
+                "output-disturbance",
+                "--estimator-start",
+                "settled",
+            ],
+            "unknown estimator start 'settled'; valid estimator starts: model, rest",
+        ),
+        (
+            &["--estimator-start", "rest"],
+            "--estimator-start rest needs --estimator output-disturbance",
+        ),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    for (args, want) in cases {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+            .args([
+                "solve",
+                "--plant",
+                "alkylation",
+                "--controller",
+                "mpc",
+                "--out-dir",
+            ])
+            .arg(dir.path())
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    }
+}

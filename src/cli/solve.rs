@@ -1,7 +1,7 @@
 //! `mpc-compare solve`: one closed loop of a controller on the original plant.
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use models::bsm1::influent::Influent;
 use models::bsm1::pi::{PiParams, SensorModel};
 use models::simulate::Disturbance;
@@ -14,7 +14,7 @@ use mpc_compare::nlp::horizon::LtiForm;
 use mpc_compare::sim::forecast::Forecast;
 use mpc_compare::sim::warm_up::WarmUp;
 use mpc_compare::study::InfluentUse;
-use mpc_compare::surrogate::disturbance::EstimatorKind;
+use mpc_compare::surrogate::disturbance::{at_rest_for_model, EstimatorKind, EstimatorStart};
 use mpc_compare::surrogate::ModelSpec;
 
 use super::options::{
@@ -85,6 +85,13 @@ pub struct Args {
     /// filter, added to the predicted outputs; tracking targets recomputed from it).
     #[arg(long, default_value = "none")]
     estimator: String,
+    /// Start of the output-disturbance filter: model (the measured state, its POD projection,
+    /// the subspace model's origin or the NN window at rest; d = 0) or rest (the filter's fixed
+    /// point for the plant at rest at the start with the input held before it: the model's
+    /// steady state, d = the measured output minus the model's; the first NLP is then started
+    /// from that rest trajectory with the warm-start options).
+    #[arg(long, default_value = "model")]
+    estimator_start: String,
     #[command(flatten)]
     scenario: Box<ScenarioArgs>,
     #[command(flatten)]
@@ -318,6 +325,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     let lti_form = LtiForm::parse(&a.lti)?;
     let estimator = EstimatorKind::parse(&a.estimator)?;
+    let estimator_start = EstimatorStart::parse(&a.estimator_start)?;
+    if estimator_start == EstimatorStart::Rest && estimator != EstimatorKind::OutputDisturbance {
+        bail!("--estimator-start rest needs --estimator output-disturbance");
+    }
     let forms = a.transcription.parse()?;
     // (warm start, warm duals)
     let warm = match a.warm.as_str() {
@@ -449,6 +460,51 @@ pub fn run(a: Args) -> Result<()> {
         (true, false) => setup.options.warm_duals = false,
         (true, true) => {}
     }
+    if estimator_start == EstimatorStart::Rest {
+        let surrogate = match &train {
+            Some(train) => Some(
+                mpc_compare::pipeline::ensure_surrogate_with(
+                    plant.as_ref(),
+                    train,
+                    &a.model,
+                    &surrogate_settings,
+                    dir,
+                    false,
+                    |_| {},
+                )?
+                .0,
+            ),
+            None => None,
+        };
+        let (ts, _, _) = mpc_compare::study::timing(plant.name())?;
+        let u0 = setup.u_guess.clone();
+        let y0 = plant.output_f64(&setup.x0, &u0, &dist.at(setup.t0))?;
+        let x_lin = surrogate
+            .as_ref()
+            .map_or_else(|| setup.x0.clone(), |s| s.state_guess(&setup.x0));
+        setup.init = at_rest_for_model(
+            surrogate.as_ref(),
+            || Ok(mpc_compare::study::nlp_plant(plant.name())?),
+            ts,
+            &x_lin,
+            &u0,
+            &y0,
+        )
+        .context("--estimator-start rest")?;
+        // The first NLP starts at the rest trajectory (the model simulated from its steady
+        // state with u0 held), an optimum when the plant is at rest at the set-point: started
+        // cold, IPOPT's barrier moves it off and a blended model's NLP can end in another local
+        // optimum (docs/performance.md P55). The cold iteration limit is kept.
+        let max_iter = setup.options.ipopt.get("ipopt.max_iter").cloned();
+        setup.options.ipopt = setup
+            .options
+            .ipopt
+            .clone()
+            .merged(&setup.options.ipopt_warm);
+        if let Some(m) = max_iter {
+            setup.options.ipopt.insert("ipopt.max_iter", m);
+        }
+    }
     for (key, value) in extra {
         setup.options.ipopt.insert(&key, value);
     }
@@ -535,6 +591,7 @@ pub fn run(a: Args) -> Result<()> {
             "solver": method.name(),
             "horizon": horizon,
             "estimator": estimator.name(),
+            "estimator_start": estimator_start.name(),
             "steady_state": ss,
             "controller_options": controller_options,
             "economic_objective": economic_json(&a.controller, econ, limits_on, &controller_options),

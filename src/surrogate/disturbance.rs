@@ -77,6 +77,42 @@ impl EstimatorKind {
     }
 }
 
+/// Where the output-disturbance filter starts (`--estimator-start`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorStart {
+    /// The model's own start: the measured plant state (its POD projection), the subspace
+    /// model's origin, the NN window at rest; d = 0 ([`estimator_for`]).
+    #[default]
+    Model,
+    /// The filter's fixed point for the plant at rest at the closed loop's start with the input
+    /// held before it: the model's steady state there and d = the measured output minus the
+    /// model's ([`estimator_at_rest_for`]), so the first innovation is zero.
+    Rest,
+}
+
+impl EstimatorStart {
+    pub const NAMES: [&'static str; 2] = ["model", "rest"];
+
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "model" => Ok(EstimatorStart::Model),
+            "rest" => Ok(EstimatorStart::Rest),
+            other => bail!(
+                "unknown estimator start '{other}'; valid estimator starts: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorStart::Model => "model",
+            EstimatorStart::Rest => "rest",
+        }
+    }
+}
+
 /// Noise covariances of the augmented filter, in scaled coordinates (states by
 /// [`crate::nlp::state_scale`] or the model's own scaling, outputs by their nominal magnitude).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -298,11 +334,22 @@ impl LtiDisturbanceFilter {
     /// Started at the model's origin (its nominal steady state), d = 0, input `u0` before the
     /// start. Q_x = I, R = 0.01 I as [`super::kalman::SteadyKalmanFilter`], q_d = 1.
     pub fn new(model: &SubspaceModel, u0: &[f64]) -> Result<Self> {
-        let tuning = DisturbanceTuning {
-            q_x: 1.0,
-            q_d: 1.0,
-            r: 1e-2,
-        };
+        Self::with_tuning(model, u0, Self::TUNING)
+    }
+
+    /// Q_x = I, q_d = 1, R = 0.01 I (scaled coordinates).
+    pub const TUNING: DisturbanceTuning = DisturbanceTuning {
+        q_x: 1.0,
+        q_d: 1.0,
+        r: 1e-2,
+    };
+
+    /// [`LtiDisturbanceFilter::new`] with other covariances.
+    pub fn with_tuning(
+        model: &SubspaceModel,
+        u0: &[f64],
+        tuning: DisturbanceTuning,
+    ) -> Result<Self> {
         Ok(LtiDisturbanceFilter {
             gain: augmented_gain(&model.lti.a, &model.lti.c, tuning)?,
             x_pred: DVector::zeros(model.lti.order()),
@@ -475,6 +522,36 @@ pub fn estimator_at_rest_for(
     filter_for(s, ts, x_lin, u_lin, u0, y0, true)
 }
 
+/// The filter at its fixed point for the plant at rest with input `u0` and output `y0` for
+/// either kind of prediction model: a fitted surrogate ([`estimator_at_rest_for`], `x_lin` its
+/// state guess in model coordinates) or, with `surrogate` None, the continuous model
+/// `original` (the plant's NLP variant; the steady-state search starts at `x_lin`, the plant
+/// state).
+pub fn at_rest_for_model(
+    surrogate: Option<&super::Surrogate>,
+    original: impl FnOnce() -> Result<Box<dyn DynPlant>>,
+    ts: f64,
+    x_lin: &[f64],
+    u0: &[f64],
+    y0: &[f64],
+) -> Result<Box<dyn Estimator>> {
+    match surrogate {
+        Some(s) => estimator_at_rest_for(s, ts, x_lin, u0, u0, y0),
+        None => Ok(Box::new(
+            ContinuousDisturbanceFilter::new(
+                original()?,
+                StateMap::Identity,
+                ts,
+                x_lin,
+                u0,
+                u0,
+                DisturbanceTuning::default(),
+            )?
+            .at_rest(x_lin, u0, y0)?,
+        )),
+    }
+}
+
 /// Both starts of [`estimator_for`] and [`estimator_at_rest_for`].
 fn filter_for(
     s: &super::Surrogate,
@@ -587,6 +664,17 @@ mod tests {
         for (g, w) in est.iter().zip(want) {
             assert!((g - w).abs() < 1e-12, "{est:?}");
         }
+    }
+
+    #[test]
+    fn unknown_estimator_start_is_a_one_line_error() {
+        let e = EstimatorStart::parse("settled").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown estimator start 'settled'; valid estimator starts: model, rest"
+        );
+        assert_eq!(EstimatorStart::parse("rest").unwrap(), EstimatorStart::Rest);
+        assert_eq!(EstimatorStart::default().name(), "model");
     }
 
     #[test]
