@@ -3,7 +3,8 @@
 //!
 //! ```text
 //! cargo run --release --example bsm1_offset -- CACHE_DIR [--models m1,m2,..] [--steps N]
-//!     [--settle-tol TOL]
+//!     [--settle-tol TOL] [--estimators none,output-disturbance,at-rest] [--warm-first]
+//!     [--detail] [--export DIR] [--subspace-qd Q]
 //! ```
 //!
 //! The set-point is the study's: XS_1, XS_2 at the economic steady state u* (solved by IPOPT
@@ -16,7 +17,12 @@
 //! worst over the last three steps, with the step-10 input target and disturbance estimate.
 //! Three estimators: none, output-disturbance as `solve` builds it (started from the measured
 //! state / the model's origin / the window at rest, d = 0), and output-disturbance started at
-//! its fixed point for the plant at rest (`disturbance::estimator_at_rest_for`).
+//! its fixed point for the plant at rest (`disturbance::at_rest_for_model`; with
+//! `--warm-first` also the first NLP started with the warm-start options, as `solve
+//! --estimator-start rest` does). `--detail` prints every step's input, target, disturbance
+//! and NLP objective, and for continuous models the controller's horizon at the rest
+//! trajectory; `--export DIR` writes step 0's NLP per run; `--subspace-qd` sets the subspace
+//! filter's disturbance covariance of the at-rest start (docs/performance.md P55).
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
@@ -25,8 +31,7 @@ use models::{Bsm1, DynPlant, PlantInfo};
 use mpc_compare::sim::closed_loop;
 use mpc_compare::study;
 use mpc_compare::surrogate::disturbance::{
-    estimator_at_rest_for, ContinuousDisturbanceFilter, DisturbanceTuning, EstimatorKind,
-    LtiDisturbanceFilter, StateMap,
+    at_rest_for_model, DisturbanceTuning, EstimatorKind, LtiDisturbanceFilter,
 };
 use mpc_compare::surrogate::StudySettings;
 
@@ -148,49 +153,51 @@ fn main() -> Result<()> {
                 &settings,
             )?;
             if at_rest {
-                s.init = if model == "original" {
-                    Box::new(
-                        ContinuousDisturbanceFilter::new(
-                            study::nlp_plant("bsm1")?,
-                            StateMap::Identity,
-                            ts,
-                            &held.x,
-                            &held.u,
-                            &held.u,
-                            DisturbanceTuning::default(),
+                let sur = match model.as_str() {
+                    "original" => None,
+                    _ => Some(
+                        mpc_compare::pipeline::ensure_surrogate_with(
+                            &plant,
+                            &train,
+                            model,
+                            &settings,
+                            &cache,
+                            false,
+                            |_| {},
                         )?
-                        .at_rest(&held.x, &held.u, &held.y)?,
-                    )
-                } else {
-                    let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
-                        &plant,
-                        &train,
-                        model,
-                        &settings,
-                        &cache,
-                        false,
-                        |_| {},
-                    )?;
-                    match (&sur, subspace_qd) {
-                        (mpc_compare::surrogate::Surrogate::Subspace(m), Some(q_d)) => Box::new(
-                            LtiDisturbanceFilter::with_tuning(
-                                &m.model,
-                                &held.u,
-                                DisturbanceTuning {
-                                    q_d,
-                                    ..LtiDisturbanceFilter::TUNING
-                                },
-                            )?
-                            .at_rest(&held.u, &held.y)?,
-                        ),
-                        _ => {
-                            estimator_at_rest_for(&sur, ts, &s.x_guess, &held.u, &held.u, &held.y)?
-                        }
-                    }
+                        .0,
+                    ),
+                };
+                s.init = match (&sur, subspace_qd) {
+                    (Some(mpc_compare::surrogate::Surrogate::Subspace(m)), Some(q_d)) => Box::new(
+                        LtiDisturbanceFilter::with_tuning(
+                            &m.model,
+                            &held.u,
+                            DisturbanceTuning {
+                                q_d,
+                                ..LtiDisturbanceFilter::TUNING
+                            },
+                        )?
+                        .at_rest(&held.u, &held.y)?,
+                    ),
+                    _ => at_rest_for_model(
+                        sur.as_ref(),
+                        || Ok(study::nlp_plant("bsm1")?),
+                        ts,
+                        &s.x_guess,
+                        &held.u,
+                        &held.y,
+                    )?,
                 };
             }
             if warm_first && at_rest {
+                // As `solve --estimator-start rest`: the warm-start options, the cold
+                // iteration limit kept.
+                let max_iter = s.options.ipopt.get("ipopt.max_iter").cloned();
                 s.options.ipopt = s.options.ipopt.clone().merged(&s.options.ipopt_warm);
+                if let Some(m) = max_iter {
+                    s.options.ipopt.insert("ipopt.max_iter", m);
+                }
             }
             if let Some(dir) = &export {
                 let dir = dir.join(format!("{model}-{start}"));
