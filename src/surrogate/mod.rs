@@ -123,6 +123,10 @@ pub struct StudySettings {
     /// Galerkin, the study's).
     #[serde(default, skip_serializing_if = "PodProjection::is_galerkin")]
     pub pod_projection: PodProjection,
+    /// Which training states the TPWL point rule may take (absent from the JSON, and so from
+    /// the cache key, when the distance rule, the study's).
+    #[serde(default, skip_serializing_if = "tpwl::PointRule::is_distance")]
+    pub tpwl_points: tpwl::PointRule,
 }
 
 impl StudySettings {
@@ -142,6 +146,7 @@ impl StudySettings {
                 nn_max_epochs: 300,
                 subspace_id: subspace::IdOptions::default(),
                 pod_projection: PodProjection::Galerkin,
+                tpwl_points: tpwl::PointRule::Distance,
             }),
             "bsm1" => Ok(StudySettings {
                 pod_order: 47,
@@ -158,6 +163,7 @@ impl StudySettings {
                 // The Galerkin projection has unstable reduced points at order 47 on the
                 // default and the varying-influent data (performance.md P50-P52).
                 pod_projection: PodProjection::Lyapunov,
+                tpwl_points: tpwl::PointRule::Distance,
             }),
             other => bail!("no study settings for plant '{other}'"),
         }
@@ -446,9 +452,14 @@ impl Surrogate {
             ModelSpec::Original => {
                 bail!("'original' is the plant itself; there is nothing to identify")
             }
-            ModelSpec::Tpwl(s) => Ok(Surrogate::Tpwl(Tpwl::fit(plant, data, *s)?)),
+            ModelSpec::Tpwl(s) => Ok(Surrogate::Tpwl(Tpwl::fit_with(
+                plant,
+                data,
+                *s,
+                settings.tpwl_points,
+            )?)),
             ModelSpec::PodTpwl(s) => {
-                let t = Tpwl::fit(plant, data, *s)?;
+                let t = Tpwl::fit_with(plant, data, *s, settings.tpwl_points)?;
                 Ok(Surrogate::PodTpwl(PodTpwl::fit_with(
                     &t,
                     data,

@@ -33,6 +33,14 @@
 //! Points are chosen along the training trajectory by the distance rule: the first state is a
 //! point, and a state becomes a new point when its scaled distance to every existing point
 //! exceeds a threshold; the threshold is bisected until exactly `s` points are chosen.
+//!
+//! With the `stable` rule ([`PointRule::Stable`]) only states whose linearisation A_i is stable
+//! (every eigenvalue with a negative real part) can become points: a state where BSM1's
+//! settler flux min(J_j, J_j+1) switches branch gives a piece with an eigenvalue of 678 1/d
+//! although the plant is stable there, and one such piece makes the 4- and 5-point models
+//! diverge within a day (performance.md P56).
+use std::collections::HashMap;
+
 use anyhow::{bail, Result};
 use models::{OperatingPoint, Plant, PlantInfo, Scalar};
 use serde::{Deserialize, Serialize};
@@ -43,6 +51,52 @@ use crate::data::DataSet;
 
 /// Weight sharpness (Rewienski & White use 25).
 pub const BETA: f64 = 25.0;
+
+/// Which training states the distance rule may take as linearisation points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointRule {
+    /// Every state (Rewienski & White's rule, the study's; files without the field).
+    #[default]
+    Distance,
+    /// Only states whose Jacobian A_i = df/dx has every eigenvalue in the open left half-plane.
+    Stable,
+}
+
+impl PointRule {
+    /// The names [`PointRule::parse`] accepts.
+    pub const NAMES: [&'static str; 2] = ["distance", "stable"];
+
+    /// The rule of a name (`distance`, `stable`); the error lists the valid names.
+    ///
+    /// ```
+    /// use mpc_compare::surrogate::tpwl::PointRule;
+    /// assert_eq!(PointRule::parse("stable").unwrap(), PointRule::Stable);
+    /// assert!(PointRule::parse("nearest").is_err());
+    /// ```
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "distance" => Ok(PointRule::Distance),
+            "stable" => Ok(PointRule::Stable),
+            other => bail!(
+                "unknown TPWL point rule '{other}'; valid rules: {}",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            PointRule::Distance => "distance",
+            PointRule::Stable => "stable",
+        }
+    }
+
+    /// Whether the study's rule (serde `skip_serializing_if`: settings keep their cache keys).
+    pub fn is_distance(&self) -> bool {
+        *self == PointRule::Distance
+    }
+}
 
 /// Names and dimensions shared by the TPWL family.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -100,6 +154,9 @@ pub struct Tpwl {
     /// The plant's nominal disturbance (with nd > 0).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub d_nominal: Vec<f64>,
+    /// The rule the points were chosen with (files without it: the distance rule).
+    #[serde(default, skip_serializing_if = "PointRule::is_distance")]
+    pub point_rule: PointRule,
 }
 
 /// State scale s_k = max(|x_nominal,k|, std_k over the data, 1e-9): relative deviations for
@@ -126,40 +183,67 @@ fn scaled_dist2(a: &[f64], b: &[f64], s: &[f64]) -> f64 {
         / a.len() as f64
 }
 
-/// Indices of the points the distance rule picks with threshold `delta` (scaled squared distance).
-fn pick(data: &DataSet, scale: &[f64], delta: f64) -> Vec<usize> {
-    let mut pts = vec![0usize];
-    for k in 1..data.len() {
+/// Indices of the points the distance rule picks with threshold `delta` (scaled squared
+/// distance) among the samples `admissible` accepts (the first admissible sample is a point).
+fn pick(
+    data: &DataSet,
+    scale: &[f64],
+    delta: f64,
+    admissible: &mut dyn FnMut(usize) -> Result<bool>,
+) -> Result<Vec<usize>> {
+    let mut pts: Vec<usize> = vec![];
+    for k in 0..data.len() {
         let near = pts
             .iter()
             .map(|&p| scaled_dist2(&data.x[k], &data.x[p], scale))
             .fold(f64::INFINITY, f64::min);
-        if near > delta {
+        if near > delta && admissible(k)? {
             pts.push(k);
         }
     }
-    pts
+    Ok(pts)
 }
 
-/// Choose exactly `s` points by bisection on the threshold.
+/// Choose exactly `s` points by bisection on the threshold (every sample admissible).
 pub fn choose_points(data: &DataSet, scale: &[f64], s: usize) -> Result<Vec<usize>> {
+    choose_points_among(data, scale, s, &mut |_| Ok(true))
+}
+
+/// [`choose_points`] among the samples `admissible` accepts.
+pub fn choose_points_among(
+    data: &DataSet,
+    scale: &[f64],
+    s: usize,
+    admissible: &mut dyn FnMut(usize) -> Result<bool>,
+) -> Result<Vec<usize>> {
     if s == 0 {
         bail!("TPWL needs at least one linearisation point");
     }
+    let mut first = None;
+    for k in 0..data.len() {
+        if admissible(k)? {
+            first = Some(k);
+            break;
+        }
+    }
+    let Some(first) = first else {
+        bail!("no training state is admissible as a TPWL point");
+    };
     if s == 1 {
-        return Ok(vec![0]);
+        return Ok(vec![first]);
     }
     let max_d = data
         .x
         .iter()
-        .map(|x| scaled_dist2(x, &data.x[0], scale))
+        .map(|x| scaled_dist2(x, &data.x[first], scale))
         .fold(0.0, f64::max);
     let (mut lo, mut hi) = (0.0, max_d * 4.0 + 1e-12);
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
-        let n = pick(data, scale, mid).len();
+        let pts = pick(data, scale, mid, admissible)?;
+        let n = pts.len();
         if n == s {
-            return Ok(pick(data, scale, mid));
+            return Ok(pts);
         }
         if n > s {
             lo = mid;
@@ -175,9 +259,18 @@ impl Tpwl {
     /// the nominal disturbance, or, when the data carry their disturbance (`data.d`), at
     /// (x_k, u_k, d_k) and in d too.
     pub fn fit(plant: &dyn models::DynPlant, data: &DataSet, s: usize) -> Result<Self> {
+        Self::fit_with(plant, data, s, PointRule::Distance)
+    }
+
+    /// [`Tpwl::fit`] with the points chosen by `rule`.
+    pub fn fit_with(
+        plant: &dyn models::DynPlant,
+        data: &DataSet,
+        s: usize,
+        rule: PointRule,
+    ) -> Result<Self> {
         data.validate(plant)?;
         let scale = state_scale(data, &plant.nominal().x);
-        let idx = choose_points(data, &scale, s)?;
         let influent = !data.d.is_empty();
         let lin = if influent {
             Linearizer::with_disturbance(plant)?
@@ -185,6 +278,23 @@ impl Tpwl {
             Linearizer::new(plant)?
         };
         let d = plant.nominal().d;
+        let idx = match rule {
+            PointRule::Distance => choose_points(data, &scale, s)?,
+            PointRule::Stable => {
+                // The bisection revisits the same candidates: linearise each once.
+                let mut seen: HashMap<usize, bool> = HashMap::new();
+                let mut stable = |k: usize| -> Result<bool> {
+                    if let Some(&ok) = seen.get(&k) {
+                        return Ok(ok);
+                    }
+                    let p = lin.at(&data.x[k], &data.u[k], data.d.get(k).unwrap_or(&d))?;
+                    let ok = super::linalg::max_real_eigenvalue(&p.a) < 0.0;
+                    seen.insert(k, ok);
+                    Ok(ok)
+                };
+                choose_points_among(data, &scale, s, &mut stable)?
+            }
+        };
         let points: Vec<LinPoint> = idx
             .iter()
             .map(|&k| lin.at(&data.x[k], &data.u[k], data.d.get(k).unwrap_or(&d)))
@@ -213,6 +323,7 @@ impl Tpwl {
             point_samples: idx,
             nd: if influent { plant.nd() } else { 0 },
             d_nominal: if influent { d } else { vec![] },
+            point_rule: rule,
         })
     }
 
