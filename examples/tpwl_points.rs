@@ -13,7 +13,11 @@
 //! largest real part of the eigenvalues of A_i and the size of f_i; then the open-loop error
 //! on the first N validation samples (default all) of the blended model at each sharpness
 //! beta (25 is the study's), and with `--single` of each piece alone; with `--windows W` the
-//! error and the dominant piece of the blended prediction per window of W samples.
+//! error and the dominant piece of the blended prediction per window of W samples; `--keep
+//! i,j,..` restricts the model to those pieces (1-based), `--rule stable` chooses the points by
+//! the stable rule, `--pod` adds the BSM1 POD-TPWL model of the same points. It also prints each
+//! piece's local error |S^-1 (f - piece_i)| on the validation states (dominated by the fast
+//! dissolved-oxygen states; not used in P56).
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
