@@ -90,13 +90,23 @@ fn data() -> &'static DataSet {
 /// its eigenvalues stay below the shift 2 alpha where the full piece is unstable (one point of
 /// these shortened data, alpha = 0.49 1/d), while the Galerkin projection of the same TPWL
 /// model on the same basis has an unstable point (on the full 5376-sample data P52 measured
-/// Galerkin 56.2, 1.16, 181, 214 1/d against Lyapunov -0.142, -0.060, -0.114, -0.121).
+/// Galerkin 56.2, 1.16, 181, 214 1/d against Lyapunov -0.142, -0.060, -0.114, -0.121). The
+/// points by the distance rule (BSM1's default is the stable rule, P56, whose points are all
+/// stable; the distance rule's give the projection something to stabilise).
 #[test]
 fn bsm1_influent_pod_model_is_stable_at_every_point() {
     let plant = Bsm1::exact();
-    let settings = StudySettings::for_plant(&plant).unwrap();
-    assert_eq!(settings.pod_order, 47);
-    assert_eq!(settings.pod_projection, PodProjection::Lyapunov);
+    let study = StudySettings::for_plant(&plant).unwrap();
+    assert_eq!(study.pod_order, 47);
+    assert_eq!(study.pod_projection, PodProjection::Lyapunov);
+    assert_eq!(
+        study.tpwl_points,
+        mpc_compare::surrogate::tpwl::PointRule::Stable
+    );
+    let settings = StudySettings {
+        tpwl_points: mpc_compare::surrogate::tpwl::PointRule::Distance,
+        ..study
+    };
     let Surrogate::PodTpwl(lyap) = Surrogate::fit(
         &plant,
         data(),

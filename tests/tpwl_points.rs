@@ -98,4 +98,22 @@ fn bad_rule_names_are_rejected() {
     let e = PointRule::parse("nearest").unwrap_err().to_string();
     assert!(e.contains("distance, stable"), "{e}");
     assert_eq!(PointRule::parse("distance").unwrap(), PointRule::Distance);
+    for cmd in [
+        &["identify", "--plant", "bsm1", "--model", "tpwl-4"][..],
+        &["open-loop", "--plant", "bsm1", "--models", "tpwl-4"][..],
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+            .args(cmd)
+            .args(["--tpwl-points", "nearest", "--out-dir"])
+            .arg(std::env::temp_dir().join("tpwl-points-bad-input"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{cmd:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{cmd:?}: {err}");
+        assert!(
+            err.contains("--tpwl-points") && err.contains("distance, stable"),
+            "{err}"
+        );
+    }
 }

@@ -32,6 +32,10 @@ pub struct Args {
     /// the plant).
     #[arg(long, value_name = "NAME")]
     pod_projection: Option<String>,
+    /// Which training states the tpwl/pod-tpwl linearisation points may be: distance or
+    /// stable (default: the study's for the plant, distance alkylation, stable bsm1).
+    #[arg(long, value_name = "RULE")]
+    tpwl_points: Option<String>,
     #[command(flatten)]
     data: DataArgs,
     #[command(flatten)]
@@ -64,6 +68,16 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
+    // Every option checked before any data are simulated.
+    let mut settings = mpc_compare::surrogate::StudySettings::for_plant(plant.as_ref())?;
+    if let Some(p) = &a.pod_projection {
+        settings.pod_projection = mpc_compare::surrogate::pod::PodProjection::parse(p)
+            .map_err(|e| anyhow::anyhow!("--pod-projection: {e}"))?;
+    }
+    if let Some(r) = &a.tpwl_points {
+        settings.tpwl_points = mpc_compare::surrogate::tpwl::PointRule::parse(r)
+            .map_err(|e| anyhow::anyhow!("--tpwl-points: {e}"))?;
+    }
     let excitation = a.data.excitation(plant.name())?;
     let given = a.data.given(plant.name())?;
     let dir = &a.cache.out_dir;
@@ -87,11 +101,6 @@ pub fn run(a: Args) -> Result<()> {
             None,
         )
     };
-    let mut settings = mpc_compare::surrogate::StudySettings::for_plant(plant.as_ref())?;
-    if let Some(p) = &a.pod_projection {
-        settings.pod_projection = mpc_compare::surrogate::pod::PodProjection::parse(p)
-            .map_err(|e| anyhow::anyhow!("--pod-projection: {e}"))?;
-    }
     let (table, _) = mpc_compare::pipeline::open_loop_study_with(
         plant.as_ref(),
         &train,

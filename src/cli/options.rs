@@ -226,6 +226,12 @@ pub struct SurrogateArgs {
     /// full one is stable; the bsm1 default).
     #[arg(long, value_name = "NAME", help_heading = "Surrogate options")]
     pub pod_projection: Option<String>,
+    /// Which training states the tpwl-<S> and pod-tpwl-<S> linearisation points may be:
+    /// distance (every state, Rewienski and White's rule; the alkylation default) or stable
+    /// (only states whose Jacobian has every eigenvalue in the open left half-plane; the bsm1
+    /// default).
+    #[arg(long, value_name = "RULE", help_heading = "Surrogate options")]
+    pub tpwl_points: Option<String>,
     /// State dimension of the subspace model (1..=nx; default: the study's, 2 / 48).
     #[arg(long, help_heading = "Surrogate options")]
     pub subspace_order: Option<usize>,
@@ -259,6 +265,12 @@ impl SurrogateArgs {
                 .map(mpc_compare::surrogate::pod::PodProjection::parse)
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("--pod-projection: {e}"))?,
+            tpwl_points: self
+                .tpwl_points
+                .as_deref()
+                .map(mpc_compare::surrogate::tpwl::PointRule::parse)
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("--tpwl-points: {e}"))?,
         };
         let mut s = mpc_compare::surrogate::StudySettings::for_plant(plant)?
             .with_options(plant, &o)
@@ -281,6 +293,7 @@ impl SurrogateArgs {
     pub fn given(&self) -> bool {
         self.pod_order.is_some()
             || self.pod_projection.is_some()
+            || self.tpwl_points.is_some()
             || self.subspace_order.is_some()
             || self.nn_hidden.is_some()
             || self.subspace_bd.is_some()

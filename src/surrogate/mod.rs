@@ -163,7 +163,11 @@ impl StudySettings {
                 // The Galerkin projection has unstable reduced points at order 47 on the
                 // default and the varying-influent data (performance.md P50-P52).
                 pod_projection: PodProjection::Lyapunov,
-                tpwl_points: tpwl::PointRule::Distance,
+                // The distance rule takes a linearisation point with an unstable settler
+                // Jacobian on the default data (eigenvalue 678 1/d; the full TPWL-4/5 diverge
+                // in open loop); the stable rule reaches the paper's open-loop figures
+                // (performance.md P56).
+                tpwl_points: tpwl::PointRule::Stable,
             }),
             other => bail!("no study settings for plant '{other}'"),
         }
@@ -183,6 +187,9 @@ pub struct SurrogateOptions {
     /// The POD-TPWL projection ([`PodProjection`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pod_projection: Option<PodProjection>,
+    /// The TPWL point rule ([`tpwl::PointRule`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tpwl_points: Option<tpwl::PointRule>,
 }
 
 /// Most hidden layers and neurons per layer an NN predictor may have.
@@ -229,6 +236,9 @@ impl StudySettings {
         }
         if let Some(p) = o.pod_projection {
             self.pod_projection = p;
+        }
+        if let Some(r) = o.tpwl_points {
+            self.tpwl_points = r;
         }
         Ok(self)
     }

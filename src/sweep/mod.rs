@@ -626,6 +626,7 @@ fn resolve(c: &BTreeMap<&str, Value>, axes: &BTreeMap<String, Value>) -> Result<
             .get("nn_hidden")
             .and_then(|v| serde_json::from_value::<Vec<usize>>(v.clone()).ok()),
         pod_projection: None,
+        tpwl_points: None,
     };
     let settings = study
         .clone()
