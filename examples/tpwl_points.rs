@@ -31,14 +31,7 @@ use mpc_compare::surrogate::tpwl::{PointRule, Tpwl, BETA};
 use mpc_compare::surrogate::Surrogate;
 
 /// Scaled mean squared distance (the TPWL models' delta).
-fn dist2(a: &[f64], b: &[f64], s: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .zip(s)
-        .map(|((x, y), s)| ((x - y) / s).powi(2))
-        .sum::<f64>()
-        / a.len() as f64
-}
+use mpc_compare::surrogate::tpwl::scaled_dist2 as dist2;
 
 /// Open-loop states and outputs of `model` on the first `n` samples of `val`; stops at the
 /// first sample the integrator fails on or a scaled state deviation exceeds 1e3 (diverged).

@@ -216,9 +216,10 @@ const MODELS_AT_REST: [&str; 4] = ["tpwl-1", "pod-tpwl-1", "pod-tpwl-4", "pod-tp
 /// optimum of step 0 (objective 4e-23 there, evaluated on the exported NLP, P55), but IPOPT
 /// started cold from it (its barrier pushes the start off the bounds) ends in another local
 /// optimum (objective 1.136, KLa5 98.15 instead of u*'s 90.86, measured 2026-12-17 with
-/// `--estimators at-rest --steps 1`); started with the warm-start options it stays (3
-/// iterations, KLa5 90.86005). Bounds: the cold first input more than 5 % off u*, the warm one
-/// within 1e-6 (relative).
+/// `--estimators at-rest --steps 1`, the distance rule's points); started with the warm-start
+/// options it stays (3 iterations, KLa5 90.86005). With BSM1's stable point rule (P56) the
+/// cold first input is 4.6e-2 off u* (this test, 2026-12-17). Bounds: the cold first input
+/// more than 1 % off u*, the warm one within 1e-6 (relative).
 #[test]
 fn bsm1_pod_tpwl_4_cold_first_solve_leaves_the_rest_optimum() {
     let f = at_rest();
@@ -232,7 +233,7 @@ fn bsm1_pod_tpwl_4_cold_first_solve_leaves_the_rest_optimum() {
             .fold(0.0, f64::max)
     };
     let (cold, warm) = (off(false), off(true));
-    assert!(cold > 0.05, "cold first solve: u off u* by {cold:e}");
+    assert!(cold > 0.01, "cold first solve: u off u* by {cold:e}");
     assert!(warm < 1e-6, "warm first solve: u off u* by {warm:e}");
 }
 

@@ -174,7 +174,9 @@ pub fn state_scale(data: &DataSet, x_nominal: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-fn scaled_dist2(a: &[f64], b: &[f64], s: &[f64]) -> f64 {
+/// The scaled mean squared distance delta(a, b) = |(a - b) / s|^2 / n of the point rule and the
+/// weights.
+pub fn scaled_dist2(a: &[f64], b: &[f64], s: &[f64]) -> f64 {
     a.iter()
         .zip(b)
         .zip(s)
