@@ -460,22 +460,24 @@ pub fn run(a: Args) -> Result<()> {
         (true, false) => setup.options.warm_duals = false,
         (true, true) => {}
     }
+    // The prediction model's surrogate (cached by the setup above): the rest start and the
+    // order column read it.
+    let surrogate = match &train {
+        Some(train) => Some(
+            mpc_compare::pipeline::ensure_surrogate_with(
+                plant.as_ref(),
+                train,
+                &a.model,
+                &surrogate_settings,
+                dir,
+                false,
+                |_| {},
+            )?
+            .0,
+        ),
+        None => None,
+    };
     if estimator_start == EstimatorStart::Rest {
-        let surrogate = match &train {
-            Some(train) => Some(
-                mpc_compare::pipeline::ensure_surrogate_with(
-                    plant.as_ref(),
-                    train,
-                    &a.model,
-                    &surrogate_settings,
-                    dir,
-                    false,
-                    |_| {},
-                )?
-                .0,
-            ),
-            None => None,
-        };
         let (ts, _, _) = mpc_compare::study::timing(plant.name())?;
         let u0 = setup.u_guess.clone();
         let y0 = plant.output_f64(&setup.x0, &u0, &dist.at(setup.t0))?;
@@ -545,20 +547,9 @@ pub fn run(a: Args) -> Result<()> {
     let mut solve_times: Vec<f64> = res.steps.iter().map(|r| r.outcome.solve_seconds).collect();
     solve_times.sort_by(f64::total_cmp);
     let median_solve = solve_times[solve_times.len() / 2];
-    let order = match &train {
+    let order = match &surrogate {
         None => Some(plant.nx()),
-        Some(train) => {
-            let (s, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
-                plant.as_ref(),
-                train,
-                &a.model,
-                &surrogate_settings,
-                dir,
-                false,
-                |_| {},
-            )?;
-            s.order()
-        }
+        Some(s) => s.order(),
     };
     println!("| plant | model | controller | order | steps | mean solve (s) | max solve (s) | mean iterations | objective | failures | build (s) |");
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
