@@ -354,6 +354,64 @@ fn solve_original_tracking_few_steps() {
     assert_eq!(doc["provenance"]["casadi_version"], "3.8.2");
 }
 
+/// `--ipopt-warm` reaches the warm-started solves only: with their iteration limit at 1 every warm
+/// step stops at it and is retried (the documented retry keeps the cold limit), the cold first step
+/// is untouched, the option is recorded; it is refused where no warm IPOPT solve exists.
+#[test]
+fn ipopt_warm_options_reach_the_warm_solves_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run.json");
+    let (code, _, err) = run(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--steps",
+        "3",
+        "--horizon",
+        "5",
+        "--ipopt-warm",
+        "max_iter=1",
+        "--out-dir",
+        dir.path().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(doc["controller_options"]["ipopt_warm"]["ipopt.max_iter"], 1);
+    let steps = doc["result"]["steps"].as_array().unwrap();
+    assert!(steps[0]["outcome"]["retried_after"].is_null());
+    for s in &steps[1..] {
+        assert_eq!(
+            s["outcome"]["retried_after"], "Maximum_Iterations_Exceeded",
+            "{s}"
+        );
+        assert_eq!(s["outcome"]["status"], "Solve_Succeeded", "{s}");
+    }
+    let base = [
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "mpc",
+        "--ipopt-warm",
+        "mu_oracle=probing",
+    ];
+    let with = |extra: &[&str]| refused(&[&base[..], extra].concat());
+    assert_eq!(
+        with(&["--warm", "off"]),
+        "error: --ipopt-warm needs warm-started solves; it does not apply with --warm off"
+    );
+    assert!(with(&["--solver", "rti"]).contains("--ipopt-warm apply to --solver ipopt"));
+    assert_eq!(
+        refused(&["bench", "--plant", "alkylation", "--ipopt-warm", "tol=1e-6"]),
+        "error: --ipopt-warm applies to solve; bench runs the default warm-start options"
+    );
+}
+
 #[test]
 fn reproduce_rejects_unknown_plant_and_unwritable_output() {
     let line = refused(&["reproduce", "--plant", "steam", "--quick"]);

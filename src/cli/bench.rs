@@ -1,7 +1,7 @@
 //! `mpc-compare bench`: solve-time distributions per row, optionally against CasADi-Python.
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 
 use super::options::{SolverArgs, TranscriptionArgs};
 
@@ -48,6 +48,9 @@ pub fn run(a: Args) -> Result<()> {
             .collect(),
         p => vec![p.to_string()],
     };
+    if !a.solver.ipopt_warm.is_empty() {
+        bail!("--ipopt-warm applies to solve; bench runs the default warm-start options");
+    }
     let forms = a.transcription.parse()?;
     mpc_compare::bench::run(&mpc_compare::bench::Options {
         plants,

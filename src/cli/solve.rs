@@ -313,9 +313,11 @@ pub fn run(a: Args) -> Result<()> {
     };
     method.check_model(&a.model)?;
     let solver_options = a.solver.solver_options()?;
-    if method != Method::Ipopt && (a.max_iter.is_some() || !a.solver.ipopt.is_empty()) {
+    if method != Method::Ipopt
+        && (a.max_iter.is_some() || !a.solver.ipopt.is_empty() || !a.solver.ipopt_warm.is_empty())
+    {
         bail!(
-            "--max-iter and --ipopt apply to --solver ipopt; use --solver-option for {}",
+            "--max-iter, --ipopt and --ipopt-warm apply to --solver ipopt; use --solver-option for {}",
             method.name()
         );
     }
@@ -338,6 +340,10 @@ pub fn run(a: Args) -> Result<()> {
         other => bail!("unknown --warm '{other}'; valid: full, primal, off"),
     };
     let extra = a.solver.ipopt_options()?;
+    let extra_warm = a.solver.ipopt_warm_options()?;
+    if !extra_warm.is_empty() && !warm.0 {
+        bail!("--ipopt-warm needs warm-started solves; it does not apply with --warm off");
+    }
     a.output.check(&["json"])?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
@@ -509,6 +515,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     for (key, value) in extra {
         setup.options.ipopt.insert(&key, value);
+    }
+    for (key, value) in extra_warm {
+        setup.options.ipopt_warm.insert(&key, value);
     }
     if a.solver.jit {
         setup.options.compile = Some(mpc_compare::nlp::compiled::CompileSettings::new(
