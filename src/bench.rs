@@ -28,6 +28,8 @@ pub struct Options {
     pub out: PathBuf,
     /// Extra IPOPT/CasADi options for every row's solvers (cold, warm and retry).
     pub ipopt: Vec<(String, casadi_ffi::OptValue)>,
+    /// Extra IPOPT options of the warm-started solves only (`--ipopt-warm`).
+    pub ipopt_warm: Vec<(String, casadi_ffi::OptValue)>,
     /// Compiled NLP functions ([`crate::nlp::compiled`], cached in `<out>/cache/compiled`).
     pub jit: bool,
     /// How TPWL/POD-TPWL weights enter the NLPs.
@@ -127,12 +129,27 @@ fn python_baseline(instance: &Path, out: &Path) -> Result<crate::crosscheck::Nlp
 }
 
 /// " Extra options: k=v, ..." for the notes (empty without extra options).
-fn extra_options_note(extra: &[(String, casadi_ffi::OptValue)]) -> String {
-    if extra.is_empty() {
-        return String::new();
+fn extra_options_note(
+    extra: &[(String, casadi_ffi::OptValue)],
+    warm: &[(String, casadi_ffi::OptValue)],
+) -> String {
+    let kv = |o: &[(String, casadi_ffi::OptValue)]| {
+        o.iter()
+            .map(|(k, v)| format!("{k}={v:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut note = String::new();
+    if !extra.is_empty() {
+        note += &format!(" Extra options on every row: {}.", kv(extra));
     }
-    let kv: Vec<String> = extra.iter().map(|(k, v)| format!("{k}={v:?}")).collect();
-    format!(" Extra options on every row: {}.", kv.join(", "))
+    if !warm.is_empty() {
+        note += &format!(
+            " Extra options of the warm-started IPOPT solves: {}.",
+            kv(warm)
+        );
+    }
+    note
 }
 
 /// The closed-loop objective tolerance of a method against IPOPT: converged methods (fatrop,
@@ -228,6 +245,9 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     setup.export = baseline.map(|_| (export.clone(), 0));
                     for (key, value) in &opts.ipopt {
                         setup.options.ipopt.insert(key, value.clone());
+                    }
+                    for (key, value) in &opts.ipopt_warm {
+                        setup.options.ipopt_warm.insert(key, value.clone());
                     }
                     setup.options.weights = opts.weights;
                     setup.options.nn = opts.nn;
@@ -448,7 +468,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             opts.weights.name(),
             opts.nn.name(),
             opts.graph.name(),
-            extra_options_note(&opts.ipopt),
+            extra_options_note(&opts.ipopt, &opts.ipopt_warm),
             if opts.jit {
                 " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
                  unless the library was cached."
@@ -472,6 +492,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "schema": "mpc-compare/bench/v1",
             "provenance": Provenance::collect(),
             "extra_options": opts.ipopt.iter().map(|(k, v)| (k.clone(), format!("{v:?}"))).collect::<std::collections::BTreeMap<_, _>>(),
+            "extra_warm_options": opts.ipopt_warm.iter().map(|(k, v)| (k.clone(), format!("{v:?}"))).collect::<std::collections::BTreeMap<_, _>>(),
             "compiled_functions": opts.jit,
             "weights": opts.weights.name(),
             "nn": opts.nn.name(),

@@ -406,10 +406,6 @@ fn ipopt_warm_options_reach_the_warm_solves_only() {
         "error: --ipopt-warm needs warm-started solves; it does not apply with --warm off"
     );
     assert!(with(&["--solver", "rti"]).contains("--ipopt-warm apply to --solver ipopt"));
-    assert_eq!(
-        refused(&["bench", "--plant", "alkylation", "--ipopt-warm", "tol=1e-6"]),
-        "error: --ipopt-warm applies to solve; bench runs the default warm-start options"
-    );
 }
 
 #[test]

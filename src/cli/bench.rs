@@ -1,7 +1,7 @@
 //! `mpc-compare bench`: solve-time distributions per row, optionally against CasADi-Python.
 use std::path::PathBuf;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 
 use super::options::{SolverArgs, TranscriptionArgs};
 
@@ -48,9 +48,6 @@ pub fn run(a: Args) -> Result<()> {
             .collect(),
         p => vec![p.to_string()],
     };
-    if !a.solver.ipopt_warm.is_empty() {
-        bail!("--ipopt-warm applies to solve; bench runs the default warm-start options");
-    }
     let forms = a.transcription.parse()?;
     mpc_compare::bench::run(&mpc_compare::bench::Options {
         plants,
@@ -60,6 +57,7 @@ pub fn run(a: Args) -> Result<()> {
         baseline: a.baseline,
         out: a.out,
         ipopt: a.solver.ipopt_options()?,
+        ipopt_warm: a.solver.ipopt_warm_options()?,
         jit: a.solver.jit,
         weights: forms.weights,
         nn: forms.nn,
