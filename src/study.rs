@@ -408,8 +408,13 @@ pub fn setup_from<'a>(
         };
         (PredictionModel::from(s), init, x_guess)
     };
-    let disturbance = disturbed.then_some(OutputDisturbance {
-        first_output: usize::from(matches!(pred, PredictionModel::Nn(_))),
+    // The NN: one disturbance per predicted step (d_1..d_Nf, `PerStepDisturbanceFilter`).
+    let disturbance = disturbed.then_some(match &pred {
+        PredictionModel::Nn(m) => OutputDisturbance {
+            first_output: 1,
+            per_step: Some(m.model.window.n_future),
+        },
+        _ => OutputDisturbance::constant(0),
     });
     let target = match (&objective, disturbed) {
         (Objective::Tracking { .. }, true) => Some(TargetProblem::new(

@@ -3,7 +3,7 @@
 //! The original model holds it with and without the output-disturbance estimator, a
 //! mismatched surrogate without the estimator drifts off by more than the 1e-3 bound, and
 //! with the output-disturbance filter started at its fixed point for the plant at rest each
-//! surrogate family stays within it.
+//! surrogate family stays within it (the NN with its per-step disturbance, P61).
 use models::simulate::ConstantDisturbance;
 use models::{Bsm1, DynPlant, PlantInfo};
 use mpc_compare::nlp::steady_state::SteadyState;
@@ -181,7 +181,8 @@ fn start_first_solve_warm(s: &mut closed_loop::ClosedLoopSetup<'_>) {
 /// (`--estimator-start rest`). Measured 2026-12-17 (`cargo run --release --example
 /// bsm1_offset -- CACHE --settle-tol 1e-7 --estimators at-rest --warm-first --models M`, the
 /// worst deviation over steps 1-10): TPWL-1 3.8e-8 (P53), POD-TPWL-1 2.3e-10 (P53),
-/// POD-TPWL-4 3.1e-10, POD-TPWL-5 6.4e-10, against 6.9e-3 / 2.7e-3 at step 10 without the
+/// POD-TPWL-4 3.1e-10, POD-TPWL-5 6.4e-10, the subspace model 4.4e-7 with its filter's q_d =
+/// 1e-4 (2.5e-3 at step 10 with the former q_d = 1, P61), against 6.9e-3 / 2.7e-3 at step 10 without the
 /// estimator (P53) and 2.9e-3 / 6.4e-3 with the filter at rest but the first solve cold
 /// (docs/performance.md P55). Bound: the 1e-3 at every step, and the target u_s at
 /// step 10 within 1e-4 (relative) of u*.
@@ -208,9 +209,78 @@ fn bsm1_at_rest_output_disturbance_from_its_fixed_point_is_offset_free() {
     assert!(failures.is_empty(), "{failures:?}");
 }
 
-/// The surrogate families of the test above (the subspace model and the NN do not meet the
-/// bound from rest: docs/performance.md P55).
-const MODELS_AT_REST: [&str; 4] = ["tpwl-1", "pod-tpwl-1", "pod-tpwl-4", "pod-tpwl-5"];
+/// The state-space surrogate families of the test above (the subspace model with its filter's
+/// q_d = 1e-4, docs/performance.md P61; the NN in its own test below, its fit being slow).
+const MODELS_AT_REST: [&str; 5] = [
+    "tpwl-1",
+    "pod-tpwl-1",
+    "pod-tpwl-4",
+    "pod-tpwl-5",
+    "subspace",
+];
+
+/// Training epochs of the NN in the test below: the study's BSM1 NN (150 epochs) takes about
+/// 4 min to fit, beyond a short test; the per-step disturbance makes the rest a fixed point
+/// for any NN, so a briefly trained one (a larger mismatch) is the harder case.
+const NN_TEST_EPOCHS: usize = 8;
+
+/// The NN from rest with its per-step output disturbance (`--estimator output-disturbance
+/// --estimator-start rest`, `disturbance::PerStepDisturbanceFilter`): (1) step 0's recorded
+/// d_j equal the plant's output at rest minus the NN's j-step prediction from the rest
+/// window with u* held, computed independently (the training features,
+/// `Window::features`, on constant sequences, and `NnPredictor::predict`), to 1e-9
+/// relative; (2) every step of 10 within 1e-3 of the set-points and u_s at step 10 within
+/// 1e-3 of u*. Measured 2026-12-18 with this test's 8-epoch NN: step 10 4.7e-6, u_s 5.1e-5
+/// off u*; with the study's NN (`cargo run --release --example offset_rows -- CACHE --plant
+/// bsm1 --models nn --rows rest`, P61): step 10 1.1e-6, against 7.2e-2 with one d over the
+/// horizon (P55).
+#[test]
+fn bsm1_nn_at_rest_per_step_disturbance_is_offset_free() {
+    let mut f = at_rest();
+    f.settings.nn_max_epochs = NN_TEST_EPOCHS;
+    let res = at_rest_loop(&f, "nn", 10, true);
+    assert_eq!(res.failures, 0);
+    let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
+        &f.plant,
+        &f.train,
+        "nn",
+        &f.settings,
+        f.cache.path(),
+        false,
+        |_| {},
+    )
+    .unwrap();
+    let mpc_compare::surrogate::Surrogate::Nn(m) = &sur else {
+        unreachable!("the NN")
+    };
+    let w = m.model.window;
+    let u0 = sur.nominal_input(&f.held.u);
+    let n = w.n_past + w.n_future;
+    let feat = w.features(&vec![u0; n], &vec![f.held.y.clone(); n], w.n_past - 1);
+    let pred = m.model.predict(&feat);
+    let d0 = res.steps[0].disturbance.clone().unwrap();
+    assert_eq!(d0.len(), w.ny * w.n_future);
+    for (i, (d, p)) in d0.iter().zip(&pred).enumerate() {
+        let y = f.held.y[i % w.ny];
+        assert!(
+            (d - (y - p)).abs() <= 1e-9 * y.abs().max(1.0),
+            "d_{} of output {}: {d} vs {}",
+            i / w.ny + 1,
+            i % w.ny,
+            y - p
+        );
+    }
+    let dev = deviations(&f.plant, &res, &f.held);
+    let us = res.steps.last().unwrap().target.clone().unwrap();
+    let target_off = us
+        .iter()
+        .zip(&f.held.u)
+        .map(|(a, b)| ((a - b) / b).abs())
+        .fold(0.0, f64::max);
+    eprintln!("nn: deviations {dev:?}, target off u* by {target_off:.1e}");
+    assert!(dev.iter().all(|v| *v < 1e-3), "{dev:?}");
+    assert!(target_off < 1e-3, "u_s {us:?}");
+}
 
 /// Why the first solve of the at-rest start is warm: on POD-TPWL-4 the rest trajectory is the
 /// optimum of step 0 (objective 4e-23 there, evaluated on the exported NLP, P55), but IPOPT
@@ -237,16 +307,17 @@ fn bsm1_pod_tpwl_4_cold_first_solve_leaves_the_rest_optimum() {
     assert!(warm < 1e-6, "warm first solve: u off u* by {warm:e}");
 }
 
-/// The measured reason the subspace row is not offset-free from rest (P55): with the LTI
-/// filter's disturbance covariance q_d = 1 the disturbance/target loop oscillates and grows
-/// (the model's steady-state gains 2.3-6x smaller than the plant's make its loop gain above
-/// 2), with q_d = 1e-4 it holds. Measured 2026-12-17 (`--estimators at-rest --warm-first
-/// --models subspace [--subspace-qd 1e-4]`): step 10 2.5e-3 against 3.2e-7 (worst of steps
-/// 1-10 4.4e-7). Bounds: above 1e-3 at step 10 with q_d = 1, below 1e-5 at every step with
-/// 1e-4.
+/// The measured reason the subspace filter's q_d is 1e-4 (P55, P61): with q_d = 1 (its former
+/// default, disturbance gain near 1) the disturbance/target loop from rest oscillates and
+/// grows (the model's steady-state gains 2.3-6x smaller than the plant's make its loop gain
+/// above 2); with the default q_d = 1e-4 it holds. Measured 2026-12-18 (`cargo run --release
+/// --example offset_rows -- CACHE --plant bsm1 --models subspace --qd 1,1e-4 --rows rest`):
+/// step 10 2.5e-3 against 3.2e-7. Bounds: above 1e-3 at step 10 with q_d = 1, below 1e-5 at
+/// every step with the default.
 #[test]
-fn bsm1_subspace_at_rest_holds_only_with_a_smaller_disturbance_gain() {
+fn bsm1_subspace_at_rest_holds_only_with_a_small_disturbance_gain() {
     use mpc_compare::surrogate::disturbance::{DisturbanceTuning, LtiDisturbanceFilter};
+    assert_eq!(LtiDisturbanceFilter::TUNING.q_d, 1e-4);
     let f = at_rest();
     let run = |q_d: f64| {
         let mut s = study::setup_from(
@@ -291,8 +362,8 @@ fn bsm1_subspace_at_rest_holds_only_with_a_smaller_disturbance_gain() {
         assert_eq!(res.failures, 0, "q_d {q_d}");
         deviations(&f.plant, &res, &f.held)
     };
+    let former = run(1.0);
+    assert!(former[9] > 1e-3, "q_d = 1: {former:?}");
     let default = run(LtiDisturbanceFilter::TUNING.q_d);
-    assert!(default[9] > 1e-3, "q_d = 1: {default:?}");
-    let small = run(1e-4);
-    assert!(small.iter().all(|v| *v < 1e-5), "q_d = 1e-4: {small:?}");
+    assert!(default.iter().all(|v| *v < 1e-5), "q_d = 1e-4: {default:?}");
 }

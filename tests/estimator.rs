@@ -29,7 +29,11 @@ fn final_offset(
 /// output-disturbance estimator every model's C_C4 is within 1e-3 of the set-point 5526 at
 /// the end (the brief's bound). The relative deviations measured 2026-12-17 at step 10
 /// (`mpc-compare solve --plant alkylation --controller mpc --steps 10 --estimator
-/// output-disturbance --model M`) are below 5e-4 for every model.
+/// output-disturbance --model M`) are below 5e-4 for every model but the subspace one, 8.4e-4
+/// since its filter's q_d is 1e-4 (4.9e-4 with the former q_d = 1; the NN's 1.7e-4 with its
+/// per-step disturbance, 2.4e-4 with one d; measured 2026-12-18 with `cargo run --release
+/// --example offset_rows -- CACHE --plant alkylation --models subspace,nn --rows mpc`,
+/// docs/performance.md P61).
 #[test]
 fn alkylation_tracking_offsets_vanish_with_the_output_disturbance() {
     let plant = Alkylation;
@@ -65,11 +69,13 @@ fn alkylation_tracking_offsets_vanish_with_the_output_disturbance() {
         assert!(s.target.is_some() && s.options.disturbance.is_some());
         let res = closed_loop::run(s, |_, _, _| {}).unwrap();
         assert_eq!(res.failures, 0, "{model}");
-        // Every step records its disturbance estimate and its input target.
+        // Every step records its disturbance estimate (the NN one per predicted step, d_1..d_15)
+        // and its input target.
+        let nd = if model == "nn" { 15 } else { 1 };
         assert!(res
             .steps
             .iter()
-            .all(|r| r.disturbance.as_ref().is_some_and(|d| d.len() == 1)
+            .all(|r| r.disturbance.as_ref().is_some_and(|d| d.len() == nd)
                 && r.target.as_ref().is_some_and(|t| t.len() == 7)));
         let off = final_offset(&plant, &res, &[0], &[ss.y[0]]);
         eprintln!("{model}: offset {off:.2e}");

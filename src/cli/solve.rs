@@ -583,6 +583,7 @@ pub fn run(a: Args) -> Result<()> {
             "horizon": horizon,
             "estimator": estimator.name(),
             "estimator_start": estimator_start.name(),
+            "estimator_detail": mpc_compare::surrogate::disturbance::estimator_detail(estimator, surrogate.as_ref()),
             "steady_state": ss,
             "controller_options": controller_options,
             "economic_objective": economic_json(&a.controller, econ, limits_on, &controller_options),

@@ -142,9 +142,40 @@ pub struct ControllerOptions {
 /// then p = [model initial condition; d] and, for tracking, also the input target u_s
 /// (recomputed at each step from d by the target problem,
 /// [`crate::nlp::steady_state::TargetProblem`]): p = [initial condition; d; u_s].
+///
+/// With `per_step` = Some(m) (the NN's per-step disturbance,
+/// [`crate::surrogate::disturbance::PerStepDisturbanceFilter`]) d is m blocks d_1..d_m of one
+/// value per output and y_j = NN_j + d_j for j = 1..N (N <= m; blocks past the horizon are
+/// parameters the NLP does not use); the target problem takes d_1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct OutputDisturbance {
     pub first_output: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub per_step: Option<usize>,
+}
+
+impl OutputDisturbance {
+    /// One d constant over the horizon from `first_output` on.
+    pub fn constant(first_output: usize) -> Self {
+        OutputDisturbance {
+            first_output,
+            per_step: None,
+        }
+    }
+
+    /// The number of disturbance parameters for `ny` outputs.
+    pub fn len(&self, ny: usize) -> usize {
+        ny * self.per_step.unwrap_or(1).max(1)
+    }
+
+    /// The block of d added to the predicted output y_j (None before `first_output`).
+    pub fn block(&self, j: usize) -> Option<usize> {
+        let i = j.checked_sub(self.first_output)?;
+        Some(match self.per_step {
+            Some(m) => i.min(m.max(1) - 1),
+            None => 0,
+        })
+    }
 }
 
 impl ControllerOptions {
@@ -413,8 +444,8 @@ impl Controller {
         let np = horizon.np
             + match (opts.disturbance, objective) {
                 (None, _) => 0,
-                (Some(_), Objective::Tracking { u_s, .. }) => ny + u_s.len(),
-                (Some(_), Objective::Economic) => ny,
+                (Some(od), Objective::Tracking { u_s, .. }) => od.len(ny) + u_s.len(),
+                (Some(od), Objective::Economic) => od.len(ny),
             };
         Ok(Controller {
             np,
@@ -490,9 +521,11 @@ impl Controller {
         let np_model = self.horizon.np;
         let mut y0 = self.outputs.eval(&[&w, &p[..np_model]])?.remove(1);
         if let Some(od) = self.disturbance {
-            let d = &p[np_model..np_model + self.ny];
-            for (i, v) in y0.iter_mut().enumerate().skip(od.first_output * self.ny) {
-                *v += d[i % self.ny];
+            let d = &p[np_model..np_model + od.len(self.ny)];
+            for (i, v) in y0.iter_mut().enumerate() {
+                if let Some(b) = od.block(i / self.ny) {
+                    *v += d[b * self.ny + i % self.ny];
+                }
             }
         }
         let mut x0 = w;

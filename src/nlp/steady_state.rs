@@ -119,6 +119,8 @@ pub struct TargetProblem {
     start: Vec<f64>,
     nz: usize,
     nu: usize,
+    /// The model's outputs (the length of d).
+    ny: usize,
     u_scale: Vec<f64>,
     /// The last target found (returned again when a solve fails).
     last: Vec<f64>,
@@ -227,17 +229,27 @@ impl TargetProblem {
             start,
             nz,
             nu,
+            ny: ye.len(),
             u_scale,
             last: u_s.clone(),
         })
     }
 
-    /// The input target u_s for the disturbance estimate `d` (physical, one per model output).
-    /// A failed solve returns the previous target (at first the set-point input).
+    /// The input target u_s for the disturbance estimate `d` (physical, one per model output;
+    /// of a per-step disturbance d_1, d_2, ... the first block d_1, which pairs with the NN's
+    /// one-step steady map). A failed solve returns the previous target (at first the
+    /// set-point input).
     pub fn solve(&mut self, d: &[f64]) -> Result<Vec<f64>> {
+        if d.len() < self.ny {
+            bail!(
+                "the target problem needs {} disturbance values, got {}",
+                self.ny,
+                d.len()
+            );
+        }
         let sol = self.solver.solve(&NlpInput {
             x0: self.start.clone(),
-            p: d.to_vec(),
+            p: d[..self.ny].to_vec(),
             lbx: self.lbx.clone(),
             ubx: self.ubx.clone(),
             lbg: self.lbg.clone(),

@@ -23,8 +23,10 @@
 //!   outputs); a model state reset to the measured plant state at every step would leave the
 //!   dynamic mismatch uncorrected and keep an offset;
 //! - the subspace LTI model: A, C themselves (the model's scaled coordinates);
-//! - the NN predictor: its state is the measured past window, so only d is estimated, from
-//!   the one-step prediction y^_{k|k-1} = NN_1(window at k-1, u_{k-1}) (A = C = I).
+//! - the NN predictor: its state is the measured past window, so only d is estimated, one
+//!   d_j per predicted step j from the j-step prediction errors y_k - NN_j(window at k - j)
+//!   (A = C = I for each, [`PerStepDisturbanceFilter`]): one d over the horizon cannot make a
+//!   multi-step predictor offset-free.
 //!
 //! At a steady state of the closed loop the innovation is zero, so the prediction g(x, u) + d
 //! equals the plant's output: targets computed with d ([`crate::nlp::steady_state::TargetProblem`])
@@ -36,7 +38,7 @@ use models::DynPlant;
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
-use super::estimator::{Estimator, PastWindow};
+use super::estimator::Estimator;
 use super::kalman::{filter_dare, kalman_gain, DARE_TOL};
 use super::linalg::Mat;
 use super::linearize::Linearizer;
@@ -332,15 +334,22 @@ pub struct LtiDisturbanceFilter {
 
 impl LtiDisturbanceFilter {
     /// Started at the model's origin (its nominal steady state), d = 0, input `u0` before the
-    /// start. Q_x = I, R = 0.01 I as [`super::kalman::SteadyKalmanFilter`], q_d = 1.
+    /// start. Q_x = I, R = 0.01 I as [`super::kalman::SteadyKalmanFilter`], q_d = 1e-4
+    /// ([`LtiDisturbanceFilter::TUNING`]).
     pub fn new(model: &SubspaceModel, u0: &[f64]) -> Result<Self> {
         Self::with_tuning(model, u0, Self::TUNING)
     }
 
-    /// Q_x = I, q_d = 1, R = 0.01 I (scaled coordinates).
+    /// Q_x = I, q_d = 1e-4, R = 0.01 I (scaled coordinates). q_d measured on both plants
+    /// (docs/performance.md P61, `cargo run --release --example offset_rows -- CACHE --plant
+    /// P --models subspace --qd 1,1e-2,1e-4`, step-10 tracking offsets): q_d = 1 (disturbance
+    /// gain near 1) makes the BSM1 loop from rest oscillate and grow (2.5e-3, the model's
+    /// steady-state gains 3.3x too small, loop gain 1 - 3.3); 1e-2 holds it within 5.8e-5,
+    /// 1e-4 within 3.2e-7; alkylation from its default start 4.9e-4 / 7.0e-4 / 8.4e-4, from
+    /// rest below 3e-7 with each; the EMPC rows within 0.6 % of each other.
     pub const TUNING: DisturbanceTuning = DisturbanceTuning {
         q_x: 1.0,
-        q_d: 1.0,
+        q_d: 1e-4,
         r: 1e-2,
     };
 
@@ -412,85 +421,191 @@ impl Estimator for LtiDisturbanceFilter {
     }
 }
 
-/// The NN predictor's past window with a disturbance estimated from its one-step prediction.
-pub struct WindowDisturbanceFilter {
-    window: PastWindow,
+/// The NN predictor's past window with one output disturbance per predicted step.
+///
+/// One d constant over the horizon cannot make a multi-step predictor offset-free: its own
+/// j-step predictions from a window at rest differ per j (docs/performance.md P55). So d_j
+/// is estimated from the j-step prediction errors, j = 1..N_f:
+///
+/// ```text
+/// yhat_j(k) = NN_j(window at k - j, the inputs applied at k - j..k - 1, u_{k-1} held after)
+/// e_j(k)    = y_k - yhat_j(k) - d_j(k-1),   d_j(k) = d_j(k-1) + K e_j(k)   (scaled outputs)
+/// ```
+///
+/// with K the steady-state gain of the pure random-walk filter (A = C = I, n = 0) of the
+/// other families' tuning ([`DisturbanceTuning::default`]: 0.62), the same gain for every j.
+/// Prediction j at time k is then NN_j(window at k, planned inputs) + d_j(k). With the input
+/// held and the plant at rest every window is the same, so each d_j settles at y - NN_j(rest)
+/// and every predicted step equals the measurement: the rest is a fixed point of the closed
+/// loop with the input held, whatever the NN's own drift at rest.
+///
+/// History: before the start the plant is taken to have been at rest at (`u0`, `y0`), as
+/// [`super::estimator::PastWindow`] does. From the model's start ([`PerStepDisturbanceFilter::new`], d = 0)
+/// the j-step prediction error exists once j samples were measured (k >= j); until then d_j
+/// takes the error of the largest available j (d_k's, k >= 1) and at k = 0 no error is used
+/// (d stays 0). From rest ([`PerStepDisturbanceFilter::at_rest`]) the rest before the start
+/// is the plant's history, so every j is available from k = 0 and d_j starts at its fixed
+/// point.
+pub struct PerStepDisturbanceFilter {
     model: NnPredictor,
     gain: Mat,
-    /// The one-step prediction of the current output made at the last step (None at the start).
-    y_pred: Option<Vec<f64>>,
+    /// Applied inputs and measured outputs, oldest first; the first `pad` samples are the rest
+    /// before the start.
+    u_hist: Vec<Vec<f64>>,
+    y_hist: Vec<Vec<f64>>,
+    pad: usize,
+    /// Whether the rest before the start counts as measured history (the at-rest start).
+    rest_history: bool,
+    /// d_1..d_Nf of the last step (the prior of this one), Nf blocks of ny.
     d_pred: Vec<f64>,
 }
 
-impl WindowDisturbanceFilter {
+impl PerStepDisturbanceFilter {
+    /// The window at rest at (`u0`, `y0`) before the start, d = 0.
     pub fn new(
         model: &NnPredictor,
         u0: &[f64],
         y0: &[f64],
         tuning: DisturbanceTuning,
     ) -> Result<Self> {
+        let w = model.window;
+        if u0.len() != w.nu || y0.len() != w.ny {
+            bail!(
+                "per-step disturbance filter: the NN takes {} inputs and {} outputs, got {} and {}",
+                w.nu,
+                w.ny,
+                u0.len(),
+                y0.len()
+            );
+        }
         let l = y0.len();
-        Ok(WindowDisturbanceFilter {
-            window: PastWindow::new(model.window.n_past, u0.to_vec(), y0.to_vec()),
+        let pad = w.n_past + w.n_future;
+        Ok(PerStepDisturbanceFilter {
             model: model.clone(),
             gain: augmented_gain(&Mat::zeros(0, 0), &Mat::zeros(l, 0), tuning)?,
-            y_pred: None,
-            d_pred: vec![0.0; l],
+            u_hist: vec![u0.to_vec(); pad],
+            y_hist: vec![y0.to_vec(); pad],
+            pad,
+            rest_history: false,
+            d_pred: vec![0.0; l * w.n_future],
         })
     }
-}
 
-impl WindowDisturbanceFilter {
-    /// Start at the filter's fixed point for a plant at rest: the window is at rest at (`u0`,
-    /// `y0`) ([`WindowDisturbanceFilter::new`] with the same values) and d = y0 - NN_1 of that
-    /// window with u0 held, so the first innovation is zero.
+    /// Start at the filter's fixed point for a plant at rest with input `u0` and output `y0`
+    /// (the window of [`PerStepDisturbanceFilter::new`] with the same values): d_j = y0 -
+    /// NN_j(rest window, u0 held) for every j, and the rest counts as history, so the first
+    /// innovations are zero.
     pub fn at_rest(mut self, u0: &[f64], y0: &[f64]) -> Self {
-        let est = self.estimate(&[], y0);
-        self.advance(&est, y0, u0);
-        if let Some(yp) = &self.y_pred {
-            self.d_pred = y0.iter().zip(yp).map(|(a, b)| a - b).collect();
+        let w = self.model.window;
+        let mut f = Vec::with_capacity(w.n_inputs());
+        for _ in 0..w.n_past {
+            f.extend_from_slice(u0);
+            f.extend_from_slice(y0);
         }
+        for _ in 1..w.n_future {
+            f.extend_from_slice(u0);
+        }
+        let pred = self.model.predict(&f);
+        self.d_pred = (0..pred.len()).map(|i| y0[i % w.ny] - pred[i]).collect();
+        self.rest_history = true;
         self
+    }
+
+    /// The j-step prediction (j >= 1) of the output at the current time k = (samples
+    /// recorded) from the window at k - j with the recorded inputs, the last one held after
+    /// k - 1.
+    pub fn j_step_prediction(&self, j: usize) -> Vec<f64> {
+        let w = self.model.window;
+        let k = self.u_hist.len();
+        let m = k - j;
+        let mut f = Vec::with_capacity(w.n_inputs());
+        for t in m + 1 - w.n_past..=m {
+            f.extend_from_slice(&self.u_hist[t]);
+            f.extend_from_slice(&self.y_hist[t]);
+        }
+        for t in m + 1..m + w.n_future {
+            f.extend_from_slice(&self.u_hist[t.min(k - 1)]);
+        }
+        let pred = self.model.predict(&f);
+        pred[(j - 1) * w.ny..j * w.ny].to_vec()
+    }
+
+    /// The raw per-step disturbances y - yhat_j at the current time for the j available
+    /// (module rule above), Nf blocks; None when no j is available.
+    pub fn raw_disturbances(&self, y: &[f64]) -> Option<Vec<f64>> {
+        let w = self.model.window;
+        let measured = self.u_hist.len() - self.pad;
+        let avail = if self.rest_history {
+            w.n_future
+        } else {
+            measured.min(w.n_future)
+        };
+        if avail == 0 {
+            return None;
+        }
+        let mut raw = Vec::with_capacity(w.ny * w.n_future);
+        let mut last = vec![];
+        for j in 1..=w.n_future {
+            if j <= avail {
+                last = self
+                    .j_step_prediction(j)
+                    .iter()
+                    .zip(y)
+                    .map(|(p, v)| v - p)
+                    .collect();
+            }
+            raw.extend_from_slice(&last);
+        }
+        Some(raw)
     }
 }
 
-impl Estimator for WindowDisturbanceFilter {
-    fn estimate(&mut self, x: &[f64], y: &[f64]) -> Vec<f64> {
-        let mut p = self.window.estimate(x, y);
+impl Estimator for PerStepDisturbanceFilter {
+    /// [window at k; d_1(k); ...; d_Nf(k)].
+    fn estimate(&mut self, _x: &[f64], y: &[f64]) -> Vec<f64> {
+        let w = self.model.window;
         let l = y.len();
-        let d = match &self.y_pred {
-            None => self.d_pred.clone(),
-            Some(yp) => {
-                let scale = output_scale(yp);
-                let e = DVector::from_fn(l, |i, _| (y[i] - yp[i] - self.d_pred[i]) / scale[i]);
-                let corr = &self.gain * e;
-                (0..l)
-                    .map(|i| self.d_pred[i] + scale[i] * corr[i])
-                    .collect()
+        let k = self.u_hist.len();
+        let mut p = Vec::with_capacity(w.n_past * (w.nu + l) + l * (w.n_future + 1));
+        for t in k + 1 - w.n_past..k {
+            p.extend_from_slice(&self.u_hist[t]);
+            p.extend_from_slice(&self.y_hist[t]);
+        }
+        p.extend_from_slice(y);
+        match self.raw_disturbances(y) {
+            None => p.extend_from_slice(&self.d_pred),
+            Some(raw) => {
+                let scale = output_scale(y);
+                for (b, chunk) in raw.chunks(l).enumerate() {
+                    let dp = &self.d_pred[b * l..(b + 1) * l];
+                    let e = DVector::from_fn(l, |i, _| (chunk[i] - dp[i]) / scale[i]);
+                    let corr = &self.gain * e;
+                    p.extend((0..l).map(|i| dp[i] + scale[i] * corr[i]));
+                }
             }
-        };
-        p.extend(d);
+        }
         p
     }
 
     fn advance(&mut self, estimate: &[f64], y: &[f64], u: &[f64]) {
-        let l = y.len();
-        let np = estimate.len() - l;
-        // Features at this step: the window (without u_k), then u_k and the future inputs held.
-        let w = self.model.window;
-        let past = &estimate[..np];
-        let mut f = Vec::with_capacity(w.n_inputs());
-        let head = past.len() - l;
-        f.extend_from_slice(&past[..head]);
-        f.extend_from_slice(u);
-        f.extend_from_slice(&past[head..]);
-        for _ in 1..w.n_future {
-            f.extend_from_slice(u);
-        }
-        let pred = self.model.predict(&f);
-        self.y_pred = Some(pred[..l].to_vec());
-        self.d_pred = estimate[np..].to_vec();
-        self.window.advance(&estimate[..np], y, u);
+        let nd = self.d_pred.len();
+        self.d_pred = estimate[estimate.len() - nd..].to_vec();
+        self.u_hist.push(u.to_vec());
+        self.y_hist.push(y.to_vec());
+    }
+}
+
+/// How the output disturbance enters a model's prediction, as the results record it
+/// (`estimator_detail`): "per-step" for the NN (d_1..d_Nf, [`PerStepDisturbanceFilter`]),
+/// "constant" (one d over the horizon) for the other models; None without the estimator.
+pub fn estimator_detail(
+    kind: EstimatorKind,
+    surrogate: Option<&super::Surrogate>,
+) -> Option<&'static str> {
+    match (kind, surrogate) {
+        (EstimatorKind::None, _) => None,
+        (EstimatorKind::OutputDisturbance, Some(super::Surrogate::Nn(_))) => Some("per-step"),
+        (EstimatorKind::OutputDisturbance, _) => Some("constant"),
     }
 }
 
@@ -584,7 +699,7 @@ fn filter_for(
             })
         }
         Surrogate::Nn(m) => {
-            let f = WindowDisturbanceFilter::new(&m.model, &s.nominal_input(u0), y0, t)?;
+            let f = PerStepDisturbanceFilter::new(&m.model, &s.nominal_input(u0), y0, t)?;
             Box::new(if at_rest {
                 f.at_rest(&s.nominal_input(u0), y0)
             } else {
@@ -663,6 +778,149 @@ mod tests {
         let want = [2.0, 10.0, 0.8];
         for (g, w) in est.iter().zip(want) {
             assert!((g - w).abs() < 1e-12, "{est:?}");
+        }
+    }
+
+    /// A linear "network" (one output layer, unit scalings) whose predictions are hand
+    /// computable: window n_past = 2, n_future = 3, one input, one output, features
+    /// [u_{m-1}, y_{m-1}, u_m, y_m, u_{m+1}, u_{m+2}], output j = W_j . f + b_j.
+    fn linear_nn() -> NnPredictor {
+        use crate::surrogate::nn::{Activation, Layer, TrainOptions, Window};
+        let w = from_rows(&[
+            vec![0.1, 0.2, 0.3, 0.5, -0.1, 0.05],
+            vec![0.05, 0.1, 0.4, 0.6, 0.2, -0.1],
+            vec![-0.2, 0.3, 0.1, 0.9, 0.3, 0.2],
+        ])
+        .unwrap();
+        NnPredictor {
+            window: Window {
+                n_past: 2,
+                n_future: 3,
+                nu: 1,
+                ny: 1,
+            },
+            activation: Activation::Sigmoid,
+            layers: vec![Layer {
+                w,
+                b: vec![0.5, -0.3, 1.1],
+            }],
+            in_min: vec![-1.0; 6],
+            in_max: vec![1.0; 6],
+            out_min: vec![-1.0; 3],
+            out_max: vec![1.0; 3],
+            train_loss: 0.0,
+            holdout_loss: 0.0,
+            epochs: 0,
+            options: TrainOptions {
+                hidden: vec![],
+                activation: Activation::Sigmoid,
+                seed: 0,
+                max_epochs: 0,
+                batch: 1,
+                learning_rate: 0.0,
+                patience: 0,
+                holdout: 0.0,
+            },
+        }
+    }
+
+    /// Hand computation of the linear NN's output j (1-based) on features f.
+    fn hand(j: usize, f: [f64; 6]) -> f64 {
+        let nn = linear_nn();
+        let l = &nn.layers[0];
+        (0..6).map(|i| l.w[(j - 1, i)] * f[i]).sum::<f64>() + l.b[j - 1]
+    }
+
+    /// At rest at (u0, y0) = (0.4, 2.0) every d_j is y0 minus the j-step prediction of the
+    /// rest window with u0 held: hand computation with f = (0.4, 2, 0.4, 2, 0.4, 0.4); the
+    /// first estimate (the same measurement) keeps them (zero innovation) and the window part
+    /// is [u0, y0, y0].
+    #[test]
+    fn per_step_filter_at_rest_takes_the_measurement_minus_each_j_step_prediction() {
+        let (u0, y0) = (0.4, 2.0);
+        let mut f =
+            PerStepDisturbanceFilter::new(&linear_nn(), &[u0], &[y0], DisturbanceTuning::default())
+                .unwrap()
+                .at_rest(&[u0], &[y0]);
+        let est = f.estimate(&[], &[y0]);
+        assert_eq!(est.len(), 3 + 3);
+        assert_eq!(&est[..3], &[u0, y0, y0]);
+        for j in 1..=3 {
+            let want = y0 - hand(j, [u0, y0, u0, y0, u0, u0]);
+            assert!((est[2 + j] - want).abs() < 1e-12, "d_{j}: {est:?}");
+        }
+        // Prediction j + d_j at the rest window with u0 held equals the measurement.
+        let feat = [u0, y0, u0, y0, u0, u0];
+        let pred = linear_nn().predict(&feat);
+        for j in 0..3 {
+            assert!((pred[j] + est[3 + j] - y0).abs() < 1e-12);
+        }
+    }
+
+    /// From the model's start (d = 0) with inputs 0.4 (before), 1.0, -0.5, 0.3 applied at
+    /// steps 0, 1, 2 and outputs 2.0, 2.2, 1.7, 2.5 measured at steps 0..3: each step's
+    /// estimate is d_j(k) = d_j(k-1) + K (y_k - yhat_j(k) - d_j(k-1)) with K = P / (P + r),
+    /// P = (q_d + sqrt(q_d^2 + 4 q_d r)) / 2 (the scalar pure-disturbance filter), yhat_j(k)
+    /// the hand-computed j-step prediction from the window at k - j (the rest before the
+    /// start, the applied inputs, the last input held after k - 1), the largest available j
+    /// for j > k, and no correction at k = 0.
+    #[test]
+    fn per_step_filter_follows_the_j_step_prediction_errors() {
+        let t = DisturbanceTuning::default();
+        let p = (t.q_d + (t.q_d * t.q_d + 4.0 * t.q_d * t.r).sqrt()) / 2.0;
+        let gain = p / (p + t.r);
+        let u = [0.4, 1.0, -0.5, 0.3];
+        let y = [2.0, 2.2, 1.7, 2.5];
+        // Time index t >= -2: u(t) = u[t + 1] for t <= 2 (u(-1) and earlier 0.4), y(t) = y[t]
+        // for t >= 0 (y0 before); inputs after k - 1 held at u(k - 1).
+        let uu = |t: i64, k: i64| -> f64 {
+            let t = t.min(k - 1);
+            if t < 0 {
+                u[0]
+            } else {
+                u[t as usize + 1]
+            }
+        };
+        let yy = |t: i64| -> f64 {
+            if t < 0 {
+                y[0]
+            } else {
+                y[t as usize]
+            }
+        };
+        let mut f = PerStepDisturbanceFilter::new(&linear_nn(), &[u[0]], &[y[0]], t).unwrap();
+        let mut d_prev = [0.0; 3];
+        for k in 0..4i64 {
+            let est = f.estimate(&[], &[y[k as usize]]);
+            let mut raw_last = None;
+            for j in 1..=3i64 {
+                let want = if k == 0 {
+                    0.0
+                } else {
+                    let jj = j.min(k);
+                    let m = k - jj;
+                    let feat = [
+                        uu(m - 1, k),
+                        yy(m - 1),
+                        uu(m, k),
+                        yy(m),
+                        uu(m + 1, k),
+                        uu(m + 2, k),
+                    ];
+                    let raw = y[k as usize] - hand(jj as usize, feat);
+                    raw_last = Some(raw);
+                    d_prev[j as usize - 1] + gain * (raw - d_prev[j as usize - 1])
+                };
+                let got = est[2 + j as usize];
+                assert!((got - want).abs() < 1e-12, "k {k} d_{j}: {got} vs {want}");
+            }
+            if k >= 1 {
+                assert!(raw_last.is_some());
+            }
+            d_prev = [est[3], est[4], est[5]];
+            if k < 3 {
+                f.advance(&est, &[y[k as usize]], &[u[k as usize + 1]]);
+            }
         }
     }
 

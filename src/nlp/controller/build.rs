@@ -101,8 +101,9 @@ fn stage_costs<E: Expr>(
 }
 
 /// With an output disturbance ([`ControllerOptions::disturbance`]): the horizon with
-/// y_j + d from `first_output` on and p = [p; d] (economic) or [p; d; u_s] (tracking, u_s the
-/// input target, returned as its elements); without one, the horizon as it is.
+/// y_j + d from `first_output` on (y_j + d_j with a per-step disturbance) and p = [p; d]
+/// (economic) or [p; d; u_s] (tracking, u_s the input target, returned as its elements);
+/// without one, the horizon as it is.
 fn with_disturbance<E: Expr>(
     h: &Symbolic<E>,
     objective: &Objective,
@@ -115,18 +116,16 @@ fn with_disturbance<E: Expr>(
     let (y_pred, p_all, u_target) = match opts.disturbance {
         None => (h.y.clone(), h.p.clone(), None),
         Some(od) => {
-            let d = E::sym("d", ny, 1)?;
+            // One block of ny values per predicted step with a per-step disturbance (the NN).
+            let d = E::sym("d", od.len(ny), 1)?;
             let y: Vec<E> =
                 h.y.iter()
                     .enumerate()
-                    .map(|(j, y)| {
-                        if j >= od.first_output {
-                            y.clone() + d.clone()
-                        } else {
-                            y.clone()
-                        }
+                    .map(|(j, y)| match od.block(j) {
+                        Some(b) => Ok(y.clone() + d.rows_range(b * ny..(b + 1) * ny)?),
+                        None => Ok(y.clone()),
                     })
-                    .collect();
+                    .collect::<Result<_>>()?;
             match objective {
                 Objective::Tracking { .. } => {
                     let us = E::sym("u_s", nu, 1)?;
