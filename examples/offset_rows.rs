@@ -3,8 +3,8 @@
 //!
 //! ```text
 //! cargo run --release --example offset_rows -- CACHE_DIR --plant alkylation|bsm1
-//!     [--models subspace,nn] [--qd 1,1e-2,1e-4] [--rows mpc,rest,empc] [--steps N]
-//!     [--empc-steps N] [--settle-tol TOL]
+//!     [--models subspace,nn] [--qd 1,1e-2,1e-4] [--nn-qd Q] [--rows mpc,rest,empc]
+//!     [--steps N] [--empc-steps N] [--settle-tol TOL]
 //! ```
 //!
 //! Rows (each with `--estimator output-disturbance`):
@@ -18,7 +18,9 @@
 //! - `empc`: the study's EMPC from its default start, the accumulated cost.
 //!
 //! `--qd` applies to the subspace model's filter only (its covariances otherwise those of
-//! [`LtiDisturbanceFilter::TUNING`]); other models run once with their own filter.
+//! [`LtiDisturbanceFilter::TUNING`]); `--nn-qd` sets the q_d of the NN's per-step filter
+//! ([`PerStepDisturbanceFilter`], r = 1e-4: q_d = 1e-4 gives the default gain 0.62, 1e4 a gain
+//! of 1 - 1e-8, the unfiltered j-step errors); other models run once with their own filter.
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
@@ -29,6 +31,7 @@ use mpc_compare::sim::closed_loop::{self, ClosedLoopResult, ClosedLoopSetup};
 use mpc_compare::study;
 use mpc_compare::surrogate::disturbance::{
     at_rest_for_model, DisturbanceTuning, EstimatorKind, LtiDisturbanceFilter,
+    PerStepDisturbanceFilter,
 };
 use mpc_compare::surrogate::{StudySettings, Surrogate};
 
@@ -49,6 +52,7 @@ fn main() -> Result<()> {
     let mut steps = 10usize;
     let mut empc_steps: Option<usize> = None;
     let mut tol = 1e-7;
+    let mut nn_qd: Option<f64> = None;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--plant" => plant_name = args.next().context("--plant needs a name")?,
@@ -68,6 +72,7 @@ fn main() -> Result<()> {
                         .parse()?,
                 )
             }
+            "--nn-qd" => nn_qd = Some(args.next().context("--nn-qd needs a number")?.parse()?),
             "--settle-tol" => {
                 tol = args
                     .next()
@@ -187,6 +192,17 @@ fn main() -> Result<()> {
                     }
                     Objective::Economic => None,
                 };
+                if let (Surrogate::Nn(m), Some(q_d)) = (&sur, nn_qd) {
+                    let t = DisturbanceTuning {
+                        q_d,
+                        ..DisturbanceTuning::default()
+                    };
+                    let un = sur.nominal_input(&u0);
+                    let y0 = plant.output_f64(&s.x0, &u0, &plant.nominal().d)?;
+                    let f = PerStepDisturbanceFilter::new(&m.model, &un, &y0, t)?;
+                    s.init = Box::new(if from_rest { f.at_rest(&un, &y0) } else { f });
+                }
+                let q_d = q_d.or(nn_qd.filter(|_| matches!(sur, Surrogate::Nn(_))));
                 let qd_label = q_d.map_or("-".to_string(), |q| format!("{q:.0e}"));
                 let res = match closed_loop::run(s, |_, _, _| {}) {
                     Ok(r) => r,
