@@ -522,3 +522,110 @@ fn rti_convexify_at_bad_input() {
     );
     assert!(!e.contains('\n'), "{e}");
 }
+
+/// The study's loop of alkylation TPWL-3 under economic MPC at the study's horizon 15,
+/// shortened to `steps` steps, solved by `method` with the solver options `opts`.
+fn study_horizon_loop<'a>(
+    dist: &'a ConstantDisturbance,
+    steps: usize,
+    train: &mpc_compare::data::DataSet,
+    cache: &std::path::Path,
+    method: Method,
+    opts: &[(&str, &str)],
+) -> ClosedLoopSetup<'a> {
+    let mut s = short_loop(dist, "tpwl-3", "empc", steps, train, cache, method);
+    s.options.horizon = 15;
+    for (k, v) in opts {
+        insert_typed(&mut s, k, v);
+    }
+    s
+}
+
+/// A solver option as the command line types it: an integer, else a float, else a string.
+fn insert_typed(s: &mut ClosedLoopSetup<'_>, k: &str, v: &str) {
+    let o = &mut s.options.solver_options;
+    if let Ok(i) = v.parse::<i64>() {
+        o.insert(k, i);
+    } else if let Ok(f) = v.parse::<f64>() {
+        o.insert(k, f);
+    } else {
+        o.insert(k, v);
+    }
+}
+
+/// Several SQP iterations per warm step (`sqp_iter`, `sqp_tol`, the l1-merit line search) on the
+/// blended TPWL-3 economic MPC at the study's horizon 15 (HPIPM): 4 steps reach IPOPT's applied
+/// inputs and accumulated objective within the RTI tolerance (0.5 %), where one QP per warm
+/// step (the real-time iteration proper) does not. Measured when written (`mpc-compare solve
+/// --plant alkylation --model tpwl-3 --controller empc --steps 4 --solver rti --solver-option
+/// qpsol=hpipm [--solver-option sqp_iter=10 --solver-option sqp_tol=1e-6]`, the same loop): one
+/// QP -79.101111 against IPOPT's -68.011947 (1.6e-1 relative, docs/performance.md P54); the
+/// iterations 4, 7 and 7 on the warm steps, -68.011903 (6.4e-7), inputs 1.1e-8 relative (P60).
+#[test]
+fn rti_sqp_iterations_reach_ipopt_on_tpwl() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let run = |m: Method, opts: &[(&str, &str)]| {
+        let s = study_horizon_loop(&dist, 4, &train, cache.path(), m, opts);
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let ipopt = run(Method::Ipopt, &[]);
+    let one = run(Method::Rti, &[("qpsol", "hpipm")]);
+    let r1 = rel(one.accumulated_objective, ipopt.accumulated_objective);
+    assert!(
+        r1 > 5e-3,
+        "one QP per step is already within 0.5 %: {r1:.2e}"
+    );
+    let sqp = run(
+        Method::Rti,
+        &[("qpsol", "hpipm"), ("sqp_iter", "10"), ("sqp_tol", "1e-6")],
+    );
+    assert_close(&sqp, &ipopt, 5e-3, "rti sqp_iter=10 tpwl-3 empc");
+    for s in &sqp.steps[1..] {
+        assert!(
+            (2..=10).contains(&s.outcome.iterations),
+            "iterations per warm step: {}",
+            s.outcome.iterations
+        );
+        let (p, f) = (
+            s.outcome.preparation_seconds.unwrap(),
+            s.outcome.feedback_seconds.unwrap(),
+        );
+        assert!((p + f - s.outcome.solve_seconds).abs() < 1e-9);
+    }
+}
+
+/// `sqp_iter`, `sqp_tol` and `line_search`: a bad value is a one-line error naming what works.
+#[test]
+fn rti_sqp_iter_bad_input() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let err = |opts: &[(&str, &str)]| {
+        let mut s = short_loop(
+            &dist,
+            "original",
+            "mpc",
+            1,
+            &train,
+            cache.path(),
+            Method::Rti,
+        );
+        for (k, v) in opts {
+            insert_typed(&mut s, k, v);
+        }
+        format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err())
+    };
+    for bad in ["0", "two", "-3"] {
+        let e = err(&[("sqp_iter", bad)]);
+        assert!(e.contains("sqp_iter") && e.contains(">= 1"), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+    }
+    let e = err(&[("sqp_tol", "-1")]);
+    assert!(e.contains("sqp_tol") && e.contains(">= 0"), "{e}");
+    assert!(!e.contains('\n'), "{e}");
+    let e = err(&[("line_search", "wolfe")]);
+    assert!(e.contains("'wolfe'") && e.contains("none, merit"), "{e}");
+    assert!(!e.contains('\n'), "{e}");
+}

@@ -23,7 +23,9 @@ use serde::{Deserialize, Serialize};
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
-use super::rti::{ColdStart, Convexify, ConvexifyAt, Hessian, Rti, RtiSettings};
+use super::rti::{
+    ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, Rti, RtiSettings, SqpIter,
+};
 use super::stagewise::{self, Layout, StagedNlp};
 
 mod build;
@@ -792,8 +794,10 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
 /// RTI's settings from its options: `convexify` (project, mirror or shift, default project),
 /// `convexify_at` (full, reduced or auto, the default: the cheaper on HPIPM's OCP form, full
 /// elsewhere),
-/// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50); the rest are the
-/// QP solver's options.
+/// `min_eig` (1e-6), `tol` and `max_iter` of the cold step's SQP (1e-8, 50), `sqp_iter` (QPs
+/// per warm step, default 1: the real-time iteration), `sqp_tol` (stop a warm step's iterations
+/// at max |dx| <= sqp_tol; default 0: always `sqp_iter`), `line_search` (none or merit; default
+/// none with one QP per step, merit with more); the rest are the QP solver's options.
 fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
     let mut take_f = |k: &str, d: f64| -> Result<f64> {
         match o.0.remove(k) {
@@ -806,6 +810,10 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
     let min_eig = take_f("min_eig", 1e-6)?;
     let tol = take_f("tol", 1e-8)?;
     let max_iter = take_f("max_iter", 50.0)?;
+    let sqp_tol = take_f("sqp_tol", 0.0)?;
+    if !(sqp_tol >= 0.0 && sqp_tol.is_finite()) {
+        bail!("rti option sqp_tol: a number >= 0 expected, got {sqp_tol}");
+    }
     if !(min_eig > 0.0 && tol > 0.0 && max_iter >= 1.0) {
         bail!("rti options: min_eig and tol must be positive, max_iter at least 1");
     }
@@ -835,7 +843,28 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
         Some(OptValue::Str(s)) => ConvexifyAt::parse(&s)?,
         Some(v) => bail!("rti option convexify_at: full, reduced or auto, got {v:?}"),
     };
+    let sqp_iter = match o.0.remove("sqp_iter") {
+        None => 1,
+        Some(OptValue::Int(k)) if k >= 1 => k as usize,
+        Some(OptValue::Str(s)) if s.parse::<usize>().is_ok_and(|k| k >= 1) => {
+            s.parse().expect("checked")
+        }
+        Some(v) => bail!(
+            "rti option sqp_iter: an integer >= 1 (SQP iterations per warm step) expected, got {v:?}"
+        ),
+    };
+    let line_search = match o.0.remove("line_search") {
+        None if sqp_iter > 1 => LineSearch::Merit,
+        None => LineSearch::None,
+        Some(OptValue::Str(s)) => LineSearch::parse(&s)?,
+        Some(v) => bail!("rti option line_search: none or merit, got {v:?}"),
+    };
     Ok(RtiSettings {
+        sqp_iter: SqpIter {
+            max: sqp_iter,
+            tol: sqp_tol,
+            line_search,
+        },
         cold,
         condense,
         hessian,

@@ -269,6 +269,66 @@ impl ColdStart {
     }
 }
 
+/// How many SQP iterations a warm step takes: up to `max` QPs, the first linearised at the
+/// previous step's parameters (the preparation before the measurement), every later one
+/// re-linearised at the iterate and the measured parameters; the iterations stop early once
+/// the step max |dx| is at most `tol` (0: always `max`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SqpIter {
+    pub max: usize,
+    pub tol: f64,
+    /// Globalisation of the warm iterations.
+    pub line_search: LineSearch,
+}
+
+/// The step length of an SQP iteration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LineSearch {
+    /// The full step x + dx, the QP's multipliers.
+    None,
+    /// Backtracking on the l1 merit function phi(x) = f(x, p) + mu |viol(x)|_1 (Nocedal and
+    /// Wright, Numerical Optimization, 2nd ed., section 18.3): the step length a halved from 1
+    /// until phi(x + a dx) <= phi(x) + 1e-4 a D, D = grad f' dx - mu |viol(x)|_1 the directional
+    /// derivative of phi along the QP step (which satisfies the linearised constraints), mu
+    /// twice the largest QP multiplier (kept from one iteration to the next within a step, never
+    /// lowered), at most 10 halvings (the last length taken if none is accepted); the
+    /// multipliers move by the same fraction towards the QP's.
+    Merit,
+}
+
+impl LineSearch {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "none" => Ok(LineSearch::None),
+            "merit" => Ok(LineSearch::Merit),
+            other => bail!("unknown rti line_search '{other}'; valid: none, merit"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LineSearch::None => "none",
+            LineSearch::Merit => "merit",
+        }
+    }
+}
+
+/// |viol(x)|_1: the violations of lbg <= g <= ubg and lbx <= x <= ubx summed (an empty bound
+/// vector is no bound).
+fn violation_l1(x: &[f64], g: &[f64], input: &NlpInput) -> f64 {
+    let side = |v: &[f64], lb: &[f64], ub: &[f64]| -> f64 {
+        v.iter()
+            .enumerate()
+            .map(|(i, &vi)| {
+                let l = lb.get(i).copied().unwrap_or(f64::NEG_INFINITY);
+                let u = ub.get(i).copied().unwrap_or(f64::INFINITY);
+                (l - vi).max(0.0) + (vi - u).max(0.0)
+            })
+            .sum()
+    };
+    side(g, &input.lbg, &input.ubg) + side(x, &input.lbx, &input.ubx)
+}
+
 /// Settings of the real-time iterations.
 #[derive(Debug, Clone)]
 pub struct RtiSettings {
@@ -286,6 +346,9 @@ pub struct RtiSettings {
     /// The cold step's SQP: stop at max |dx| <= tol (scaled variables) or after max_iter.
     pub tol: f64,
     pub max_iter: usize,
+    /// SQP iterations per warm step: at most `sqp_iter.max` QPs, stopping early once
+    /// max |dx| <= `sqp_iter.tol` (1 is the real-time iteration proper).
+    pub sqp_iter: SqpIter,
     /// Condense the stage-wise QP onto the inputs and slacks ([`super::condense`]) when its
     /// equality rows determine the other variables stage by stage.
     pub condense: bool,
@@ -317,6 +380,13 @@ enum Prepared {
     Condensed(Box<Factors>, HessianBlocks, Vec<f64>),
     /// HPIPM's OCP form: the stage factors and grad f.
     Ocp(Box<StageFactors>, Vec<f64>),
+}
+
+/// The gradient of f at the linearisation point of a prepared QP.
+fn prepared_grad(p: &Prepared) -> &[f64] {
+    match p {
+        Prepared::Sparse(_, _, g) | Prepared::Condensed(_, _, g) | Prepared::Ocp(_, g) => g,
+    }
 }
 
 /// Dense Hessian blocks over their variables.
@@ -488,7 +558,10 @@ impl Rti {
             .set("convexify_at", convexify_at.name())
             .set("min_eig", settings.min_eig)
             .set("tol", settings.tol)
-            .set("max_iter", settings.max_iter);
+            .set("max_iter", settings.max_iter)
+            .set("sqp_iter", settings.sqp_iter.max)
+            .set("sqp_tol", settings.sqp_iter.tol)
+            .set("line_search", settings.sqp_iter.line_search.name());
         Ok(Rti {
             derivs,
             fg,
@@ -832,6 +905,39 @@ impl Rti {
         })?)
     }
 
+    /// The step length along dx from x by backtracking on the l1 merit function
+    /// ([`LineSearch::Merit`]).
+    fn merit_step(
+        &self,
+        x: &[f64],
+        dx: &[f64],
+        grad: &[f64],
+        mu: f64,
+        input: &NlpInput,
+    ) -> Result<f64> {
+        let phi = |x: &[f64]| -> Result<f64> {
+            let fg = self.fg.eval(&[x, &input.p])?;
+            Ok(fg[0][0] + mu * violation_l1(x, &fg[1], input))
+        };
+        let fg = self.fg.eval(&[x, &input.p])?;
+        let viol = violation_l1(x, &fg[1], input);
+        let phi0 = fg[0][0] + mu * viol;
+        let slope = grad.iter().zip(dx).map(|(g, d)| g * d).sum::<f64>() - mu * viol;
+        let mut alpha = 1.0;
+        let mut trial = vec![0.0; x.len()];
+        for _ in 0..10 {
+            for ((t, xi), d) in trial.iter_mut().zip(x).zip(dx) {
+                *t = xi + alpha * d;
+            }
+            let p = phi(&trial)?;
+            if p.is_finite() && p <= phi0 + 1e-4 * alpha * slope.min(0.0) {
+                return Ok(alpha);
+            }
+            alpha *= 0.5;
+        }
+        Ok(alpha * 2.0)
+    }
+
     /// One RTI step (warm: `input` carries multipliers) or the cold step's SQP (no
     /// multipliers), on the flat layout.
     pub fn solve(&self, input: &NlpInput) -> Result<NlpSolution> {
@@ -865,6 +971,7 @@ impl Rti {
         let mut lam_x = vec![0.0; self.nx];
         let (mut t_prep, mut t_fb, mut t_fun) = (0.0, 0.0, 0.0);
         let mut iterations = 0i64;
+        let mut mu = 0.0f64;
         let mut status = SolveStatus::MaximumIterationsExceeded;
         let p_lin = if warm {
             self.p_prev
@@ -874,7 +981,11 @@ impl Rti {
         } else {
             input.p.clone()
         };
-        let limit = if warm { 1 } else { self.settings.max_iter };
+        let (limit, tol) = if warm {
+            (self.settings.sqp_iter.max, self.settings.sqp_iter.tol)
+        } else {
+            (self.settings.max_iter, self.settings.tol)
+        };
         for it in 0..limit {
             let lin = if it == 0 { &p_lin } else { &input.p };
             let t0 = Instant::now();
@@ -883,21 +994,50 @@ impl Rti {
             let q = self.feedback(&x, &par, input)?;
             let (dx, lx, lg, qs) = (q.x, q.lam_x, q.lam_g, q.status);
             let t2 = Instant::now();
-            t_prep += (t1 - t0).as_secs_f64();
-            t_fb += (t2 - t1).as_secs_f64();
+            // The first linearisation is the preparation (before the measurement); every
+            // later warm iteration waits for the measurement, so it is feedback time (the cold
+            // step's iterations are split as they come).
+            if it == 0 || !warm {
+                t_prep += (t1 - t0).as_secs_f64();
+                t_fb += (t2 - t1).as_secs_f64();
+            } else {
+                t_fb += (t2 - t0).as_secs_f64();
+            }
             t_fun += (t1 - t0).as_secs_f64();
             iterations += 1;
             if !qs.is_success() || dx.iter().any(|v| !v.is_finite()) {
-                status = qs;
+                // A later warm QP that fails leaves the iterate of the ones before (at least
+                // the real-time iteration's); a failed first QP is the step's failure.
+                status = if warm && it > 0 { SolveSucceeded } else { qs };
                 break;
             }
             let step = dx.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let alpha = match self.settings.sqp_iter.line_search {
+                LineSearch::Merit if warm => {
+                    let lam_max = lg.iter().chain(&lx).fold(0.0f64, |a, v| a.max(v.abs()));
+                    mu = mu.max(2.0 * lam_max);
+                    let t = Instant::now();
+                    let a = self.merit_step(&x, &dx, prepared_grad(&par), mu, input)?;
+                    t_fb += t.elapsed().as_secs_f64();
+                    a
+                }
+                _ => 1.0,
+            };
             for (xi, d) in x.iter_mut().zip(&dx) {
-                *xi += d;
+                *xi += alpha * d;
             }
-            lam_g = lg;
-            lam_x = lx;
-            if warm || step <= self.settings.tol {
+            if alpha == 1.0 {
+                lam_g = lg;
+                lam_x = lx;
+            } else {
+                for (l, q) in lam_g.iter_mut().zip(&lg) {
+                    *l += alpha * (q - *l);
+                }
+                for (l, q) in lam_x.iter_mut().zip(&lx) {
+                    *l += alpha * (q - *l);
+                }
+            }
+            if step <= tol || (warm && it + 1 == limit) {
                 status = SolveSucceeded;
                 break;
             }
