@@ -21,7 +21,17 @@
 //! parameters, the convexification and, on the stage-wise NLP, the condensing onto the inputs
 //! and slacks ([`super::condense`]) or, with `qpsol=hpipm`, the per-stage elimination of the
 //! collocation points into HPIPM's optimal-control form ([`super::ocp_qp`]). Feedback (after
-//! it): g(x_bar, p) at the measured p and the QP solve. The first (cold) step is IPOPT's on the flat NLP by default
+//! it): g(x_bar, p) at the measured p and the QP solve.
+//!
+//! With `sqp_iter=K` (K > 1) a warm step goes on after that first QP: up to K - 1 more SQP
+//! iterations, each re-linearised at the iterate with the measured p (their whole time is
+//! feedback: they wait for the measurement), stopping early once max |dx| <= `sqp_tol`; the
+//! step length is chosen by backtracking on the l1 merit function f + mu |viol|_1
+//! ([`LineSearch::Merit`], the default with K > 1: full steps oscillated on the blended TPWL
+//! models, docs/performance.md P60). The step's `iterations` counts the QPs. A QP that fails
+//! after the first keeps the iterate reached so far.
+//!
+//! The first (cold) step is IPOPT's on the flat NLP by default
 //! ([`ColdStart::Ipopt`], built by the controller); with [`ColdStart::Sqp`] it iterates the
 //! same full-step SQP from the cold guess with the measured p until max |dx| <= `tol` (or
 //! `max_iter`).
