@@ -628,4 +628,55 @@ fn rti_sqp_iter_bad_input() {
     let e = err(&[("line_search", "wolfe")]);
     assert!(e.contains("'wolfe'") && e.contains("none, merit"), "{e}");
     assert!(!e.contains('\n'), "{e}");
+    let e = err(&[("sqp_fallback", "qp")]);
+    assert!(
+        e.contains("sqp_fallback") && e.contains("none or ipopt"),
+        "{e}"
+    );
+    let e = err(&[("sqp_fallback", "ipopt")]);
+    assert!(e.contains("needs sqp_tol > 0"), "{e}");
+    assert!(!e.contains('\n'), "{e}");
+}
+
+/// `sqp_fallback=ipopt`: a warm RTI step whose SQP has not reached `sqp_tol` within `sqp_iter`
+/// QPs is re-solved by IPOPT from the same shifted start with the warm options, so on TPWL-3
+/// EMPC (where 3 QPs rarely converge to 1e-6, docs/performance.md P63) the closed loop is
+/// IPOPT's: measured 0.0 relative over 20 steps, asserted to 1e-9 over 4; each fallback is
+/// recorded as a retry after `Maximum_Iterations_Exceeded`.
+#[test]
+fn rti_sqp_fallback_to_ipopt_gives_ipopt_loop() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let run = |m: Method, opts: &[(&str, &str)]| {
+        let s = study_horizon_loop(&dist, 4, &train, cache.path(), m, opts);
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let ipopt = run(Method::Ipopt, &[]);
+    let fb = run(
+        Method::Rti,
+        &[
+            ("qpsol", "hpipm"),
+            ("sqp_iter", "3"),
+            ("sqp_tol", "1e-6"),
+            ("sqp_fallback", "ipopt"),
+        ],
+    );
+    let r = rel(fb.accumulated_objective, ipopt.accumulated_objective);
+    assert!(r < 1e-9, "rti with the ipopt fallback vs ipopt: {r:.2e}");
+    let retried = fb.steps[1..]
+        .iter()
+        .filter(|s| s.outcome.retried_after.is_some())
+        .count();
+    assert!(retried >= 1, "no warm step fell back to ipopt");
+    for s in fb.steps[1..]
+        .iter()
+        .filter(|s| s.outcome.retried_after.is_some())
+    {
+        assert_eq!(
+            s.outcome.retried_after,
+            Some(casadi_ffi::SolveStatus::MaximumIterationsExceeded)
+        );
+        assert!(!s.outcome.fallback);
+    }
 }

@@ -29,7 +29,8 @@ pub struct SolverArgs {
     /// Per-step method: ipopt (interior point, the reference), fatrop (structure-exploiting
     /// interior point on the stage-wise NLP), qp (the subspace models' NLP solved as a QP) or
     /// rti (SQP real-time iterations: one convexified QP per step; `--solver-option
-    /// sqp_iter=K` for up to K, `sqp_tol=T` to stop at max |dx| <= T). `bench` takes a
+    /// sqp_iter=K` for up to K, `sqp_tol=T` to stop at max |dx| <= T, `sqp_fallback=ipopt` to
+    /// re-solve a step that did not get there by IPOPT). `bench` takes a
     /// comma-separated list and tabulates each side by side.
     #[arg(long, value_delimiter = ',', default_value = "ipopt")]
     pub solver: Vec<String>,

@@ -315,13 +315,17 @@ pub struct Controller {
     warm_start: bool,
     warm_duals: bool,
     backend: Backend,
-    /// The per-step method; only IPOPT retries a failed warm solve.
+    /// The per-step method; IPOPT retries a failed warm solve (and RTI with `sqp_fallback=ipopt`
+    /// an unconverged one).
     method: Method,
     /// Options of the retry after a failed warm solve (built on first use).
     retry_options: Options,
     /// The compiled NLP functions the solvers use, if any.
     library: Option<std::path::PathBuf>,
     retry: Option<Solver>,
+    /// `--solver rti` with `sqp_fallback=ipopt`: an unconverged warm RTI step is retried by
+    /// IPOPT with the warm-start options (`retry_options`).
+    rti_ipopt_fallback: bool,
     pub build_seconds: f64,
 }
 
@@ -472,6 +476,7 @@ impl Controller {
             backend: opts.backend,
             method: opts.solver,
             retry_options: retry_options(opts),
+            rti_ipopt_fallback: rti_ipopt_fallback(opts),
             retry: None,
             library,
             build_seconds: started.elapsed().as_secs_f64(),
@@ -558,10 +563,12 @@ impl Controller {
         let mut sol = solver.solve(&input)?;
         let mut options = solver.options().clone();
         let mut retried = None;
-        if self.method == Method::Ipopt
+        if (self.method == Method::Ipopt || self.rti_ipopt_fallback)
             && lams.is_some()
             && !(sol.status.is_success() && finite(&sol))
         {
+            // With `--solver rti` and `sqp_fallback=ipopt`: an unconverged warm RTI step is
+            // solved by IPOPT from the same shifted primal-dual start with the warm options.
             // Documented retry: a failed warm solve (adaptive barrier) is repeated once from
             // the same shifted primal and dual point with the monotone barrier strategy and
             // the cold iteration limit; its iterations and time are added to the step's.
@@ -892,11 +899,23 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
         Some(OptValue::Str(s)) => LineSearch::parse(&s)?,
         Some(v) => bail!("rti option line_search: none or merit, got {v:?}"),
     };
+    let ipopt_fallback = match o.0.remove("sqp_fallback") {
+        None => false,
+        Some(OptValue::Str(s)) if s == "none" => false,
+        Some(OptValue::Str(s)) if s == "ipopt" => true,
+        Some(v) => bail!("rti option sqp_fallback: none or ipopt, got {v:?}"),
+    };
+    if ipopt_fallback && sqp_tol <= 0.0 {
+        bail!(
+            "rti option sqp_fallback=ipopt needs sqp_tol > 0 (the step size that counts as converged), e.g. sqp_tol=1e-6"
+        );
+    }
     Ok(RtiSettings {
         sqp_iter: SqpIter {
             max: sqp_iter,
             tol: sqp_tol,
             line_search,
+            ipopt_fallback,
         },
         cold,
         condense,
@@ -915,6 +934,10 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
 /// iteration limit (what warm solves used before the adaptive strategy was adopted).
 fn retry_options(opts: &ControllerOptions) -> Options {
     let mut o = opts.ipopt.clone().merged(&opts.ipopt_warm);
+    if rti_ipopt_fallback(opts) {
+        // The RTI's fallback is IPOPT's own warm solve (adaptive barrier, its limit).
+        return o;
+    }
     o.insert("ipopt.mu_strategy", "monotone");
     match opts.ipopt.get("ipopt.max_iter") {
         Some(v) => o.insert("ipopt.max_iter", v.clone()),
@@ -923,4 +946,11 @@ fn retry_options(opts: &ControllerOptions) -> Options {
         }
     }
     o
+}
+
+/// Whether `opts` asks for RTI with the IPOPT fallback on unconverged warm steps
+/// (`--solver rti --solver-option sqp_fallback=ipopt`; checked by [`rti_settings`]).
+fn rti_ipopt_fallback(opts: &ControllerOptions) -> bool {
+    opts.solver == Method::Rti
+        && matches!(opts.solver_options.get("sqp_fallback"), Some(OptValue::Str(s)) if s == "ipopt")
 }

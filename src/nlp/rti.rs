@@ -29,7 +29,10 @@
 //! step length is chosen by backtracking on the l1 merit function f + mu |viol|_1
 //! ([`LineSearch::Merit`], the default with K > 1: full steps oscillated on the blended TPWL
 //! models, docs/performance.md P60). The step's `iterations` counts the QPs. A QP that fails
-//! after the first keeps the iterate reached so far.
+//! after the first keeps the iterate reached so far. With `sqp_fallback=ipopt` (and `sqp_tol`
+//! > 0) a warm step that ends without max |dx| <= `sqp_tol` is unconverged instead, and the
+//! controller re-solves it with IPOPT from the same shifted start (P63: on the blended
+//! alkylation rows this gives IPOPT's closed loop, at IPOPT's cost or more).
 //!
 //! The first (cold) step is IPOPT's on the flat NLP by default
 //! ([`ColdStart::Ipopt`], built by the controller); with [`ColdStart::Sqp`] it iterates the
@@ -289,6 +292,12 @@ pub struct SqpIter {
     pub tol: f64,
     /// Globalisation of the warm iterations.
     pub line_search: LineSearch,
+    /// `sqp_fallback=ipopt`: a warm step whose iterations end without max |dx| <= `tol`
+    /// (after `max` QPs, or at a failed QP) reports itself unconverged, and the controller
+    /// re-solves it with IPOPT from the same shifted primal-dual start with the warm-start
+    /// options (`Controller::step`), as IPOPT's own failed warm solves are retried; `false`
+    /// (`none`, the default): the iterate reached is the step.
+    pub ipopt_fallback: bool,
 }
 
 /// The step length of an SQP iteration.
@@ -571,7 +580,15 @@ impl Rti {
             .set("max_iter", settings.max_iter)
             .set("sqp_iter", settings.sqp_iter.max)
             .set("sqp_tol", settings.sqp_iter.tol)
-            .set("line_search", settings.sqp_iter.line_search.name());
+            .set("line_search", settings.sqp_iter.line_search.name())
+            .set(
+                "sqp_fallback",
+                if settings.sqp_iter.ipopt_fallback {
+                    "ipopt"
+                } else {
+                    "none"
+                },
+            );
         Ok(Rti {
             derivs,
             fg,
@@ -1017,8 +1034,16 @@ impl Rti {
             iterations += 1;
             if !qs.is_success() || dx.iter().any(|v| !v.is_finite()) {
                 // A later warm QP that fails leaves the iterate of the ones before (at least
-                // the real-time iteration's); a failed first QP is the step's failure.
-                status = if warm && it > 0 { SolveSucceeded } else { qs };
+                // the real-time iteration's); a failed first QP is the step's failure. With
+                // the IPOPT fallback the step is unconverged either way.
+                let fallback = warm && self.settings.sqp_iter.ipopt_fallback;
+                status = if warm && it > 0 && !fallback {
+                    SolveSucceeded
+                } else if qs.is_success() {
+                    SolveStatus::MaximumIterationsExceeded
+                } else {
+                    qs
+                };
                 break;
             }
             let step = dx.iter().fold(0.0f64, |a, v| a.max(v.abs()));
@@ -1047,7 +1072,7 @@ impl Rti {
                     *l += alpha * (q - *l);
                 }
             }
-            if step <= tol || (warm && it + 1 == limit) {
+            if step <= tol || (warm && it + 1 == limit && !self.settings.sqp_iter.ipopt_fallback) {
                 status = SolveSucceeded;
                 break;
             }
