@@ -29,8 +29,8 @@
 //! step length is chosen by backtracking on the l1 merit function f + mu |viol|_1
 //! ([`LineSearch::Merit`], the default with K > 1: full steps oscillated on the blended TPWL
 //! models, docs/performance.md P60). The step's `iterations` counts the QPs. A QP that fails
-//! after the first keeps the iterate reached so far. With `sqp_fallback=ipopt` (and `sqp_tol`
-//! > 0) a warm step that ends without max |dx| <= `sqp_tol` is unconverged instead, and the
+//! after the first keeps the iterate reached so far. With `sqp_fallback=ipopt` (and a positive
+//! `sqp_tol`) a warm step that ends without max |dx| <= `sqp_tol` is unconverged instead, and the
 //! controller re-solves it with IPOPT from the same shifted start (P63: on the blended
 //! alkylation rows this gives IPOPT's closed loop, at IPOPT's cost or more).
 //!
