@@ -593,6 +593,9 @@ fn rti_sqp_iterations_reach_ipopt_on_tpwl() {
             s.outcome.feedback_seconds.unwrap(),
         );
         assert!((p + f - s.outcome.solve_seconds).abs() < 1e-9);
+        // Every QP call is inside the feedback.
+        let qp = s.outcome.qp_seconds.unwrap();
+        assert!(qp > 0.0 && qp <= f, "qp call {qp} s, feedback {f} s");
     }
 }
 

@@ -253,6 +253,11 @@ pub struct StepOutcome {
     /// Jacobian, Hessian), their convexification and the condensing (seconds).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub preparation_split: Option<[f64; 3]>,
+    /// RTI only: the part of the feedback spent in the QP solver's own call (seconds; the rest
+    /// of the feedback is the residuals at the measurement, the QP data and, on HPIPM's OCP
+    /// route, the recovery of the eliminated variables and multipliers).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub qp_seconds: Option<f64>,
 }
 
 impl StepOutcome {
@@ -282,6 +287,7 @@ impl StepOutcome {
                 (Some(a), Some(b), Some(c)) => Some([*a, *b, *c]),
                 _ => None,
             },
+            qp_seconds: sol.t_wall.get("rti_qp_solve").copied(),
         }
     }
 }

@@ -996,7 +996,7 @@ impl Rti {
             .filter(|l| l.len() == ng)
             .unwrap_or_else(|| vec![0.0; ng]);
         let mut lam_x = vec![0.0; self.nx];
-        let (mut t_prep, mut t_fb, mut t_fun) = (0.0, 0.0, 0.0);
+        let (mut t_prep, mut t_fb, mut t_fun, mut t_qp) = (0.0, 0.0, 0.0, 0.0);
         let mut iterations = 0i64;
         let mut mu = 0.0f64;
         let mut status = SolveStatus::MaximumIterationsExceeded;
@@ -1019,6 +1019,7 @@ impl Rti {
             let par = self.prepare(&x, lin, &lam_g)?;
             let t1 = Instant::now();
             let q = self.feedback(&x, &par, input)?;
+            t_qp += q.t_wall_call;
             let (dx, lx, lg, qs) = (q.x, q.lam_x, q.lam_g, q.status);
             let t2 = Instant::now();
             // The first linearisation is the preparation (before the measurement); every
@@ -1082,6 +1083,7 @@ impl Rti {
         let mut t_wall = std::collections::BTreeMap::new();
         t_wall.insert("rti_preparation".to_string(), t_prep);
         t_wall.insert("rti_feedback".to_string(), t_fb);
+        t_wall.insert("rti_qp_solve".to_string(), t_qp);
         t_wall.insert("nlp_derivatives".to_string(), t_fun);
         let pt = std::mem::take(&mut *self.prep_times.borrow_mut());
         t_wall.insert("rti_derivative_evaluation".to_string(), pt[0]);
