@@ -452,6 +452,8 @@ impl Controller {
             // The condensed QP's rows include the bounded dependent variables.
             r.set_bounds(&lbx, &ubx)?;
         }
+        // `sqp_fallback=ipopt`, as parsed into the RTI's settings.
+        let rti_ipopt_fallback = matches!(&warm, Solver::Rti(r) if r.ipopt_fallback());
         let outputs = horizon.expr.function()?;
         let np = horizon.np
             + match (opts.disturbance, objective) {
@@ -481,8 +483,8 @@ impl Controller {
             warm_duals: opts.warm_duals,
             backend: opts.backend,
             method: opts.solver,
-            retry_options: retry_options(opts),
-            rti_ipopt_fallback: rti_ipopt_fallback(opts),
+            retry_options: retry_options(opts, rti_ipopt_fallback),
+            rti_ipopt_fallback,
             retry: None,
             library,
             build_seconds: started.elapsed().as_secs_f64(),
@@ -938,9 +940,9 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
 
 /// The retry's options: the warm options with the monotone barrier strategy and the cold
 /// iteration limit (what warm solves used before the adaptive strategy was adopted).
-fn retry_options(opts: &ControllerOptions) -> Options {
+fn retry_options(opts: &ControllerOptions, rti_ipopt_fallback: bool) -> Options {
     let mut o = opts.ipopt.clone().merged(&opts.ipopt_warm);
-    if rti_ipopt_fallback(opts) {
+    if rti_ipopt_fallback {
         // The RTI's fallback is IPOPT's own warm solve (adaptive barrier, its limit).
         return o;
     }
@@ -952,11 +954,4 @@ fn retry_options(opts: &ControllerOptions) -> Options {
         }
     }
     o
-}
-
-/// Whether `opts` asks for RTI with the IPOPT fallback on unconverged warm steps
-/// (`--solver rti --solver-option sqp_fallback=ipopt`; checked by [`rti_settings`]).
-fn rti_ipopt_fallback(opts: &ControllerOptions) -> bool {
-    opts.solver == Method::Rti
-        && matches!(opts.solver_options.get("sqp_fallback"), Some(OptValue::Str(s)) if s == "ipopt")
 }

@@ -715,6 +715,11 @@ impl Rti {
         }
     }
 
+    /// Whether an unconverged warm step is to be re-solved by IPOPT (`sqp_fallback=ipopt`).
+    pub fn ipopt_fallback(&self) -> bool {
+        self.settings.sqp_iter.ipopt_fallback
+    }
+
     /// The largest Hessian block (variables), for reports.
     pub fn largest_block(&self) -> usize {
         self.blocks.iter().map(Vec::len).max().unwrap_or(0)
