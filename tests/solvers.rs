@@ -491,24 +491,7 @@ fn rti_hpipm_reduced_convexification_within_tolerance() {
 /// QP), are one-line errors naming what works.
 #[test]
 fn rti_convexify_at_bad_input() {
-    let cache = tempfile::tempdir().unwrap();
-    let train = training_data(cache.path());
-    let dist = ConstantDisturbance(vec![]);
-    let err = |opts: &[(&str, &str)]| {
-        let mut s = short_loop(
-            &dist,
-            "original",
-            "mpc",
-            1,
-            &train,
-            cache.path(),
-            Method::Rti,
-        );
-        for (k, v) in opts {
-            s.options.solver_options.insert(k, *v);
-        }
-        format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err())
-    };
+    let err = rti_option_error;
     let e = err(&[("qpsol", "hpipm"), ("convexify_at", "stage")]);
     assert!(
         e.contains("'stage'") && e.contains("full, reduced, auto"),
@@ -539,6 +522,27 @@ fn study_horizon_loop<'a>(
         insert_typed(&mut s, k, v);
     }
     s
+}
+
+/// The one-line error of a 1-step RTI loop of the alkylation original tracking MPC with the
+/// solver options `opts` (typed as [`insert_typed`]), for the bad-input tests.
+fn rti_option_error(opts: &[(&str, &str)]) -> String {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let mut s = short_loop(
+        &dist,
+        "original",
+        "mpc",
+        1,
+        &train,
+        cache.path(),
+        Method::Rti,
+    );
+    for (k, v) in opts {
+        insert_typed(&mut s, k, v);
+    }
+    format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err())
 }
 
 /// A solver option as the command line types it: an integer, else a float, else a string.
@@ -602,24 +606,7 @@ fn rti_sqp_iterations_reach_ipopt_on_tpwl() {
 /// `sqp_iter`, `sqp_tol` and `line_search`: a bad value is a one-line error naming what works.
 #[test]
 fn rti_sqp_iter_bad_input() {
-    let cache = tempfile::tempdir().unwrap();
-    let train = training_data(cache.path());
-    let dist = ConstantDisturbance(vec![]);
-    let err = |opts: &[(&str, &str)]| {
-        let mut s = short_loop(
-            &dist,
-            "original",
-            "mpc",
-            1,
-            &train,
-            cache.path(),
-            Method::Rti,
-        );
-        for (k, v) in opts {
-            insert_typed(&mut s, k, v);
-        }
-        format!("{:#}", closed_loop::run(s, |_, _, _| {}).unwrap_err())
-    };
+    let err = rti_option_error;
     for bad in ["0", "two", "-3"] {
         let e = err(&[("sqp_iter", bad)]);
         assert!(e.contains("sqp_iter") && e.contains(">= 1"), "{e}");
