@@ -100,6 +100,26 @@ fn qp_matches_ipopt_on_subspace_tracking() {
     assert_close(&qpoases, &ipopt, 1e-6, "qp (qpoases)");
 }
 
+/// rti on the subspace model's tracking MPC (an LTI model: every linearisation is the same QP)
+/// reaches the QP's closed loop to 1e-6 relative, as a converged method: the feedback takes the
+/// objective's gradient at the measured state (y_0 depends on it). With the gradient from the
+/// previous step's parameters the loops parted from the third step on (measured: inputs 0.75
+/// against -0.07 at step 2, the accumulated cost 15 % above the QP's over 20 steps at horizon
+/// 15; docs/performance.md P65).
+#[test]
+fn rti_on_the_lti_model_is_the_qp() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let run = |m: Method| {
+        let s = short_loop(&dist, "subspace", "mpc", 8, &train, cache.path(), m);
+        closed_loop::run(s, |_, _, _| {}).unwrap()
+    };
+    let qp = run(Method::Qp);
+    let rti = run(Method::Rti);
+    assert_close(&rti, &qp, 1e-6, "rti on the subspace MPC against qp");
+}
+
 /// qp where it does not apply: a TPWL model (by name, before any work) and the alkylation
 /// economic MPC on the subspace model (l_e is not quadratic in the outputs): one-line errors
 /// naming what works.

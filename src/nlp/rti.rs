@@ -17,11 +17,15 @@
 //! stage-wise NLP; eigenvalues projected to >= `min_eig` or mirrored, as acados' PROJECT and
 //! MIRROR). The step is x = x_bar + dx, the new multipliers the QP's.
 //!
-//! Preparation (before the measurement): H, J and grad f at x_bar and the previous step's
+//! Preparation (before the measurement): H and J at x_bar and the previous step's
 //! parameters, the convexification and, on the stage-wise NLP, the condensing onto the inputs
 //! and slacks ([`super::condense`]) or, with `qpsol=hpipm`, the per-stage elimination of the
 //! collocation points into HPIPM's optimal-control form ([`super::ocp_qp`]). Feedback (after
-//! it): g(x_bar, p) at the measured p and the QP solve.
+//! it): g(x_bar, p) and grad f(x_bar, p) at the measured p, and the QP solve. The gradient
+//! belongs to the feedback wherever the objective depends on p: the NN's outputs on its past
+//! window, the LTI model's y_0 on its state, so on the LTI models the RTI's QP is the exact
+//! QP of the step (the gradient at the previous step's p drifted their loops 15 % from the
+//! QP's over 20 alkylation subspace MPC steps, docs/performance.md P65).
 //!
 //! With `sqp_iter=K` (K > 1) a warm step goes on after that first QP: up to K - 1 more SQP
 //! iterations, each re-linearised at the iterate with the measured p (their whole time is
@@ -391,21 +395,20 @@ struct SparseQp {
     nnz_h: usize,
 }
 
-/// The QP data of one linearisation.
+/// The QP data of one linearisation (the gradient is the feedback's, at the measured p).
 enum Prepared {
-    /// The sparse QP's Hessian (nonzeros of its sparsity), Jacobian nonzeros and grad f.
-    Sparse(Vec<f64>, Vec<f64>, Vec<f64>),
-    /// The condensing, the convexified Hessian blocks and grad f.
-    Condensed(Box<Factors>, HessianBlocks, Vec<f64>),
-    /// HPIPM's OCP form: the stage factors and grad f.
-    Ocp(Box<StageFactors>, Vec<f64>),
+    /// The sparse QP's Hessian (nonzeros of its sparsity) and Jacobian nonzeros.
+    Sparse(Vec<f64>, Vec<f64>),
+    /// The condensing and the convexified Hessian blocks.
+    Condensed(Box<Factors>, HessianBlocks),
+    /// HPIPM's OCP form: the stage factors.
+    Ocp(Box<StageFactors>),
 }
 
-/// The gradient of f at the linearisation point of a prepared QP.
-fn prepared_grad(p: &Prepared) -> &[f64] {
-    match p {
-        Prepared::Sparse(_, _, g) | Prepared::Condensed(_, _, g) | Prepared::Ocp(_, g) => g,
-    }
+/// One feedback's QP solution and the gradient of f it used (at the measured p).
+struct Feedback {
+    sol: NlpSolution,
+    grad: Vec<f64>,
 }
 
 /// Dense Hessian blocks over their variables.
@@ -415,6 +418,8 @@ type HessianBlocks = Vec<(Vec<usize>, Mat)>;
 pub struct Rti {
     derivs: Function,
     fg: Function,
+    /// `[x, p] -> [g, grad f]`: the feedback's data at the measured p.
+    fb: Function,
     /// The sparse QP (when not condensed).
     qp: RefCell<Option<SparseQp>>,
     /// Why the QP is not condensed, when condensing was asked for.
@@ -488,15 +493,16 @@ impl Rti {
         let derivs = Function::new(
             "rti_derivs",
             &[("x", x), ("p", p), ("lam_g", &lam)],
-            &[
-                ("grad_f", &f.gradient(x)?),
-                ("jac_g", &g.jacobian(x)?),
-                ("hess_l", &hess),
-            ],
+            &[("jac_g", &g.jacobian(x)?), ("hess_l", &hess)],
         )?;
         let fg = Function::new("rti_fg", &[("x", x), ("p", p)], &[("f", f), ("g", g)])?;
-        let jsp = derivs.sparsity_out(1)?;
-        let hsp = derivs.sparsity_out(2)?;
+        let fb = Function::new(
+            "rti_feedback",
+            &[("x", x), ("p", p)],
+            &[("g", g), ("grad_f", &f.gradient(x)?)],
+        )?;
+        let jsp = derivs.sparsity_out(0)?;
+        let hsp = derivs.sparsity_out(1)?;
         let h_entries = hsp.triplets();
         let blocks = components(nx, &h_entries);
         let j_entries = jsp.triplets();
@@ -592,6 +598,7 @@ impl Rti {
         Ok(Rti {
             derivs,
             fg,
+            fb,
             qp: RefCell::new(qp),
             cond_refused: RefCell::new(None),
             cond_structure,
@@ -730,7 +737,7 @@ impl Rti {
         let t0 = Instant::now();
         let out = self.derivs.eval(&[x, p_lin, lam_g])?;
         let t1 = Instant::now();
-        let (grad, jac, hess) = (&out[0], &out[1], &out[2]);
+        let (jac, hess) = (&out[0], &out[1]);
         let mut pos = vec![usize::MAX; self.nx];
         let mut which = vec![0usize; self.nx];
         for (bi, b) in self.blocks.iter().enumerate() {
@@ -775,14 +782,14 @@ impl Rti {
             let mut t = self.prep_times.borrow_mut();
             t[1] += f.t_convexify;
             t[2] += t2.elapsed().as_secs_f64() - f.t_convexify;
-            return Ok(Prepared::Ocp(Box::new(f), grad.clone()));
+            return Ok(Prepared::Ocp(Box::new(f)));
         }
         if let Some(c) = self.cond.borrow().as_ref() {
             let blocks: Vec<(Vec<usize>, Mat)> =
                 self.blocks.iter().cloned().zip(convexified).collect();
             let f = c.st.factor(jac, &blocks)?;
             self.prep_times.borrow_mut()[2] += t2.elapsed().as_secs_f64();
-            return Ok(Prepared::Condensed(Box::new(f), blocks, grad.clone()));
+            return Ok(Prepared::Condensed(Box::new(f), blocks));
         }
         let qp = self.qp.borrow();
         let Some(qp) = qp.as_ref() else {
@@ -792,7 +799,7 @@ impl Rti {
         for (k, &(r, c)) in qp.entries.iter().enumerate() {
             h[qp.h_order[k]] = convexified[which[r]][(pos[r], pos[c])];
         }
-        Ok(Prepared::Sparse(h, jac.clone(), grad.clone()))
+        Ok(Prepared::Sparse(h, jac.clone()))
     }
 
     /// Feedback on the condensed QP: z0 from the equality rows at the measured p, the reduced
@@ -801,11 +808,11 @@ impl Rti {
         &self,
         c: &Condensed,
         x: &[f64],
-        (f, blocks, grad): (&Factors, &HessianBlocks, &[f64]),
+        (f, blocks): (&Factors, &HessianBlocks),
+        (g, grad): (&[f64], &[f64]),
         input: &NlpInput,
     ) -> Result<NlpSolution> {
         let st = &c.st;
-        let g = self.fg.eval(&[x, &input.p])?.remove(1);
         let ng = g.len();
         let bound = |b: &[f64], i: usize, inf: f64| b.get(i).copied().unwrap_or(inf);
         let r: Vec<f64> = (0..ng).map(|i| bound(&input.lbg, i, 0.0) - g[i]).collect();
@@ -883,22 +890,37 @@ impl Rti {
     }
 
     /// Feedback: the QP at x with the measured p; its solution is (dx, lam_x, lam_g, status).
-    fn feedback(&self, x: &[f64], prep: &Prepared, input: &NlpInput) -> Result<NlpSolution> {
-        let (h, jac, grad) = match prep {
-            Prepared::Sparse(h, jac, grad) => (h, jac, grad),
-            Prepared::Condensed(f, blocks, grad) => {
+    fn feedback(&self, x: &[f64], prep: &Prepared, input: &NlpInput) -> Result<Feedback> {
+        let mut out = self.fb.eval(&[x, &input.p])?;
+        let grad = out.remove(1);
+        let g = out.remove(0);
+        let sol = self.feedback_qp(x, prep, (&g, &grad), input)?;
+        Ok(Feedback { sol, grad })
+    }
+
+    /// The QP of `prep` at x with the constraint values g and the gradient grad at the
+    /// measured p.
+    fn feedback_qp(
+        &self,
+        x: &[f64],
+        prep: &Prepared,
+        (g, grad): (&[f64], &[f64]),
+        input: &NlpInput,
+    ) -> Result<NlpSolution> {
+        let (h, jac) = match prep {
+            Prepared::Sparse(h, jac) => (h, jac),
+            Prepared::Condensed(f, blocks) => {
                 let c = self.cond.borrow();
                 let c = c.as_ref().expect("condensed QP built with the factors");
-                return self.feedback_condensed(c, x, (f, blocks, grad), input);
+                return self.feedback_condensed(c, x, (f, blocks), (g, grad), input);
             }
-            Prepared::Ocp(f, grad) => {
+            Prepared::Ocp(f) => {
                 let o = self.ocp.borrow();
                 let o = o.as_ref().expect("OCP QP built with the factors");
-                let g = self.fg.eval(&[x, &input.p])?.remove(1);
                 return o.solve(
                     f,
                     x,
-                    &g,
+                    g,
                     grad,
                     (&input.lbx, &input.ubx),
                     (&input.lbg, &input.ubg),
@@ -909,7 +931,6 @@ impl Rti {
         let Some(qp) = qp.as_ref() else {
             bail!("the RTI's sparse QP was not built");
         };
-        let g = self.fg.eval(&[x, &input.p])?.remove(1);
         let shift = |b: &[f64], at: &[f64], inf: f64| -> Vec<f64> {
             if b.is_empty() {
                 vec![inf; at.len()]
@@ -922,8 +943,8 @@ impl Rti {
             shift(&input.ubx, x, f64::INFINITY),
         );
         let (lba, uba) = (
-            shift(&input.lbg, &g, f64::NEG_INFINITY),
-            shift(&input.ubg, &g, f64::INFINITY),
+            shift(&input.lbg, g, f64::NEG_INFINITY),
+            shift(&input.ubg, g, f64::INFINITY),
         );
         Ok(qp.qp.solve(&ConicInput {
             h,
@@ -1023,7 +1044,7 @@ impl Rti {
             let t0 = Instant::now();
             let par = self.prepare(&x, lin, &lam_g)?;
             let t1 = Instant::now();
-            let q = self.feedback(&x, &par, input)?;
+            let Feedback { sol: q, grad } = self.feedback(&x, &par, input)?;
             t_qp += q.t_wall_call;
             let (dx, lx, lg, qs) = (q.x, q.lam_x, q.lam_g, q.status);
             let t2 = Instant::now();
@@ -1058,7 +1079,7 @@ impl Rti {
                     let lam_max = lg.iter().chain(&lx).fold(0.0f64, |a, v| a.max(v.abs()));
                     mu = mu.max(2.0 * lam_max);
                     let t = Instant::now();
-                    let a = self.merit_step(&x, &dx, prepared_grad(&par), mu, input)?;
+                    let a = self.merit_step(&x, &dx, &grad, mu, input)?;
                     t_fb += t.elapsed().as_secs_f64();
                     a
                 }
