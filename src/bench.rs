@@ -38,6 +38,8 @@ pub struct Options {
     pub nn: crate::nlp::horizon::NnForm,
     /// The CasADi graph of TPWL/POD-TPWL and NN horizons.
     pub graph: crate::nlp::horizon::Transcription,
+    /// The tracked outputs in IPOPT's tracking NLPs.
+    pub tracked: crate::nlp::horizon::TrackedForm,
     /// The per-step methods, each a row per (plant, model, controller) where it applies
     /// ([`crate::nlp::backend::Method::check_model`]).
     pub methods: Vec<crate::nlp::backend::Method>,
@@ -252,6 +254,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     setup.options.weights = opts.weights;
                     setup.options.nn = opts.nn;
                     setup.options.graph = opts.graph;
+                    setup.options.tracked = opts.tracked;
                     setup.floor = true;
                     setup.options.solver = method;
                     setup.options.solver_options = opts.solver_options.clone();
@@ -461,13 +464,14 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
              closed loop's own cold solve). Floor: the last step's NLP re-solved by the warm solver from its own \
              primal-dual solution, a lower bound on any warm-started step with this NLP and \
              these options; paper / floor bounds the ratio a better initialisation could reach. \
-             TPWL/POD-TPWL weights: {}; NN: {}; graphs: {}.{}{}",
+             TPWL/POD-TPWL weights: {}; NN: {}; graphs: {}; tracked outputs: {}.{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
             BASELINE_REPEATS,
             opts.weights.name(),
             opts.nn.name(),
             opts.graph.name(),
+            opts.tracked.name(),
             extra_options_note(&opts.ipopt, &opts.ipopt_warm),
             if opts.jit {
                 " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
@@ -497,6 +501,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "weights": opts.weights.name(),
             "nn": opts.nn.name(),
             "graph": opts.graph.name(),
+            "tracked": opts.tracked.name(),
             "rows": rows,
         }),
     )?;

@@ -704,3 +704,42 @@ fn nn_forms_agree() {
         &closed_loop::run(setup(NnForm::Inline, Transcription::Mx), |_, _, _| {}).unwrap(),
     );
 }
+
+/// The tracked outputs lifted (a variable per tracked output and step, the cost on it) and
+/// inline give the same closed loop: alkylation POD-TPWL-3 tracking MPC in SX (auto keeps it
+/// inline) and in MX (auto lifts it), each against the other form; lifted with another method
+/// than IPOPT is refused.
+#[test]
+fn tracked_output_forms_agree() {
+    use mpc_compare::nlp::backend::Method;
+    use mpc_compare::nlp::horizon::{TrackedForm, Transcription};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let cache = tempfile::tempdir().unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
+    let ss = study::steady_state("alkylation").unwrap();
+    let setup = |graph: Transcription, tracked: TrackedForm| {
+        let mut s = short_loop(
+            &plant,
+            &dist,
+            "pod-tpwl-3",
+            "mpc",
+            &ss,
+            &train,
+            cache.path(),
+        );
+        s.options.graph = graph;
+        s.options.tracked = tracked;
+        s
+    };
+    let run = |graph, tracked| closed_loop::run(setup(graph, tracked), |_, _, _| {}).unwrap();
+    let sx_inline = run(Transcription::Sx, TrackedForm::Auto);
+    assert_same_closed_loop(&sx_inline, &run(Transcription::Sx, TrackedForm::Lifted));
+    let mx_lifted = run(Transcription::Mx, TrackedForm::Auto);
+    assert_same_closed_loop(&mx_lifted, &run(Transcription::Mx, TrackedForm::Inline));
+    assert_same_closed_loop(&sx_inline, &mx_lifted);
+    let mut s = setup(Transcription::Sx, TrackedForm::Lifted);
+    s.options.solver = Method::Rti;
+    let e = closed_loop::run(s, |_, _, _| {}).err().unwrap().to_string();
+    assert!(e.contains("--solver ipopt only"), "{e}");
+}

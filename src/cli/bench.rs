@@ -62,6 +62,7 @@ pub fn run(a: Args) -> Result<()> {
         weights: forms.weights,
         nn: forms.nn,
         graph: forms.graph,
+        tracked: forms.tracked,
         methods: a.solver.methods()?,
         solver_options: a.solver.solver_options()?,
     })

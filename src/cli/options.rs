@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use mpc_compare::nlp::backend::{Backend, Method};
-use mpc_compare::nlp::horizon::{NnForm, Transcription, WeightForm};
+use mpc_compare::nlp::horizon::{NnForm, TrackedForm, Transcription, WeightForm};
 
 /// Solver options: extra IPOPT/CasADi options and compiled NLP functions (`solve`, `bench`).
 #[derive(clap::Args, Debug, Clone)]
@@ -131,6 +131,11 @@ pub struct TranscriptionArgs {
     /// 10,000 weights or more).
     #[arg(long, default_value = "auto")]
     pub graph: String,
+    /// Tracked outputs in IPOPT's tracking NLP: lifted (a variable per tracked output and step
+    /// with its defining row, the cost on it), inline (the cost on the outputs' expressions) or
+    /// auto (lifted on the dense TPWL/POD-TPWL horizons, MX graphs).
+    #[arg(long, default_value = "auto")]
+    pub tracked: String,
 }
 
 /// The parsed [`TranscriptionArgs`].
@@ -138,6 +143,7 @@ pub struct Forms {
     pub weights: WeightForm,
     pub nn: NnForm,
     pub graph: Transcription,
+    pub tracked: TrackedForm,
 }
 
 impl TranscriptionArgs {
@@ -146,6 +152,7 @@ impl TranscriptionArgs {
             weights: WeightForm::parse(&self.weights)?,
             nn: NnForm::parse(&self.nn)?,
             graph: Transcription::parse(&self.graph)?,
+            tracked: TrackedForm::parse(&self.tracked)?,
         })
     }
 }

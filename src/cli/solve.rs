@@ -461,6 +461,7 @@ pub fn run(a: Args) -> Result<()> {
     setup.options.weights = forms.weights;
     setup.options.nn = forms.nn;
     setup.options.graph = forms.graph;
+    setup.options.tracked = forms.tracked;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

@@ -22,7 +22,9 @@ use serde::{Deserialize, Serialize};
 
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
-use super::horizon::{Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, Transcription, WeightForm};
+use super::horizon::{
+    Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, TrackedForm, Transcription, WeightForm,
+};
 use super::rti::{
     ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, Rti, RtiSettings, SqpIter,
 };
@@ -124,6 +126,10 @@ pub struct ControllerOptions {
     /// The CasADi graph of TPWL/POD-TPWL and NN horizons (by default chosen per model).
     #[serde(default)]
     pub graph: Transcription,
+    /// How the tracking objective reads its tracked outputs (by default lifted on the dense
+    /// blended-affine horizons, IPOPT only).
+    #[serde(default)]
+    pub tracked: TrackedForm,
     /// Offset-free prediction ([`OutputDisturbance`]); `None`: the model's outputs as they are.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disturbance: Option<OutputDisturbance>,
@@ -220,6 +226,7 @@ impl ControllerOptions {
             weights: WeightForm::Auto,
             nn: NnForm::Auto,
             graph: Transcription::Auto,
+            tracked: TrackedForm::Auto,
             compile: None,
             disturbance: None,
             solver: Method::Ipopt,
@@ -318,6 +325,9 @@ pub struct Controller {
     /// With output limits: `y_j -> q(y_j)` of one stage (to start the limit slacks
     /// consistently) and the limits b.
     limits: Option<(Function, Vec<f64>)>,
+    /// With lifted tracked outputs ([`TrackedForm::Lifted`]): their indices in y (their
+    /// variables start at the outputs' values).
+    tracked: Option<Vec<usize>>,
     warm_start: bool,
     warm_duals: bool,
     backend: Backend,
@@ -400,6 +410,23 @@ impl Controller {
             Method::Rti => Layout::of(&horizon).ok(),
             _ => None,
         };
+        // The tracked outputs lifted (IPOPT's tracking NLP; [`TrackedForm`]).
+        let tracked = match (objective, opts.tracked) {
+            (Objective::Tracking { outputs, .. }, form) => {
+                let lift = match form {
+                    TrackedForm::Lifted => true,
+                    TrackedForm::Inline => false,
+                    TrackedForm::Auto => {
+                        opts.solver == Method::Ipopt
+                            && matches!(horizon.expr, HorizonExpr::Mx(_))
+                            && horizon.states_per_block > 0
+                    }
+                };
+                lift.then(|| outputs.clone())
+            }
+            (Objective::Economic, _) => None,
+        };
+        let lift = tracked.is_some();
         let (mut cold, mut warm, nlp_fun) = match &horizon.expr {
             HorizonExpr::Sx(sym) => solvers(
                 sym,
@@ -408,6 +435,7 @@ impl Controller {
                 cost_plant,
                 opts,
                 limits.as_ref(),
+                lift,
             )?,
             HorizonExpr::Mx(sym) => solvers(
                 sym,
@@ -416,6 +444,7 @@ impl Controller {
                 cost_plant,
                 opts,
                 limits.as_ref(),
+                lift,
             )?,
         };
         let library = match (&opts.compile, &cold) {
@@ -448,6 +477,13 @@ impl Controller {
                 ubg.extend_from_slice(b);
             }
         }
+        if let Some(tr) = &tracked {
+            let nz = tr.len() * (n + 1);
+            lbx.extend(vec![f64::NEG_INFINITY; nz]);
+            ubx.extend(vec![f64::INFINITY; nz]);
+            lbg.extend(vec![0.0; nz]);
+            ubg.extend(vec![0.0; nz]);
+        }
         if let Solver::Rti(r) = &warm {
             // The condensed QP's rows include the bounded dependent variables.
             r.set_bounds(&lbx, &ubx)?;
@@ -479,6 +515,7 @@ impl Controller {
             ubg,
             prev: None,
             limits: limits.map(|(f, b, _)| (f, b)),
+            tracked,
             warm_start: opts.warm_start,
             warm_duals: opts.warm_duals,
             backend: opts.backend,
@@ -551,6 +588,12 @@ impl Controller {
             for yj in y0.chunks(self.ny) {
                 let q = f.eval(&[yj])?.remove(0);
                 x0.extend(q.iter().zip(b).map(|(q, b)| (q - b).max(0.0)));
+            }
+        }
+        // Lifted tracked outputs start at the outputs' values.
+        if let Some(tr) = &self.tracked {
+            for yj in y0.chunks(self.ny) {
+                x0.extend(tr.iter().map(|&i| yj[i]));
             }
         }
         let (lam_x0, lam_g0) = match &lams {

@@ -146,9 +146,37 @@ fn with_disturbance<E: Expr>(
     Ok((h, u_target))
 }
 
-/// The cold and warm solvers of a horizon: objective, slacks s >= 0 with y + s >= 0, and with
+/// The tracked outputs lifted ([`TrackedForm::Lifted`]): the outputs y_j with each tracked
+/// entry replaced by its variable z_jk (the objective's view), z (step by step, tracked output
+/// by output) and the rows z_jk - y_jk.
+fn lifted_tracked<E: Expr>(y: &[E], outputs: &[usize]) -> Result<(Vec<E>, E, E)> {
+    let nt = outputs.len();
+    let z = E::sym("z", nt * y.len(), 1)?;
+    let zs = z.elements()?;
+    let mut y_cost = Vec::with_capacity(y.len());
+    let mut rows = Vec::with_capacity(zs.len());
+    for (j, yj) in y.iter().enumerate() {
+        let mut el = yj.elements()?;
+        for (k, &i) in outputs.iter().enumerate() {
+            if i >= el.len() {
+                bail!(
+                    "tracked output {i} does not exist (the model has {} outputs)",
+                    el.len()
+                );
+            }
+            let zk = zs[j * nt + k].clone();
+            rows.push(zk.clone() - el[i].clone());
+            el[i] = zk;
+        }
+        y_cost.push(E::vertcat(&el)?);
+    }
+    Ok((y_cost, z, E::vertcat(&rows)?))
+}
+
+/// The cold and warm solvers of a horizon: objective, slacks s >= 0 with y + s >= 0, with
 /// `limits` (the one-stage limit function, the limits b, the penalty weight) the limit slacks
-/// t >= 0 with q(y_j) - t_j <= b.
+/// t >= 0 with q(y_j) - t_j <= b, and with `lift_tracked` the tracked outputs' variables z after
+/// them ([`lifted_tracked`]; IPOPT only).
 pub(super) fn solvers<E: Expr>(
     h: &Symbolic<E>,
     layout: Option<&Layout>,
@@ -156,6 +184,7 @@ pub(super) fn solvers<E: Expr>(
     cost_plant: &dyn DynPlant,
     opts: &ControllerOptions,
     limits: Option<&(Function, Vec<f64>, f64)>,
+    lift_tracked: bool,
 ) -> Result<(Solver, Solver, Function)> {
     let (h, u_target) = with_disturbance(h, objective, opts)?;
     let h = &h;
@@ -168,7 +197,17 @@ pub(super) fn solvers<E: Expr>(
     let n = h.u.len();
     let ny = h.y[0].rows();
     let s = E::sym("s", ny * (n + 1), 1)?;
-    let mut cost = stage_costs(&h.u, &h.y, u_target.as_deref(), objective, cost_plant)?;
+    let lifted = match objective {
+        Objective::Tracking { outputs, .. } if lift_tracked => {
+            if opts.solver != Method::Ipopt {
+                bail!("lifted tracked outputs apply to --solver ipopt only");
+            }
+            Some(lifted_tracked(&h.y, outputs)?)
+        }
+        _ => None,
+    };
+    let y_cost = lifted.as_ref().map_or(&h.y, |(y, _, _)| y);
+    let mut cost = stage_costs(&h.u, y_cost, u_target.as_deref(), objective, cost_plant)?;
     cost = cost + s.sum() * opts.penalty;
     let y_all = E::vertcat(&h.y)?;
     let mut xs = vec![h.w.clone(), s.clone()];
@@ -182,6 +221,10 @@ pub(super) fn solvers<E: Expr>(
         cost = cost + t.sum() * *weight;
         gs.push(E::vertcat(&q)? - t.clone());
         xs.push(t);
+    }
+    if let Some((_, z, rows)) = lifted {
+        xs.push(z);
+        gs.push(rows);
     }
     let x = E::vertcat(&xs)?;
     let g = E::vertcat(&gs)?;

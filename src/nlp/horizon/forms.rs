@@ -277,3 +277,48 @@ pub struct Forms {
     /// [`Horizon::disturbance`](super::Horizon::disturbance)) instead of the nominal one.
     pub disturbance: bool,
 }
+
+/// How the tracking objective reads its tracked outputs (IPOPT's NLP; the other methods keep
+/// them inline).
+///
+/// Lifted: one variable z_jk per tracked output k and step j with the row z_jk - y_jk = 0, the
+/// cost on z. A tracked output that is a dense combination of the states (a POD-TPWL model's
+/// XS_1, XS_2 in its 47 POD coordinates) puts a dense block of constant curvature per stage into
+/// the Lagrangian Hessian when inline (BSM1 POD-TPWL-4 MPC: 13,360 nonzeros against the
+/// economic MPC's 2,060 on the same model, 8.8 against 1.7 ms per evaluation; P62); lifted,
+/// that curvature is the z's diagonal and the dense part moves into the Jacobian's rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrackedForm {
+    /// Lifted on the MX horizons of the blended-affine models (dense pieces), inline elsewhere
+    /// (the original plants' and TPWL's tracked outputs are single states; the NN's curvature
+    /// is its own).
+    #[default]
+    Auto,
+    Lifted,
+    Inline,
+}
+
+impl TrackedForm {
+    pub const NAMES: [&'static str; 3] = ["auto", "lifted", "inline"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "auto" => Ok(TrackedForm::Auto),
+            "lifted" => Ok(TrackedForm::Lifted),
+            "inline" => Ok(TrackedForm::Inline),
+            other => bail!(
+                "unknown tracked-output transcription '{other}' (expected one of: {})",
+                Self::NAMES.join(", ")
+            ),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            TrackedForm::Auto => "auto",
+            TrackedForm::Lifted => "lifted",
+            TrackedForm::Inline => "inline",
+        }
+    }
+}
