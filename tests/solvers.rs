@@ -507,6 +507,20 @@ fn rti_hpipm_reduced_convexification_within_tolerance() {
     }
 }
 
+/// HPIPM on a horizon without stage structure (the NN) is refused before any solve with a
+/// one-line error naming what works (it failed every QP of such loops, P65).
+#[test]
+fn rti_hpipm_refused_without_stage_structure() {
+    let cache = tempfile::tempdir().unwrap();
+    let train = training_data(cache.path());
+    let dist = ConstantDisturbance(vec![]);
+    let mut s = short_loop(&dist, "nn", "mpc", 2, &train, cache.path(), Method::Rti);
+    s.options.solver_options.insert("qpsol", "hpipm");
+    let e = closed_loop::run(s, |_, _, _| {}).err().unwrap().to_string();
+    assert!(e.contains("stage-wise") && e.contains("qpsol=piqp"), "{e}");
+    assert!(!e.contains('\n'), "{e}");
+}
+
 /// `convexify_at`: an unknown value, and `reduced` where there is no OCP form (PIQP's sparse
 /// QP), are one-line errors naming what works.
 #[test]

@@ -509,6 +509,16 @@ impl Rti {
         // Condensing applies when the equality rows determine the dependent variables stage
         // by stage (checked here without bounds; the QP is built by `set_bounds`).
         let mut cond_note = "off".to_string();
+        if settings.qpsol == "hpipm" && map.is_none() {
+            // Without the stage-wise layout CasADi's HPIPM finds no OCP in the flat QP: it
+            // refused the alkylation NN EMPC at its construction and failed every QP of the
+            // alkylation NN MPC and the BSM1 NN and condensed subspace loops (P65).
+            bail!(
+                "rti qpsol=hpipm needs a stage-wise NLP (HPIPM's optimal-control form), and this \
+                 horizon has none (the NN and the condensed LTI form couple every input with \
+                 every output); use qpsol=piqp"
+            );
+        }
         let ocp_route = settings.qpsol == "hpipm" && map.is_some();
         if ocp_route {
             cond_note = "per stage (HPIPM's OCP form)".to_string();
