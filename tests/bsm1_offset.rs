@@ -6,6 +6,7 @@
 //! surrogate family stays within it (the NN with its per-step disturbance, P61).
 use models::simulate::ConstantDisturbance;
 use models::{Bsm1, DynPlant, PlantInfo};
+use mpc_compare::nlp::horizon::TrackedForm;
 use mpc_compare::nlp::steady_state::SteadyState;
 use mpc_compare::sim::closed_loop;
 use mpc_compare::study;
@@ -128,6 +129,7 @@ fn at_rest_loop(
     model: &str,
     steps: usize,
     warm_first: bool,
+    tracked: TrackedForm,
 ) -> closed_loop::ClosedLoopResult {
     let (ts, _, _) = study::timing("bsm1").unwrap();
     let mut s = study::setup_from(
@@ -166,6 +168,7 @@ fn at_rest_loop(
     if warm_first {
         start_first_solve_warm(&mut s);
     }
+    s.options.tracked = tracked;
     closed_loop::run(s, |_, _, _| {}).unwrap()
 }
 
@@ -191,7 +194,7 @@ fn bsm1_at_rest_output_disturbance_from_its_fixed_point_is_offset_free() {
     let f = at_rest();
     let mut failures = vec![];
     for model in MODELS_AT_REST {
-        let res = at_rest_loop(&f, model, 10, true);
+        let res = at_rest_loop(&f, model, 10, true, TrackedForm::Auto);
         assert_eq!(res.failures, 0, "{model}");
         let dev = deviations(&f.plant, &res, &f.held);
         let worst = dev.iter().fold(0.0f64, |a, &b| a.max(b));
@@ -238,7 +241,7 @@ const NN_TEST_EPOCHS: usize = 8;
 fn bsm1_nn_at_rest_per_step_disturbance_is_offset_free() {
     let mut f = at_rest();
     f.settings.nn_max_epochs = NN_TEST_EPOCHS;
-    let res = at_rest_loop(&f, "nn", 10, true);
+    let res = at_rest_loop(&f, "nn", 10, true, TrackedForm::Auto);
     assert_eq!(res.failures, 0);
     let (sur, _, _) = mpc_compare::pipeline::ensure_surrogate_with(
         &f.plant,
@@ -288,13 +291,16 @@ fn bsm1_nn_at_rest_per_step_disturbance_is_offset_free() {
 /// optimum (objective 1.136, KLa5 98.15 instead of u*'s 90.86, measured 2026-12-17 with
 /// `--estimators at-rest --steps 1`, the distance rule's points); started with the warm-start
 /// options it stays (3 iterations, KLa5 90.86005). With BSM1's stable point rule (P56) the
-/// cold first input is 4.6e-2 off u* (this test, 2026-12-17). Bounds: the cold first input
-/// more than 1 % off u*, the warm one within 1e-6 (relative).
+/// cold first input is 4.6e-2 off u* (this test, 2026-12-17). That is the NLP with the tracked
+/// outputs inline; with them lifted (the default on this MX horizon, docs/performance.md P65)
+/// the cold solve stays too (9.2e-8 off u*, 2026-12-18), so the warm first solve is kept for the
+/// inline form and the other families. Bounds: the cold inline first input more than 1 % off
+/// u*, the cold lifted and the warm ones within 1e-6 (relative).
 #[test]
 fn bsm1_pod_tpwl_4_cold_first_solve_leaves_the_rest_optimum() {
     let f = at_rest();
-    let off = |warm: bool| {
-        let res = at_rest_loop(&f, "pod-tpwl-4", 1, warm);
+    let off = |warm: bool, tracked: TrackedForm| {
+        let res = at_rest_loop(&f, "pod-tpwl-4", 1, warm, tracked);
         res.steps[0]
             .u
             .iter()
@@ -302,8 +308,17 @@ fn bsm1_pod_tpwl_4_cold_first_solve_leaves_the_rest_optimum() {
             .map(|(a, b)| ((a - b) / b).abs())
             .fold(0.0, f64::max)
     };
-    let (cold, warm) = (off(false), off(true));
-    assert!(cold > 0.01, "cold first solve: u off u* by {cold:e}");
+    let cold = off(false, TrackedForm::Inline);
+    assert!(
+        cold > 0.01,
+        "cold first solve (inline): u off u* by {cold:e}"
+    );
+    let lifted = off(false, TrackedForm::Auto);
+    assert!(
+        lifted < 1e-6,
+        "cold first solve (lifted): u off u* by {lifted:e}"
+    );
+    let warm = off(true, TrackedForm::Auto);
     assert!(warm < 1e-6, "warm first solve: u off u* by {warm:e}");
 }
 
