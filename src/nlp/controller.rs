@@ -553,10 +553,16 @@ impl Controller {
                 let w = self.horizon.shift(&prev.x[..self.nw]);
                 let (w_head, g_head) = self.horizon.blocked_lengths();
                 let lams = self.warm_duals.then(|| {
-                    (
-                        self.shift_multipliers(&prev.lam_x, w_head),
-                        self.shift_multipliers(&prev.lam_g, g_head),
-                    )
+                    let mut lam_g = self.shift_multipliers(&prev.lam_g, g_head);
+                    // The lifted tracked outputs' rows (the last block of g, step by step):
+                    // shifted by one step like the horizon's own, the last step repeated.
+                    if let Some(tr) = &self.tracked {
+                        let (nt, n) = (tr.len(), self.horizon.n);
+                        let start = lam_g.len() - nt * (n + 1);
+                        let tail = shift_multipliers(&lam_g[start..], nt * (n + 1), n + 1);
+                        lam_g[start..].copy_from_slice(&tail);
+                    }
+                    (self.shift_multipliers(&prev.lam_x, w_head), lam_g)
                 });
                 (w, lams)
             }
