@@ -133,7 +133,8 @@ pub struct TranscriptionArgs {
     pub graph: String,
     /// Tracked outputs in IPOPT's tracking NLP: lifted (a variable per tracked output and step
     /// with its defining row, the cost on it), inline (the cost on the outputs' expressions) or
-    /// auto (lifted on the dense TPWL/POD-TPWL horizons, MX graphs).
+    /// auto (lifted on horizons in MX graphs with state blocks: by default the dense BSM1
+    /// POD-TPWL ones).
     #[arg(long, default_value = "auto")]
     pub tracked: String,
 }

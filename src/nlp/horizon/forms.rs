@@ -290,9 +290,10 @@ pub struct Forms {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrackedForm {
-    /// Lifted on the MX horizons of the blended-affine models (dense pieces), inline elsewhere
-    /// (the original plants' and TPWL's tracked outputs are single states; the NN's curvature
-    /// is its own).
+    /// Lifted on the horizons in MX graphs with state blocks (by default the dense POD-TPWL
+    /// pieces of BSM1; any TPWL/POD-TPWL or sparse LTI horizon put in MX), inline elsewhere (the
+    /// original plants' and the SX TPWL models' tracked outputs are single states; the NN's
+    /// curvature is its own).
     #[default]
     Auto,
     Lifted,
