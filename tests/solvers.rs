@@ -108,16 +108,24 @@ fn qp_matches_ipopt_on_subspace_tracking() {
 /// 15; docs/performance.md P65).
 #[test]
 fn rti_on_the_lti_model_is_the_qp() {
+    let [qp, rti] = short_loops("subspace", "mpc", 8, [Method::Qp, Method::Rti]);
+    assert_close(&rti, &qp, 1e-6, "rti on the subspace MPC against qp");
+}
+
+/// The short loop of `model` under `ctrl` solved by each of `methods` (one training data set).
+fn short_loops<const K: usize>(
+    model: &str,
+    ctrl: &str,
+    steps: usize,
+    methods: [Method; K],
+) -> [ClosedLoopResult; K] {
     let cache = tempfile::tempdir().unwrap();
     let train = training_data(cache.path());
     let dist = ConstantDisturbance(vec![]);
-    let run = |m: Method| {
-        let s = short_loop(&dist, "subspace", "mpc", 8, &train, cache.path(), m);
+    methods.map(|m| {
+        let s = short_loop(&dist, model, ctrl, steps, &train, cache.path(), m);
         closed_loop::run(s, |_, _, _| {}).unwrap()
-    };
-    let qp = run(Method::Qp);
-    let rti = run(Method::Rti);
-    assert_close(&rti, &qp, 1e-6, "rti on the subspace MPC against qp");
+    })
 }
 
 /// qp where it does not apply: a TPWL model (by name, before any work) and the alkylation
@@ -155,15 +163,7 @@ fn qp_refused_where_it_does_not_apply() {
 /// Measured when written: 2.8e-9 relative over 4 steps at horizon 5.
 #[test]
 fn fatrop_matches_ipopt_on_original_empc() {
-    let cache = tempfile::tempdir().unwrap();
-    let train = training_data(cache.path());
-    let dist = ConstantDisturbance(vec![]);
-    let run = |m: Method| {
-        let s = short_loop(&dist, "original", "empc", 3, &train, cache.path(), m);
-        closed_loop::run(s, |_, _, _| {}).unwrap()
-    };
-    let ipopt = run(Method::Ipopt);
-    let fatrop = run(Method::Fatrop);
+    let [ipopt, fatrop] = short_loops("original", "empc", 3, [Method::Ipopt, Method::Fatrop]);
     assert_close(&fatrop, &ipopt, 1e-6, "fatrop");
 }
 
