@@ -66,8 +66,12 @@ struct Stage {
     e_rows: Vec<usize>,
     gap_rows: Vec<usize>,
     o_rows: Vec<usize>,
-    /// Positions in `dep` with a finite bound.
+    /// Positions in `dep` with a finite bound that stay general rows.
     bounded: Vec<usize>,
+    /// Bounded positions in `dep` that are the next stage's state copy (the gap row i reads
+    /// only that variable in this stage): (position in `dep`, i). Their bound goes onto
+    /// X_{k+1,i}'s box (the module header).
+    moved: Vec<(usize, usize)>,
     red_off: usize,
     row_off: usize,
 }
@@ -104,6 +108,9 @@ pub struct StageFactors {
     h: Vec<Mat>,
     jg: Vec<Mat>,
     jo: Vec<Mat>,
+    /// Per stage and moved bound (`Stage::moved`), the gap row's coefficients on the
+    /// collocation point and on the next state copy.
+    moved: Vec<Vec<(f64, f64)>>,
     /// The QP's Hessian and row nonzeros.
     h_nz: Vec<f64>,
     a_nz: Vec<f64>,
@@ -117,13 +124,16 @@ pub type Dims = Vec<(usize, usize, usize)>;
 impl StageQp {
     /// The structure from the stage map, the Jacobian's nonzeros (row, col) in storage order,
     /// the Hessian blocks (each inside one stage), which stage-wise variables have a finite
-    /// bound, and the QP solver's options (HPIPM's N, nx, nu, ng are added).
+    /// bound, and the QP solver's options (HPIPM's N, nx, nu, ng are added). With
+    /// `move_bounds` the bound of a collocation point that the next stage's state copies goes
+    /// onto that state's box instead of a general row (the module header).
     pub fn new(
         map: &StageMap,
         jac: &[(usize, usize)],
         blocks: &[Vec<usize>],
         bounded: &[bool],
         options: &Options,
+        move_bounds: bool,
     ) -> Result<Self> {
         let n = map.x_src.len();
         let ng = map.g_src.len();
@@ -167,6 +177,7 @@ impl StageQp {
                     gap_rows: vec![],
                     o_rows: vec![],
                     bounded: bounded_d,
+                    moved: vec![],
                     red_off: 0,
                     row_off: 0,
                 }
@@ -256,6 +267,35 @@ impl StageQp {
                 bail!("row {r} couples stages {k} and {sc}: no OCP structure");
             };
             slots.push(slot);
+        }
+        if move_bounds {
+            // A gap row that reads one variable of its stage, a bounded collocation point,
+            // makes it the next stage's state copy up to the row's coefficients: its bound
+            // goes onto that copy's box (when the copy has none of its own).
+            let mut in_stage: Vec<Vec<usize>> = vec![vec![]; ng];
+            for (&(r, c), slot) in jac.iter().zip(&slots) {
+                if let Slot::Gap(..) = slot {
+                    in_stage[r].push(c);
+                }
+            }
+            for k in 0..ns.saturating_sub(1) {
+                let next = stages[k + 1].vars.start;
+                let s = &mut stages[k];
+                for (i, &r) in s.gap_rows.iter().enumerate() {
+                    let &[c] = in_stage[r].as_slice() else {
+                        continue;
+                    };
+                    let l = c - s.vars.start;
+                    let Some(di) = s.dep.iter().position(|&d| d == l) else {
+                        continue;
+                    };
+                    if s.bounded.contains(&di) && !bounded[next + i] {
+                        s.moved.push((di, i));
+                    }
+                }
+                let moved: Vec<usize> = s.moved.iter().map(|m| m.0).collect();
+                s.bounded.retain(|di| !moved.contains(di));
+            }
         }
         let mut block_stage = Vec::with_capacity(blocks.len());
         for b in blocks {
@@ -390,6 +430,7 @@ impl StageQp {
         let mut h_nz = vec![0.0; self.nnz_h];
         let mut a_nz = vec![0.0; self.nnz_a];
         let (mut lu, mut lu_t, mut zs) = (vec![], vec![], vec![]);
+        let mut moved = Vec::with_capacity(ns);
         let (mut hi, mut ai) = (0, 0);
         let mut t_convexify = 0.0;
         for k in 0..ns {
@@ -450,6 +491,15 @@ impl StageQp {
                     ai += 1;
                 }
             }
+            let mut mk = Vec::with_capacity(s.moved.len());
+            for &(di, i) in &s.moved {
+                let (cd, cn) = (jg[k][(i, s.dep[di])], next[k][i]);
+                if cd == 0.0 || cn == 0.0 {
+                    bail!("stage {k}: gap row {i} lost its coefficient on the state it copies");
+                }
+                mk.push((cd, cn));
+            }
+            moved.push(mk);
             lu_t.push(jed.transpose().lu());
             lu.push(f);
             zs.push(z);
@@ -461,6 +511,7 @@ impl StageQp {
             h,
             jg,
             jo,
+            moved,
             h_nz,
             a_nz,
             t_convexify,
@@ -536,6 +587,21 @@ impl StageQp {
             }
             z0s.push(z0);
         }
+        // The moved bounds: c_d dD + c_n dX_{k+1} = r (the gap row), so dD = a dX_{k+1} + b
+        // with a = -c_n / c_d, b = r / c_d, and the point's box becomes X_{k+1}'s.
+        for (k, s) in self.stages.iter().enumerate() {
+            for (&(di, i), &(cd, cn)) in s.moved.iter().zip(&f.moved[k]) {
+                let r = s.gap_rows[i];
+                let (a, b0) = (-cn / cd, (b(lbg, r, 0.0) - g[r]) / cd);
+                let v = s.vars.start + s.dep[di];
+                let lo = (b(lbx, v, ninf) - x[v] - b0) / a;
+                let hi = (b(ubx, v, pinf) - x[v] - b0) / a;
+                let (lo, hi) = if a > 0.0 { (lo, hi) } else { (hi, lo) };
+                let j = self.stages[k + 1].red_off + i;
+                qlb[j] = qlb[j].max(lo);
+                qub[j] = qub[j].min(hi);
+            }
+        }
         let sol = self.qp.solve(&ConicInput {
             h: &f.h_nz,
             g: &q,
@@ -573,6 +639,14 @@ impl StageQp {
                 lam_g[r] = sol.lam_g[s.row_off + i];
                 lg[i] = lam_g[r];
             }
+            // A moved bound's multiplier m (on X_{k+1}'s box) in the NLP's layout: the point's
+            // bound m / a and the gap row's m / c_n more (both stationarity rows unchanged).
+            for (&(di, i), &(cd, cn)) in s.moved.iter().zip(&f.moved[k]) {
+                let m = sol.lam_x[self.stages[k + 1].red_off + i];
+                lam_x[st + s.dep[di]] = -m * cd / cn;
+                lam_g[s.gap_rows[i]] += m / cn;
+                lg[i] = lam_g[s.gap_rows[i]];
+            }
             let mut lo = nalgebra::DVector::zeros(s.o_rows.len());
             for (i, &r) in s.o_rows.iter().enumerate() {
                 lam_g[r] = sol.lam_g[s.row_off + ngap + i];
@@ -599,6 +673,11 @@ impl StageQp {
                 lam_g[r] = le[i];
             }
         }
+        for (k, s) in self.stages.iter().enumerate() {
+            for &(_, i) in &s.moved {
+                lam_x[self.stages[k + 1].vars.start + i] = 0.0;
+            }
+        }
         Ok(NlpSolution {
             x: dx,
             lam_x,
@@ -612,6 +691,104 @@ impl StageQp {
 mod tests {
     use super::*;
 
+    /// Stage 0 [u0, d0], stage 1 [X1, u1, d1], stage 2 [X2] (the variables 0..6); rows 0 and
+    /// 2 collocation residuals, 1 and 3 gaps, 4 an inequality.
+    fn three_stage_map() -> StageMap {
+        StageMap {
+            x_src: (0..6).collect(),
+            x_copy: vec![false, false, true, false, false, true],
+            g_src: vec![Some(0), None, Some(1), None, Some(2)],
+            nx_flat: 6,
+            ng_flat: 3,
+            stages: vec![0..2, 2..5, 5..6],
+            free: vec![true, false, false, true, false, false],
+            equality: vec![true, true, true, true, false],
+        }
+    }
+
+    /// HPIPM with tight tolerances and `inf` as the controller sets it (with CasADi's default
+    /// 1e8 HPIPM stops at its iteration limit on these QPs).
+    fn tight_hpipm() -> Options {
+        let tight = Options::new()
+            .set("res_g_max", 1e-10)
+            .set("res_b_max", 1e-10)
+            .set("res_d_max", 1e-10)
+            .set("res_m_max", 1e-10)
+            .set("iter_max", 200);
+        Options::new().set("inf", 1e4).set("hpipm", tight)
+    }
+
+    /// The bounds of collocation points that the next stage copies, d0 <= 0.15 and
+    /// d1 <= 0.4, on the map of [`stage_permutation_by_hand`] with the first gap scaled,
+    /// 2 X1 - 4 d0 = 0 (X1 = 2 u0): moved onto X1's and X2's boxes or kept as general rows,
+    /// the same QP. By hand (objective 1/2 u0^2 + 1/2 u1^2 + 1/2 (X2 - 1)^2, X2 = 2 u0 + u1):
+    /// X2 <= 0.4 and u0 <= 0.15 are active, u0 = 0.15, u1 = 0.1, with multipliers 0.05 (d0)
+    /// and 0.5 (d1): dF/du1 = u1 + X2 - 1 = -0.5, dF/du0 = u0 + 2 (X2 - 1) = -1.05 = -2 0.5
+    /// - 0.05. HPIPM's ng: (0, 1, 0) moved against (1, 2, 0) as rows.
+    #[test]
+    fn a_copied_points_bound_moves_to_the_state_box() {
+        let map = three_stage_map();
+        let jac_t = [
+            (0, 0, -1.0),
+            (0, 1, 1.0),
+            (1, 1, -4.0),
+            (1, 2, 2.0),
+            (2, 2, -1.0),
+            (2, 3, -1.0),
+            (2, 4, 1.0),
+            (3, 4, -1.0),
+            (3, 5, 1.0),
+            (4, 2, 1.0),
+            (4, 3, 1.0),
+        ];
+        let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
+        let vals: Vec<f64> = jac_t.iter().map(|t| t.2).collect();
+        let blocks: Vec<Vec<usize>> = (0..6).map(|v| vec![v]).collect();
+        let hd = [1.0, 1e-6, 1e-6, 1.0, 1e-6, 1.0];
+        let mats: Vec<(Vec<usize>, Mat)> = blocks
+            .iter()
+            .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
+            .collect();
+        let bounded = [false, true, false, false, true, false];
+        let (ninf, inf) = (f64::NEG_INFINITY, f64::INFINITY);
+        let lbx = [ninf; 6];
+        let ubx = [inf, 0.15, inf, inf, 0.4, inf];
+        let (lbg, ubg) = ([0.0, 0.0, 0.0, 0.0, ninf], [0.0, 0.0, 0.0, 0.0, 0.5]);
+        let grad = [0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
+        let solve = |moving: bool| {
+            let qp = StageQp::new(&map, &jac, &blocks, &bounded, &tight_hpipm(), moving).unwrap();
+            let f = qp.factor(&vals, &mats, None).unwrap();
+            let sol = qp
+                .solve(&f, &[0.0; 6], &[0.0; 5], &grad, (&lbx, &ubx), (&lbg, &ubg))
+                .unwrap();
+            assert!(sol.status.is_success(), "{:?}", sol.status);
+            (qp.dims(), sol)
+        };
+        let (dims, moved) = solve(true);
+        assert_eq!(dims, vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
+        let (dims, rows) = solve(false);
+        assert_eq!(dims, vec![(0, 1, 1), (1, 1, 2), (1, 0, 0)]);
+        let want_x = [0.15, 0.15, 0.3, 0.1, 0.4, 0.4];
+        for (a, b) in moved.x.iter().zip(want_x) {
+            assert!((a - b).abs() < 1e-5, "x {:?}", moved.x);
+        }
+        let want_lx = [0.0, 0.05, 0.0, 0.0, 0.5, 0.0];
+        for (a, b) in moved.lam_x.iter().zip(want_lx) {
+            assert!((a - b).abs() < 1e-5, "lam_x {:?}", moved.lam_x);
+        }
+        // Two interior-point solves of two forms of one QP: the multipliers to 1e-7 (2e-8 apart
+        // when written).
+        for (name, a, b) in [
+            ("x", &moved.x, &rows.x),
+            ("lam_x", &moved.lam_x, &rows.lam_x),
+            ("lam_g", &moved.lam_g, &rows.lam_g),
+        ] {
+            for (u, v) in a.iter().zip(b.iter()) {
+                assert!((u - v).abs() < 1e-7, "{name}: moved {a:?} rows {b:?}");
+            }
+        }
+    }
+
     /// Three stages by hand: stage 0 [u0, d0], stage 1 [X1, u1, d1], stage 2 [X2]; rows
     /// d0 - u0 = 0 (residual), X1 - d0 = 0 (gap), d1 - X1 - u1 = 0 (residual), X2 - d1 = 0
     /// (gap), X1 + u1 <= 0.5; objective 1/2 u0^2 + 1/2 u1^2 + 1/2 (X2 - 1)^2 at x = 0.
@@ -622,16 +799,7 @@ mod tests {
     /// same to 1e-8.
     #[test]
     fn stage_permutation_by_hand() {
-        let map = StageMap {
-            x_src: (0..6).collect(),
-            x_copy: vec![false, false, true, false, false, true],
-            g_src: vec![Some(0), None, Some(1), None, Some(2)],
-            nx_flat: 6,
-            ng_flat: 3,
-            stages: vec![0..2, 2..5, 5..6],
-            free: vec![true, false, false, true, false, false],
-            equality: vec![true, true, true, true, false],
-        };
+        let map = three_stage_map();
         let jac_t = [
             (0, 0, -1.0),
             (0, 1, 1.0),
@@ -654,16 +822,8 @@ mod tests {
             .iter()
             .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
             .collect();
-        let tight = Options::new()
-            .set("res_g_max", 1e-10)
-            .set("res_b_max", 1e-10)
-            .set("res_d_max", 1e-10)
-            .set("res_m_max", 1e-10)
-            .set("iter_max", 200);
-        // `inf` as the controller sets it (with CasADi's default 1e8 HPIPM stops at its
-        // iteration limit here too).
-        let opts = Options::new().set("inf", 1e4).set("hpipm", tight);
-        let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts).unwrap();
+        let opts = tight_hpipm();
+        let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts, true).unwrap();
         assert_eq!(qp.dims(), vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
         let f = qp.factor(&vals, &mats, None).unwrap();
         let grad = [0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
@@ -774,14 +934,7 @@ mod tests {
         let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
         let vals = jac_t.iter().map(|t| t.2).collect();
         let blocks = vec![(0..=nu).collect(), vec![nu + 1]];
-        let tight = Options::new()
-            .set("res_g_max", 1e-10)
-            .set("res_b_max", 1e-10)
-            .set("res_d_max", 1e-10)
-            .set("res_m_max", 1e-10)
-            .set("iter_max", 200);
-        let opts = Options::new().set("inf", 1e4).set("hpipm", tight);
-        let qp = StageQp::new(&map, &jac, &blocks, &vec![false; n], &opts).unwrap();
+        let qp = StageQp::new(&map, &jac, &blocks, &vec![false; n], &tight_hpipm(), true).unwrap();
         (qp, vals, blocks)
     }
 

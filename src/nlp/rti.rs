@@ -678,6 +678,7 @@ impl Rti {
                 &self.blocks,
                 &bounded,
                 &self.settings.qp_options,
+                true,
             )?;
             *self.ocp.borrow_mut() = Some(qp);
             return Ok(());
