@@ -583,59 +583,81 @@ fn unknown_backend_lists_valid_names() {
 }
 
 /// `solve --jit` evaluates the NLP functions from compiled C code and gives the same closed
-/// loop as the interpreted functions; the library is compiled on the first run and loaded from
-/// <out-dir>/compiled/ on the second; with another backend it is a one-line error.
+/// loop as the interpreted functions, with IPOPT and with RTI (its derivative and feedback
+/// functions, HPIPM's OCP route); the library is compiled on the first run and loaded from
+/// <out-dir>/compiled/ on the second; with another backend or fatrop it is a one-line error.
 #[test]
 fn jit_gives_the_same_closed_loop() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut objectives = Vec::new();
-    for (run_no, jit) in [false, true, true].into_iter().enumerate() {
-        let out = dir.path().join(format!("jit-{run_no}.json"));
-        let mut args = vec![
-            "solve",
-            "--plant",
-            "alkylation",
-            "--controller",
-            "empc",
-            "--steps",
-            "2",
-            "--horizon",
-            "1",
-            "--out-dir",
-            dir.path().to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        if jit {
-            args.push("--jit");
+    for solver in ["ipopt", "rti"] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut objectives = Vec::new();
+        for (run_no, jit) in [false, true, true].into_iter().enumerate() {
+            let out = dir.path().join(format!("jit-{run_no}.json"));
+            let mut args = vec![
+                "solve",
+                "--plant",
+                "alkylation",
+                "--controller",
+                "empc",
+                "--steps",
+                "2",
+                "--horizon",
+                "1",
+                "--solver",
+                solver,
+                "--out-dir",
+                dir.path().to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ];
+            if solver == "rti" {
+                args.extend(["--solver-option", "qpsol=hpipm"]);
+            }
+            if jit {
+                args.push("--jit");
+            }
+            let (code, _, err) = run(&args);
+            assert_eq!(code, 0, "{solver}: {err}");
+            assert_eq!(
+                err.contains("compiling the "),
+                run_no == 1,
+                "{solver} run {run_no}: {err}"
+            );
+            let doc: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+            let recorded = &doc["controller_options"]["compile"];
+            if jit {
+                assert_eq!(recorded["flags"][0], "-O1");
+            } else {
+                assert!(recorded.is_null(), "{recorded}");
+            }
+            objectives.push(doc["result"]["accumulated_objective"].as_f64().unwrap());
         }
-        let (code, _, err) = run(&args);
-        assert_eq!(code, 0, "{err}");
-        assert_eq!(
-            err.contains("compiling the NLP functions"),
-            run_no == 1,
-            "run {run_no}: {err}"
-        );
-        let doc: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-        let recorded = &doc["controller_options"]["compile"];
-        if jit {
-            assert_eq!(recorded["flags"][0], "-O1");
-        } else {
-            assert!(recorded.is_null(), "{recorded}");
+        let libs = std::fs::read_dir(dir.path().join("compiled"))
+            .unwrap()
+            .count();
+        assert_eq!(libs, 1, "{solver}: one cached library");
+        for o in &objectives[1..] {
+            assert!(
+                (objectives[0] - o).abs() <= 1e-9 * objectives[0].abs(),
+                "{solver}: {objectives:?}"
+            );
         }
-        objectives.push(doc["result"]["accumulated_objective"].as_f64().unwrap());
     }
-    let libs = std::fs::read_dir(dir.path().join("compiled"))
-        .unwrap()
-        .count();
-    assert_eq!(libs, 1, "one cached library");
-    for o in &objectives[1..] {
-        assert!(
-            (objectives[0] - o).abs() <= 1e-9 * objectives[0].abs(),
-            "{objectives:?}"
-        );
-    }
+    let line = refused(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "empc",
+        "--jit",
+        "--solver",
+        "fatrop",
+    ]);
+    assert_eq!(
+        line,
+        "error: compiled NLP functions (--jit) apply to --solver ipopt and rti only"
+    );
     let line = refused(&[
         "solve",
         "--plant",

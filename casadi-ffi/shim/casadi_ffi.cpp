@@ -631,6 +631,23 @@ int cffi_nlpsol_codegen(const cffi_function *solver, const char *name, char **ou
     *out = dup_string(gen.dump());
   });
 }
+int cffi_function_codegen(const cffi_function *const *fs, size_t n, const char *name, char **out) {
+  return guard([&] {
+    require(name != nullptr && (fs != nullptr || n == 0), "null argument");
+    casadi::CodeGenerator gen(name);
+    for (size_t i = 0; i < n; ++i) {
+      require(fs[i] != nullptr, "null function");
+      gen.add(fs[i]->v);
+    }
+    *out = dup_string(gen.dump());
+  });
+}
+int cffi_external(const char *name, const char *library, cffi_function **out) {
+  return guard([&] {
+    require(name != nullptr && library != nullptr, "null argument");
+    *out = new cffi_function{casadi::external(name, std::string(library))};
+  });
+}
 int cffi_nlpsol_library(const char *name, const char *solver, const char *library,
                         const cffi_dict *opts, cffi_function **out) {
   return guard([&] {

@@ -159,6 +159,10 @@ int cffi_function_save(const cffi_function *f, const char *path);
 int cffi_function_load(const char *path, cffi_function **out);
 /* The C code of an nlpsol's oracle and derivative functions (as generate_dependencies). */
 int cffi_nlpsol_codegen(const cffi_function *solver, const char *name, char **out);
+/* The C code of n functions in one file (CodeGenerator::add for each, then dump). */
+int cffi_function_codegen(const cffi_function *const *fs, size_t n, const char *name, char **out);
+/* external(name, library): a function loaded from a compiled library. */
+int cffi_external(const char *name, const char *library, cffi_function **out);
 /* nlpsol(name, solver, library, opts): the NLP functions loaded from a compiled library. */
 int cffi_nlpsol_library(const char *name, const char *solver, const char *library,
                         const cffi_dict *opts, cffi_function **out);

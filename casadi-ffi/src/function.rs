@@ -346,6 +346,31 @@ impl Function {
         crate::expr::call(self, args)
     }
 
+    /// The C code of `functions` in one file (CasADi's `CodeGenerator`, each function under
+    /// its own name), for a shared library that [`Function::external`] loads.
+    pub fn generate_code(functions: &[&Function], name: &str) -> Result<String> {
+        let cname = cstring(name)?;
+        let raws: Vec<*const sys::cffi_function> =
+            functions.iter().map(|f| f.raw() as *const _).collect();
+        let mut out = std::ptr::null_mut();
+        // Safety: live handles for the call, NUL-terminated name, out-pointer.
+        let s = unsafe {
+            sys::cffi_function_codegen(raws.as_ptr(), raws.len(), cname.as_ptr(), &mut out)
+        };
+        take_string(s, out)
+    }
+
+    /// `external(name, library)`: the function `name` of a shared library compiled from
+    /// [`Function::generate_code`].
+    pub fn external(name: &str, library: &Path) -> Result<Function> {
+        let cname = cstring(name)?;
+        let clib = cstring(&library.to_string_lossy())?;
+        let mut out = std::ptr::null_mut();
+        // Safety: NUL-terminated strings that outlive the call, out-pointer.
+        let s = unsafe { sys::cffi_external(cname.as_ptr(), clib.as_ptr(), &mut out) };
+        Function::from_status(s, out)
+    }
+
     /// Save with CasADi serialization (binary-safe text file).
     pub fn save(&self, path: &Path) -> Result<()> {
         let p = cstring(&path.to_string_lossy())?;

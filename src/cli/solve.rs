@@ -325,6 +325,9 @@ pub fn run(a: Args) -> Result<()> {
     if a.solver.jit && backend != Backend::Casadi {
         bail!("--jit applies to the casadi backend only");
     }
+    if a.solver.jit && !matches!(method, Method::Ipopt | Method::Rti) {
+        bail!("compiled NLP functions (--jit) apply to --solver ipopt and rti only");
+    }
     let lti_form = LtiForm::parse(&a.lti)?;
     let estimator = EstimatorKind::parse(&a.estimator)?;
     let estimator_start = EstimatorStart::parse(&a.estimator_start)?;

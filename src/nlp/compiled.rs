@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context, Result};
-use casadi_ffi::{NlpSolver, Options};
+use casadi_ffi::{Function, NlpSolver, Options};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
@@ -44,6 +44,21 @@ impl CompileSettings {
 /// The library for the NLP of `interpreted` (compiled now unless cached).
 pub fn library(interpreted: &NlpSolver, settings: &CompileSettings) -> Result<PathBuf> {
     let code = interpreted.generate_code("mpc_compare_nlp")?;
+    library_of_code(&code, "NLP functions", settings)
+}
+
+/// `functions` evaluated from one compiled library (compiled now unless cached), in order.
+pub fn functions(functions: &[&Function], settings: &CompileSettings) -> Result<Vec<Function>> {
+    let code = Function::generate_code(functions, "mpc_compare_functions")?;
+    let lib = library_of_code(&code, "functions", settings)?;
+    functions
+        .iter()
+        .map(|f| Ok(Function::external(f.name(), &lib)?))
+        .collect()
+}
+
+/// The shared library of C `code` (`what` names it in the progress lines), by its hash.
+fn library_of_code(code: &str, what: &str, settings: &CompileSettings) -> Result<PathBuf> {
     let mut h = Sha256::new();
     h.update(code.as_bytes());
     h.update(settings.compiler.as_bytes());
@@ -71,9 +86,9 @@ pub fn library(interpreted: &NlpSolver, settings: &CompileSettings) -> Result<Pa
     let tag = format!("nlp-{key}.{}", std::process::id());
     let src = settings.cache_dir.join(format!("{tag}.c"));
     let tmp = settings.cache_dir.join(format!("{tag}.so"));
-    std::fs::write(&src, &code).with_context(|| format!("cannot write {}", src.display()))?;
+    std::fs::write(&src, code).with_context(|| format!("cannot write {}", src.display()))?;
     eprintln!(
-        "compiling the NLP functions ({:.1} MB of C) with {} {} into {} (once; later runs load it)",
+        "compiling the {what} ({:.1} MB of C) with {} {} into {} (once; later runs load it)",
         code.len() as f64 / 1e6,
         settings.compiler,
         settings.flags.join(" "),
@@ -97,7 +112,7 @@ pub fn library(interpreted: &NlpSolver, settings: &CompileSettings) -> Result<Pa
         let _ = std::fs::remove_file(&tmp);
         let msg = String::from_utf8_lossy(&out.stderr);
         bail!(
-            "compiling the NLP functions failed ({}): {}",
+            "compiling the {what} failed ({}): {}",
             settings.compiler,
             msg.lines().next().unwrap_or("no message")
         );

@@ -364,8 +364,8 @@ impl Controller {
                     opts.backend.name()
                 );
             }
-            if opts.compile.is_some() {
-                bail!("compiled NLP functions (--jit) apply to --solver ipopt only");
+            if opts.compile.is_some() && opts.solver != Method::Rti {
+                bail!("compiled NLP functions (--jit) apply to --solver ipopt and rti only");
             }
         }
         if opts.solver == Method::Qp && !horizon.affine {
@@ -448,7 +448,7 @@ impl Controller {
             )?,
         };
         let library = match (&opts.compile, &cold) {
-            (Some(settings), Solver::Casadi(interpreted)) => {
+            (Some(settings), Solver::Casadi(interpreted)) if opts.solver == Method::Ipopt => {
                 let lib = compiled::library(interpreted, settings)?;
                 cold = Solver::Casadi(compiled::solver("mpc_cold", &lib, cold.options())?);
                 warm = Solver::Casadi(compiled::solver("mpc_warm", &lib, warm.options())?);
@@ -984,6 +984,7 @@ fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings> {
         max_iter: max_iter as usize,
         qpsol,
         qp_options: o,
+        compile: None,
     })
 }
 

@@ -101,8 +101,8 @@ pub struct StageQp {
 
 /// One linearisation's stage factors.
 pub struct StageFactors {
-    lu: Vec<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
-    lu_t: Vec<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
+    /// Each stage's J_ED factorised (solves with J_ED and, for the multipliers, J_ED').
+    lu: Vec<StageLu>,
     /// Z_k (|D_k| x n_k), H_k (stage-local), J_gap and J_O (stage-local columns).
     z: Vec<Mat>,
     h: Vec<Mat>,
@@ -116,6 +116,32 @@ pub struct StageFactors {
     a_nz: Vec<f64>,
     /// Seconds spent convexifying the reduced stage Hessians (0 without).
     pub t_convexify: f64,
+}
+
+/// A stage's J_ED by faer's partial-pivoting LU (about half of nalgebra's time for the
+/// alkylation stages' 50 x 50 with 33 right-hand sides, and a transposed solve from the same
+/// factors).
+struct StageLu(faer::linalg::solvers::PartialPivLu<f64>);
+
+impl StageLu {
+    fn new(m: &Mat) -> Self {
+        faer::set_global_parallelism(faer::Par::Seq);
+        let f = faer::Mat::<f64>::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)]);
+        StageLu(f.partial_piv_lu())
+    }
+
+    /// J^-1 b or, `transposed`, J^-T b; None if the result is not finite (J singular).
+    fn solve(&self, b: &Mat, transposed: bool) -> Option<Mat> {
+        use faer::linalg::solvers::Solve;
+        let rhs = faer::Mat::<f64>::from_fn(b.nrows(), b.ncols(), |i, j| b[(i, j)]);
+        let x = if transposed {
+            self.0.solve_transpose(&rhs)
+        } else {
+            self.0.solve(&rhs)
+        };
+        let out = Mat::from_fn(x.nrows(), x.ncols(), |i, j| x[(i, j)]);
+        out.iter().all(|v| v.is_finite()).then_some(out)
+    }
 }
 
 /// HPIPM's dimensions per stage: (nx, nu, ng), N + 1 entries (nu of the last one is 0).
@@ -429,32 +455,32 @@ impl StageQp {
         }
         let mut h_nz = vec![0.0; self.nnz_h];
         let mut a_nz = vec![0.0; self.nnz_a];
-        let (mut lu, mut lu_t, mut zs) = (vec![], vec![], vec![]);
+        let (mut lu, mut zs) = (vec![], vec![]);
         let mut moved = Vec::with_capacity(ns);
         let (mut hi, mut ai) = (0, 0);
         let mut t_convexify = 0.0;
         for k in 0..ns {
             let s = &self.stages[k];
-            let (len, nk, nd) = (s.vars.len(), s.red.len(), s.dep.len());
+            let (nk, nd) = (s.red.len(), s.dep.len());
             let jed = je[k].select_columns(&s.dep);
             let jer = je[k].select_columns(&s.red);
-            let f = jed.clone().lu();
+            let f = StageLu::new(&jed);
             let z = if nd == 0 {
                 Mat::zeros(0, nk)
             } else {
-                match f.solve(&jer) {
+                match f.solve(&jer, false) {
                     Some(x) => -x,
                     None => bail!("stage {k}: the collocation equations are singular"),
                 }
             };
-            let mut t = Mat::zeros(len, nk);
-            for (j, &l) in s.red.iter().enumerate() {
-                t[(l, j)] = 1.0;
-            }
-            for (i, &l) in s.dep.iter().enumerate() {
-                t.row_mut(l).copy_from(&z.row(i));
-            }
-            let hr = t.transpose() * (&h[k] * &t);
+            // T' H T with T = [I; Z] (rows `red`, `dep`): H_rr + H_rd Z + (H_rd Z)' + Z' H_dd Z.
+            let hrd = h[k].select_rows(&s.red).select_columns(&s.dep);
+            let hdd = h[k].select_rows(&s.dep).select_columns(&s.dep);
+            let hrd_z = &hrd * &z;
+            let hr = h[k].select_rows(&s.red).select_columns(&s.red)
+                + &hrd_z
+                + hrd_z.transpose()
+                + z.transpose() * (&hdd * &z);
             let mut hr = (&hr + hr.transpose()) * 0.5;
             if let (Some((how, min_eig)), true) = (reduced, nk > 0) {
                 let t0 = std::time::Instant::now();
@@ -468,8 +494,29 @@ impl StageQp {
                     hi += 1;
                 }
             }
-            let rg = &jg[k] * &t;
-            let ro = &jo[k] * &t;
+            // J T for the (sparse) gap and output rows: row i of J T is the sum over the row's
+            // nonzeros J_il of T's row l (a unit row for l in `red`, Z's row for l in `dep`).
+            let rows_times_t = |j: &Mat| -> Mat {
+                let mut out = Mat::zeros(j.nrows(), nk);
+                for (ci, &l) in s.red.iter().enumerate() {
+                    for i in 0..j.nrows() {
+                        out[(i, ci)] += j[(i, l)];
+                    }
+                }
+                for (di, &l) in s.dep.iter().enumerate() {
+                    for i in 0..j.nrows() {
+                        let v = j[(i, l)];
+                        if v != 0.0 {
+                            for c in 0..nk {
+                                out[(i, c)] += v * z[(di, c)];
+                            }
+                        }
+                    }
+                }
+                out
+            };
+            let rg = rows_times_t(&jg[k]);
+            let ro = rows_times_t(&jo[k]);
             let ngap = s.gap_rows.len();
             let no = s.o_rows.len();
             for j in 0..nk {
@@ -500,13 +547,11 @@ impl StageQp {
                 mk.push((cd, cn));
             }
             moved.push(mk);
-            lu_t.push(jed.transpose().lu());
             lu.push(f);
             zs.push(z);
         }
         Ok(StageFactors {
             lu,
-            lu_t,
             z: zs,
             h,
             jg,
@@ -539,15 +584,16 @@ impl StageQp {
         let mut z0s = Vec::with_capacity(self.stages.len());
         for (k, s) in self.stages.iter().enumerate() {
             let st = s.vars.start;
-            let r_e = nalgebra::DVector::from_iterator(
+            let r_e = Mat::from_iterator(
                 s.e_rows.len(),
+                1,
                 s.e_rows.iter().map(|&r| b(lbg, r, 0.0) - g[r]),
             );
             let z0 = if s.dep.is_empty() {
                 nalgebra::DVector::zeros(0)
             } else {
-                match f.lu[k].solve(&r_e) {
-                    Some(z) => z,
+                match f.lu[k].solve(&r_e, false) {
+                    Some(z) => z.column(0).into_owned(),
                     None => bail!("stage {k}: the collocation equations are singular"),
                 }
             };
@@ -662,15 +708,16 @@ impl StageQp {
             let gl =
                 nalgebra::DVector::from_iterator(s.vars.len(), s.vars.clone().map(|v| grad[v]));
             let stat = &f.h[k] * &dxl + gl + f.jg[k].tr_mul(&lg) + f.jo[k].tr_mul(&lo);
-            let rhs = nalgebra::DVector::from_iterator(
+            let rhs = Mat::from_iterator(
                 s.dep.len(),
+                1,
                 s.dep.iter().map(|&l| -stat[l] - lam_x[st + l]),
             );
-            let Some(le) = f.lu_t[k].solve(&rhs) else {
+            let Some(le) = f.lu[k].solve(&rhs, true) else {
                 bail!("stage {k}: the collocation equations are singular");
             };
             for (i, &r) in s.e_rows.iter().enumerate() {
-                lam_g[r] = le[i];
+                lam_g[r] = le[(i, 0)];
             }
         }
         for (k, s) in self.stages.iter().enumerate() {

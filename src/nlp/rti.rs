@@ -51,6 +51,7 @@ use casadi_ffi::{
     Sx,
 };
 
+use super::compiled::CompileSettings;
 use super::condense::{Factors, Structure};
 use super::ocp_qp::{StageFactors, StageQp};
 use super::stagewise::StageMap;
@@ -378,6 +379,8 @@ pub struct RtiSettings {
     /// QP solver plugin and its options.
     pub qpsol: String,
     pub qp_options: Options,
+    /// Evaluate the derivative, feedback and merit functions from compiled C code (`--jit`).
+    pub compile: Option<CompileSettings>,
 }
 
 /// The condensed QP: its structure and its solver (built once the bounds are known).
@@ -501,6 +504,14 @@ impl Rti {
             &[("x", x), ("p", p)],
             &[("g", g), ("grad_f", &f.gradient(x)?)],
         )?;
+        let (derivs, fg, fb) = match &settings.compile {
+            None => (derivs, fg, fb),
+            Some(c) => {
+                let mut f = super::compiled::functions(&[&derivs, &fg, &fb], c)?.into_iter();
+                let mut next = || f.next().expect("three compiled functions");
+                (next(), next(), next())
+            }
+        };
         let jsp = derivs.sparsity_out(0)?;
         let hsp = derivs.sparsity_out(1)?;
         let h_entries = hsp.triplets();
@@ -765,21 +776,18 @@ impl Rti {
         for (k, &(r, c)) in self.h_entries.iter().enumerate() {
             dense[which[r]][(pos[r], pos[c])] = hess[k];
         }
-        // With the reduced convexification the blocks go to the elimination as they are
-        // (symmetrised) and each stage's T' H T is convexified there.
+        // With the reduced convexification the blocks go to the elimination as they are (the
+        // elimination symmetrises each stage's T' H T and convexifies it there).
         let reduced = self.reduced && self.ocp.borrow().is_some();
         let how = (self.settings.convexify, self.settings.min_eig);
-        let convexified: Vec<Mat> = dense
-            .into_iter()
-            .map(|m| {
-                let sym = (&m + m.transpose()) * 0.5;
-                if reduced {
-                    sym
-                } else {
-                    convexify(&sym, how.0, how.1)
-                }
-            })
-            .collect();
+        let convexified: Vec<Mat> = if reduced {
+            dense
+        } else {
+            dense
+                .into_iter()
+                .map(|m| convexify(&((&m + m.transpose()) * 0.5), how.0, how.1))
+                .collect()
+        };
         let t2 = Instant::now();
         {
             let mut t = self.prep_times.borrow_mut();

@@ -281,7 +281,10 @@ pub(super) fn solvers<E: Expr>(
         }
         Method::Rti => {
             let (plugin, o) = method_options(Method::Rti, &opts.solver_options)?;
-            let settings = rti_settings(plugin, o)?;
+            let settings = RtiSettings {
+                compile: opts.compile.clone(),
+                ..rti_settings(plugin, o)?
+            };
             let rti_cold = settings.cold;
             let rti = match layout {
                 Some(layout) => {
