@@ -15,6 +15,15 @@
 //! general rows C x_k + D u_k. HPIPM then solves the whole horizon by its Riccati recursion.
 //! The collocation equalities never reach HPIPM (its interior point takes equality rows
 //! only as dynamics: an equality among the general rows, lg = ug, leaves no interior).
+//!
+//! A bounded collocation point that the next stage copies (Radau's last point: its gap row
+//! c_d dD + c_n dX_{k+1} = r reads no other variable of the stage) has its bound moved onto
+//! X_{k+1}'s box: dD = a dX_{k+1} + b with a = -c_n / c_d, b = r / c_d, so lb <= dD <= ub is
+//! a box on dX_{k+1} (exact; the state copies have no bounds of their own). A box multiplier m
+//! of X_{k+1} maps back to the point's bound as m / a and adds m / c_n to the gap row's
+//! multiplier, which leaves both stationarity rows as they were. On the alkylation original
+//! rows this halves the general rows (50 -> 25 per stage, plus the output slack rows); on
+//! BSM1's (degree 1) it removes them all.
 //! The equality multipliers follow from the full QP's stationarity in D_k:
 //! J_ED' lam_E = -(H_k dx_k + grad_k)_D - J_gap,D' lam_gap - J_O,D' lam_O - lam_x,D.
 //!

@@ -51,121 +51,17 @@ use casadi_ffi::{
     Sx,
 };
 
-use super::compiled::CompileSettings;
 use super::condense::{Factors, Structure};
 use super::ocp_qp::{StageFactors, StageQp};
 use super::stagewise::StageMap;
 use crate::surrogate::linalg::Mat;
 
-/// How an indefinite Hessian block is made positive definite.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Convexify {
-    /// Eigenvalues below `min_eig` raised to `min_eig` (acados PROJECT).
-    Project,
-    /// Eigenvalues replaced by max(|lambda|, min_eig) (acados MIRROR).
-    Mirror,
-    /// The block shifted by delta I, delta = max(0, min_eig - lambda_min): every eigenvalue
-    /// moves by the same delta, so the block keeps the Hessian's sparsity (with its diagonal)
-    /// and the sparse QP its size; more damping than `project` on a strongly indefinite block.
-    Shift,
-}
+mod convexify;
+mod settings;
 
-impl Convexify {
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "project" => Ok(Convexify::Project),
-            "mirror" => Ok(Convexify::Mirror),
-            "shift" => Ok(Convexify::Shift),
-            other => bail!("unknown convexification '{other}'; valid: project, mirror, shift"),
-        }
-    }
-}
-
-/// Where the Lagrangian Hessian is convexified on HPIPM's OCP route ([`super::ocp_qp`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ConvexifyAt {
-    /// Each block of the stage-wise Hessian (a whole stage: state copy, inputs, slacks,
-    /// collocation points and lifted values), before the elimination.
-    Full,
-    /// Each stage's reduced Hessian T' H T over the state copy, inputs and slacks, after the
-    /// elimination of the collocation points (only on the OCP route).
-    Reduced,
-}
-
-impl ConvexifyAt {
-    /// `full`, `reduced`, or `auto` (None: the route's default, see [`RtiSettings`]).
-    pub fn parse(name: &str) -> Result<Option<Self>> {
-        match name {
-            "full" => Ok(Some(ConvexifyAt::Full)),
-            "reduced" => Ok(Some(ConvexifyAt::Reduced)),
-            "auto" => Ok(None),
-            other => bail!("unknown rti convexify_at '{other}'; valid: full, reduced, auto"),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            ConvexifyAt::Full => "full",
-            ConvexifyAt::Reduced => "reduced",
-        }
-    }
-}
-
-/// A symmetric block V diag(lambda) V' made positive definite: V diag(c(lambda)) V' with
-/// c = max(lambda, min_eig) (project) or max(|lambda|, min_eig) (mirror). A block that is
-/// already positive definite with every eigenvalue >= min_eig comes back unchanged (up to
-/// round-off).
-pub fn convexify(block: &Mat, how: Convexify, min_eig: f64) -> Mat {
-    if how == Convexify::Shift {
-        let n = block.nrows();
-        let low = if n == 1 {
-            block[(0, 0)]
-        } else {
-            block.clone().symmetric_eigenvalues().min()
-        };
-        let delta = (min_eig - low).max(0.0);
-        return block + Mat::identity(n, n) * delta;
-    }
-    // A block whose eigenvalues are all above min_eig is returned as it is (B - min_eig I has
-    // a Cholesky factor): no eigen-decomposition, and no round-off from V diag V'.
-    let n = block.nrows();
-    if n == 1 {
-        let l = block[(0, 0)];
-        let c = match how {
-            Convexify::Mirror => l.abs().max(min_eig),
-            _ => l.max(min_eig),
-        };
-        return Mat::from_element(1, 1, c);
-    }
-    if (block - Mat::identity(n, n) * min_eig).cholesky().is_some() {
-        return block.clone();
-    }
-    let eig = nalgebra::SymmetricEigen::new(block.clone());
-    let lam = eig.eigenvalues.map(|l| match how {
-        Convexify::Project | Convexify::Shift => l.max(min_eig),
-        Convexify::Mirror => l.abs().max(min_eig),
-    });
-    let v = &eig.eigenvectors;
-    v * Mat::from_diagonal(&lam) * v.transpose()
-}
-
-/// The eigen-decompositions' sizes cubed, summed: over the Hessian blocks of more than one
-/// variable (full) and over the stages' reduced Hessians, the state copy, inputs and slacks of
-/// each stage (reduced). The cheaper place to convexify on HPIPM's OCP route.
-fn convexify_costs(m: &StageMap, blocks: &[Vec<usize>]) -> (f64, f64) {
-    let cube = |n: usize| (n as f64).powi(3);
-    let full = blocks
-        .iter()
-        .filter(|b| b.len() > 1)
-        .map(|b| cube(b.len()))
-        .sum();
-    let reduced = m
-        .stages
-        .iter()
-        .map(|r| cube(r.clone().filter(|&v| m.x_copy[v] || m.free[v]).count()))
-        .sum();
-    (full, reduced)
-}
+pub use convexify::convexify;
+use convexify::{components, convexify_costs};
+pub use settings::{ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, RtiSettings, SqpIter};
 
 /// Which of the `nx` stage-wise variables carry a finite bound, given the flat bounds.
 fn bounded_staged(m: &StageMap, nx: usize, lbx: &[f64], ubx: &[f64]) -> Vec<bool> {
@@ -185,31 +81,6 @@ fn bounded_staged(m: &StageMap, nx: usize, lbx: &[f64], ubx: &[f64]) -> Vec<bool
                 || staged.ubx.get(v).is_some_and(|b| b.is_finite())
         })
         .collect()
-}
-
-/// The connected components of a symmetric sparsity (variables linked by a nonzero), each
-/// sorted; variables without any entry are components of their own.
-fn components(n: usize, entries: &[(usize, usize)]) -> Vec<Vec<usize>> {
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn find(p: &mut [usize], mut i: usize) -> usize {
-        while p[i] != i {
-            p[i] = p[p[i]];
-            i = p[i];
-        }
-        i
-    }
-    for &(r, c) in entries {
-        let (a, b) = (find(&mut parent, r), find(&mut parent, c));
-        if a != b {
-            parent[a.max(b)] = a.min(b);
-        }
-    }
-    let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-    for i in 0..n {
-        let r = find(&mut parent, i);
-        groups.entry(r).or_default().push(i);
-    }
-    groups.into_values().collect()
 }
 
 /// The condensed QP's solver options: PIQP factors its KKT system densely
@@ -232,111 +103,6 @@ fn dense_qp_options(qpsol: &str, o: &Options) -> Options {
     o
 }
 
-/// The QP's Hessian.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Hessian {
-    /// The Hessian of the Lagrangian f + lam' g, block by block made positive definite.
-    Exact,
-    /// Gauss-Newton for a least-squares objective f = |r(x)|^2 + (linear terms): 2 J_r' J_r
-    /// (positive semidefinite; no constraint curvature), its blocks convexified the same way
-    /// (which only lifts zero eigenvalues to `min_eig`).
-    GaussNewton,
-}
-
-impl Hessian {
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "exact" => Ok(Hessian::Exact),
-            "gauss-newton" => Ok(Hessian::GaussNewton),
-            other => bail!("unknown rti hessian '{other}'; valid: exact, gauss-newton"),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Hessian::Exact => "exact",
-            Hessian::GaussNewton => "gauss-newton",
-        }
-    }
-}
-
-/// How the first (cold) step is solved.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ColdStart {
-    /// IPOPT on the flat NLP (converged to its tolerance), then RTI from its solution.
-    Ipopt,
-    /// Full-step SQP iterations of the RTI's QP from the cold guess (no globalisation: on
-    /// alkylation TPWL-3 EMPC at horizon 15 they did not converge in 50 iterations).
-    Sqp,
-}
-
-impl ColdStart {
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "ipopt" => Ok(ColdStart::Ipopt),
-            "sqp" => Ok(ColdStart::Sqp),
-            other => bail!("unknown rti cold start '{other}'; valid: ipopt, sqp"),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            ColdStart::Ipopt => "ipopt",
-            ColdStart::Sqp => "sqp",
-        }
-    }
-}
-
-/// How many SQP iterations a warm step takes: up to `max` QPs, the first linearised at the
-/// previous step's parameters (the preparation before the measurement), every later one
-/// re-linearised at the iterate and the measured parameters; the iterations stop early once
-/// the step max |dx| is at most `tol` (0: always `max`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SqpIter {
-    pub max: usize,
-    pub tol: f64,
-    /// Globalisation of the warm iterations.
-    pub line_search: LineSearch,
-    /// `sqp_fallback=ipopt`: a warm step whose iterations end without max |dx| <= `tol`
-    /// (after `max` QPs, or at a failed QP) reports itself unconverged, and the controller
-    /// re-solves it with IPOPT from the same shifted primal-dual start with the warm-start
-    /// options (`Controller::step`), as IPOPT's own failed warm solves are retried; `false`
-    /// (`none`, the default): the iterate reached is the step.
-    pub ipopt_fallback: bool,
-}
-
-/// The step length of an SQP iteration.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LineSearch {
-    /// The full step x + dx, the QP's multipliers.
-    None,
-    /// Backtracking on the l1 merit function phi(x) = f(x, p) + mu |viol(x)|_1 (Nocedal and
-    /// Wright, Numerical Optimization, 2nd ed., section 18.3): the step length a halved from 1
-    /// until phi(x + a dx) <= phi(x) + 1e-4 a D, D = grad f' dx - mu |viol(x)|_1 the directional
-    /// derivative of phi along the QP step (which satisfies the linearised constraints), mu
-    /// twice the largest QP multiplier (kept from one iteration to the next within a step, never
-    /// lowered), at most 10 halvings (the last length taken if none is accepted); the
-    /// multipliers move by the same fraction towards the QP's.
-    Merit,
-}
-
-impl LineSearch {
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "none" => Ok(LineSearch::None),
-            "merit" => Ok(LineSearch::Merit),
-            other => bail!("unknown rti line_search '{other}'; valid: none, merit"),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            LineSearch::None => "none",
-            LineSearch::Merit => "merit",
-        }
-    }
-}
-
 /// |viol(x)|_1: the violations of lbg <= g <= ubg and lbx <= x <= ubx summed (an empty bound
 /// vector is no bound).
 fn violation_l1(x: &[f64], g: &[f64], input: &NlpInput) -> f64 {
@@ -351,36 +117,6 @@ fn violation_l1(x: &[f64], g: &[f64], input: &NlpInput) -> f64 {
             .sum()
     };
     side(g, &input.lbg, &input.ubg) + side(x, &input.lbx, &input.ubx)
-}
-
-/// Settings of the real-time iterations.
-#[derive(Debug, Clone)]
-pub struct RtiSettings {
-    pub cold: ColdStart,
-    pub hessian: Hessian,
-    pub convexify: Convexify,
-    /// Where to convexify: None (`auto`) is the route's default: on HPIPM's OCP form the
-    /// cheaper of the two by the sizes of the eigen-decompositions (`convexify_costs`:
-    /// reduced on the alkylation original rows, about 33 variables per stage against blocks
-    /// of about 80; full on BSM1's, whose reduced stages of the 145 states are larger than
-    /// its blocks; docs/performance.md P54), full elsewhere; `Reduced` off the OCP route is
-    /// refused.
-    pub convexify_at: Option<ConvexifyAt>,
-    pub min_eig: f64,
-    /// The cold step's SQP: stop at max |dx| <= tol (scaled variables) or after max_iter.
-    pub tol: f64,
-    pub max_iter: usize,
-    /// SQP iterations per warm step: at most `sqp_iter.max` QPs, stopping early once
-    /// max |dx| <= `sqp_iter.tol` (1 is the real-time iteration proper).
-    pub sqp_iter: SqpIter,
-    /// Condense the stage-wise QP onto the inputs and slacks ([`super::condense`]) when its
-    /// equality rows determine the other variables stage by stage.
-    pub condense: bool,
-    /// QP solver plugin and its options.
-    pub qpsol: String,
-    pub qp_options: Options,
-    /// Evaluate the derivative, feedback and merit functions from compiled C code (`--jit`).
-    pub compile: Option<CompileSettings>,
 }
 
 /// The condensed QP: its structure and its solver (built once the bounds are known).
@@ -1157,59 +893,3 @@ impl Rti {
 }
 
 use SolveStatus::SolveSucceeded;
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// [[1, 2], [2, 1]] has eigenvalues 3 (v = (1, 1)/sqrt 2) and -1 (w = (1, -1)/sqrt 2). By
-    /// hand: projected, 3 vv' + 1e-6 ww' = [[1.5 + 5e-7, 1.5 - 5e-7], [1.5 - 5e-7, 1.5 + 5e-7]];
-    /// mirrored, 3 vv' + ww' = [[2, 1], [1, 2]]. A positive definite block is unchanged.
-    #[test]
-    fn negative_curvature_is_projected_or_mirrored() {
-        let h = Mat::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        let p = convexify(&h, Convexify::Project, 1e-6);
-        let want = Mat::from_row_slice(2, 2, &[1.5 + 5e-7, 1.5 - 5e-7, 1.5 - 5e-7, 1.5 + 5e-7]);
-        assert!((&p - &want).amax() < 1e-12, "{p}");
-        let m = convexify(&h, Convexify::Mirror, 1e-6);
-        let want = Mat::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 2.0]);
-        assert!((&m - &want).amax() < 1e-12, "{m}");
-        let pd = Mat::from_row_slice(2, 2, &[2.0, 0.5, 0.5, 1.0]);
-        assert!((convexify(&pd, Convexify::Project, 1e-6) - &pd).amax() < 1e-12);
-        // Shifted: lambda_min = -1, delta = 1 + 1e-6 on the diagonal, off-diagonals kept;
-        // a diagonal block stays diagonal (its zeros are not filled).
-        let sh = convexify(&h, Convexify::Shift, 1e-6);
-        let want = Mat::from_row_slice(2, 2, &[2.0 + 1e-6, 2.0, 2.0, 2.0 + 1e-6]);
-        assert!((&sh - &want).amax() < 1e-12, "{sh}");
-        let d = Mat::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -2.0]);
-        let sd = convexify(&d, Convexify::Shift, 1e-6);
-        let want = Mat::from_row_slice(2, 2, &[3.0 + 1e-6, 0.0, 0.0, 1e-6]);
-        assert!((&sd - &want).amax() < 1e-12 && sd[(0, 1)] == 0.0, "{sd}");
-        assert!((convexify(&pd, Convexify::Shift, 1e-6) - &pd).amax() < 1e-12);
-    }
-
-    /// Two stages [u, d, d'] and [X, u']: reduced sizes 1 and 2 (1 + 8 = 9); blocks {0, 1, 2}
-    /// and {3, 4} (27 + 8 = 35); a one-variable block costs no eigen-decomposition.
-    #[test]
-    fn convexify_costs_by_hand() {
-        let m = StageMap {
-            x_src: (0..6).collect(),
-            x_copy: vec![false, false, false, true, false, false],
-            g_src: vec![],
-            nx_flat: 6,
-            ng_flat: 0,
-            stages: vec![0..3, 3..6],
-            free: vec![true, false, false, false, true, false],
-            equality: vec![],
-        };
-        let blocks = vec![vec![0, 1, 2], vec![3, 4], vec![5]];
-        assert_eq!(convexify_costs(&m, &blocks), (35.0, 9.0));
-    }
-
-    /// Components: {0, 2} linked, {1} alone, {3, 4} linked.
-    #[test]
-    fn hessian_blocks_are_connected_components() {
-        let c = components(5, &[(0, 2), (2, 0), (3, 4), (4, 4)]);
-        assert_eq!(c, vec![vec![0, 2], vec![1], vec![3, 4]]);
-    }
-}
