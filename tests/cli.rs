@@ -585,7 +585,8 @@ fn unknown_backend_lists_valid_names() {
 /// `solve --jit` evaluates the NLP functions from compiled C code and gives the same closed
 /// loop as the interpreted functions, with IPOPT and with RTI (its derivative and feedback
 /// functions, HPIPM's OCP route); the library is compiled on the first run and loaded from
-/// <out-dir>/compiled/ on the second; with another backend or fatrop it is a one-line error.
+/// <out-dir>/compiled/ on the second; with another backend or fatrop it is a one-line error,
+/// like `--solver qp` with HPIPM.
 #[test]
 fn jit_gives_the_same_closed_loop() {
     for solver in ["ipopt", "rti"] {
@@ -657,6 +658,25 @@ fn jit_gives_the_same_closed_loop() {
     assert_eq!(
         line,
         "error: compiled NLP functions (--jit) apply to --solver ipopt and rti only"
+    );
+    // HPIPM under --solver qp: refused before any solve (it failed every QP of the condensed
+    // BSM1 subspace form).
+    let line = refused(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--model",
+        "subspace",
+        "--controller",
+        "mpc",
+        "--solver",
+        "qp",
+        "--solver-option",
+        "qpsol=hpipm",
+    ]);
+    assert!(
+        line.contains("qpsol=hpipm") && line.contains("qpsol=piqp"),
+        "{line}"
     );
     let line = refused(&[
         "solve",

@@ -313,6 +313,11 @@ pub fn run(a: Args) -> Result<()> {
     };
     method.check_model(&a.model)?;
     let solver_options = a.solver.solver_options()?;
+    if method == Method::Qp
+        && matches!(solver_options.get("qpsol"), Some(casadi_ffi::OptValue::Str(q)) if q == "hpipm")
+    {
+        bail!(mpc_compare::nlp::controller::QP_HPIPM_REFUSED);
+    }
     if method != Method::Ipopt
         && (a.max_iter.is_some() || !a.solver.ipopt.is_empty() || !a.solver.ipopt_warm.is_empty())
     {

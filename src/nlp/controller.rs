@@ -828,6 +828,13 @@ pub fn constant_derivative_options(
 /// stage-wise NLP gives it the OCP form with the collocation points eliminated per stage.
 pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 
+/// Why `--solver qp` does not take `qpsol=hpipm`: CasADi's HPIPM finds no optimal-control
+/// structure in the LTI model's flat QP (it refused the alkylation subspace MPC at its
+/// construction, P53, and failed every QP of the condensed BSM1 form, 48 of 48 steps, P66).
+pub const QP_HPIPM_REFUSED: &str = "--solver qp with qpsol=hpipm: HPIPM needs the \
+    optimal-control form, which the LTI model's QP does not have; use qpsol=piqp or qpoases, \
+    or --solver rti --solver-option qpsol=hpipm";
+
 /// The plugin and CasADi options of a non-IPOPT method: its defaults with `extra` merged over
 /// them (`qpsol` picks the QP solver and is not passed on).
 ///
@@ -837,7 +844,7 @@ pub const QP_SOLVERS: [&str; 3] = ["piqp", "qpoases", "hpipm"];
 ///   1e-10; qpOASES (dense active set; CasADi's interface hot-starts every solve after the
 ///   first from the previous working set), quiet; HPIPM (Riccati; needs a stage-wise layout:
 ///   `rti` poses its QP in HPIPM's OCP form, `nlp::ocp_qp`) with its residual tolerances
-///   (res_g/b/d/m_max) at 1e-10 and `inf` 1e4: CasADi's interface gives HPIPM a box on every
+///   (res_g/b/d/m_max) at 1e-8 (P66) and `inf` 1e4: CasADi's interface gives HPIPM a box on every
 ///   variable and both sides of every row, an infinite side replaced by `inf`; with its default
 ///   1e8 every alkylation original-model QP stopped at the iteration limit, with 1e3-1e6 each
 ///   converged to PIQP's inputs; on the BSM1 original MPC and EMPC 1e6 stopped at the limit,
@@ -861,13 +868,16 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
                     .set("verbose", false),
             ),
             "qpoases" => Options::new().set("printLevel", "none"),
+            // HPIPM's residual tolerances at 1e-8 (P66: at 1e-10 the alkylation subspace and
+            // original MPC's QPs took 15 interior-point iterations, at 1e-8 13, the closed loops
+            // within 1e-10 of each other).
             _ => Options::new().set("inf", 1e4).set(
                 "hpipm",
                 Options::new()
-                    .set("res_g_max", 1e-10)
-                    .set("res_b_max", 1e-10)
-                    .set("res_d_max", 1e-10)
-                    .set("res_m_max", 1e-10)
+                    .set("res_g_max", 1e-8)
+                    .set("res_b_max", 1e-8)
+                    .set("res_d_max", 1e-8)
+                    .set("res_m_max", 1e-8)
                     .set("iter_max", 200),
             ),
         },

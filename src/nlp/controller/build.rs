@@ -250,6 +250,12 @@ pub(super) fn solvers<E: Expr>(
             // One QP solver for cold and warm steps: the clone shares its memory, so every
             // step after the first hot-starts from the previous step's working set (qpOASES).
             let (plugin, o) = method_options(Method::Qp, &opts.solver_options)?;
+            if plugin == "hpipm" {
+                // CasADi's HPIPM finds no optimal-control structure in the LTI model's flat QP:
+                // it refused the alkylation subspace MPC at construction (P53) and failed every
+                // QP of the condensed BSM1 form (48 of 48 steps, P66).
+                bail!(QP_HPIPM_REFUSED);
+            }
             let qp = NlpSolver::qp("mpc_qp", &plugin, &nlp, &o).map_err(|e| {
                 anyhow!("--solver qp (QP solver {plugin}): {e}; the objective must be quadratic or linear in the LTI model's inputs and outputs (tracking MPC always is), otherwise use ipopt")
             })?;
