@@ -619,8 +619,15 @@ fn jit_gives_the_same_closed_loop() {
             }
             let (code, _, err) = run(&args);
             assert_eq!(code, 0, "{solver}: {err}");
+            // IPOPT compiles its nlpsol's NLP functions, RTI its own derivative and feedback
+            // functions (its cold IPOPT solve stays interpreted): the message names which.
+            let what = if solver == "rti" {
+                "compiling the functions"
+            } else {
+                "compiling the NLP functions"
+            };
             assert_eq!(
-                err.contains("compiling the "),
+                err.contains(what),
                 run_no == 1,
                 "{solver} run {run_no}: {err}"
             );
@@ -638,6 +645,9 @@ fn jit_gives_the_same_closed_loop() {
             .unwrap()
             .count();
         assert_eq!(libs, 1, "{solver}: one cached library");
+        // The same operations compiled (gcc -O1 keeps IEEE semantics, no -ffast-math): the
+        // loops agreed to the printed digits when written; 1e-9 leaves room for a changed
+        // order of evaluation inside CasADi's generated code.
         for o in &objectives[1..] {
             assert!(
                 (objectives[0] - o).abs() <= 1e-9 * objectives[0].abs(),

@@ -324,7 +324,12 @@ impl StageQp {
                     let Some(di) = s.dep.iter().position(|&d| d == l) else {
                         continue;
                     };
-                    if s.bounded.contains(&di) && !bounded[next + i] {
+                    // Once per point (two gap rows reading one point would need their multipliers
+                    // summed; Radau's gaps each copy their own).
+                    if s.bounded.contains(&di)
+                        && !bounded[next + i]
+                        && !s.moved.iter().any(|m| m.0 == di)
+                    {
                         s.moved.push((di, i));
                     }
                 }
@@ -426,11 +431,13 @@ impl StageQp {
             .iter()
             .map(|s| Mat::zeros(s.vars.len(), s.vars.len()))
             .collect();
+        // Each block symmetrised as it is placed (the Hessian's two triangles may differ by
+        // round-off; the elimination below uses H_rd for H_dr').
         for ((vars, b), &k) in blocks.iter().zip(&self.block_stage) {
             let st = self.stages[k].vars.start;
             for (j, &vj) in vars.iter().enumerate() {
                 for (i, &vi) in vars.iter().enumerate() {
-                    h[k][(vi - st, vj - st)] = b[(i, j)];
+                    h[k][(vi - st, vj - st)] = 0.5 * (b[(i, j)] + b[(j, i)]);
                 }
             }
         }
@@ -652,6 +659,14 @@ impl StageQp {
                 let lo = (b(lbx, v, ninf) - x[v] - b0) / a;
                 let hi = (b(ubx, v, pinf) - x[v] - b0) / a;
                 let (lo, hi) = if a > 0.0 { (lo, hi) } else { (hi, lo) };
+                let copy = self.stages[k + 1].vars.start + i;
+                if b(lbx, copy, ninf).is_finite() || b(ubx, copy, pinf).is_finite() {
+                    bail!(
+                        "stage {}: state copy {i} got a bound of its own after the QP was built \
+                         (its point's bound is on its box)",
+                        k + 1
+                    );
+                }
                 let j = self.stages[k + 1].red_off + i;
                 qlb[j] = qlb[j].max(lo);
                 qub[j] = qub[j].min(hi);
@@ -780,7 +795,8 @@ mod tests {
     /// the same QP. By hand (objective 1/2 u0^2 + 1/2 u1^2 + 1/2 (X2 - 1)^2, X2 = 2 u0 + u1):
     /// X2 <= 0.4 and u0 <= 0.15 are active, u0 = 0.15, u1 = 0.1, with multipliers 0.05 (d0)
     /// and 0.5 (d1): dF/du1 = u1 + X2 - 1 = -0.5, dF/du0 = u0 + 2 (X2 - 1) = -1.05 = -2 0.5
-    /// - 0.05. HPIPM's ng: (0, 1, 0) moved against (1, 2, 0) as rows.
+    /// - 0.05. HPIPM's ng: (0, 1, 0) moved against (1, 2, 0) as rows. The hand values to 1e-5:
+    /// they are of the unregularised QP, which the 1e-6 curvatures move by about 1e-7.
     #[test]
     fn a_copied_points_bound_moves_to_the_state_box() {
         let map = three_stage_map();
@@ -834,13 +850,54 @@ mod tests {
         }
         // Two interior-point solves of two forms of one QP: the multipliers to 1e-7 (2e-8 apart
         // when written).
-        for (name, a, b) in [
-            ("x", &moved.x, &rows.x),
-            ("lam_x", &moved.lam_x, &rows.lam_x),
-            ("lam_g", &moved.lam_g, &rows.lam_g),
-        ] {
-            for (u, v) in a.iter().zip(b.iter()) {
-                assert!((u - v).abs() < 1e-7, "{name}: moved {a:?} rows {b:?}");
+        let same = |moved: &NlpSolution, rows: &NlpSolution| {
+            for (name, a, b) in [
+                ("x", &moved.x, &rows.x),
+                ("lam_x", &moved.lam_x, &rows.lam_x),
+                ("lam_g", &moved.lam_g, &rows.lam_g),
+            ] {
+                for (u, v) in a.iter().zip(b.iter()) {
+                    assert!((u - v).abs() < 1e-7, "{name}: moved {a:?} rows {b:?}");
+                }
+            }
+        };
+        same(&moved, &rows);
+        // Away from x = 0: the first gap 3 d0 + 2 X1 (a = -2/3 < 0, d0's lower bound becomes an
+        // upper bound on dX1), nonzero x and residuals g, d0 >= 0.25 and d1 <= 0.3 active. The
+        // reference: qpOASES on the unpermuted six-variable QP through CasADi-Python (the same
+        // H, A, bounds), computed when written: dx = (0.06, 0.05, -0.065, -0.005, -0.1, -0.1),
+        // lam_x = (0, -0.2025, 0, 0, 1.205, 0), lam_g = (0.36, -0.0525, -0.105, 1.1, 0).
+        let mut vals = vals.clone();
+        vals[2] = 3.0;
+        vals[3] = 2.0;
+        let x = [0.1, 0.2, -0.3, 0.05, 0.4, 0.1];
+        let g = [0.01, -0.02, 0.03, 0.0, 0.2];
+        let grad = [0.3, 0.0, 0.0, -0.1, 0.0, -1.0];
+        let mut lbx = [ninf; 6];
+        lbx[1] = 0.25;
+        let ubx = [inf, inf, inf, inf, 0.3, inf];
+        let solve = |moving: bool| {
+            let qp = StageQp::new(&map, &jac, &blocks, &bounded, &tight_hpipm(), moving).unwrap();
+            let f = qp.factor(&vals, &mats, None).unwrap();
+            let sol = qp
+                .solve(&f, &x, &g, &grad, (&lbx, &ubx), (&lbg, &ubg))
+                .unwrap();
+            assert!(sol.status.is_success(), "{:?}", sol.status);
+            sol
+        };
+        let (moved, rows) = (solve(true), solve(false));
+        same(&moved, &rows);
+        let want = [
+            (
+                &moved.x,
+                [0.06, 0.05, -0.065, -0.005, -0.1, -0.1].as_slice(),
+            ),
+            (&moved.lam_x, &[0.0, -0.2025, 0.0, 0.0, 1.205, 0.0]),
+            (&moved.lam_g, &[0.36, -0.0525, -0.105, 1.1, 0.0]),
+        ];
+        for (got, w) in want {
+            for (a, b) in got.iter().zip(w) {
+                assert!((a - b).abs() < 1e-5, "{got:?} against {w:?}");
             }
         }
     }

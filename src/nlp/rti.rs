@@ -512,8 +512,8 @@ impl Rti {
         for (k, &(r, c)) in self.h_entries.iter().enumerate() {
             dense[which[r]][(pos[r], pos[c])] = hess[k];
         }
-        // With the reduced convexification the blocks go to the elimination as they are (the
-        // elimination symmetrises each stage's T' H T and convexifies it there).
+        // With the reduced convexification the blocks go to the elimination as they are (it
+        // symmetrises them as it places them and convexifies each stage's T' H T).
         let reduced = self.reduced && self.ocp.borrow().is_some();
         let how = (self.settings.convexify, self.settings.min_eig);
         let convexified: Vec<Mat> = if reduced {
