@@ -794,9 +794,9 @@ mod tests {
     /// 2 X1 - 4 d0 = 0 (X1 = 2 u0): moved onto X1's and X2's boxes or kept as general rows,
     /// the same QP. By hand (objective 1/2 u0^2 + 1/2 u1^2 + 1/2 (X2 - 1)^2, X2 = 2 u0 + u1):
     /// X2 <= 0.4 and u0 <= 0.15 are active, u0 = 0.15, u1 = 0.1, with multipliers 0.05 (d0)
-    /// and 0.5 (d1): dF/du1 = u1 + X2 - 1 = -0.5, dF/du0 = u0 + 2 (X2 - 1) = -1.05 = -2 0.5
-    /// - 0.05. HPIPM's ng: (0, 1, 0) moved against (1, 2, 0) as rows. The hand values to 1e-5:
-    /// they are of the unregularised QP, which the 1e-6 curvatures move by about 1e-7.
+    /// and 0.5 (d1): dF/du1 = u1 + X2 - 1 = -0.5, dF/du0 = u0 + 2 (X2 - 1) = -1.05, which is
+    /// -2 * 0.5 - 0.05. HPIPM's ng: (0, 1, 0) moved against (1, 2, 0) as rows. The hand values
+    /// to 1e-5: they are of the unregularised QP, which the 1e-6 curvatures move by about 1e-7.
     #[test]
     fn a_copied_points_bound_moves_to_the_state_box() {
         let map = three_stage_map();
