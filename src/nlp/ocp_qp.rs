@@ -777,6 +777,49 @@ mod tests {
         }
     }
 
+    /// The QP data on [`three_stage_map`]: the Jacobian's pattern and values (the first gap row
+    /// with the coefficients `gap` on d0 and X1, every other entry +-1), one Hessian block per
+    /// variable with the curvatures `hd` (the zero ones raised to 1e-6, as RTI's convexification
+    /// does).
+    struct ThreeStage {
+        jac: Vec<(usize, usize)>,
+        vals: Vec<f64>,
+        blocks: Vec<Vec<usize>>,
+        mats: Vec<(Vec<usize>, Mat)>,
+        hd: [f64; 6],
+    }
+
+    fn three_stage(gap: (f64, f64)) -> ThreeStage {
+        let jac_t = [
+            (0, 0, -1.0),
+            (0, 1, 1.0),
+            (1, 1, gap.0),
+            (1, 2, gap.1),
+            (2, 2, -1.0),
+            (2, 3, -1.0),
+            (2, 4, 1.0),
+            (3, 4, -1.0),
+            (3, 5, 1.0),
+            (4, 2, 1.0),
+            (4, 3, 1.0),
+        ];
+        let jac = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
+        let vals = jac_t.iter().map(|t| t.2).collect();
+        let blocks: Vec<Vec<usize>> = (0..6).map(|v| vec![v]).collect();
+        let hd = [1.0, 1e-6, 1e-6, 1.0, 1e-6, 1.0];
+        let mats = blocks
+            .iter()
+            .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
+            .collect();
+        ThreeStage {
+            jac,
+            vals,
+            blocks,
+            mats,
+            hd,
+        }
+    }
+
     /// HPIPM with tight tolerances and `inf` as the controller sets it (with CasADi's default
     /// 1e8 HPIPM stops at its iteration limit on these QPs).
     fn tight_hpipm() -> Options {
@@ -800,27 +843,13 @@ mod tests {
     #[test]
     fn a_copied_points_bound_moves_to_the_state_box() {
         let map = three_stage_map();
-        let jac_t = [
-            (0, 0, -1.0),
-            (0, 1, 1.0),
-            (1, 1, -4.0),
-            (1, 2, 2.0),
-            (2, 2, -1.0),
-            (2, 3, -1.0),
-            (2, 4, 1.0),
-            (3, 4, -1.0),
-            (3, 5, 1.0),
-            (4, 2, 1.0),
-            (4, 3, 1.0),
-        ];
-        let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
-        let vals: Vec<f64> = jac_t.iter().map(|t| t.2).collect();
-        let blocks: Vec<Vec<usize>> = (0..6).map(|v| vec![v]).collect();
-        let hd = [1.0, 1e-6, 1e-6, 1.0, 1e-6, 1.0];
-        let mats: Vec<(Vec<usize>, Mat)> = blocks
-            .iter()
-            .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
-            .collect();
+        let ThreeStage {
+            jac,
+            vals,
+            blocks,
+            mats,
+            hd: _,
+        } = three_stage((-4.0, 2.0));
         let bounded = [false, true, false, false, true, false];
         let (ninf, inf) = (f64::NEG_INFINITY, f64::INFINITY);
         let lbx = [ninf; 6];
@@ -867,9 +896,7 @@ mod tests {
         // reference: qpOASES on the unpermuted six-variable QP through CasADi-Python (the same
         // H, A, bounds), computed when written: dx = (0.06, 0.05, -0.065, -0.005, -0.1, -0.1),
         // lam_x = (0, -0.2025, 0, 0, 1.205, 0), lam_g = (0.36, -0.0525, -0.105, 1.1, 0).
-        let mut vals = vals.clone();
-        vals[2] = 3.0;
-        vals[3] = 2.0;
+        let vals = three_stage((3.0, 2.0)).vals;
         let x = [0.1, 0.2, -0.3, 0.05, 0.4, 0.1];
         let g = [0.01, -0.02, 0.03, 0.0, 0.2];
         let grad = [0.3, 0.0, 0.0, -0.1, 0.0, -1.0];
@@ -913,28 +940,13 @@ mod tests {
     #[test]
     fn stage_permutation_by_hand() {
         let map = three_stage_map();
-        let jac_t = [
-            (0, 0, -1.0),
-            (0, 1, 1.0),
-            (1, 1, -1.0),
-            (1, 2, 1.0),
-            (2, 2, -1.0),
-            (2, 3, -1.0),
-            (2, 4, 1.0),
-            (3, 4, -1.0),
-            (3, 5, 1.0),
-            (4, 2, 1.0),
-            (4, 3, 1.0),
-        ];
-        let jac: Vec<(usize, usize)> = jac_t.iter().map(|&(r, c, _)| (r, c)).collect();
-        let vals: Vec<f64> = jac_t.iter().map(|t| t.2).collect();
-        let blocks: Vec<Vec<usize>> = (0..6).map(|v| vec![v]).collect();
-        // The zero curvatures raised to 1e-6, as RTI's convexification does.
-        let hd = [1.0, 1e-6, 1e-6, 1.0, 1e-6, 1.0];
-        let mats: Vec<(Vec<usize>, Mat)> = blocks
-            .iter()
-            .map(|b| (b.clone(), Mat::from_element(1, 1, hd[b[0]])))
-            .collect();
+        let ThreeStage {
+            jac,
+            vals,
+            blocks,
+            mats,
+            hd,
+        } = three_stage((-1.0, 1.0));
         let opts = tight_hpipm();
         let qp = StageQp::new(&map, &jac, &blocks, &[false; 6], &opts, true).unwrap();
         assert_eq!(qp.dims(), vec![(0, 1, 0), (1, 1, 1), (1, 0, 0)]);
