@@ -639,6 +639,15 @@ fn jit_gives_the_same_closed_loop() {
             } else {
                 assert!(recorded.is_null(), "{recorded}");
             }
+            if solver == "rti" {
+                // The RTI's own record of whether its functions are the compiled ones.
+                assert_eq!(
+                    doc["result"]["solver_settings"]["compiled"],
+                    serde_json::Value::Bool(jit),
+                    "{}",
+                    doc["result"]["solver_settings"]
+                );
+            }
             objectives.push(doc["result"]["accumulated_objective"].as_f64().unwrap());
         }
         let libs = std::fs::read_dir(dir.path().join("compiled"))

@@ -338,6 +338,7 @@ impl Rti {
                 },
             )
             .set("convexify_at", convexify_at.name())
+            .set("compiled", settings.compile.is_some())
             .set("min_eig", settings.min_eig)
             .set("tol", settings.tol)
             .set("max_iter", settings.max_iter)

@@ -348,6 +348,7 @@ mod tests {
                 wall_seconds: 0.0,
                 initial_guess: String::new(),
                 floor: None,
+                solver_settings: None,
             })
         });
         assert!((ok.objective_vs_ipopt - 1e-3).abs() < 1e-12 && ok.within_tolerance);

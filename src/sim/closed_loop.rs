@@ -56,6 +56,10 @@ pub struct ClosedLoopResult {
     /// ([`ClosedLoopSetup::floor`]) and that step was solved (not a fallback).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub floor: Option<StepOutcome>,
+    /// The warm steps' solver's options as built (IPOPT's, or RTI's with its effective choices:
+    /// convexification place, condensing, whether its functions are compiled).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver_settings: Option<casadi_ffi::Options>,
 }
 
 /// Everything a closed loop needs.
@@ -252,5 +256,6 @@ pub fn run(
         wall_seconds: started.elapsed().as_secs_f64(),
         initial_guess: guess_kind,
         floor,
+        solver_settings: Some(ctrl.solver_options().clone()),
     })
 }
