@@ -768,3 +768,108 @@ fn absurd_values_are_echoed_compactly() {
         "error: --tol-x must be a non-negative number, got -1e300"
     );
 }
+
+/// HPIPM on the AVX2/FMA build of BLASFEO that scripts/setup.sh puts beside copies of the
+/// wheel's HPIPM (`--solver-option blasfeo=haswell`): the same QPs, so the same closed loop
+/// as on the wheel's generic build up to rounding (FMA, other kernels), which moves HPIPM's last
+/// iterate within its residual tolerances (1e-8). Measured when written: 3 alkylation original
+/// EMPC steps, accumulated objective within 5.8e-9 relative; 20 steps, 2.6e-14 and inputs within
+/// 3.5e-9, the same 30 QP iterations (docs/performance.md P67). Its errors come up front.
+#[test]
+fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let solve = |blasfeo: &str, env: Option<&std::path::Path>| {
+        let out = dir.path().join(format!("{blasfeo}.json"));
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_mpc-compare"));
+        cmd.args([
+            "solve",
+            "--plant",
+            "alkylation",
+            "--controller",
+            "empc",
+            "--steps",
+            "3",
+            "--solver",
+            "rti",
+            "--solver-option",
+            "qpsol=hpipm",
+            "--solver-option",
+            &format!("blasfeo={blasfeo}"),
+            "--out-dir",
+            dir.path().to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("OMP_NUM_THREADS", "1");
+        if let Some(d) = env {
+            cmd.env("MPC_COMPARE_HPIPM_HASWELL", d);
+        }
+        let o = cmd.output().unwrap();
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+            out,
+        )
+    };
+    let cpu = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+    if !cpu {
+        let (code, err, _) = solve("haswell", None);
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains("needs an x86-64 CPU with AVX2 and FMA"),
+            "{err}"
+        );
+        return;
+    }
+    let mut loops = Vec::new();
+    for b in ["wheel", "haswell"] {
+        let (code, err, out) = solve(b, None);
+        assert_eq!(
+            code, 0,
+            "blasfeo={b} (scripts/setup.sh installs haswell's): {err}"
+        );
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+        assert_eq!(doc["result"]["solver_settings"]["blasfeo"], b);
+        loops.push(doc["result"].clone());
+    }
+    let obj = |r: &serde_json::Value| r["accumulated_objective"].as_f64().unwrap();
+    let (a, b) = (obj(&loops[0]), obj(&loops[1]));
+    assert!((a - b).abs() <= 1e-7 * a.abs(), "{a} vs {b}");
+    let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
+    for (s, t) in steps(&loops[0]).iter().zip(&steps(&loops[1])) {
+        for (u, v) in s["u"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(t["u"].as_array().unwrap())
+        {
+            let (u, v) = (u.as_f64().unwrap(), v.as_f64().unwrap());
+            assert!((u - v).abs() <= 1e-6, "step {}: {u} vs {v}", s["k"]);
+        }
+    }
+    // A directory without scripts/setup.sh's files, and the option without HPIPM: one line each.
+    let empty = tempfile::tempdir().unwrap();
+    let (code, err, _) = solve("haswell", Some(empty.path()));
+    assert_eq!(code, 1, "{err}");
+    let line = one_line_error(&err);
+    assert!(
+        line.contains("holds no HPIPM for CasADi") && line.contains("scripts/setup.sh"),
+        "{line}"
+    );
+    let line = refused(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "empc",
+        "--solver",
+        "rti",
+        "--solver-option",
+        "blasfeo=haswell",
+    ]);
+    assert_eq!(
+        line,
+        "error: rti option blasfeo=haswell is HPIPM's; add qpsol=hpipm"
+    );
+}

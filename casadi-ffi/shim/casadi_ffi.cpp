@@ -673,6 +673,20 @@ int cffi_conic(const char *name, const char *solver, int64_t n, const int64_t *h
     *out = new cffi_function{casadi::conic(name, solver, st, opts ? opts->v : Dict())};
   });
 }
+int cffi_load_conic_plugin(const char *name, const char *dir) {
+  return guard([&] {
+    require(name != nullptr && dir != nullptr, "null plugin name or directory");
+    const std::string previous = casadi::GlobalOptions::getCasadiPath();
+    casadi::GlobalOptions::setCasadiPath(dir);
+    try {
+      casadi::load_conic(name);
+    } catch (...) {
+      casadi::GlobalOptions::setCasadiPath(previous);
+      throw;
+    }
+    casadi::GlobalOptions::setCasadiPath(previous);
+  });
+}
 int cffi_function_stats_json(const cffi_function *f, char **out) {
   return guard([&] {
     std::ostringstream os;

@@ -173,6 +173,11 @@ int cffi_nlpsol_library(const char *name, const char *solver, const char *librar
 int cffi_conic(const char *name, const char *solver, int64_t n, const int64_t *h_colind,
                const int64_t *h_row, int64_t m, const int64_t *a_colind, const int64_t *a_row,
                const cffi_dict *opts, cffi_function **out);
+/* Load and register CasADi's conic plugin `name` (libcasadi_conic_<name>.so) from the directory
+ * `dir`, searched before CasADi's own paths for this one load (GlobalOptions::casadipath is
+ * restored after it). The caller checks which files were mapped: CasADi falls back to its other
+ * search paths when the file is not in `dir`, and a plugin registered already is not reloaded. */
+int cffi_load_conic_plugin(const char *name, const char *dir);
 /* Statistics of the last evaluation (e.g. an NLP solve), as a JSON object. */
 int cffi_function_stats_json(const cffi_function *f, char **out);
 int cffi_function_repr(const cffi_function *f, char **out);

@@ -28,6 +28,7 @@ mod expr;
 mod function;
 mod nlpsol;
 mod options;
+mod plugins;
 mod sparsity;
 mod sys;
 
@@ -38,6 +39,7 @@ pub use nlpsol::{
     ipopt_quiet_options, Conic, ConicInput, Nlp, NlpInput, NlpSolution, NlpSolver, SolveStatus,
 };
 pub use options::{OptValue, Options};
+pub use plugins::{mapped_libraries, select_hpipm, HpipmSource};
 pub use sparsity::Sparsity;
 
 /// Tell glibc's malloc to keep freed memory instead of returning it to the kernel after every

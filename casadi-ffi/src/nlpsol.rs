@@ -241,6 +241,9 @@ impl NlpSolver {
         conic: bool,
     ) -> Result<Self> {
         let options = options.clone().set("error_on_fail", false);
+        if solver == "hpipm" {
+            crate::plugins::hpipm_for_conic();
+        }
         let cname = cstring(name)?;
         let csolver = cstring(solver)?;
         let raw = options.to_raw()?;

@@ -49,6 +49,11 @@ pub fn run(a: Args) -> Result<()> {
         p => vec![p.to_string()],
     };
     let forms = a.transcription.parse()?;
+    let methods = a.solver.methods()?;
+    let solver_options = a.solver.solver_options()?;
+    if methods.contains(&mpc_compare::nlp::backend::Method::Rti) {
+        mpc_compare::nlp::controller::check_rti_options(&solver_options)?;
+    }
     mpc_compare::bench::run(&mpc_compare::bench::Options {
         plants,
         models: a.model,
@@ -63,8 +68,8 @@ pub fn run(a: Args) -> Result<()> {
         nn: forms.nn,
         graph: forms.graph,
         tracked: forms.tracked,
-        methods: a.solver.methods()?,
-        solver_options: a.solver.solver_options()?,
+        methods,
+        solver_options,
     })
     .map(|_| ())
 }

@@ -318,6 +318,9 @@ pub fn run(a: Args) -> Result<()> {
     {
         bail!(mpc_compare::nlp::controller::QP_HPIPM_REFUSED);
     }
+    if method == Method::Rti {
+        mpc_compare::nlp::controller::check_rti_options(&solver_options)?;
+    }
     if method != Method::Ipopt
         && (a.max_iter.is_some() || !a.solver.ipopt.is_empty() || !a.solver.ipopt_warm.is_empty())
     {

@@ -33,7 +33,7 @@ mod methods;
 
 use build::solvers;
 use methods::rti_settings;
-pub use methods::{method_options, QP_HPIPM_REFUSED, QP_SOLVERS};
+pub use methods::{check_rti_options, method_options, QP_HPIPM_REFUSED, QP_SOLVERS};
 
 /// Which controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -61,7 +61,9 @@ mod settings;
 
 pub use convexify::convexify;
 use convexify::{components, convexify_costs};
-pub use settings::{ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, RtiSettings, SqpIter};
+pub use settings::{
+    Blasfeo, ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, RtiSettings, SqpIter,
+};
 
 /// Which of the `nx` stage-wise variables carry a finite bound, given the flat bounds.
 fn bounded_staged(m: &StageMap, nx: usize, lbx: &[f64], ubx: &[f64]) -> Vec<bool> {
@@ -339,6 +341,7 @@ impl Rti {
             )
             .set("convexify_at", convexify_at.name())
             .set("compiled", settings.compile.is_some())
+            .set("blasfeo", settings.blasfeo.name())
             .set("min_eig", settings.min_eig)
             .set("tol", settings.tol)
             .set("max_iter", settings.max_iter)

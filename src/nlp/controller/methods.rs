@@ -5,7 +5,7 @@ use casadi_ffi::{OptValue, Options};
 
 use crate::nlp::backend::Method;
 use crate::nlp::rti::{
-    ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, RtiSettings, SqpIter,
+    Blasfeo, ColdStart, Convexify, ConvexifyAt, Hessian, LineSearch, RtiSettings, SqpIter,
 };
 
 /// The QP solver plugins `qp` (and `rti`) can use, chosen with the solver option `qpsol`; the
@@ -89,6 +89,13 @@ pub fn method_options(method: Method, extra: &Options) -> Result<(String, Option
     Ok((plugin, base.merged(&extra)))
 }
 
+/// Parse RTI's options up front (`solve`, `bench`), before any model is built: every error
+/// of [`rti_settings`], and with qpsol=hpipm the process's HPIPM loaded (its BLASFEO checked).
+pub fn check_rti_options(extra: &Options) -> Result<()> {
+    let (plugin, o) = method_options(Method::Rti, extra)?;
+    rti_settings(plugin, o).map(|_| ())
+}
+
 /// RTI's settings from its options: `convexify` (project, mirror or shift, default project),
 /// `convexify_at` (full, reduced or auto, the default: the cheaper on HPIPM's OCP form, full
 /// elsewhere),
@@ -163,6 +170,21 @@ pub(super) fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings>
         Some(OptValue::Str(s)) if s == "ipopt" => true,
         Some(v) => bail!("rti option sqp_fallback: none or ipopt, got {v:?}"),
     };
+    let blasfeo = match o.0.remove("blasfeo") {
+        None => Blasfeo::Wheel,
+        Some(OptValue::Str(s)) => Blasfeo::parse(&s)?,
+        Some(v) => bail!("rti option blasfeo: wheel or haswell, got {v:?}"),
+    };
+    if blasfeo != Blasfeo::Wheel && qpsol != "hpipm" {
+        bail!(
+            "rti option blasfeo={} is HPIPM's; add qpsol=hpipm",
+            blasfeo.name()
+        );
+    }
+    if qpsol == "hpipm" {
+        // Fixes the process's HPIPM before its first QP (a bad setting fails here, up front).
+        blasfeo.select()?;
+    }
     if ipopt_fallback && sqp_tol <= 0.0 {
         bail!(
             "rti option sqp_fallback=ipopt needs sqp_tol > 0 (the step size that counts as converged), e.g. sqp_tol=1e-6"
@@ -184,6 +206,7 @@ pub(super) fn rti_settings(qpsol: String, mut o: Options) -> Result<RtiSettings>
         tol,
         max_iter: max_iter as usize,
         qpsol,
+        blasfeo,
         qp_options: o,
         compile: None,
     })

@@ -2,7 +2,9 @@
 //! by the controller): the QP's Hessian and its convexification, the cold step, the SQP
 //! iterations per warm step and their globalisation.
 use anyhow::{bail, Result};
-use casadi_ffi::Options;
+use std::path::PathBuf;
+
+use casadi_ffi::{HpipmSource, Options};
 
 use crate::nlp::compiled::CompileSettings;
 
@@ -165,6 +167,74 @@ impl LineSearch {
     }
 }
 
+/// Which BLASFEO HPIPM's Riccati recursion runs on (`blasfeo`). The casadi wheel's is its
+/// generic build (no AVX); `haswell` is acados' AVX2/FMA build of the same library (the wheel's
+/// matrix layout and API), which `scripts/setup.sh` puts beside copies of the wheel's HPIPM
+/// plugin and libhpipm.so. The same QPs in the same iterations; on the alkylation original
+/// EMPC's QPs 2.5x less time in HPIPM (docs/performance.md P67). The choice is the process's
+/// ([`casadi_ffi::select_hpipm`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Blasfeo {
+    Wheel,
+    Haswell,
+}
+
+impl Blasfeo {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "wheel" => Ok(Blasfeo::Wheel),
+            "haswell" => Ok(Blasfeo::Haswell),
+            other => bail!("unknown rti blasfeo '{other}'; valid: wheel, haswell"),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Blasfeo::Wheel => "wheel",
+            Blasfeo::Haswell => "haswell",
+        }
+    }
+
+    /// The directory `scripts/setup.sh` fills for `haswell`: `MPC_COMPARE_HPIPM_HASWELL`, or
+    /// `~/.local/share/mpc-compare/hpipm-haswell`.
+    pub fn haswell_dir() -> PathBuf {
+        match std::env::var_os("MPC_COMPARE_HPIPM_HASWELL") {
+            Some(d) => PathBuf::from(d),
+            None => PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
+                .join(".local/share/mpc-compare/hpipm-haswell"),
+        }
+    }
+
+    /// Load HPIPM with this BLASFEO for the process (before its first QP).
+    pub fn select(self) -> Result<()> {
+        let source = match self {
+            Blasfeo::Wheel => HpipmSource::Wheel,
+            Blasfeo::Haswell => {
+                #[cfg(target_arch = "x86_64")]
+                let cpu = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+                #[cfg(not(target_arch = "x86_64"))]
+                let cpu = false;
+                if !cpu {
+                    bail!("rti blasfeo=haswell needs an x86-64 CPU with AVX2 and FMA; use blasfeo=wheel");
+                }
+                let dir = Self::haswell_dir();
+                let stamp = std::fs::read_to_string(dir.join("SOURCE")).unwrap_or_default();
+                let want = format!("casadi={} ", casadi_ffi::casadi_runtime_version());
+                if !stamp.starts_with(&want) {
+                    bail!(
+                        "rti blasfeo=haswell: {} holds no HPIPM for CasADi {} (run scripts/setup.sh)",
+                        dir.display(),
+                        casadi_ffi::casadi_runtime_version()
+                    );
+                }
+                HpipmSource::Dir(dir)
+            }
+        };
+        casadi_ffi::select_hpipm(source)
+            .map_err(|e| anyhow::anyhow!("rti blasfeo={}: {e}", self.name()))
+    }
+}
+
 /// Settings of the real-time iterations.
 #[derive(Debug, Clone)]
 pub struct RtiSettings {
@@ -190,6 +260,8 @@ pub struct RtiSettings {
     pub condense: bool,
     /// QP solver plugin and its options.
     pub qpsol: String,
+    /// HPIPM's BLASFEO (qpsol=hpipm only).
+    pub blasfeo: Blasfeo,
     pub qp_options: Options,
     /// Evaluate the derivative, feedback and merit functions from compiled C code (`--jit`).
     pub compile: Option<CompileSettings>,

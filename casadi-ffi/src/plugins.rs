@@ -1,0 +1,124 @@
+//! Where CasADi's HPIPM plugin, and with it HPIPM and BLASFEO, are loaded from.
+//!
+//! CasADi loads a plugin once per process, on first use, with `RTLD_DEEPBIND`: the plugin's
+//! own dependencies (libhpipm.so, libblasfeo.so.0) come from its directory (`$ORIGIN`). The
+//! wheel's BLASFEO is its generic build (no AVX); a directory holding copies of the wheel's
+//! HPIPM plugin and libhpipm.so beside another build of libblasfeo.so.0 (same API and matrix
+//! layout) gives HPIPM that BLASFEO instead. The choice is the process's: the first HPIPM QP
+//! (or [`select_hpipm`]) fixes it, and a later request for the other is an error.
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use crate::error::{invalid, Result};
+use crate::expr::cstring;
+use crate::{sys, Error};
+
+/// Where HPIPM is loaded from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum HpipmSource {
+    /// The casadi wheel's plugin, HPIPM and BLASFEO (CasADi's own search paths).
+    Wheel,
+    /// The plugin and its libraries from this directory (canonical path).
+    Dir(PathBuf),
+}
+
+impl HpipmSource {
+    fn describe(&self) -> String {
+        match self {
+            HpipmSource::Wheel => "the casadi wheel".to_string(),
+            HpipmSource::Dir(d) => d.display().to_string(),
+        }
+    }
+}
+
+static HPIPM: Mutex<Option<HpipmSource>> = Mutex::new(None);
+
+/// Load HPIPM from `source` for this process, before its first QP. Loading from a directory
+/// checks that CasADi mapped that directory's plugin and libblasfeo.so.0 (it would otherwise
+/// fall back to its own paths without a word). Asking again for the same source is a no-op;
+/// for another one, an error.
+pub fn select_hpipm(source: HpipmSource) -> Result<()> {
+    let mut chosen = HPIPM.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(have) = chosen.as_ref() {
+        if *have == source {
+            return Ok(());
+        }
+        return invalid(format!(
+            "HPIPM is loaded from {} in this process and cannot be reloaded from {}; \
+             run the other choice in its own process",
+            have.describe(),
+            source.describe()
+        ));
+    }
+    if let HpipmSource::Dir(dir) = &source {
+        load_from(dir)?;
+    }
+    *chosen = Some(source);
+    Ok(())
+}
+
+/// Before an HPIPM QP is built: the source selected, or the wheel's from now on.
+pub(crate) fn hpipm_for_conic() {
+    let mut chosen = HPIPM.lock().unwrap_or_else(|p| p.into_inner());
+    chosen.get_or_insert(HpipmSource::Wheel);
+}
+
+fn load_from(dir: &Path) -> Result<()> {
+    let dir = dir
+        .canonicalize()
+        .map_err(|e| Error::Invalid(format!("HPIPM directory {}: {e}", dir.display())))?;
+    for f in ["libcasadi_conic_hpipm.so", "libhpipm.so", "libblasfeo.so.0"] {
+        if !dir.join(f).is_file() {
+            return invalid(format!("HPIPM directory {}: {f} is missing", dir.display()));
+        }
+    }
+    let mapped_before = mapped_libraries("libblasfeo");
+    if !mapped_before.is_empty() {
+        return invalid(format!(
+            "a BLASFEO is loaded already ({}; fatrop's?), so HPIPM would bind to it: \
+             load HPIPM from {} first, or in its own process",
+            mapped_before.join(", "),
+            dir.display()
+        ));
+    }
+    let name = cstring("hpipm")?;
+    let cdir = cstring(&dir.to_string_lossy())?;
+    // Safety: two NUL-terminated strings that outlive the call.
+    let s = unsafe { sys::cffi_load_conic_plugin(name.as_ptr(), cdir.as_ptr()) };
+    crate::error::check(s)?;
+    for f in ["libcasadi_conic_hpipm.so", "libblasfeo.so.0"] {
+        let want = dir.join(f).canonicalize().unwrap_or_else(|_| dir.join(f));
+        let want = want.to_string_lossy();
+        if !mapped_libraries(f.split('.').next().unwrap_or(f))
+            .iter()
+            .any(|m| *m == want)
+        {
+            return invalid(format!(
+                "CasADi did not load {want} (mapped: {}); HPIPM's source is unknown",
+                mapped_libraries("lib").join(", ")
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Paths of the shared objects mapped into this process whose file name starts with `prefix`
+/// (from /proc/self/maps; empty where it cannot be read).
+pub fn mapped_libraries(prefix: &str) -> Vec<String> {
+    let Ok(maps) = std::fs::read_to_string("/proc/self/maps") else {
+        return vec![];
+    };
+    let mut out: Vec<String> = maps
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(5))
+        .filter(|p| {
+            Path::new(p)
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(prefix))
+        })
+        .map(str::to_string)
+        .collect();
+    out.sort();
+    out.dedup();
+    out
+}
