@@ -811,7 +811,10 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
             out,
         )
     };
+    #[cfg(target_arch = "x86_64")]
     let cpu = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    let cpu = false;
     if !cpu {
         let (code, err, _) = solve("haswell", None);
         assert_eq!(code, 1, "{err}");
