@@ -241,7 +241,7 @@ impl NlpSolver {
         conic: bool,
     ) -> Result<Self> {
         let options = options.clone().set("error_on_fail", false);
-        if solver == "hpipm" {
+        if conic && solver == "hpipm" {
             crate::plugins::hpipm_for_conic();
         }
         let cname = cstring(name)?;
@@ -538,6 +538,9 @@ impl Conic {
             ));
         }
         let options = options.clone().set("error_on_fail", false);
+        if solver == "hpipm" {
+            crate::plugins::hpipm_for_conic();
+        }
         let cname = cstring(name)?;
         let csolver = cstring(solver)?;
         let raw = options.to_raw()?;
