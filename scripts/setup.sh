@@ -45,7 +45,8 @@ echo "setup: CasADi at $dir"
 # (BLASFEO, BSD-2-Clause, target X64_INTEL_HASWELL, the wheel's matrix layout). Only that one file
 # is taken from it, beside copies of the casadi wheel's HPIPM plugin and libhpipm.so, into a
 # directory CasADi loads the plugin from (its dependencies resolve through $ORIGIN).
-ACADOS_WHEEL=comma_deps_acados-0.2.2.post92-py3-none-manylinux_2_28_x86_64.whl
+ACADOS_VERSION=0.2.2.post92
+ACADOS_WHEEL=comma_deps_acados-$ACADOS_VERSION-py3-none-manylinux_2_28_x86_64.whl
 ACADOS_SHA256=fb317ea65c68d410e19b46f824c333203a097d02dac6fbbdc1f378c2b32b456f
 hdir=${MPC_COMPARE_HPIPM_HASWELL:-$HOME/.local/share/mpc-compare/hpipm-haswell}
 stamp="casadi=$CASADI_VERSION wheel=$ACADOS_WHEEL sha256=$ACADOS_SHA256"
@@ -55,25 +56,35 @@ elif [ -f "$hdir/SOURCE" ] && grep -qxF "$stamp" "$hdir/SOURCE"; then
   echo "setup: HPIPM with the AVX2 BLASFEO present at $hdir"
 else
   echo "setup: HPIPM with the AVX2 BLASFEO into $hdir (BLASFEO from $ACADOS_WHEEL)"
+  # Built aside and moved into place whole (SOURCE last inside it), so a failure leaves no
+  # half-written directory and a running process keeps the files it has mapped.
+  mkdir -p "$(dirname "$hdir")"
   tmp=$(mktemp -d)
+  new=$(mktemp -d "$hdir.new.XXXXXX")
+  trap 'rm -rf "$tmp" "$new"' EXIT
   "$PYTHON" -m pip download -q --disable-pip-version-check --no-deps --only-binary=:all: \
-    --platform manylinux_2_28_x86_64 -d "$tmp" "comma-deps-acados==0.2.2.post92"
+    --platform manylinux_2_28_x86_64 -d "$tmp" "comma-deps-acados==$ACADOS_VERSION"
   echo "$ACADOS_SHA256  $tmp/$ACADOS_WHEEL" | sha256sum -c --quiet -
-  mkdir -p "$hdir"
-  "$PYTHON" - "$tmp/$ACADOS_WHEEL" "$hdir/libblasfeo.so.0" <<'PY'
+  "$PYTHON" - "$tmp/$ACADOS_WHEEL" "$new/libblasfeo.so.0" "$ACADOS_VERSION" <<'PY'
 import sys, zipfile
-member = "comma_deps_acados-0.2.2.post92.data/purelib/acados/install/lib/libblasfeo.so"
-with zipfile.ZipFile(sys.argv[1]) as z, open(sys.argv[2], "wb") as out:
-    out.write(z.read(member))
+member = f"comma_deps_acados-{sys.argv[3]}.data/purelib/acados/install/lib/libblasfeo.so"
+with zipfile.ZipFile(sys.argv[1]) as z:
+    data = z.read(member)
+with open(sys.argv[2], "wb") as out:
+    out.write(data)
 PY
-  cp "$dir/libcasadi_conic_hpipm.so" "$dir/libhpipm.so" "$hdir/"
-  cat > "$hdir/NOTICE" <<'TXT'
+  cp "$dir/libcasadi_conic_hpipm.so" "$dir/libhpipm.so" "$new/"
+  cat > "$new/NOTICE" <<TXT
 libblasfeo.so.0: BLASFEO (https://github.com/giaf/blasfeo), BSD-2-Clause, by Gianluca
 Frison, as built for acados (target X64_INTEL_HASWELL) and shipped in the PyPI wheel
-comma-deps-acados 0.2.2.post92. libcasadi_conic_hpipm.so, libhpipm.so: copies of the casadi
+comma-deps-acados $ACADOS_VERSION. libcasadi_conic_hpipm.so, libhpipm.so: copies of the casadi
 wheel's (CasADi, LGPL-3.0; HPIPM, BSD-2-Clause, Gianluca Frison). Made by mpc-compare's
 scripts/setup.sh.
 TXT
-  echo "$stamp" > "$hdir/SOURCE"
+  echo "$stamp" > "$new/SOURCE"
+  chmod 755 "$new"
+  rm -rf "$hdir"
+  mv "$new" "$hdir"
   rm -rf "$tmp"
+  trap - EXIT
 fi

@@ -778,7 +778,7 @@ fn absurd_values_are_echoed_compactly() {
 #[test]
 fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
     let dir = tempfile::tempdir().unwrap();
-    let solve = |blasfeo: &str, env: Option<&std::path::Path>| {
+    let solve = |blasfeo: &str, env: &[(&str, &str)]| {
         let out = dir.path().join(format!("{blasfeo}.json"));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_mpc-compare"));
         cmd.args([
@@ -800,10 +800,8 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .env("OMP_NUM_THREADS", "1");
-        if let Some(d) = env {
-            cmd.env("MPC_COMPARE_HPIPM_HASWELL", d);
-        }
+        .env("OMP_NUM_THREADS", "1")
+        .envs(env.iter().copied());
         let o = cmd.output().unwrap();
         (
             o.status.code().unwrap_or(-1),
@@ -816,7 +814,7 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
     #[cfg(not(target_arch = "x86_64"))]
     let cpu = false;
     if !cpu {
-        let (code, err, _) = solve("haswell", None);
+        let (code, err, _) = solve("haswell", &[]);
         assert_eq!(code, 1, "{err}");
         assert!(
             err.contains("needs an x86-64 CPU with AVX2 and FMA"),
@@ -826,7 +824,7 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
     }
     let mut loops = Vec::new();
     for b in ["wheel", "haswell"] {
-        let (code, err, out) = solve(b, None);
+        let (code, err, out) = solve(b, &[]);
         assert_eq!(
             code, 0,
             "blasfeo={b} (scripts/setup.sh installs haswell's): {err}"
@@ -840,6 +838,7 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
     let (a, b) = (obj(&loops[0]), obj(&loops[1]));
     assert!((a - b).abs() <= 1e-7 * a.abs(), "{a} vs {b}");
     let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
+    assert_eq!(steps(&loops[0]).len(), steps(&loops[1]).len());
     for (s, t) in steps(&loops[0]).iter().zip(&steps(&loops[1])) {
         for (u, v) in s["u"]
             .as_array()
@@ -852,8 +851,20 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
         }
     }
     // A directory without scripts/setup.sh's files, and the option without HPIPM: one line each.
+    // The check of what CasADi mapped can fail: with LD_LIBRARY_PATH naming the wheel's
+    // directory, the copied plugin's dependencies resolve there instead of through $ORIGIN.
+    let (code, err, _) = solve(
+        "haswell",
+        &[("LD_LIBRARY_PATH", casadi_ffi::casadi_lib_dir())],
+    );
+    assert_eq!(code, 1, "{err}");
+    let line = one_line_error(&err);
+    assert!(line.contains("CasADi did not load"), "{line}");
     let empty = tempfile::tempdir().unwrap();
-    let (code, err, _) = solve("haswell", Some(empty.path()));
+    let (code, err, _) = solve(
+        "haswell",
+        &[("MPC_COMPARE_HPIPM_HASWELL", empty.path().to_str().unwrap())],
+    );
     assert_eq!(code, 1, "{err}");
     let line = one_line_error(&err);
     assert!(

@@ -244,6 +244,12 @@ impl NlpSolver {
         if conic && solver == "hpipm" {
             crate::plugins::hpipm_for_conic();
         }
+        if solver == "fatrop" && crate::plugins::hpipm_from_dir() {
+            return invalid(
+                "fatrop would run on the BLASFEO loaded for HPIPM from its directory in this \
+                 process (glibc binds libblasfeo.so.0 to the one loaded); run it in its own process",
+            );
+        }
         let cname = cstring(name)?;
         let csolver = cstring(solver)?;
         let raw = options.to_raw()?;

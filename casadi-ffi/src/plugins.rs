@@ -1,11 +1,14 @@
 //! Where CasADi's HPIPM plugin, and with it HPIPM and BLASFEO, are loaded from.
 //!
-//! CasADi loads a plugin once per process, on first use, with `RTLD_DEEPBIND`: the plugin's
-//! own dependencies (libhpipm.so, libblasfeo.so.0) come from its directory (`$ORIGIN`). The
-//! wheel's BLASFEO is its generic build (no AVX); a directory holding copies of the wheel's
-//! HPIPM plugin and libhpipm.so beside another build of libblasfeo.so.0 (same API and matrix
-//! layout) gives HPIPM that BLASFEO instead. The choice is the process's: the first HPIPM QP
-//! (or [`select_hpipm`]) fixes it, and a later request for the other is an error.
+//! CasADi loads a plugin once per process, on first use (`dlopen` with `RTLD_DEEPBIND`), and
+//! the plugin's own dependencies (libhpipm.so, libblasfeo.so.0) resolve through its RUNPATH
+//! `$ORIGIN`, i.e. from its directory (unless `LD_LIBRARY_PATH` names another: the check
+//! below then fails). The wheel's BLASFEO is its generic build (no AVX); a directory holding
+//! copies of the wheel's HPIPM plugin and libhpipm.so beside another build of libblasfeo.so.0
+//! (same API and matrix layout) gives HPIPM that BLASFEO instead. The choice is the
+//! process's: the first HPIPM QP (or [`select_hpipm`]) fixes it, and a later request for the
+//! other is an error; so is fatrop after HPIPM from a directory (glibc would bind fatrop's
+//! libblasfeo.so.0 to the one already loaded).
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -50,11 +53,20 @@ pub fn select_hpipm(source: HpipmSource) -> Result<()> {
             source.describe()
         ));
     }
-    if let HpipmSource::Dir(dir) = &source {
-        load_from(dir)?;
-    }
-    *chosen = Some(source);
-    Ok(())
+    let HpipmSource::Dir(dir) = &source else {
+        *chosen = Some(source);
+        return Ok(());
+    };
+    let dir = dir.clone();
+    // From CasADi's load on, whatever its outcome, the plugin is CasADi's registered one: no
+    // later request may name another source.
+    load_from(&dir, || *chosen = Some(source.clone()))
+}
+
+/// Whether HPIPM (and with it libblasfeo.so.0) was loaded from a directory in this process.
+pub(crate) fn hpipm_from_dir() -> bool {
+    let chosen = HPIPM.lock().unwrap_or_else(|p| p.into_inner());
+    matches!(chosen.as_ref(), Some(HpipmSource::Dir(_)))
 }
 
 /// Before an HPIPM QP is built: the source selected, or the wheel's from now on.
@@ -63,7 +75,9 @@ pub(crate) fn hpipm_for_conic() {
     chosen.get_or_insert(HpipmSource::Wheel);
 }
 
-fn load_from(dir: &Path) -> Result<()> {
+/// Load the plugin from `dir` and check what was mapped; `attempted` runs once CasADi's load
+/// has been called.
+fn load_from(dir: &Path, attempted: impl FnOnce()) -> Result<()> {
     let dir = dir
         .canonicalize()
         .map_err(|e| Error::Invalid(format!("HPIPM directory {}: {e}", dir.display())))?;
@@ -85,6 +99,7 @@ fn load_from(dir: &Path) -> Result<()> {
     let cdir = cstring(&dir.to_string_lossy())?;
     // Safety: two NUL-terminated strings that outlive the call.
     let s = unsafe { sys::cffi_load_conic_plugin(name.as_ptr(), cdir.as_ptr()) };
+    attempted();
     crate::error::check(s)?;
     for f in ["libcasadi_conic_hpipm.so", "libblasfeo.so.0"] {
         let want = dir.join(f).canonicalize().unwrap_or_else(|_| dir.join(f));
@@ -93,9 +108,13 @@ fn load_from(dir: &Path) -> Result<()> {
             .iter()
             .any(|m| *m == want)
         {
+            let mut mapped = mapped_libraries("libblasfeo");
+            mapped.extend(mapped_libraries("libhpipm"));
+            mapped.extend(mapped_libraries("libcasadi_conic_hpipm"));
             return invalid(format!(
-                "CasADi did not load {want} (mapped: {}); HPIPM's source is unknown",
-                mapped_libraries("lib").join(", ")
+                "CasADi did not load {want} (mapped: {}; LD_LIBRARY_PATH set?); HPIPM's source \
+                 is unknown",
+                mapped.join(", ")
             ));
         }
     }
@@ -110,7 +129,8 @@ pub fn mapped_libraries(prefix: &str) -> Vec<String> {
     };
     let mut out: Vec<String> = maps
         .lines()
-        .filter_map(|l| l.split_whitespace().nth(5))
+        // The path is the rest of the line from its first '/' (it may hold spaces).
+        .filter_map(|l| l.find('/').map(|i| l[i..].trim_end()))
         .filter(|p| {
             Path::new(p)
                 .file_name()

@@ -321,6 +321,9 @@ pub fn run(a: Args) -> Result<()> {
     if method == Method::Rti {
         mpc_compare::nlp::controller::check_rti_options(&solver_options)?;
     }
+    if method == Method::Ipopt && !a.solver.solver_option.is_empty() {
+        bail!("--solver-option applies to the non-IPOPT methods; use --ipopt for IPOPT's options");
+    }
     if method != Method::Ipopt
         && (a.max_iter.is_some() || !a.solver.ipopt.is_empty() || !a.solver.ipopt_warm.is_empty())
     {

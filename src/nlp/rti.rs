@@ -341,7 +341,6 @@ impl Rti {
             )
             .set("convexify_at", convexify_at.name())
             .set("compiled", settings.compile.is_some())
-            .set("blasfeo", settings.blasfeo.name())
             .set("min_eig", settings.min_eig)
             .set("tol", settings.tol)
             .set("max_iter", settings.max_iter)
@@ -356,6 +355,12 @@ impl Rti {
                     "none"
                 },
             );
+        // HPIPM's BLASFEO, where HPIPM is the QP solver (PIQP and qpOASES use none).
+        let options = if settings.qpsol == "hpipm" {
+            options.set("blasfeo", settings.blasfeo.name())
+        } else {
+            options
+        };
         Ok(Rti {
             derivs,
             fg,

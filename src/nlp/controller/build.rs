@@ -275,6 +275,10 @@ pub(super) fn solvers<E: Expr>(
                 p: Some(&h.p),
             };
             let fatrop = NlpSolver::new("mpc_fatrop", "fatrop", &nlp, &o).map_err(|e| {
+                // Refused before CasADi (e.g. after HPIPM's BLASFEO from a directory): as it is.
+                if let casadi_ffi::Error::Invalid(m) = &e {
+                    return anyhow!("--solver fatrop: {m}");
+                }
                 // CasADi's message on one line, from its last "failed:" on (the reason).
                 let e = e.to_string().replace('\n', " ");
                 let reason = e.rsplit_once("failed:").map_or(e.as_str(), |(_, r)| r).trim();

@@ -198,7 +198,8 @@ impl Blasfeo {
     /// The directory `scripts/setup.sh` fills for `haswell`: `MPC_COMPARE_HPIPM_HASWELL`, or
     /// `~/.local/share/mpc-compare/hpipm-haswell`.
     pub fn haswell_dir() -> PathBuf {
-        match std::env::var_os("MPC_COMPARE_HPIPM_HASWELL") {
+        // As scripts/setup.sh's ${MPC_COMPARE_HPIPM_HASWELL:-...}: empty counts as unset.
+        match std::env::var_os("MPC_COMPARE_HPIPM_HASWELL").filter(|d| !d.is_empty()) {
             Some(d) => PathBuf::from(d),
             None => PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
                 .join(".local/share/mpc-compare/hpipm-haswell"),
