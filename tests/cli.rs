@@ -886,4 +886,18 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
         line,
         "error: rti option blasfeo=haswell is HPIPM's; add qpsol=hpipm"
     );
+    // Solver options with IPOPT (which reads --ipopt only) are refused, not ignored.
+    let line = refused(&[
+        "solve",
+        "--plant",
+        "alkylation",
+        "--controller",
+        "empc",
+        "--solver-option",
+        "blasfeo=haswell",
+    ]);
+    assert_eq!(
+        line,
+        "error: --solver-option applies to the non-IPOPT methods; use --ipopt for IPOPT's options"
+    );
 }
