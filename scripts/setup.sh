@@ -88,3 +88,77 @@ TXT
   rm -rf "$tmp"
   trap - EXIT
 fi
+
+# OpenBLAS with kernels for this CPU for IPOPT's MUMPS (`--blas scipy-openblas`; docs/performance.md
+# P68). The casadi wheel's OpenBLAS 0.3.24 is a CORE2 (SSE3) build; the scipy-openblas32 wheel on
+# PyPI ships OpenBLAS 0.3.34 built DYNAMIC_ARCH (BSD-3-Clause; 32-bit integers as the casadi
+# wheel's), with every symbol prefixed by scipy_. A small library of jumps, named as the casadi
+# wheel's libcasadi-tp-openblas.so.0 and exporting exactly the BLAS/LAPACK symbols the wheel's
+# libraries import from it, forwards each to the prefixed one; mpc-compare loads it before the
+# IPOPT plugin, whose MUMPS then binds to it (glibc matches the already loaded soname).
+OPENBLAS_VERSION=0.3.34.481.6
+OPENBLAS_WHEEL=scipy_openblas32-$OPENBLAS_VERSION-py3-none-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl
+OPENBLAS_SHA256=39441e1d14e4606bfef29e4ba2460ac81da1f31de08b47e39944167867fb7511
+odir=${MPC_COMPARE_SCIPY_OPENBLAS:-$HOME/.local/share/mpc-compare/scipy-openblas}
+ostamp="casadi=$CASADI_VERSION wheel=$OPENBLAS_WHEEL sha256=$OPENBLAS_SHA256"
+if [ "$(uname -m)" != "x86_64" ]; then
+  echo "setup: not x86_64, no scipy-openblas for IPOPT"
+elif [ -f "$odir/SOURCE" ] && grep -qxF "$ostamp" "$odir/SOURCE"; then
+  echo "setup: scipy-openblas for IPOPT present at $odir"
+else
+  echo "setup: scipy-openblas for IPOPT into $odir (from $OPENBLAS_WHEEL)"
+  mkdir -p "$(dirname "$odir")"
+  tmp=$(mktemp -d)
+  new=$(mktemp -d "$odir.new.XXXXXX")
+  trap 'rm -rf "$tmp" "$new"' EXIT
+  "$PYTHON" -m pip download -q --disable-pip-version-check --no-deps --only-binary=:all: \
+    --platform manylinux_2_28_x86_64 -d "$tmp" "scipy-openblas32==$OPENBLAS_VERSION"
+  echo "$OPENBLAS_SHA256  $tmp/$OPENBLAS_WHEEL" | sha256sum -c --quiet -
+  "$PYTHON" - "$tmp/$OPENBLAS_WHEEL" "$new" <<'PY'
+import sys, zipfile
+with zipfile.ZipFile(sys.argv[1]) as z:
+    lic = [n for n in z.namelist() if n.endswith("licenses/LICENSE.txt")]
+    for member, target in [("scipy_openblas32/lib/libscipy_openblas.so", "libscipy_openblas.so"),
+                           (lic[0], "LICENSE.txt")]:
+        with open(f"{sys.argv[2]}/{target}", "wb") as out:
+            out.write(z.read(member))
+PY
+  # The symbols: what the casadi wheel's libraries take from its OpenBLAS, plus the two
+  # functions mpc-compare calls (thread count, build string).
+  nm -D --defined-only "$dir/libcasadi-tp-openblas.so.0" | awk '{print $3}' | sort -u > "$tmp/defs"
+  for f in "$dir"/*.so*; do
+    if [ ! -L "$f" ] && readelf -d "$f" 2>/dev/null | grep -q 'NEEDED.*\[libcasadi-tp-openblas.so.0\]'; then
+      nm -D --undefined-only "$f" | awk '{print $2}' | sed 's/@.*//'
+    fi
+  done | sort -u > "$tmp/undef"
+  { comm -12 "$tmp/defs" "$tmp/undef"; echo openblas_get_config; echo openblas_get_corename;
+    echo openblas_set_num_threads; } | sort -u > "$tmp/syms"
+  nm -D --defined-only "$new/libscipy_openblas.so" | awk '{print $3}' | sort -u > "$tmp/sdefs"
+  missing=$(sed 's/^/scipy_/' "$tmp/syms" | comm -23 - "$tmp/sdefs")
+  if [ -n "$missing" ]; then
+    echo "setup: scipy-openblas lacks: $missing" >&2
+    exit 1
+  fi
+  {
+    echo '.text'
+    while read -r s; do
+      printf '.globl %s\n.type %s,@function\n%s: jmp scipy_%s@PLT\n' "$s" "$s" "$s" "$s"
+    done < "$tmp/syms"
+    echo '.section .note.GNU-stack,"",@progbits'
+  } > "$tmp/jumps.S"
+  gcc -shared -o "$new/libcasadi-tp-openblas.so.0" "$tmp/jumps.S" \
+    -Wl,-soname,libcasadi-tp-openblas.so.0 -L"$new" -lscipy_openblas -Wl,-rpath,'$ORIGIN'
+  cp "$tmp/syms" "$new/SYMBOLS"
+  cat > "$new/NOTICE" <<TXT
+libscipy_openblas.so: OpenBLAS (https://github.com/OpenMathLib/OpenBLAS), BSD-3-Clause, as
+built by the scipy-openblas32 $OPENBLAS_VERSION wheel on PyPI (LICENSE.txt, BSD-2-Clause for the
+packaging). libcasadi-tp-openblas.so.0: jumps from the symbols in SYMBOLS to their scipy_
+names, made by mpc-compare's scripts/setup.sh.
+TXT
+  echo "$ostamp" > "$new/SOURCE"
+  chmod 755 "$new"
+  rm -rf "$odir"
+  mv "$new" "$odir"
+  rm -rf "$tmp"
+  trap - EXIT
+fi

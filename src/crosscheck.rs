@@ -225,6 +225,10 @@ pub fn result_from_solution(
             } else {
                 Backend::Casadi.ipopt_version().into()
             },
+            // Debian's Ipopt runs on Debian's BLAS, not the wheel's libraries.
+            blas: (backend != "ipopt-debian")
+                .then(casadi_ffi::blas_config)
+                .flatten(),
             ..Provenance::collect()
         },
     }

@@ -13,6 +13,11 @@ pub struct Provenance {
     pub tool_version: String,
     pub casadi_version: String,
     pub ipopt_version: String,
+    /// The OpenBLAS under IPOPT's MUMPS (its `openblas_get_config`: version, build, kernels;
+    /// `--blas`), once the IPOPT plugin is loaded; absent in data and surrogate files, which
+    /// must not depend on whether a solve ran before them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blas: Option<String>,
     pub command: Vec<String>,
     pub machine: Machine,
     pub created_unix: u64,
@@ -33,6 +38,7 @@ impl Provenance {
             tool_version: env!("CARGO_PKG_VERSION").into(),
             casadi_version: casadi_ffi::casadi_version().into(),
             ipopt_version: casadi_ffi::BUNDLED_IPOPT_VERSION.into(),
+            blas: casadi_ffi::blas_config(),
             command: std::env::args().collect(),
             machine: Machine {
                 os: std::env::consts::OS.into(),
@@ -57,6 +63,7 @@ impl Provenance {
         Provenance {
             created_unix: 0,
             command: vec![],
+            blas: None,
             ..Self::collect()
         }
     }

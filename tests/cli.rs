@@ -901,3 +901,117 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
         "error: --solver-option applies to the non-IPOPT methods; use --ipopt for IPOPT's options"
     );
 }
+
+/// `--blas scipy-openblas` (scripts/setup.sh's OpenBLAS with kernels for this CPU under IPOPT's
+/// MUMPS): the BSM1 original-model EMPC over 3 steps gives the same closed loop as on the
+/// wheel's OpenBLAS (measured: accumulated objective equal to the printed 13 digits, inputs
+/// within 1.1e-19 scaled, the same 65 IPOPT iterations; docs/performance.md P68), each file
+/// names its OpenBLAS, and the wrong uses are one-line refusals.
+#[test]
+fn scipy_openblas_under_ipopt_gives_the_same_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let solve = |blas: &str, extra: &[&str], env: &[(&str, &str)]| {
+        let out = dir.path().join(format!("{blas}.json"));
+        let o = Command::new(env!("CARGO_BIN_EXE_mpc-compare"))
+            .args([
+                "solve",
+                "--plant",
+                "bsm1",
+                "--controller",
+                "empc",
+                "--steps",
+                "3",
+            ])
+            .args(["--blas", blas, "--out-dir", dir.path().to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .env("OMP_NUM_THREADS", "1")
+            .envs(env.iter().copied())
+            .output()
+            .unwrap();
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+            out,
+        )
+    };
+    if !cfg!(target_arch = "x86_64") {
+        let (code, err, _) = solve("scipy-openblas", &[], &[]);
+        assert_eq!(code, 1, "{err}");
+        assert!(one_line_error(&err).contains("x86-64 only"), "{err}");
+        return;
+    }
+    let mut loops = Vec::new();
+    for (b, build) in [("wheel", "CORE2"), ("scipy-openblas", "DYNAMIC_ARCH")] {
+        let (code, err, out) = solve(b, &[], &[]);
+        assert_eq!(
+            code, 0,
+            "--blas {b} (scripts/setup.sh sets up scipy-openblas): {err}"
+        );
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+        let named = doc["provenance"]["blas"]
+            .as_str()
+            .unwrap_or_default()
+            .to_string();
+        assert!(
+            named.starts_with("OpenBLAS ") && named.contains(build),
+            "{b}: {named}"
+        );
+        loops.push(doc["result"].clone());
+    }
+    let obj = |r: &serde_json::Value| r["accumulated_objective"].as_f64().unwrap();
+    let (a, b) = (obj(&loops[0]), obj(&loops[1]));
+    assert!((a - b).abs() <= 1e-9 * a.abs(), "{a} vs {b}");
+    let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
+    assert_eq!(steps(&loops[0]).len(), 3);
+    for (s, t) in steps(&loops[0]).iter().zip(&steps(&loops[1])) {
+        for (u, v) in s["u"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(t["u"].as_array().unwrap())
+        {
+            let (u, v) = (u.as_f64().unwrap(), v.as_f64().unwrap());
+            assert!(
+                (u - v).abs() <= 1e-6 * v.abs().max(1.0),
+                "step {}: {u} vs {v}",
+                s["k"]
+            );
+        }
+    }
+    // Refusals: an unknown name, a directory without setup.sh's files, Debian's Ipopt, and an
+    // OpenBLAS of the soname loaded before the choice (which IPOPT would otherwise keep).
+    let (code, err, _) = solve("mkl", &[], &[]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        one_line_error(&err),
+        "error: unknown --blas 'mkl'; valid: wheel, scipy-openblas"
+    );
+    let empty = tempfile::tempdir().unwrap();
+    let (code, err, _) = solve(
+        "scipy-openblas",
+        &[],
+        &[("MPC_COMPARE_SCIPY_OPENBLAS", empty.path().to_str().unwrap())],
+    );
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(
+        line.contains("holds no OpenBLAS for CasADi") && line.contains("scripts/setup.sh"),
+        "{line}"
+    );
+    let (code, err, _) = solve("scipy-openblas", &["--backend", "ipopt-debian"], &[]);
+    assert_eq!(code, 1);
+    assert!(
+        one_line_error(&err).contains("--blas applies to the casadi backend"),
+        "{err}"
+    );
+    let wheel_blas = format!(
+        "{}/libcasadi-tp-openblas.so.0",
+        casadi_ffi::casadi_lib_dir()
+    );
+    let (code, err, _) = solve("scipy-openblas", &[], &[("LD_PRELOAD", &wheel_blas)]);
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(line.contains("an OpenBLAS is loaded already"), "{line}");
+}

@@ -8,6 +8,8 @@
 #include <casadi/casadi.hpp>
 #include <casadi/config.h>
 
+#include <dlfcn.h>
+
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -685,6 +687,31 @@ int cffi_load_conic_plugin(const char *name, const char *dir) {
       throw;
     }
     casadi::GlobalOptions::setCasadiPath(previous);
+  });
+}
+int cffi_load_blas(const char *path) {
+  return guard([&] {
+    require(path != nullptr, "null library path");
+    // Never closed: the process's BLAS from now on.
+    void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (h == nullptr) {
+      const char *e = dlerror();
+      throw std::runtime_error(std::string("cannot load ") + path + ": " + (e ? e : "?"));
+    }
+    auto set_threads = reinterpret_cast<void (*)(int)>(dlsym(h, "openblas_set_num_threads"));
+    require(set_threads != nullptr, "the BLAS library has no openblas_set_num_threads");
+    set_threads(1);
+    casadi::load_nlpsol("ipopt");
+  });
+}
+int cffi_blas_config(char **out) {
+  return guard([&] {
+    void *h = dlopen("libcasadi-tp-openblas.so.0", RTLD_NOW | RTLD_NOLOAD);
+    require(h != nullptr, "no libcasadi-tp-openblas.so.0 is loaded");
+    auto config = reinterpret_cast<const char *(*)()>(dlsym(h, "openblas_get_config"));
+    dlclose(h);  // NOLOAD took a reference of its own
+    require(config != nullptr, "the loaded BLAS has no openblas_get_config");
+    *out = dup_string(config());
   });
 }
 int cffi_function_stats_json(const cffi_function *f, char **out) {

@@ -39,7 +39,9 @@ pub use nlpsol::{
     ipopt_quiet_options, Conic, ConicInput, Nlp, NlpInput, NlpSolution, NlpSolver, SolveStatus,
 };
 pub use options::{OptValue, Options};
-pub use plugins::{mapped_libraries, select_hpipm, HpipmSource};
+pub use plugins::{
+    blas_config, mapped_libraries, select_blas, select_hpipm, BlasSource, HpipmSource,
+};
 pub use sparsity::Sparsity;
 
 /// Tell glibc's malloc to keep freed memory instead of returning it to the kernel after every

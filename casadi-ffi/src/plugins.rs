@@ -1,4 +1,5 @@
-//! Where CasADi's HPIPM plugin, and with it HPIPM and BLASFEO, are loaded from.
+//! Where CasADi's plugins take their libraries from: HPIPM with its BLASFEO, and the OpenBLAS
+//! under IPOPT's MUMPS ([`select_blas`]).
 //!
 //! CasADi loads a plugin once per process, on first use (`dlopen` with `RTLD_DEEPBIND`), and
 //! the plugin's own dependencies (libhpipm.so, libblasfeo.so.0) resolve through its RUNPATH
@@ -141,4 +142,100 @@ pub fn mapped_libraries(prefix: &str) -> Vec<String> {
     out.sort();
     out.dedup();
     out
+}
+
+/// Which OpenBLAS the casadi wheel's libraries (IPOPT's MUMPS above all) use.
+///
+/// They link `libcasadi-tp-openblas.so.0`, the wheel's OpenBLAS (a CORE2 build), through
+/// `$ORIGIN`. A library of that soname loaded first takes its place: glibc matches a needed
+/// soname against the objects already loaded before searching any path. [`BlasSource::Dir`]
+/// is such a library (`scripts/setup.sh`: jumps to the scipy-openblas32 wheel's OpenBLAS,
+/// built with kernels for every x86-64 generation and chosen at run time); it must be loaded
+/// before CasADi loads the IPOPT plugin, so the choice is the process's and made first.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BlasSource {
+    /// The casadi wheel's own OpenBLAS, loaded with the IPOPT plugin on first use.
+    Wheel,
+    /// `libcasadi-tp-openblas.so.0` from this directory.
+    Dir(PathBuf),
+}
+
+impl BlasSource {
+    fn describe(&self) -> String {
+        match self {
+            BlasSource::Wheel => "the casadi wheel".to_string(),
+            BlasSource::Dir(d) => d.display().to_string(),
+        }
+    }
+}
+
+static BLAS: Mutex<Option<BlasSource>> = Mutex::new(None);
+
+const BLAS_SONAME: &str = "libcasadi-tp-openblas.so.0";
+
+/// Fix the process's OpenBLAS before its first IPOPT solve. From a directory: its library is
+/// loaded, set to one thread, then the IPOPT plugin, and /proc/self/maps must show that
+/// library and no other of the soname (an OpenBLAS loaded before is an error, not a silent
+/// mix). Asking again for the same source is a no-op; for another one, an error.
+pub fn select_blas(source: BlasSource) -> Result<()> {
+    let mut chosen = BLAS.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(have) = chosen.as_ref() {
+        if *have == source {
+            return Ok(());
+        }
+        return invalid(format!(
+            "the BLAS is {} in this process and cannot be changed to {}; run the other \
+             choice in its own process",
+            have.describe(),
+            source.describe()
+        ));
+    }
+    let BlasSource::Dir(dir) = &source else {
+        *chosen = Some(source);
+        return Ok(());
+    };
+    let dir = dir
+        .canonicalize()
+        .map_err(|e| Error::Invalid(format!("BLAS directory {}: {e}", dir.display())))?;
+    let lib = dir.join(BLAS_SONAME);
+    if !lib.is_file() {
+        return invalid(format!(
+            "BLAS directory {}: {BLAS_SONAME} is missing (run scripts/setup.sh)",
+            dir.display()
+        ));
+    }
+    let before = mapped_libraries("libcasadi-tp-openblas");
+    if !before.is_empty() {
+        return invalid(format!(
+            "an OpenBLAS is loaded already ({}), so IPOPT would keep it: choose the BLAS \
+             before the first solve",
+            before.join(", ")
+        ));
+    }
+    let clib = cstring(&lib.to_string_lossy())?;
+    // Safety: a NUL-terminated string that outlives the call.
+    let s = unsafe { sys::cffi_load_blas(clib.as_ptr()) };
+    // Loaded or not, the process's choice is made: nothing may be labelled otherwise later.
+    *chosen = Some(BlasSource::Dir(dir.clone()));
+    crate::error::check(s)?;
+    let mapped = mapped_libraries("libcasadi-tp-openblas");
+    if mapped != [lib.to_string_lossy().into_owned()] {
+        return invalid(format!(
+            "after loading {} and the IPOPT plugin the mapped OpenBLAS is {}; the BLAS is \
+             unknown",
+            lib.display(),
+            mapped.join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// The build string of the OpenBLAS the wheel's libraries use in this process
+/// (`openblas_get_config`, e.g. "OpenBLAS 0.3.24 NO_AFFINITY CORE2 MAX_THREADS=16"), or
+/// `None` before it is loaded (with the IPOPT plugin, on the first solve).
+pub fn blas_config() -> Option<String> {
+    let mut p: *mut std::os::raw::c_char = std::ptr::null_mut();
+    // Safety: the shim writes a string it allocated into p on success.
+    let s = unsafe { sys::cffi_blas_config(&mut p) };
+    crate::function::take_string(s, p).ok()
 }

@@ -1,7 +1,7 @@
 //! `mpc-compare bench`: solve-time distributions per row, optionally against CasADi-Python.
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 
 use super::options::{SolverArgs, TranscriptionArgs};
 
@@ -53,6 +53,12 @@ pub fn run(a: Args) -> Result<()> {
     let solver_options = a.solver.solver_options()?;
     if methods.contains(&mpc_compare::nlp::backend::Method::Rti) {
         mpc_compare::nlp::controller::check_rti_options(&solver_options)?;
+    }
+    let blas = a.solver.blas.select()?;
+    if a.baseline.is_some() && blas != mpc_compare::nlp::blas::Blas::Wheel {
+        bail!(
+            "--baseline casadi-python runs on the casadi wheel's BLAS; compare with --blas wheel"
+        );
     }
     mpc_compare::bench::run(&mpc_compare::bench::Options {
         plants,

@@ -40,6 +40,8 @@ pub struct SolverArgs {
     /// qp and rti: qpoases or hpipm) or fatrop.tol=1e-6; passed to CasADi as given.
     #[arg(long = "solver-option", value_name = "KEY=VALUE")]
     pub solver_option: Vec<String>,
+    #[command(flatten)]
+    pub blas: BlasArgs,
 }
 
 impl SolverArgs {
@@ -108,6 +110,27 @@ fn typed(v: &str) -> casadi_ffi::OptValue {
         f.into()
     } else {
         v.into()
+    }
+}
+
+/// The OpenBLAS under IPOPT (`solve`, `bench`, `reproduce`, `nlp-solve`).
+#[derive(clap::Args, Debug, Clone)]
+#[command(next_help_heading = "Solver options")]
+pub struct BlasArgs {
+    /// OpenBLAS of IPOPT's MUMPS: wheel (the casadi wheel's, a CORE2 build: the same kernels
+    /// on every x86-64) or scipy-openblas (OpenBLAS 0.3.34 of the scipy-openblas32 wheel,
+    /// kernels chosen for this CPU; set up by scripts/setup.sh). Iterates move in the last
+    /// digits; recorded as provenance.blas in the results.
+    #[arg(long, default_value = "wheel")]
+    pub blas: String,
+}
+
+impl BlasArgs {
+    /// Parse and load the BLAS for this process (before its first solve).
+    pub fn select(&self) -> Result<mpc_compare::nlp::blas::Blas> {
+        let b = mpc_compare::nlp::blas::Blas::parse(&self.blas)?;
+        b.select()?;
+        Ok(b)
     }
 }
 

@@ -58,6 +58,8 @@ pub struct Args {
     solver: Vec<String>,
     #[command(flatten)]
     data: super::options::DataArgs,
+    #[command(flatten)]
+    blas: super::options::BlasArgs,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -85,11 +87,13 @@ pub fn run(a: Args) -> Result<()> {
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
+    let blas = a.blas.select()?;
     let workers = if jobs > 1 {
         Workers::processes(jobs, std::env::current_exe()?)
     } else {
         Workers::in_process()
-    };
+    }
+    .with_blas(blas);
     if dry_weather && !plants.iter().any(|p| p == "bsm1") && a.dry_weather.is_some() {
         bail!("--dry-weather on needs --plant bsm1 or all");
     }

@@ -336,6 +336,9 @@ pub fn run(a: Args) -> Result<()> {
     if a.solver.jit && backend != Backend::Casadi {
         bail!("--jit applies to the casadi backend only");
     }
+    if backend != Backend::Casadi && a.solver.blas.blas != "wheel" {
+        bail!("--blas applies to the casadi backend (Debian's Ipopt runs on Debian's BLAS)");
+    }
     if a.solver.jit && !matches!(method, Method::Ipopt | Method::Rti) {
         bail!("compiled NLP functions (--jit) apply to --solver ipopt and rti only");
     }
@@ -359,6 +362,7 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--ipopt-warm needs warm-started solves; it does not apply with --warm off");
     }
     a.output.check(&["json"])?;
+    a.solver.blas.select()?;
     let dir = &a.cache.out_dir;
     prepare_out_dir(dir)?;
     let train = if spec == ModelSpec::Original {

@@ -4,6 +4,7 @@
 //! ([`controller`]), on either IPOPT backend ([`backend`]: CasADi's nlpsol, or Debian's Ipopt
 //! driven from Rust, [`casadi_ffi::debian_ipopt`]).
 pub mod backend;
+pub mod blas;
 pub mod collocation;
 pub mod compiled;
 pub mod condense;

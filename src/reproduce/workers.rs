@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 
+use crate::nlp::blas::Blas;
 use crate::sim::closed_loop::ClosedLoopResult;
 
 /// How the rows of a scenario run.
@@ -22,12 +23,18 @@ pub struct Workers {
     pub jobs: usize,
     /// The `mpc-compare` binary the workers run (required with `jobs` > 1).
     pub exe: Option<PathBuf>,
+    /// The OpenBLAS of every worker's IPOPT (`solve --blas`), the reproducing process's.
+    pub blas: Blas,
 }
 
 impl Workers {
     /// Every row in the reproducing process, one after the other.
     pub fn in_process() -> Self {
-        Workers { jobs: 1, exe: None }
+        Workers {
+            jobs: 1,
+            exe: None,
+            blas: Blas::Wheel,
+        }
     }
 
     /// `jobs` worker processes running `exe`.
@@ -35,7 +42,13 @@ impl Workers {
         Workers {
             jobs: jobs.max(1),
             exe: Some(exe),
+            blas: Blas::Wheel,
         }
+    }
+
+    /// The same workers with `blas` (`--blas` of `reproduce`, passed on to each worker).
+    pub fn with_blas(self, blas: Blas) -> Self {
+        Workers { blas, ..self }
     }
 
     /// The executable, when rows run as worker processes.
@@ -131,7 +144,7 @@ pub fn run_rows(
             let job = &jobs[next];
             // A result left by an earlier, interrupted run must not be read as this one's.
             let _ = std::fs::remove_file(&job.run_file);
-            running.push((spawn(exe, cache, job)?, next, Instant::now()));
+            running.push((spawn(exe, cache, job, workers.blas)?, next, Instant::now()));
             next += 1;
         }
         let waiting = next < jobs.len() && jobs[next].needs_preparation;
@@ -175,11 +188,12 @@ pub fn run_rows(
         .collect())
 }
 
-fn spawn(exe: &Path, cache: &Path, job: &RowJob) -> Result<Child> {
+fn spawn(exe: &Path, cache: &Path, job: &RowJob, blas: Blas) -> Result<Child> {
     let log = std::fs::File::create(&job.log_file)
         .with_context(|| format!("cannot create {}", job.log_file.display()))?;
     Command::new(exe)
         .args(job.args(cache))
+        .args(["--blas", blas.name()])
         .env("OMP_NUM_THREADS", "1")
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
