@@ -100,7 +100,8 @@ OPENBLAS_VERSION=0.3.34.481.6
 OPENBLAS_WHEEL=scipy_openblas32-$OPENBLAS_VERSION-py3-none-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl
 OPENBLAS_SHA256=39441e1d14e4606bfef29e4ba2460ac81da1f31de08b47e39944167867fb7511
 odir=${MPC_COMPARE_SCIPY_OPENBLAS:-$HOME/.local/share/mpc-compare/scipy-openblas}
-ostamp="casadi=$CASADI_VERSION wheel=$OPENBLAS_WHEEL sha256=$OPENBLAS_SHA256"
+# The recipe's version: a change of the steps below rebuilds the directory.
+ostamp="casadi=$CASADI_VERSION wheel=$OPENBLAS_WHEEL sha256=$OPENBLAS_SHA256 recipe=2"
 if [ "$(uname -m)" != "x86_64" ]; then
   echo "setup: not x86_64, no scipy-openblas for IPOPT"
 elif [ -f "$odir/SOURCE" ] && grep -qxF "$ostamp" "$odir/SOURCE"; then
@@ -123,16 +124,30 @@ with zipfile.ZipFile(sys.argv[1]) as z:
         with open(f"{sys.argv[2]}/{target}", "wb") as out:
             out.write(z.read(member))
 PY
-  # The symbols: what the casadi wheel's libraries take from its OpenBLAS, plus the two
-  # functions mpc-compare calls (thread count, build string).
+  # The symbols: what the casadi wheel's libraries take from its OpenBLAS, plus the
+  # functions mpc-compare calls (build string, thread count). C collation for sort and comm.
+  export LC_ALL=C
   nm -D --defined-only "$dir/libcasadi-tp-openblas.so.0" | awk '{print $3}' | sort -u > "$tmp/defs"
+  : > "$tmp/importers"
   for f in "$dir"/*.so*; do
-    if [ ! -L "$f" ] && readelf -d "$f" 2>/dev/null | grep -q 'NEEDED.*\[libcasadi-tp-openblas.so.0\]'; then
-      nm -D --undefined-only "$f" | awk '{print $2}' | sed 's/@.*//'
+    [ -L "$f" ] && continue
+    readelf -d "$f" 2>/dev/null > "$tmp/dynamic" || continue
+    if grep 'NEEDED.*\[libcasadi-tp-openblas.so.0\]' "$tmp/dynamic" > /dev/null; then
+      basename "$f" >> "$tmp/importers"
+      nm -D --undefined-only "$f" | awk '{print $2}' | sed 's/@.*//' >> "$tmp/undef.all"
     fi
-  done | sort -u > "$tmp/undef"
+  done
+  if ! grep '^libcoinmumps' "$tmp/importers" > /dev/null; then
+    echo "setup: no libcoinmumps in $dir links libcasadi-tp-openblas.so.0; not the expected wheel" >&2
+    exit 1
+  fi
+  sort -u "$tmp/undef.all" > "$tmp/undef"
   { comm -12 "$tmp/defs" "$tmp/undef"; echo openblas_get_config; echo openblas_get_corename;
-    echo openblas_set_num_threads; } | sort -u > "$tmp/syms"
+    echo openblas_get_num_threads; echo openblas_set_num_threads; } | sort -u > "$tmp/syms"
+  if ! grep -x 'dgemm_' "$tmp/syms" > /dev/null; then
+    echo "setup: the wheel's libraries import no dgemm_ from their OpenBLAS; not the expected wheel" >&2
+    exit 1
+  fi
   nm -D --defined-only "$new/libscipy_openblas.so" | awk '{print $3}' | sort -u > "$tmp/sdefs"
   missing=$(sed 's/^/scipy_/' "$tmp/syms" | comm -23 - "$tmp/sdefs")
   if [ -n "$missing" ]; then
@@ -147,12 +162,14 @@ PY
     echo '.section .note.GNU-stack,"",@progbits'
   } > "$tmp/jumps.S"
   gcc -shared -o "$new/libcasadi-tp-openblas.so.0" "$tmp/jumps.S" \
-    -Wl,-soname,libcasadi-tp-openblas.so.0 -L"$new" -lscipy_openblas -Wl,-rpath,'$ORIGIN'
+    -Wl,-soname,libcasadi-tp-openblas.so.0 -L"$new" -lscipy_openblas -Wl,--disable-new-dtags \
+    -Wl,-rpath,'$ORIGIN'
   cp "$tmp/syms" "$new/SYMBOLS"
   cat > "$new/NOTICE" <<TXT
 libscipy_openblas.so: OpenBLAS (https://github.com/OpenMathLib/OpenBLAS), BSD-3-Clause, as
-built by the scipy-openblas32 $OPENBLAS_VERSION wheel on PyPI (LICENSE.txt, BSD-2-Clause for the
-packaging). libcasadi-tp-openblas.so.0: jumps from the symbols in SYMBOLS to their scipy_
+built by the scipy-openblas32 $OPENBLAS_VERSION wheel on PyPI (LICENSE.txt: BSD-2-Clause for the
+packaging, and the licences of the LAPACK and libgfortran parts linked into the library).
+libcasadi-tp-openblas.so.0: jumps from the symbols in SYMBOLS to their scipy_
 names, made by mpc-compare's scripts/setup.sh.
 TXT
   echo "$ostamp" > "$new/SOURCE"

@@ -904,9 +904,11 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
 
 /// `--blas scipy-openblas` (scripts/setup.sh's OpenBLAS with kernels for this CPU under IPOPT's
 /// MUMPS): the BSM1 original-model EMPC over 3 steps gives the same closed loop as on the
-/// wheel's OpenBLAS (measured: accumulated objective equal to the printed 13 digits, inputs
-/// within 1.1e-19 scaled, the same 65 IPOPT iterations; docs/performance.md P68), each file
-/// names its OpenBLAS, and the wrong uses are one-line refusals.
+/// wheel's OpenBLAS (docs/performance.md P68, on a Haswell-kernel CPU: accumulated objective
+/// equal to the printed 13 digits, inputs within 1.1e-19 scaled, the same 65 IPOPT iterations;
+/// asserted with room for other CPUs' kernels: 1e-9 relative, inputs 1e-8, iterations within
+/// 2), each file names its OpenBLAS and its one thread, and the wrong uses are one-line
+/// refusals.
 #[test]
 fn scipy_openblas_under_ipopt_gives_the_same_loop() {
     let dir = tempfile::tempdir().unwrap();
@@ -958,6 +960,10 @@ fn scipy_openblas_under_ipopt_gives_the_same_loop() {
             named.starts_with("OpenBLAS ") && named.contains(build),
             "{b}: {named}"
         );
+        assert!(
+            named.ends_with("(1 thread)"),
+            "{b} with OMP_NUM_THREADS=1: {named}"
+        );
         loops.push(doc["result"].clone());
     }
     let obj = |r: &serde_json::Value| r["accumulated_objective"].as_f64().unwrap();
@@ -974,12 +980,20 @@ fn scipy_openblas_under_ipopt_gives_the_same_loop() {
         {
             let (u, v) = (u.as_f64().unwrap(), v.as_f64().unwrap());
             assert!(
-                (u - v).abs() <= 1e-6 * v.abs().max(1.0),
+                (u - v).abs() <= 1e-8 * v.abs().max(1.0),
                 "step {}: {u} vs {v}",
                 s["k"]
             );
         }
     }
+    let iterations = |r: &serde_json::Value| -> i64 {
+        steps(r)
+            .iter()
+            .map(|s| s["outcome"]["iterations"].as_i64().unwrap())
+            .sum()
+    };
+    let (i, j) = (iterations(&loops[0]), iterations(&loops[1]));
+    assert!((i - j).abs() <= 2 && i > 0, "IPOPT iterations {i} vs {j}");
     // Refusals: an unknown name, a directory without setup.sh's files, Debian's Ipopt, and an
     // OpenBLAS of the soname loaded before the choice (which IPOPT would otherwise keep).
     let (code, err, _) = solve("mkl", &[], &[]);
@@ -1014,4 +1028,30 @@ fn scipy_openblas_under_ipopt_gives_the_same_loop() {
     assert_eq!(code, 1);
     let line = one_line_error(&err);
     assert!(line.contains("an OpenBLAS is loaded already"), "{line}");
+    // ... and the jumps preloaded under --blas wheel (IPOPT would run on them unlabelled).
+    let jumps = mpc_compare::nlp::blas::Blas::scipy_openblas_dir()
+        .unwrap()
+        .join("libcasadi-tp-openblas.so.0");
+    let (code, err, _) = solve("wheel", &[], &[("LD_PRELOAD", jumps.to_str().unwrap())]);
+    assert_eq!(code, 1);
+    let line = one_line_error(&err);
+    assert!(
+        line.contains("an OpenBLAS other than the casadi wheel's is loaded"),
+        "{line}"
+    );
+    let line = refused(&[
+        "solve",
+        "--plant",
+        "bsm1",
+        "--controller",
+        "pi",
+        "--steps",
+        "2",
+        "--blas",
+        "scipy-openblas",
+    ]);
+    assert!(
+        line.contains("--blas applies to the MPC controllers"),
+        "{line}"
+    );
 }

@@ -692,15 +692,13 @@ int cffi_load_conic_plugin(const char *name, const char *dir) {
 int cffi_load_blas(const char *path) {
   return guard([&] {
     require(path != nullptr, "null library path");
-    // Never closed: the process's BLAS from now on.
+    // Never closed: the process's BLAS from now on. Its thread count comes from the
+    // environment (OPENBLAS_NUM_THREADS / OMP_NUM_THREADS), as the wheel's does.
     void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (h == nullptr) {
       const char *e = dlerror();
       throw std::runtime_error(std::string("cannot load ") + path + ": " + (e ? e : "?"));
     }
-    auto set_threads = reinterpret_cast<void (*)(int)>(dlsym(h, "openblas_set_num_threads"));
-    require(set_threads != nullptr, "the BLAS library has no openblas_set_num_threads");
-    set_threads(1);
     casadi::load_nlpsol("ipopt");
   });
 }
@@ -709,9 +707,18 @@ int cffi_blas_config(char **out) {
     void *h = dlopen("libcasadi-tp-openblas.so.0", RTLD_NOW | RTLD_NOLOAD);
     require(h != nullptr, "no libcasadi-tp-openblas.so.0 is loaded");
     auto config = reinterpret_cast<const char *(*)()>(dlsym(h, "openblas_get_config"));
-    dlclose(h);  // NOLOAD took a reference of its own
+    auto threads = reinterpret_cast<int (*)()>(dlsym(h, "openblas_get_num_threads"));
+    std::string text;
+    if (config != nullptr) {
+      text = config();
+      if (threads != nullptr) {
+        const int n = threads();
+        text += " (" + std::to_string(n) + (n == 1 ? " thread)" : " threads)");
+      }
+    }
+    dlclose(h);  // NOLOAD took a reference of its own; the library stays loaded
     require(config != nullptr, "the loaded BLAS has no openblas_get_config");
-    *out = dup_string(config());
+    *out = dup_string(text);
   });
 }
 int cffi_function_stats_json(const cffi_function *f, char **out) {

@@ -178,13 +178,13 @@ int cffi_conic(const char *name, const char *solver, int64_t n, const int64_t *h
  * restored after it). The caller checks which files were mapped: CasADi falls back to its other
  * search paths when the file is not in `dir`, and a plugin registered already is not reloaded. */
 int cffi_load_conic_plugin(const char *name, const char *dir);
-/* Load the shared library at `path` (a BLAS/LAPACK with the soname libcasadi-tp-openblas.so.0,
- * exporting openblas_set_num_threads) and keep it loaded, set it to one thread, then load
- * CasADi's IPOPT plugin: its MUMPS and IPOPT bind to that library, glibc matching the soname
- * already loaded. The caller checks which files were mapped. */
+/* Load the shared library at `path` (a BLAS/LAPACK with the soname libcasadi-tp-openblas.so.0)
+ * and keep it loaded, then load CasADi's IPOPT plugin: its MUMPS and IPOPT bind to that
+ * library, glibc matching the soname already loaded. The caller checks which files were
+ * mapped. */
 int cffi_load_blas(const char *path);
-/* The build string of the loaded libcasadi-tp-openblas.so.0 (openblas_get_config), or an error
- * when none is loaded yet (CasADi loads it with the IPOPT plugin). */
+/* The build string of the loaded libcasadi-tp-openblas.so.0 (openblas_get_config) and its
+ * thread count, or an error when none is loaded yet (CasADi loads it with the IPOPT plugin). */
 int cffi_blas_config(char **out);
 /* Statistics of the last evaluation (e.g. an NLP solve), as a JSON object. */
 int cffi_function_stats_json(const cffi_function *f, char **out);

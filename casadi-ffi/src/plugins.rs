@@ -146,7 +146,8 @@ pub fn mapped_libraries(prefix: &str) -> Vec<String> {
 
 /// Which OpenBLAS the casadi wheel's libraries (IPOPT's MUMPS above all) use.
 ///
-/// They link `libcasadi-tp-openblas.so.0`, the wheel's OpenBLAS (a CORE2 build), through
+/// They link `libcasadi-tp-openblas.so.0` (IPOPT's MUMPS, qpOASES, CasADi's LAPACK linear
+/// solvers, ...), the wheel's OpenBLAS (a CORE2 build), through
 /// `$ORIGIN`. A library of that soname loaded first takes its place: glibc matches a needed
 /// soname against the objects already loaded before searching any path. [`BlasSource::Dir`]
 /// is such a library (`scripts/setup.sh`: jumps to the scipy-openblas32 wheel's OpenBLAS,
@@ -172,10 +173,13 @@ impl BlasSource {
 static BLAS: Mutex<Option<BlasSource>> = Mutex::new(None);
 
 const BLAS_SONAME: &str = "libcasadi-tp-openblas.so.0";
+/// The library the jumps of [`BLAS_SONAME`] in a [`BlasSource::Dir`] lead to.
+const BLAS_BACKING: &str = "libscipy_openblas.so";
 
-/// Fix the process's OpenBLAS before its first IPOPT solve. From a directory: its library is
-/// loaded, set to one thread, then the IPOPT plugin, and /proc/self/maps must show that
-/// library and no other of the soname (an OpenBLAS loaded before is an error, not a silent
+/// Fix the process's OpenBLAS before its first IPOPT solve. The wheel's: no OpenBLAS of the
+/// soname may be mapped from elsewhere (e.g. by `LD_PRELOAD`). From a directory: its library
+/// is loaded, then the IPOPT plugin, and /proc/self/maps must show that library with the
+/// OpenBLAS beside it and no other of the soname (one loaded before is an error, not a silent
 /// mix). Asking again for the same source is a no-op; for another one, an error.
 pub fn select_blas(source: BlasSource) -> Result<()> {
     let mut chosen = BLAS.lock().unwrap_or_else(|p| p.into_inner());
@@ -190,7 +194,16 @@ pub fn select_blas(source: BlasSource) -> Result<()> {
             source.describe()
         ));
     }
+    let before = mapped_libraries("libcasadi-tp-openblas");
     let BlasSource::Dir(dir) = &source else {
+        let wheel = Path::new(crate::casadi_lib_dir());
+        let wheel = wheel.canonicalize().unwrap_or_else(|_| wheel.to_path_buf());
+        if let Some(other) = before.iter().find(|m| !Path::new(m).starts_with(&wheel)) {
+            return invalid(format!(
+                "an OpenBLAS other than the casadi wheel's is loaded ({other}; LD_PRELOAD?), \
+                 so IPOPT would run on it"
+            ));
+        }
         *chosen = Some(source);
         return Ok(());
     };
@@ -198,13 +211,16 @@ pub fn select_blas(source: BlasSource) -> Result<()> {
         .canonicalize()
         .map_err(|e| Error::Invalid(format!("BLAS directory {}: {e}", dir.display())))?;
     let lib = dir.join(BLAS_SONAME);
-    if !lib.is_file() {
-        return invalid(format!(
-            "BLAS directory {}: {BLAS_SONAME} is missing (run scripts/setup.sh)",
-            dir.display()
-        ));
+    let backing = dir.join(BLAS_BACKING);
+    for f in [&lib, &backing] {
+        if !f.is_file() {
+            return invalid(format!(
+                "BLAS directory {}: {} is missing (run scripts/setup.sh)",
+                dir.display(),
+                f.file_name().unwrap_or_default().to_string_lossy()
+            ));
+        }
     }
-    let before = mapped_libraries("libcasadi-tp-openblas");
     if !before.is_empty() {
         return invalid(format!(
             "an OpenBLAS is loaded already ({}), so IPOPT would keep it: choose the BLAS \
@@ -219,20 +235,25 @@ pub fn select_blas(source: BlasSource) -> Result<()> {
     *chosen = Some(BlasSource::Dir(dir.clone()));
     crate::error::check(s)?;
     let mapped = mapped_libraries("libcasadi-tp-openblas");
-    if mapped != [lib.to_string_lossy().into_owned()] {
+    let backing_name = backing.to_string_lossy().into_owned();
+    let backing_mapped = mapped_libraries(BLAS_BACKING).contains(&backing_name);
+    if mapped != [lib.to_string_lossy().into_owned()] || !backing_mapped {
+        let mut all = mapped;
+        all.extend(mapped_libraries("libscipy_openblas"));
         return invalid(format!(
             "after loading {} and the IPOPT plugin the mapped OpenBLAS is {}; the BLAS is \
-             unknown",
+             unknown (LD_LIBRARY_PATH set?)",
             lib.display(),
-            mapped.join(", ")
+            all.join(", ")
         ));
     }
     Ok(())
 }
 
 /// The build string of the OpenBLAS the wheel's libraries use in this process
-/// (`openblas_get_config`, e.g. "OpenBLAS 0.3.24 NO_AFFINITY CORE2 MAX_THREADS=16"), or
-/// `None` before it is loaded (with the IPOPT plugin, on the first solve).
+/// (`openblas_get_config`) and its thread count, e.g. "OpenBLAS 0.3.24 NO_AFFINITY CORE2
+/// MAX_THREADS=16 (1 thread)", or `None` before it is loaded (with the IPOPT plugin, on the
+/// first solve).
 pub fn blas_config() -> Option<String> {
     let mut p: *mut std::os::raw::c_char = std::ptr::null_mut();
     // Safety: the shim writes a string it allocated into p on success.

@@ -54,12 +54,12 @@ pub fn run(a: Args) -> Result<()> {
     if methods.contains(&mpc_compare::nlp::backend::Method::Rti) {
         mpc_compare::nlp::controller::check_rti_options(&solver_options)?;
     }
-    let blas = a.solver.blas.select()?;
-    if a.baseline.is_some() && blas != mpc_compare::nlp::blas::Blas::Wheel {
+    if a.baseline.is_some() && a.solver.blas.parse()? != mpc_compare::nlp::blas::Blas::Wheel {
         bail!(
             "--baseline casadi-python runs on the casadi wheel's BLAS; compare with --blas wheel"
         );
     }
+    a.solver.blas.select()?;
     mpc_compare::bench::run(&mpc_compare::bench::Options {
         plants,
         models: a.model,

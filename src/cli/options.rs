@@ -113,22 +113,29 @@ fn typed(v: &str) -> casadi_ffi::OptValue {
     }
 }
 
-/// The OpenBLAS under IPOPT (`solve`, `bench`, `reproduce`, `nlp-solve`).
+/// The OpenBLAS under IPOPT (`solve`, `bench`, `reproduce`).
 #[derive(clap::Args, Debug, Clone)]
 #[command(next_help_heading = "Solver options")]
 pub struct BlasArgs {
-    /// OpenBLAS of IPOPT's MUMPS: wheel (the casadi wheel's, a CORE2 build: the same kernels
-    /// on every x86-64) or scipy-openblas (OpenBLAS 0.3.34 of the scipy-openblas32 wheel,
-    /// kernels chosen for this CPU; set up by scripts/setup.sh). Iterates move in the last
-    /// digits; recorded as provenance.blas in the results.
+    /// OpenBLAS of IPOPT's MUMPS (and of qpOASES and CasADi's LAPACK solvers): wheel (the
+    /// casadi wheel's, a CORE2 build: the same kernels on every x86-64) or scipy-openblas
+    /// (OpenBLAS 0.3.34 of the scipy-openblas32 wheel, kernels chosen for this CPU; set up by
+    /// scripts/setup.sh). Iterates move in the last digits; recorded as provenance.blas in the
+    /// results.
     #[arg(long, default_value = "wheel")]
     pub blas: String,
 }
 
 impl BlasArgs {
-    /// Parse and load the BLAS for this process (before its first solve).
+    /// The choice, parsed (nothing loaded).
+    pub fn parse(&self) -> Result<mpc_compare::nlp::blas::Blas> {
+        mpc_compare::nlp::blas::Blas::parse(&self.blas)
+    }
+
+    /// Parse and load the BLAS for this process (after the command's other checks, before its
+    /// first solve).
     pub fn select(&self) -> Result<mpc_compare::nlp::blas::Blas> {
-        let b = mpc_compare::nlp::blas::Blas::parse(&self.blas)?;
+        let b = self.parse()?;
         b.select()?;
         Ok(b)
     }

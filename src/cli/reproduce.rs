@@ -87,7 +87,7 @@ pub fn run(a: Args) -> Result<()> {
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let blas = a.blas.select()?;
+    let blas = a.blas.parse()?;
     let workers = if jobs > 1 {
         Workers::processes(jobs, std::env::current_exe()?)
     } else {
@@ -107,6 +107,8 @@ pub fn run(a: Args) -> Result<()> {
     for p in &plants {
         a.data.excitation(p)?;
     }
+    // Loaded last, after every refusal above.
+    a.blas.select()?;
     let opts = Options {
         plants,
         quick: a.quick,

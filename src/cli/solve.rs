@@ -241,7 +241,11 @@ pub fn run(a: Args) -> Result<()> {
         bail!("--steps must be at least 1");
     }
     let choice = influent_choice(&a)?;
+    let blas = a.solver.blas.parse()?;
     if a.controller == "pi" {
+        if blas != mpc_compare::nlp::blas::Blas::Wheel {
+            bail!("--blas applies to the MPC controllers (the PI strategy solves no NLP)");
+        }
         return run_pi(&a, choice);
     }
     if a.scenario.pi_sensors != "ideal" || a.scenario.pi_kla_max.is_some() {
@@ -336,7 +340,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.solver.jit && backend != Backend::Casadi {
         bail!("--jit applies to the casadi backend only");
     }
-    if backend != Backend::Casadi && a.solver.blas.blas != "wheel" {
+    if backend != Backend::Casadi && blas != mpc_compare::nlp::blas::Blas::Wheel {
         bail!("--blas applies to the casadi backend (Debian's Ipopt runs on Debian's BLAS)");
     }
     if a.solver.jit && !matches!(method, Method::Ipopt | Method::Rti) {
@@ -601,9 +605,17 @@ pub fn run(a: Args) -> Result<()> {
         print_assessment(a, &inputs);
     }
     if let Some(out) = &a.output.out {
+        let provenance = Provenance {
+            // Debian's Ipopt runs the loop on Debian's BLAS (the wheel's only solved the
+            // steady state).
+            blas: Provenance::collect()
+                .blas
+                .filter(|_| backend == Backend::Casadi),
+            ..Provenance::collect()
+        };
         let doc = serde_json::json!({
             "schema": CLOSED_LOOP_SCHEMA,
-            "provenance": Provenance::collect(),
+            "provenance": provenance,
             "plant": plant.name(),
             "model": a.model,
             "controller": a.controller,

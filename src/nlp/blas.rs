@@ -1,6 +1,7 @@
-//! The OpenBLAS under IPOPT's MUMPS (`--blas`): the casadi wheel's, a CORE2 (SSE3) build of
+//! The OpenBLAS under IPOPT's MUMPS and the wheel's other LAPACK users (qpOASES, CasADi's LAPACK
+//! linear solvers; `--blas`): the casadi wheel's, a CORE2 (SSE3) build of
 //! OpenBLAS 0.3.24, or OpenBLAS 0.3.34 from the scipy-openblas32 wheel, built for every x86-64
-//! generation with the kernels chosen at run time (Haswell's AVX2/FMA ones on this machine).
+//! generation with the kernels chosen at run time (on the machine of P68 Haswell's AVX2/FMA ones).
 //! MUMPS' dense frontal updates are 30-37 % of the BSM1 rows' time in the wheel's dgemm
 //! (docs/performance.md P68). `scripts/setup.sh` puts the library and a table of jumps named as
 //! the wheel's `libcasadi-tp-openblas.so.0` into a directory; [`Blas::select`] loads it before
@@ -44,13 +45,16 @@ impl Blas {
     }
 
     /// The directory `scripts/setup.sh` fills for `scipy-openblas`: `MPC_COMPARE_SCIPY_OPENBLAS`,
-    /// or `~/.local/share/mpc-compare/scipy-openblas`.
-    pub fn scipy_openblas_dir() -> PathBuf {
+    /// or `~/.local/share/mpc-compare/scipy-openblas` (an error without either).
+    pub fn scipy_openblas_dir() -> Result<PathBuf> {
         // As scripts/setup.sh's ${MPC_COMPARE_SCIPY_OPENBLAS:-...}: empty counts as unset.
-        match std::env::var_os("MPC_COMPARE_SCIPY_OPENBLAS").filter(|d| !d.is_empty()) {
-            Some(d) => PathBuf::from(d),
-            None => PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
-                .join(".local/share/mpc-compare/scipy-openblas"),
+        let var = |k: &str| std::env::var_os(k).filter(|d| !d.is_empty());
+        match (var("MPC_COMPARE_SCIPY_OPENBLAS"), var("HOME")) {
+            (Some(d), _) => Ok(PathBuf::from(d)),
+            (None, Some(h)) => Ok(PathBuf::from(h).join(".local/share/mpc-compare/scipy-openblas")),
+            (None, None) => bail!(
+                "--blas scipy-openblas: neither MPC_COMPARE_SCIPY_OPENBLAS nor HOME is set, so its directory is unknown"
+            ),
         }
     }
 
@@ -62,7 +66,7 @@ impl Blas {
                 if !cfg!(target_arch = "x86_64") {
                     bail!("--blas scipy-openblas is set up for x86-64 only; use --blas wheel");
                 }
-                let dir = Self::scipy_openblas_dir();
+                let dir = Self::scipy_openblas_dir()?;
                 let stamp = std::fs::read_to_string(dir.join("SOURCE")).unwrap_or_default();
                 let want = format!("casadi={} ", casadi_ffi::casadi_runtime_version());
                 if !stamp.starts_with(&want) {

@@ -79,6 +79,16 @@ pub struct Options {
 }
 
 impl Options {
+    /// The OpenBLAS of the run's IPOPT for the reports: the `--blas` choice and, once loaded
+    /// in this process, the library's build string.
+    pub fn blas_text(&self) -> String {
+        let choice = self.workers.blas.name();
+        match casadi_ffi::blas_config() {
+            Some(b) => format!("--blas {choice} ({b})"),
+            None => format!("--blas {choice}"),
+        }
+    }
+
     /// The excitation of `plant`'s data sets.
     pub fn excitation(&self, plant: &str) -> Result<Excitation> {
         Excitation::for_plant(self.excitation.as_deref(), plant)
