@@ -605,14 +605,12 @@ pub fn run(a: Args) -> Result<()> {
         print_assessment(a, &inputs);
     }
     if let Some(out) = &a.output.out {
-        let provenance = Provenance {
+        let mut provenance = Provenance::collect();
+        if backend != Backend::Casadi {
             // Debian's Ipopt runs the loop on Debian's BLAS (the wheel's only solved the
             // steady state).
-            blas: Provenance::collect()
-                .blas
-                .filter(|_| backend == Backend::Casadi),
-            ..Provenance::collect()
-        };
+            provenance.blas = None;
+        }
         let doc = serde_json::json!({
             "schema": CLOSED_LOOP_SCHEMA,
             "provenance": provenance,

@@ -47,15 +47,11 @@ impl Blas {
     /// The directory `scripts/setup.sh` fills for `scipy-openblas`: `MPC_COMPARE_SCIPY_OPENBLAS`,
     /// or `~/.local/share/mpc-compare/scipy-openblas` (an error without either).
     pub fn scipy_openblas_dir() -> Result<PathBuf> {
-        // As scripts/setup.sh's ${MPC_COMPARE_SCIPY_OPENBLAS:-...}: empty counts as unset.
-        let var = |k: &str| std::env::var_os(k).filter(|d| !d.is_empty());
-        match (var("MPC_COMPARE_SCIPY_OPENBLAS"), var("HOME")) {
-            (Some(d), _) => Ok(PathBuf::from(d)),
-            (None, Some(h)) => Ok(PathBuf::from(h).join(".local/share/mpc-compare/scipy-openblas")),
-            (None, None) => bail!(
-                "--blas scipy-openblas: neither MPC_COMPARE_SCIPY_OPENBLAS nor HOME is set, so its directory is unknown"
-            ),
-        }
+        super::setup_dir::located(
+            "MPC_COMPARE_SCIPY_OPENBLAS",
+            "scipy-openblas",
+            "--blas scipy-openblas",
+        )
     }
 
     /// Fix this process's BLAS; before its first IPOPT solve.
@@ -67,15 +63,7 @@ impl Blas {
                     bail!("--blas scipy-openblas is set up for x86-64 only; use --blas wheel");
                 }
                 let dir = Self::scipy_openblas_dir()?;
-                let stamp = std::fs::read_to_string(dir.join("SOURCE")).unwrap_or_default();
-                let want = format!("casadi={} ", casadi_ffi::casadi_runtime_version());
-                if !stamp.starts_with(&want) {
-                    bail!(
-                        "--blas scipy-openblas: {} holds no OpenBLAS for CasADi {} (run scripts/setup.sh)",
-                        dir.display(),
-                        casadi_ffi::casadi_runtime_version()
-                    );
-                }
+                super::setup_dir::check_stamp(&dir, "--blas scipy-openblas", "OpenBLAS")?;
                 BlasSource::Dir(dir)
             }
         };

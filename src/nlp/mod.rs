@@ -12,6 +12,7 @@ pub mod controller;
 pub mod horizon;
 pub mod ocp_qp;
 pub mod rti;
+pub mod setup_dir;
 pub mod stagewise;
 pub mod steady_state;
 

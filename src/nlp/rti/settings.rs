@@ -196,14 +196,13 @@ impl Blasfeo {
     }
 
     /// The directory `scripts/setup.sh` fills for `haswell`: `MPC_COMPARE_HPIPM_HASWELL`, or
-    /// `~/.local/share/mpc-compare/hpipm-haswell`.
-    pub fn haswell_dir() -> PathBuf {
-        // As scripts/setup.sh's ${MPC_COMPARE_HPIPM_HASWELL:-...}: empty counts as unset.
-        match std::env::var_os("MPC_COMPARE_HPIPM_HASWELL").filter(|d| !d.is_empty()) {
-            Some(d) => PathBuf::from(d),
-            None => PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
-                .join(".local/share/mpc-compare/hpipm-haswell"),
-        }
+    /// `~/.local/share/mpc-compare/hpipm-haswell` (an error without either).
+    pub fn haswell_dir() -> Result<PathBuf> {
+        crate::nlp::setup_dir::located(
+            "MPC_COMPARE_HPIPM_HASWELL",
+            "hpipm-haswell",
+            "rti blasfeo=haswell",
+        )
     }
 
     /// Load HPIPM with this BLASFEO for the process (before its first QP).
@@ -218,16 +217,8 @@ impl Blasfeo {
                 if !cpu {
                     bail!("rti blasfeo=haswell needs an x86-64 CPU with AVX2 and FMA; use blasfeo=wheel");
                 }
-                let dir = Self::haswell_dir();
-                let stamp = std::fs::read_to_string(dir.join("SOURCE")).unwrap_or_default();
-                let want = format!("casadi={} ", casadi_ffi::casadi_runtime_version());
-                if !stamp.starts_with(&want) {
-                    bail!(
-                        "rti blasfeo=haswell: {} holds no HPIPM for CasADi {} (run scripts/setup.sh)",
-                        dir.display(),
-                        casadi_ffi::casadi_runtime_version()
-                    );
-                }
+                let dir = Self::haswell_dir()?;
+                crate::nlp::setup_dir::check_stamp(&dir, "rti blasfeo=haswell", "HPIPM")?;
                 HpipmSource::Dir(dir)
             }
         };
