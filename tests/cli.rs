@@ -22,6 +22,27 @@ fn one_line_error(stderr: &str) -> &str {
     lines[0]
 }
 
+/// The applied inputs of two closed-loop results (`solve --out`'s "result") side by side:
+/// (step, input of a, input of b) for every step and input both have.
+fn paired_inputs(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+) -> Vec<(serde_json::Value, f64, f64)> {
+    let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
+    let mut out = Vec::new();
+    for (s, t) in steps(a).iter().zip(&steps(b)) {
+        for (u, v) in s["u"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(t["u"].as_array().unwrap())
+        {
+            out.push((s["k"].clone(), u.as_f64().unwrap(), v.as_f64().unwrap()));
+        }
+    }
+    out
+}
+
 /// Runs the command, expects exit code 1 and returns its one error line.
 fn refused(args: &[&str]) -> String {
     let (code, _, err) = run(args);
@@ -839,16 +860,8 @@ fn hpipm_on_the_avx2_blasfeo_gives_the_same_loop() {
     assert!((a - b).abs() <= 1e-7 * a.abs(), "{a} vs {b}");
     let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
     assert_eq!(steps(&loops[0]).len(), steps(&loops[1]).len());
-    for (s, t) in steps(&loops[0]).iter().zip(&steps(&loops[1])) {
-        for (u, v) in s["u"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .zip(t["u"].as_array().unwrap())
-        {
-            let (u, v) = (u.as_f64().unwrap(), v.as_f64().unwrap());
-            assert!((u - v).abs() <= 1e-6, "step {}: {u} vs {v}", s["k"]);
-        }
+    for (k, u, v) in paired_inputs(&loops[0], &loops[1]) {
+        assert!((u - v).abs() <= 1e-6, "step {k}: {u} vs {v}");
     }
     // A directory without scripts/setup.sh's files, and the option without HPIPM: one line each.
     // The check of what CasADi mapped can fail: with LD_LIBRARY_PATH naming the wheel's
@@ -971,20 +984,11 @@ fn scipy_openblas_under_ipopt_gives_the_same_loop() {
     assert!((a - b).abs() <= 1e-9 * a.abs(), "{a} vs {b}");
     let steps = |r: &serde_json::Value| r["steps"].as_array().unwrap().clone();
     assert_eq!(steps(&loops[0]).len(), 3);
-    for (s, t) in steps(&loops[0]).iter().zip(&steps(&loops[1])) {
-        for (u, v) in s["u"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .zip(t["u"].as_array().unwrap())
-        {
-            let (u, v) = (u.as_f64().unwrap(), v.as_f64().unwrap());
-            assert!(
-                (u - v).abs() <= 1e-8 * v.abs().max(1.0),
-                "step {}: {u} vs {v}",
-                s["k"]
-            );
-        }
+    for (k, u, v) in paired_inputs(&loops[0], &loops[1]) {
+        assert!(
+            (u - v).abs() <= 1e-8 * v.abs().max(1.0),
+            "step {k}: {u} vs {v}"
+        );
     }
     let iterations = |r: &serde_json::Value| -> i64 {
         steps(r)
