@@ -40,6 +40,8 @@ pub struct Options {
     pub graph: crate::nlp::horizon::Transcription,
     /// The tracked outputs in IPOPT's tracking NLPs.
     pub tracked: crate::nlp::horizon::TrackedForm,
+    /// Single-piece TPWL/POD-TPWL models: condensed or collocation form.
+    pub single_piece: crate::nlp::horizon::LtiForm,
     /// The per-step methods, each a row per (plant, model, controller) where it applies
     /// ([`crate::nlp::backend::Method::check_model`]).
     pub methods: Vec<crate::nlp::backend::Method>,
@@ -255,6 +257,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
                     setup.options.nn = opts.nn;
                     setup.options.graph = opts.graph;
                     setup.options.tracked = opts.tracked;
+                    setup.options.single_piece = opts.single_piece;
                     setup.floor = true;
                     setup.options.solver = method;
                     setup.options.solver_options = opts.solver_options.clone();
@@ -464,7 +467,8 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
              closed loop's own cold solve). Floor: the last step's NLP re-solved by the warm solver from its own \
              primal-dual solution, a lower bound on any warm-started step with this NLP and \
              these options; paper / floor bounds the ratio a better initialisation could reach. \
-             TPWL/POD-TPWL weights: {}; NN: {}; graphs: {}; tracked outputs: {}.{}{}",
+             TPWL/POD-TPWL weights: {}; NN: {}; graphs: {}; tracked outputs: {}; single-piece \
+             TPWL/POD-TPWL: {} (auto: condensed under ipopt).{}{}",
             Provenance::collect().machine.cpus,
             std::env::var("OMP_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
             BASELINE_REPEATS,
@@ -472,6 +476,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             opts.nn.name(),
             opts.graph.name(),
             opts.tracked.name(),
+            opts.single_piece.name(),
             extra_options_note(&opts.ipopt, &opts.ipopt_warm),
             if opts.jit {
                 " NLP functions compiled (gcc -O1, --jit); the build column includes a compile \
@@ -502,6 +507,7 @@ pub fn run(opts: &Options) -> Result<Vec<BenchRow>> {
             "nn": opts.nn.name(),
             "graph": opts.graph.name(),
             "tracked": opts.tracked.name(),
+            "single_piece": opts.single_piece.name(),
             "rows": rows,
         }),
     )?;

@@ -9,7 +9,7 @@ use models::bsm1::influent::Influent;
 use models::bsm1::Bsm1;
 use models::{DynPlant, PlantInfo};
 use mpc_compare::data::{DataSet, DataSpec};
-use mpc_compare::nlp::horizon::{Forms, Horizon, NnForm, PredictionModel, Transcription};
+use mpc_compare::nlp::horizon::{Forms, Horizon, LtiForm, NnForm, PredictionModel, Transcription};
 use mpc_compare::sim::closed_loop;
 use mpc_compare::sim::forecast::Forecast;
 use mpc_compare::study;
@@ -124,6 +124,77 @@ fn tpwl_influent_jacobians_match_finite_differences() {
     }
 }
 
+/// The condensed single-piece horizons (TPWL-1 and POD-TPWL-1 with influent inputs, MX) are
+/// implicit Euler on the model's own f64 equations, solved here by hand: with A from unit
+/// differences of the affine right-hand side, (I - ts A) x_{k+1} = x_k + ts f(0, u, d), and y_1,
+/// y_2 = g(x_1, u, d_1), g(x_2, u, d_2), slot i holding a non-nominal influent scaled by
+/// 1 + 0.05 i (so a slot read at the wrong place shows; 1e-8 relative); the horizon has no
+/// states and no constraints.
+#[test]
+fn condensed_single_piece_horizons_are_implicit_euler() {
+    use mpc_compare::surrogate::linalg::Mat;
+    let plant = Bsm1::exact();
+    let bounds = plant.input_bounds();
+    let (n, degree) = (2, 1);
+    let d = dry_sample();
+    for name in ["tpwl-1-influent", "pod-tpwl-1-influent"] {
+        let s = fit(name);
+        let x0 = s.state_guess(&data().x[10]);
+        let pred = PredictionModel::from(s.clone());
+        let forms = Forms {
+            disturbance: true,
+            single_piece: LtiForm::Condensed,
+            ..Forms::default()
+        };
+        let h = Horizon::build_with(&pred, n, TS, degree, &bounds, forms).unwrap();
+        assert_eq!((h.ng, h.states_per_block, h.nw), (0, 0, 2 * n), "{name}");
+        let slots = h.disturbance.clone().expect("slots");
+        let model: Box<dyn DynPlant> = match s {
+            Surrogate::Tpwl(m) => Box::new(m),
+            Surrogate::PodTpwl(m) => Box::new(m),
+            _ => unreachable!(),
+        };
+        let nx = model.nx();
+        let u0: Vec<f64> = plant.nominal().u.iter().map(|u| u * 0.9).collect();
+        let mut w = Vec::new();
+        for _ in 0..n {
+            w.extend(u0.iter().zip(&h.u_scale).map(|(u, s)| u / s));
+        }
+        let slot =
+            |i: usize| -> Vec<f64> { d.iter().map(|v| v * (1.0 + 0.05 * i as f64)).collect() };
+        let mut p = x0.clone();
+        for i in 0..slots.times.len() {
+            p.extend(slot(i));
+        }
+        let (_, y) = eval(&h, &w, &p);
+        let f0 = |k: usize| model.rhs_f64(&vec![0.0; nx], &u0, &slot(k)).unwrap();
+        let a = Mat::from_fn(nx, nx, |i, j| {
+            let mut e = vec![0.0; nx];
+            e[j] = 1.0;
+            model.rhs_f64(&e, &u0, &d).unwrap()[i] - f0(0)[i]
+        });
+        let m = Mat::identity(nx, nx) - a * TS;
+        let lu = m.lu();
+        let mut x = x0.clone();
+        let ny = h.ny;
+        for k in 1..=n {
+            let rhs: Vec<f64> = x.iter().zip(&f0(k)).map(|(x, f)| x + TS * f).collect();
+            let next = lu
+                .solve(&nalgebra::DVector::from_column_slice(&rhs))
+                .unwrap();
+            x = next.iter().copied().collect();
+            let want = model.output_f64(&x, &u0, &slot(k)).unwrap();
+            for (i, want) in want.iter().enumerate() {
+                let got = y[k * ny + i];
+                assert!(
+                    (got - want).abs() <= 1e-8 * want.abs().max(1.0),
+                    "{name}: y_{k}[{i}] {got} vs {want}"
+                );
+            }
+        }
+    }
+}
+
 /// The continuous horizons (TPWL-1 in SX, POD-TPWL-1 in SX and MX) read the influent from the
 /// forecast slots: y_0 = g(x_0, u_0, D_0) and the first implicit-Euler residual
 /// (Z_1 - x_0 - ts f(Z_1, u_0, D_1)) / scale, both computed here from the model's f64 equations
@@ -145,6 +216,7 @@ fn continuous_horizons_read_the_influent_slots() {
         let forms = Forms {
             disturbance: true,
             transcription,
+            single_piece: LtiForm::Sparse,
             ..Forms::default()
         };
         let h = Horizon::build_with(&pred, n, TS, degree, &bounds, forms).unwrap();

@@ -584,6 +584,61 @@ fn lti_forms_agree_and_constant_derivatives_hold() {
     assert!(o.get("ipopt.jac_c_constant").is_none());
 }
 
+/// A single-piece TPWL/POD-TPWL model condensed (each interval's collocation equations solved
+/// in closed form, the states substituted: docs/performance.md P69) is the collocation NLP
+/// with its states eliminated: three closed-loop steps of the tracking and the economic MPC
+/// apply the same inputs and reach the same accumulated objective as the sparse form (1e-6
+/// relative, both solved to IPOPT's tol 1e-11); the condensed horizon has no states and claims
+/// constant constraint derivatives; and the other methods refuse the condensed form.
+#[test]
+fn single_piece_forms_agree() {
+    use mpc_compare::nlp::backend::Method;
+    use mpc_compare::nlp::controller::constant_derivative_options;
+    use mpc_compare::nlp::horizon::{Forms, Horizon, LtiForm};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let cache = tempfile::tempdir().unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
+    let ss = study::steady_state("alkylation").unwrap();
+    for (model, ctrl) in [("tpwl-1", "mpc"), ("pod-tpwl-1", "empc")] {
+        let run = |form: LtiForm| {
+            let mut s = short_loop(&plant, &dist, model, ctrl, &ss, &train, cache.path());
+            s.options.single_piece = form;
+            // A flat tracking optimum: at IPOPT's 1e-8 the two forms' inputs differ by up to
+            // 1.1e-5 (`solve --plant alkylation --model tpwl-1 --horizon 5 --steps 3`), at
+            // 1e-11 by 7e-8.
+            s.options.ipopt = s.options.ipopt.clone().set("ipopt.tol", 1e-11);
+            closed_loop::run(s, |_, _, _| {}).unwrap()
+        };
+        assert_same_closed_loop(&run(LtiForm::Sparse), &run(LtiForm::Condensed));
+        let s = short_loop(&plant, &dist, model, ctrl, &ss, &train, cache.path());
+        let forms = |single_piece| Forms {
+            single_piece,
+            ..Forms::default()
+        };
+        let bounds = plant.input_bounds();
+        let h =
+            Horizon::build_with(&s.model, 5, 120.0, 2, &bounds, forms(LtiForm::Condensed)).unwrap();
+        assert_eq!((h.nw, h.ng, h.states_per_block), (5 * 7, 0, 0), "{model}");
+        let o = constant_derivative_options(&h, &s.objective, &plant).unwrap();
+        assert!(o.get("ipopt.jac_d_constant").is_some(), "{model}");
+        let sparse =
+            Horizon::build_with(&s.model, 5, 120.0, 2, &bounds, forms(LtiForm::Sparse)).unwrap();
+        assert!(sparse.states_per_block > 0 && sparse.ng > 0, "{model}");
+    }
+    let mut s = short_loop(&plant, &dist, "tpwl-1", "mpc", &ss, &train, cache.path());
+    s.options.single_piece = LtiForm::Condensed;
+    s.options.solver = Method::Rti;
+    let Err(e) = closed_loop::run(s, |_, _, _| {}) else {
+        panic!("RTI ran a condensed single-piece horizon")
+    };
+    assert!(
+        e.to_string()
+            .contains("--single-piece condensed applies to --solver ipopt"),
+        "{e}"
+    );
+}
+
 /// The lifted NN transcription is the inline one with the hidden pre-activations as variables:
 /// at random inputs and past windows the completed lifted w satisfies its defining constraints
 /// and gives the inline outputs (to 1e-12 relative), a wrong lifted value violates them, and

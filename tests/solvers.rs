@@ -323,6 +323,7 @@ fn largest_block(model: &str, ctrl: &str, hessian: Option<&str>) -> usize {
     let forms = Forms {
         transcription: o.graph,
         lti: o.lti_form,
+        single_piece: o.single_piece,
         weights: o.weights,
         nn: o.nn,
         disturbance: false,

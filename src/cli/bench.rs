@@ -74,6 +74,7 @@ pub fn run(a: Args) -> Result<()> {
         nn: forms.nn,
         graph: forms.graph,
         tracked: forms.tracked,
+        single_piece: forms.single_piece,
         methods,
         solver_options,
     })

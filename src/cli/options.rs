@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use mpc_compare::nlp::backend::{Backend, Method};
-use mpc_compare::nlp::horizon::{NnForm, TrackedForm, Transcription, WeightForm};
+use mpc_compare::nlp::horizon::{LtiForm, NnForm, TrackedForm, Transcription, WeightForm};
 
 /// Solver options: extra IPOPT/CasADi options and compiled NLP functions (`solve`, `bench`).
 #[derive(clap::Args, Debug, Clone)]
@@ -169,6 +169,13 @@ pub struct TranscriptionArgs {
     /// POD-TPWL ones).
     #[arg(long, default_value = "auto")]
     pub tracked: String,
+    /// Transcription of single-piece TPWL/POD-TPWL models (one linearisation point, an LTI
+    /// ODE): condensed (inputs only; each interval's collocation equations solved in closed
+    /// form and the states substituted), sparse (collocation states and equations in the NLP)
+    /// or auto (condensed under --solver ipopt when the model has more states than inputs,
+    /// sparse under the other methods).
+    #[arg(long, default_value = "auto")]
+    pub single_piece: String,
 }
 
 /// The parsed [`TranscriptionArgs`].
@@ -177,6 +184,7 @@ pub struct Forms {
     pub nn: NnForm,
     pub graph: Transcription,
     pub tracked: TrackedForm,
+    pub single_piece: LtiForm,
 }
 
 impl TranscriptionArgs {
@@ -186,6 +194,7 @@ impl TranscriptionArgs {
             nn: NnForm::parse(&self.nn)?,
             graph: Transcription::parse(&self.graph)?,
             tracked: TrackedForm::parse(&self.tracked)?,
+            single_piece: LtiForm::parse(&self.single_piece)?,
         })
     }
 }

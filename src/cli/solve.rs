@@ -484,6 +484,7 @@ pub fn run(a: Args) -> Result<()> {
     setup.options.nn = forms.nn;
     setup.options.graph = forms.graph;
     setup.options.tracked = forms.tracked;
+    setup.options.single_piece = forms.single_piece;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

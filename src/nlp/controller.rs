@@ -118,6 +118,10 @@ pub struct ControllerOptions {
     /// than inputs).
     #[serde(default)]
     pub lti_form: LtiForm,
+    /// How single-piece TPWL/POD-TPWL models are transcribed (by default condensed for IPOPT
+    /// when they have more states than inputs; the collocation form for the other methods).
+    #[serde(default)]
+    pub single_piece: LtiForm,
     /// How the weights of blended-affine models enter the NLP (by default lifted).
     #[serde(default)]
     pub weights: WeightForm,
@@ -225,6 +229,7 @@ impl ControllerOptions {
             warm_duals: true,
             backend: Backend::Casadi,
             lti_form: LtiForm::Auto,
+            single_piece: LtiForm::Auto,
             weights: WeightForm::Auto,
             nn: NnForm::Auto,
             graph: Transcription::Auto,

@@ -37,10 +37,12 @@ mod continuous;
 mod forms;
 mod lti;
 mod nn;
+mod single_piece;
 pub use continuous::disturbance_slot_times;
 use continuous::{affine_horizon, collocation_horizon, collocation_symbolic, state_lower_bounds};
 pub use forms::*;
 use lti::lti_symbolic;
+pub use single_piece::IntervalMap;
 
 /// A continuous-time model as the NLP sees it.
 pub trait NlpModel: DynPlant {
@@ -191,6 +193,53 @@ impl PredictionModel {
     }
 }
 
+/// The condensed horizon of a single-piece TPWL/POD-TPWL model ([`single_piece`]): w = the
+/// scaled inputs, p laid out as in the sparse collocation form, no constraints; MX graphs from
+/// [`LTI_MX_ORDER`] states (the condensed map is dense), SX below.
+fn condensed_single_piece(
+    pc: &AffinePieces,
+    (n, ts, degree): (usize, f64, usize),
+    disturbance: bool,
+    u_scale: Vec<f64>,
+    (u_lo, u_hi): (&[f64], &[f64]),
+) -> Result<Horizon> {
+    let map = IntervalMap::of(pc, ts, degree)?;
+    let nx = map.phi.nrows();
+    let nd = if disturbance { pc.nd } else { 0 };
+    let dims = (n, degree);
+    let (expr, ny, np) = if nx >= LTI_MX_ORDER {
+        let s = single_piece::condensed_symbolic::<Mx>(pc, &map, dims, nd, &u_scale)?;
+        let (ny, np) = (s.y[0].rows(), s.p.rows());
+        (HorizonExpr::Mx(s), ny, np)
+    } else {
+        let s = single_piece::condensed_symbolic::<Sx>(pc, &map, dims, nd, &u_scale)?;
+        let (ny, np) = (s.y[0].rows(), s.p.rows());
+        (HorizonExpr::Sx(s), ny, np)
+    };
+    let nu = u_scale.len();
+    Ok(Horizon {
+        expr,
+        nw: n * nu,
+        ng: 0,
+        ny,
+        lbw: u_lo.repeat(n),
+        ubw: u_hi.repeat(n),
+        block: nu,
+        n,
+        u_scale,
+        state_scale: vec![],
+        states_per_block: 0,
+        np,
+        affine: true,
+        lift: None,
+        nn_lift: None,
+        disturbance: (nd > 0).then(|| DisturbanceSlots {
+            nd,
+            times: disturbance_slot_times(n, ts, degree),
+        }),
+    })
+}
+
 /// The symbolic part of a horizon in one expression type.
 pub struct Symbolic<E: Expr> {
     pub w: E,
@@ -323,6 +372,17 @@ impl Horizon {
                     Transcription::Mx => true,
                 };
                 let pieces = model.affine_pieces();
+                if let Some(pc) = pieces.as_ref().filter(|p| {
+                    p.len() == 1 && !*bounded && forms.single_piece.condenses(model.nx(), nu)
+                }) {
+                    return condensed_single_piece(
+                        pc,
+                        (n, ts, degree),
+                        forms.disturbance,
+                        u_scale,
+                        (&u_lo, &u_hi),
+                    );
+                }
                 let lift = pieces
                     .as_ref()
                     .filter(|p| forms.weights.lifts(p.len()))
@@ -621,6 +681,10 @@ impl Horizon {
         degree: usize,
     ) -> (Option<Vec<f64>>, String) {
         match model {
+            PredictionModel::Continuous { .. } if self.states_per_block == 0 => (
+                self.guess(u, &[]).ok(),
+                "steady input repeated (condensed single-piece model: no state variables)".into(),
+            ),
             PredictionModel::Continuous { model: m, .. } => {
                 match self.simulated_guess(m.as_ref(), x0, u, ts, degree) {
                     Ok(g) => (Some(g), "model simulated from x0".into()),

@@ -11,8 +11,9 @@ use models::simulate::{Disturbance, Simulator};
 use models::DynPlant;
 use serde::{Deserialize, Serialize};
 
+use crate::nlp::backend::Method;
 use crate::nlp::controller::{Controller, ControllerOptions, Objective, StepOutcome};
-use crate::nlp::horizon::{Forms, Horizon, PredictionModel};
+use crate::nlp::horizon::{Forms, Horizon, LtiForm, PredictionModel};
 use crate::nlp::steady_state::TargetProblem;
 use crate::sim::forecast::Forecast;
 use crate::surrogate::estimator::Estimator;
@@ -94,6 +95,21 @@ pub struct ClosedLoopSetup<'a> {
     pub forecast: Option<Forecast>,
 }
 
+/// The single-piece TPWL/POD-TPWL transcription for the controller's method: IPOPT takes
+/// `options.single_piece` as it is; the other methods work on the collocation form's stage
+/// structure, so `auto` means sparse there and `condensed` is refused.
+fn single_piece_form(options: &ControllerOptions) -> Result<LtiForm> {
+    match (options.single_piece, options.solver) {
+        (form, Method::Ipopt) => Ok(form),
+        (LtiForm::Condensed, method) => bail!(
+            "--single-piece condensed applies to --solver ipopt (--solver {} works on the \
+             collocation form's stages); use --single-piece sparse or auto",
+            method.name()
+        ),
+        _ => Ok(LtiForm::Sparse),
+    }
+}
+
 /// Run the closed loop; `progress(k, steps, outcome)` after each step.
 pub fn run(
     setup: ClosedLoopSetup<'_>,
@@ -141,6 +157,7 @@ pub fn run(
         Forms {
             transcription: options.graph,
             lti: options.lti_form,
+            single_piece: single_piece_form(&options)?,
             weights: options.weights,
             nn: options.nn,
             disturbance: forecast.is_some(),

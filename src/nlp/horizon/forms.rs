@@ -270,6 +270,11 @@ impl NnForm {
 pub struct Forms {
     pub transcription: Transcription,
     pub lti: LtiForm,
+    /// Single-piece TPWL/POD-TPWL models (an LTI ODE): condensed, the collocation equations
+    /// solved per interval in closed form ([`super::IntervalMap`]), or sparse (collocation
+    /// states and equations in the NLP); `Auto` condenses when the model has more states than
+    /// inputs.
+    pub single_piece: LtiForm,
     pub weights: WeightForm,
     pub nn: NnForm,
     /// Continuous models without blended pieces (the original plants): the disturbance over
