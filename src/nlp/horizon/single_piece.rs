@@ -70,7 +70,7 @@ impl IntervalMap {
         let Some(inv_last_t) = m.transpose().lu().solve(&last) else {
             bail!(
                 "the collocation equations of the single-piece model are singular at ts = {ts} \
-                 (degree {degree}); use --single-piece sparse"
+                 (degree {degree}): an interval has no unique collocation solution"
             );
         };
         // R = Y' (nx x dim): R_j its j-th nx-column block.
