@@ -476,8 +476,9 @@ pub(super) fn dry_weather(
 }
 
 /// A dry-weather row's expected wall time (s, one worker): the row times of the full
-/// 672-step run of docs/performance.md P37, by family (TPWL/POD-TPWL about 150 s plus 70 s per
-/// linearisation point). Only the rows' start order depends on it.
+/// 672-step run of docs/performance.md P37, by family (blended TPWL/POD-TPWL about 150 s plus
+/// 70 s per linearisation point), and P69's for the condensed single-piece models. Only the
+/// rows' start order depends on it.
 fn expected_row_seconds(ctrl: &str, model: &str) -> f64 {
     let family = model
         .strip_suffix(crate::surrogate::INFLUENT_SUFFIX)
@@ -490,6 +491,8 @@ fn expected_row_seconds(ctrl: &str, model: &str) -> f64 {
     match (family, points) {
         ("original", _) if empc => 574.0,
         ("original", _) => 133.0,
+        (_, Some(s)) if s == 1.0 && empc => 45.0,
+        (_, Some(s)) if s == 1.0 => 35.0,
         (_, Some(s)) => 150.0 + 70.0 * s,
         ("subspace", _) => 60.0,
         _ if empc => 181.0,
@@ -840,8 +843,9 @@ mod tests {
 
     /// The start order of the 14 dry-weather rows (P37's row times: the original EMPC 574 s,
     /// POD-TPWL-5 about 500 s, ..., subspace about 60 s): with two workers the original EMPC
-    /// alone before the fits, then longest first, the original MPC (133 s) among the short rows;
-    /// with three workers both original rows first.
+    /// alone before the fits, then longest first, the original MPC (133 s) among the short rows,
+    /// the condensed single-piece rows (P69: 35-45 s) last; with three workers both original
+    /// rows first.
     #[test]
     fn rows_start_longest_first_with_the_original_rows_before_the_fits() {
         let models = [
@@ -878,9 +882,9 @@ mod tests {
         assert_eq!(
             last,
             [
-                "nn-influent/mpc",
-                "subspace-influent/empc",
-                "subspace-influent/mpc"
+                "pod-tpwl-1-influent/empc",
+                "pod-tpwl-1-influent/mpc",
+                "tpwl-1-influent/mpc"
             ]
         );
         let three = names(start_order(&pairs, 3));
