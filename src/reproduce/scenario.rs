@@ -487,13 +487,13 @@ fn expected_row_seconds(ctrl: &str, model: &str) -> f64 {
     let points = family
         .strip_prefix("pod-tpwl-")
         .or_else(|| family.strip_prefix("tpwl-"))
-        .and_then(|s| s.parse::<f64>().ok());
+        .and_then(|s| s.parse::<u32>().ok());
     match (family, points) {
         ("original", _) if empc => 574.0,
         ("original", _) => 133.0,
-        (_, Some(s)) if s == 1.0 && empc => 45.0,
-        (_, Some(s)) if s == 1.0 => 35.0,
-        (_, Some(s)) => 150.0 + 70.0 * s,
+        (_, Some(1)) if empc => 45.0,
+        (_, Some(1)) => 35.0,
+        (_, Some(s)) => 150.0 + 70.0 * f64::from(s),
         ("subspace", _) => 60.0,
         _ if empc => 181.0,
         _ => 55.0,
