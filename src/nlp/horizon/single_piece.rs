@@ -168,14 +168,20 @@ pub(super) fn condensed_symbolic<E: Expr>(
 mod tests {
     use super::*;
 
+    /// The scalar single piece dx/dt = a x + b u + e.
+    fn scalar_piece(a: f64, b: f64, e: f64) -> AffinePieces {
+        let mut pc = AffinePieces::new(vec![1.0], 1.0, 1.0);
+        pc.a.push(Mat::from_element(1, 1, a));
+        pc.b.push(Mat::from_element(1, 1, b));
+        pc.e.push(vec![e]);
+        pc
+    }
+
     /// One piece dx/dt = a x + b u + e (scalar): implicit Euler (degree 1) gives
     /// x+ = (x + ts (b u + e)) / (1 - ts a) by hand.
     #[test]
     fn implicit_euler_map_by_hand() {
-        let mut pc = AffinePieces::new(vec![1.0], 1.0, 1.0);
-        pc.a.push(Mat::from_element(1, 1, -3.0));
-        pc.b.push(Mat::from_element(1, 1, 2.0));
-        pc.e.push(vec![0.5]);
+        let pc = scalar_piece(-3.0, 2.0, 0.5);
         let map = IntervalMap::of(&pc, 0.25, 1).unwrap();
         let den = 1.0 + 0.75;
         assert!((map.phi[(0, 0)] - 1.0 / den).abs() < 1e-15);
@@ -187,10 +193,7 @@ mod tests {
     /// (1 - 3z/5 + 3z^2/20 - z^3/60), z = ts a (Hairer & Wanner, Solving ODEs II, IV.5).
     #[test]
     fn radau_iia_degree_three_stability_function() {
-        let mut pc = AffinePieces::new(vec![1.0], 1.0, 1.0);
-        pc.a.push(Mat::from_element(1, 1, -2.0));
-        pc.b.push(Mat::from_element(1, 1, 0.0));
-        pc.e.push(vec![0.0]);
+        let pc = scalar_piece(-2.0, 0.0, 0.0);
         let z: f64 = 0.7 * -2.0;
         let r = (1.0 + 2.0 * z / 5.0 + z * z / 20.0)
             / (1.0 - 3.0 * z / 5.0 + 3.0 * z * z / 20.0 - z * z * z / 60.0);
