@@ -195,6 +195,87 @@ fn condensed_single_piece_horizons_are_implicit_euler() {
     }
 }
 
+/// A warm start's states simulated from the initial condition ([`WarmSimulator`]) are the
+/// horizon's implicit-Euler trajectory of its inputs: on the sparse TPWL-1 and POD-TPWL-1
+/// horizons (SX and MX, a different influent in every slot), w starting at x_0 repeated, the
+/// simulation converges, leaves the inputs as they were, and gives the outputs of the
+/// condensed horizon of the same model (each interval solved in closed form, P69) at those
+/// inputs, to 1e-8 relative.
+#[test]
+fn warm_start_states_are_the_simulated_trajectory() {
+    use mpc_compare::nlp::horizon::{WarmSimulator, NEWTON_TOL};
+    let plant = Bsm1::exact();
+    let bounds = plant.input_bounds();
+    let (n, degree) = (3, 1);
+    let d = dry_sample();
+    for (name, graph) in [
+        ("tpwl-1-influent", Transcription::Sx),
+        ("pod-tpwl-1-influent", Transcription::Mx),
+    ] {
+        let s = fit(name);
+        let x0 = s.state_guess(&data().x[10]);
+        let pred = PredictionModel::from(s);
+        let build = |single_piece| {
+            let forms = Forms {
+                disturbance: true,
+                single_piece,
+                transcription: graph,
+                ..Forms::default()
+            };
+            Horizon::build_with(&pred, n, TS, degree, &bounds, forms).unwrap()
+        };
+        let (sparse, condensed) = (build(LtiForm::Sparse), build(LtiForm::Condensed));
+        let slots = sparse.disturbance.clone().expect("slots");
+        let mut p = x0.clone();
+        for i in 0..slots.times.len() {
+            p.extend(d.iter().map(|v| v * (1.0 + 0.05 * i as f64)));
+        }
+        let us: Vec<Vec<f64>> = (0..n)
+            .map(|k| {
+                let f = 0.8 + 0.1 * k as f64;
+                plant.nominal().u.iter().map(|u| u * f).collect()
+            })
+            .collect();
+        let mut w = sparse.guess(&us[0], &x0).unwrap();
+        let nu = us[0].len();
+        for (k, u) in us.iter().enumerate() {
+            for j in 0..nu {
+                w[k * sparse.block + j] = u[j] / sparse.u_scale[j];
+            }
+        }
+        let before = w.clone();
+        let sim = WarmSimulator::of(&sparse).unwrap().expect("state blocks");
+        let r = sim.simulate(&mut w, &p).unwrap();
+        assert!(r.converged && r.residual <= NEWTON_TOL, "{name}: {r:?}");
+        let (g, y) = eval(&sparse, &w, &p);
+        assert!(g.iter().all(|v| v.abs() <= NEWTON_TOL), "{name}");
+        for k in 0..n {
+            for j in 0..nu {
+                assert_eq!(
+                    w[k * sparse.block + j],
+                    before[k * sparse.block + j],
+                    "{name}"
+                );
+            }
+        }
+        let wc: Vec<f64> = us
+            .iter()
+            .flat_map(|u| u.iter().zip(&condensed.u_scale).map(|(u, s)| u / s))
+            .collect();
+        let (_, want) = eval(&condensed, &wc, &p);
+        assert_eq!(y.len(), want.len());
+        for (i, (got, want)) in y.iter().zip(&want).enumerate() {
+            assert!(
+                (got - want).abs() <= 1e-8 * want.abs().max(1.0),
+                "{name}: y[{i}] {got} vs {want}"
+            );
+        }
+        // The unsimulated start is not the trajectory: the check above can fail.
+        let (g0, _) = eval(&sparse, &before, &p);
+        assert!(g0.iter().any(|v| v.abs() > 1e-3), "{name}");
+    }
+}
+
 /// The continuous horizons (TPWL-1 in SX, POD-TPWL-1 in SX and MX) read the influent from the
 /// forecast slots: y_0 = g(x_0, u_0, D_0) and the first implicit-Euler residual
 /// (Z_1 - x_0 - ts f(Z_1, u_0, D_1)) / scale, both computed here from the model's f64 equations

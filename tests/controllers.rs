@@ -639,6 +639,64 @@ fn single_piece_forms_agree() {
     );
 }
 
+/// Warm starts whose states are simulated from the new initial condition (P70) start the same
+/// NLPs from another point: three closed-loop steps of the alkylation original MPC and EMPC
+/// apply the same inputs and reach the same accumulated objective as with the shifted states
+/// (1e-6 relative, IPOPT's tol 1e-11); every warm step records a converged simulation and the
+/// cold step none; the shifted form, and `auto` on these horizons without a disturbance
+/// forecast, record none; and RTI refuses the simulated form.
+#[test]
+fn simulated_warm_states_reach_the_shifted_optimum() {
+    use mpc_compare::nlp::backend::Method;
+    use mpc_compare::nlp::horizon::{WarmStates, NEWTON_TOL};
+    let plant = Alkylation;
+    let dist = ConstantDisturbance(vec![]);
+    let cache = tempfile::tempdir().unwrap();
+    let train = study_training_data(&plant, &dist, cache.path());
+    let ss = study::steady_state("alkylation").unwrap();
+    for (model, ctrl) in [("original", "mpc"), ("original", "empc")] {
+        let run = |form: WarmStates| {
+            let mut s = short_loop(&plant, &dist, model, ctrl, &ss, &train, cache.path());
+            s.options.warm_states = form;
+            s.options.ipopt = s.options.ipopt.clone().set("ipopt.tol", 1e-11);
+            closed_loop::run(s, |_, _, _| {}).unwrap()
+        };
+        let (shifted, simulated) = (run(WarmStates::Shifted), run(WarmStates::Simulated));
+        assert_same_closed_loop(&shifted, &simulated);
+        assert!(shifted
+            .steps
+            .iter()
+            .all(|s| s.outcome.warm_simulation.is_none()));
+        if ctrl == "mpc" {
+            let auto = run(WarmStates::Auto);
+            assert!(auto
+                .steps
+                .iter()
+                .all(|s| s.outcome.warm_simulation.is_none()));
+        }
+        assert!(simulated.steps[0].outcome.warm_simulation.is_none());
+        for s in &simulated.steps[1..] {
+            let ws = s.outcome.warm_simulation.expect("a warm step's simulation");
+            assert!(ws.converged && ws.residual <= NEWTON_TOL, "{model}: {ws:?}");
+            assert!(
+                ws.newton_iterations >= 1,
+                "{model}: the shifted start is not the trajectory"
+            );
+        }
+    }
+    let mut s = short_loop(&plant, &dist, "original", "mpc", &ss, &train, cache.path());
+    s.options.warm_states = WarmStates::Simulated;
+    s.options.solver = Method::Rti;
+    let Err(e) = closed_loop::run(s, |_, _, _| {}) else {
+        panic!("RTI ran simulated warm states")
+    };
+    assert!(
+        e.to_string()
+            .contains("--warm-states simulated applies to --solver ipopt"),
+        "{e}"
+    );
+}
+
 /// The lifted NN transcription is the inline one with the hidden pre-activations as variables:
 /// at random inputs and past windows the completed lifted w satisfies its defining constraints
 /// and gives the inline outputs (to 1e-12 relative), a wrong lifted value violates them, and

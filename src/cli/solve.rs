@@ -10,7 +10,7 @@ use mpc_compare::crosscheck::CLOSED_LOOP_SCHEMA;
 use mpc_compare::io::{write_json, Provenance};
 use mpc_compare::nlp::backend::{Backend, Method};
 use mpc_compare::nlp::controller::Objective;
-use mpc_compare::nlp::horizon::LtiForm;
+use mpc_compare::nlp::horizon::{LtiForm, WarmStates};
 use mpc_compare::sim::forecast::Forecast;
 use mpc_compare::sim::warm_up::WarmUp;
 use mpc_compare::study::InfluentUse;
@@ -68,6 +68,12 @@ pub struct Args {
     /// (shifted primal only) or off (every step cold).
     #[arg(long, default_value = "full", help_heading = "Solver options")]
     warm: String,
+    /// States of a warm start: simulated (the shifted inputs simulated from the new initial
+    /// condition by the horizon's own collocation equations, Newton on all intervals), shifted
+    /// (the previous solution shifted, the last block repeated) or auto (simulated under
+    /// --solver ipopt on horizons that read an influent forecast, shifted otherwise).
+    #[arg(long, default_value = "auto", help_heading = "Solver options")]
+    warm_states: String,
     /// Export one step's NLP (CasADi-serialized, with bounds, parameters, guess, options) and
     /// our result into this directory, for `crosscheck` against other backends.
     #[arg(long)]
@@ -485,6 +491,7 @@ pub fn run(a: Args) -> Result<()> {
     setup.options.graph = forms.graph;
     setup.options.tracked = forms.tracked;
     setup.options.single_piece = forms.single_piece;
+    setup.options.warm_states = WarmStates::parse(&a.warm_states)?;
     match warm {
         (false, _) => setup.options.warm_start = false,
         (true, false) => setup.options.warm_duals = false,

@@ -23,7 +23,8 @@ use serde::{Deserialize, Serialize};
 use super::backend::{Backend, Method, Solver};
 use super::compiled::{self, CompileSettings};
 use super::horizon::{
-    Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, TrackedForm, Transcription, WeightForm,
+    Horizon, HorizonExpr, LtiForm, NnForm, Symbolic, TrackedForm, Transcription, WarmSimulation,
+    WarmSimulator, WarmStates, WeightForm,
 };
 use super::rti::{ColdStart, Rti, RtiSettings};
 use super::stagewise::{self, Layout, StagedNlp};
@@ -122,6 +123,11 @@ pub struct ControllerOptions {
     /// when they have more states than inputs; the collocation form for the other methods).
     #[serde(default)]
     pub single_piece: LtiForm,
+    /// How a warm step starts its states: the shifted inputs simulated from the new initial
+    /// condition, or the shifted solution (by default simulated under IPOPT; [`WarmStates`]).
+    /// Results files from before the option read as shifted.
+    #[serde(default = "WarmStates::legacy")]
+    pub warm_states: WarmStates,
     /// How the weights of blended-affine models enter the NLP (by default lifted).
     #[serde(default)]
     pub weights: WeightForm,
@@ -230,6 +236,7 @@ impl ControllerOptions {
             backend: Backend::Casadi,
             lti_form: LtiForm::Auto,
             single_piece: LtiForm::Auto,
+            warm_states: WarmStates::Auto,
             weights: WeightForm::Auto,
             nn: NnForm::Auto,
             graph: Transcription::Auto,
@@ -257,6 +264,11 @@ pub struct StepOutcome {
     /// `iterations` and the times then cover both attempts).
     #[serde(default)]
     pub retried_after: Option<SolveStatus>,
+    /// A warm step whose states were simulated from the new initial condition
+    /// ([`WarmStates::Simulated`]): what the simulation did; its time is part of
+    /// `solve_seconds`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_simulation: Option<WarmSimulation>,
     /// RTI only: the step's preparation (linearisation at the shifted point, convexification)
     /// and feedback (residuals at the measurement, QP) wall times; `solve_seconds` is their sum.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -291,6 +303,7 @@ impl StepOutcome {
             function_seconds: sol.t_wall_functions(),
             fallback,
             retried_after,
+            warm_simulation: None,
             preparation_seconds: sol.t_wall.get("rti_preparation").copied(),
             feedback_seconds: sol.t_wall.get("rti_feedback").copied(),
             preparation_split: match (
@@ -337,6 +350,8 @@ pub struct Controller {
     tracked: Option<Vec<usize>>,
     warm_start: bool,
     warm_duals: bool,
+    /// With [`WarmStates::Simulated`] (and state blocks): the warm start's simulation.
+    warm_simulator: Option<WarmSimulator>,
     backend: Backend,
     /// The per-step method; IPOPT retries a failed warm solve (and RTI with `sqp_fallback=ipopt`
     /// an unconverged one).
@@ -497,6 +512,19 @@ impl Controller {
         }
         // `sqp_fallback=ipopt`, as parsed into the RTI's settings.
         let rti_ipopt_fallback = matches!(&warm, Solver::Rti(r) if r.ipopt_fallback());
+        let warm_simulator = match (opts.warm_states, opts.solver) {
+            (WarmStates::Shifted, _) => None,
+            // Measured (P70): 0.53-0.95 of the solve time on the BSM1 dry-weather rows, mixed
+            // on the alkylation rows (0.46-1.76; Newton unconverged on 7-12 of 19 warm steps of
+            // its blended models).
+            (WarmStates::Auto, m) if m != Method::Ipopt || horizon.disturbance.is_none() => None,
+            (WarmStates::Simulated, m) if m != Method::Ipopt => bail!(
+                "--warm-states simulated applies to --solver ipopt (--solver {} starts from the \
+                 shifted point); use --warm-states shifted or auto",
+                m.name()
+            ),
+            _ => WarmSimulator::of(&horizon)?,
+        };
         let outputs = horizon.expr.function()?;
         let np = horizon.np
             + match (opts.disturbance, objective) {
@@ -525,6 +553,7 @@ impl Controller {
             tracked,
             warm_start: opts.warm_start,
             warm_duals: opts.warm_duals,
+            warm_simulator,
             backend: opts.backend,
             method: opts.solver,
             retry_options: retry_options(opts, rti_ipopt_fallback),
@@ -577,6 +606,11 @@ impl Controller {
         };
         let mut w = w;
         self.horizon.complete(&mut w, &p[..self.horizon.np])?;
+        // A warm step's states simulated from the new initial condition (the inputs shifted).
+        let warm_simulation = match (&self.warm_simulator, prev.is_some()) {
+            (Some(sim), true) => Some(sim.simulate(&mut w, &p[..self.horizon.np])?),
+            _ => None,
+        };
         let solver = if lams.is_some() {
             &self.warm
         } else {
@@ -663,7 +697,7 @@ impl Controller {
         }
         self.last = Some((input, options, sol.clone()));
         let ok = sol.status.is_success() && finite(&sol);
-        let outcome = if ok {
+        let mut outcome = if ok {
             StepOutcome::of(&sol, self.horizon.first_input(&sol.x), false, retried)
         } else {
             let u = match &self.prev {
@@ -674,6 +708,10 @@ impl Controller {
             };
             StepOutcome::of(&sol, u, true, retried)
         };
+        if let Some(ws) = warm_simulation {
+            outcome.solve_seconds += ws.seconds;
+            outcome.warm_simulation = Some(ws);
+        }
         if ok {
             self.prev = Some(sol);
         } else if let Some(prev) = &mut self.prev {

@@ -38,11 +38,13 @@ mod forms;
 mod lti;
 mod nn;
 mod single_piece;
+mod warm;
 pub use continuous::disturbance_slot_times;
 use continuous::{affine_horizon, collocation_horizon, collocation_symbolic, state_lower_bounds};
 pub use forms::*;
 use lti::lti_symbolic;
 pub use single_piece::IntervalMap;
+pub use warm::{WarmSimulation, WarmSimulator, WarmStates, MAX_NEWTON, NEWTON_TOL};
 
 /// A continuous-time model as the NLP sees it.
 pub trait NlpModel: DynPlant {
