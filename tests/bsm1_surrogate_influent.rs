@@ -276,6 +276,46 @@ fn warm_start_states_are_the_simulated_trajectory() {
     }
 }
 
+/// MUMPS' permuting scaling is off by default exactly on the dense blended horizons that read
+/// the influent forecast (P70): POD-TPWL-2-influent (MX, lifted weights) with forecast slots;
+/// it stays MUMPS' own choice on the same model without slots or in SX, and on the sparse
+/// TPWL-1 horizon with slots, and an option set by the user is kept.
+#[test]
+fn mumps_permuting_scaling_off_on_forecast_pod_tpwl_horizons() {
+    use casadi_ffi::{OptValue, Options};
+    use mpc_compare::nlp::controller::linear_solver_defaults;
+    use mpc_compare::nlp::horizon::HorizonExpr;
+    let plant = Bsm1::exact();
+    let bounds = plant.input_bounds();
+    let key = "ipopt.mumps_permuting_scaling";
+    // MX as on the study's order-47 pieces (these order-8 test pieces stay SX under auto).
+    let horizon = |name: &str, disturbance: bool, transcription| {
+        let pred = PredictionModel::from(fit(name));
+        let forms = Forms {
+            disturbance,
+            single_piece: LtiForm::Sparse,
+            transcription,
+            ..Forms::default()
+        };
+        Horizon::build_with(&pred, 2, TS, 1, &bounds, forms).unwrap()
+    };
+    let pod = horizon("pod-tpwl-2-influent", true, Transcription::Mx);
+    assert!(matches!(pod.expr, HorizonExpr::Mx(_)) && pod.lift.is_some());
+    let o = linear_solver_defaults(&pod, Options::new());
+    assert!(matches!(o.get(key), Some(OptValue::Int(0))), "{o:?}");
+    let mine = linear_solver_defaults(&pod, Options::new().set(key, 7));
+    assert!(matches!(mine.get(key), Some(OptValue::Int(7))), "{mine:?}");
+    for h in [
+        horizon("pod-tpwl-2-influent", false, Transcription::Mx),
+        horizon("pod-tpwl-2-influent", true, Transcription::Sx),
+        horizon("tpwl-1-influent", true, Transcription::Auto),
+    ] {
+        assert!(linear_solver_defaults(&h, Options::new())
+            .get(key)
+            .is_none());
+    }
+}
+
 /// The continuous horizons (TPWL-1 in SX, POD-TPWL-1 in SX and MX) read the influent from the
 /// forecast slots: y_0 = g(x_0, u_0, D_0) and the first implicit-Euler residual
 /// (Z_1 - x_0 - ts f(Z_1, u_0, D_1)) / scale, both computed here from the model's f64 equations

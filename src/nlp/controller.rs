@@ -398,7 +398,7 @@ impl Controller {
         }
         let constant = constant_derivative_options(&horizon, objective, cost_plant)?;
         let opts = &ControllerOptions {
-            ipopt: opts.ipopt.clone().merged(&constant),
+            ipopt: linear_solver_defaults(&horizon, opts.ipopt.clone()).merged(&constant),
             ..opts.clone()
         };
         if opts.compile.is_some() && opts.backend != Backend::Casadi {
@@ -860,6 +860,25 @@ pub fn constant_derivative_options(
         o.insert("ipopt.hessian_constant", "yes");
     }
     Ok(o)
+}
+
+/// MUMPS without its permuting scaling (MC64 and the compressed ordering it selects) on the
+/// horizons of dense blended pieces in MX that read a disturbance forecast (the BSM1
+/// POD-TPWL-influent rows on a dynamic influent), unless the options set it: there the same
+/// iterations in 0.71-0.78 of the time on all four dry-weather rows, where on the alkylation
+/// POD-TPWL rows, the BSM1 original and NN rows it costs 5-40 % (docs/performance.md P70,
+/// P11).
+pub fn linear_solver_defaults(horizon: &Horizon, ipopt: Options) -> Options {
+    const KEY: &str = "ipopt.mumps_permuting_scaling";
+    let dense_blended = matches!(horizon.expr, HorizonExpr::Mx(_))
+        && horizon.lift.is_some()
+        && horizon.states_per_block > 0
+        && horizon.disturbance.is_some();
+    if dense_blended && ipopt.get(KEY).is_none() {
+        ipopt.set(KEY, 0)
+    } else {
+        ipopt
+    }
 }
 
 /// The retry's options: the warm options with the monotone barrier strategy and the cold
