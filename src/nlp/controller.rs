@@ -124,8 +124,9 @@ pub struct ControllerOptions {
     #[serde(default)]
     pub single_piece: LtiForm,
     /// How a warm step starts its states: the shifted inputs simulated from the new initial
-    /// condition, or the shifted solution (by default simulated under IPOPT; [`WarmStates`]).
-    /// Results files from before the option read as shifted.
+    /// condition, or the shifted solution (by default simulated under IPOPT on horizons that
+    /// read a disturbance forecast; [`WarmStates`]). Results files from before the option read
+    /// as shifted.
     #[serde(default = "WarmStates::legacy")]
     pub warm_states: WarmStates,
     /// How the weights of blended-affine models enter the NLP (by default lifted).
